@@ -1,0 +1,30 @@
+"""mgddf_pin: joint-limit-safe motion generation for dual-arm robots (GDDF / MGDDF).
+
+The method of Zhang et al., "Modification of Gesture-Determined-Dynamic Function with
+Consideration of Margins for Motion Planning of Humanoid Robots", on Pinocchio and ProxSuite.
+"""
+
+from .bounds import BoundParams, gesture_band, margined_band, moving_limits, velocity_bounds
+from .exceptions import (
+    FrameError,
+    GestureError,
+    JointError,
+    MGDDFError,
+    ParameterError,
+    RobotModelError,
+    SolverError,
+    TaskError,
+)
+from .planner import Planner, PlannerConfig
+from .robot import DualArm, embedded_urdf, load_humanoid
+from .tasks import HandPath, ball_catch
+from .trajectory import Metrics, Trajectory
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BoundParams", "DualArm", "FrameError", "GestureError", "HandPath", "JointError",
+    "MGDDFError", "Metrics", "ParameterError", "Planner", "PlannerConfig", "RobotModelError",
+    "SolverError", "TaskError", "Trajectory", "ball_catch", "embedded_urdf", "gesture_band",
+    "load_humanoid", "margined_band", "moving_limits", "velocity_bounds",
+]

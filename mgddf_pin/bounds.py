@@ -1,0 +1,259 @@
+"""Gesture bounds: GDDF (eq. 18), MGDDF margins (MGDDF-1/2/3 + the hold of section V.A) and
+the joint-velocity bounds the QP receives (eqs. 29-31, 34).
+
+Pure numpy, vectorised over joints (last axis) and, where it says so, over time (first axis).
+Angles are in rad (metres for prismatic joints), velocities in rad/s, times in s.
+
+Notation (paper -> code):
+
+* ``Theta-``, ``Theta+``  URDF position limits                      -> ``lower``, ``upper``
+* ``Theta_g-``, ``Theta_g+``  goal ("gesture") band                 -> ``goal_lower``, ``goal_upper``
+* ``Theta_set(t)``, eq. (18)::
+
+      Theta_set(t) = Theta + (Theta_g - Theta) / (1 + exp(-(t - tau) / rho)),   tau = T_d / N
+
+  -> :func:`gesture_band`.  Its lower/upper pair is the *GDDF band*; it is the reference of
+  the band-excess metric for every method.
+* ``L-(t)``, ``L+(t)``: the moving limits the velocity bounds steer towards.
+  GDDF: ``L = Theta_set``.  MGDDF: the margined band of :func:`margined_band`.
+* velocity bounds, eq. (34) with (29)-(31)::
+
+      zeta-(t) = max(qd_min, nu (L-(t) - q)),   zeta+(t) = min(qd_max, nu (L+(t) - q))
+
+  -> :func:`velocity_bounds`, which also orders them (see there).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .exceptions import GestureError, ParameterError
+
+METHODS = ("gddf", "mgddf")
+
+
+@dataclass(frozen=True)
+class BoundParams:
+    """Parameters of the gesture bounds.
+
+    method: ``"gddf"`` (no margin) or ``"mgddf"`` (the paper's sign-based margins).
+    rho: sigmoid time constant [s], > 0 (paper: varrho).
+    N: >= 1; the sigmoid's midpoint is ``tau = T_d / N`` [s].
+    kappa: margin coefficient in (0, 1); the margin is ``(1 - kappa) |bound|``.
+    nu: gain of the position-to-velocity bound [1/s], > 0, with ``nu * dt <= 1``.
+    """
+
+    method: str = "mgddf"
+    rho: float = 2.0
+    N: float = 1.0
+    kappa: float = 0.85
+    nu: float = 2.0
+
+    def validate(self, dt: float | None = None, duration: float | None = None) -> None:
+        """Raise :class:`ParameterError` naming the first bad parameter and its valid range."""
+        if self.method not in METHODS:
+            raise ParameterError(
+                f"unknown method {self.method!r}; choose one of: {', '.join(METHODS)}")
+        checks = [
+            ("rho", self.rho, self.rho > 0, "rho must be > 0 s (the sigmoid's time constant)"),
+            ("N", self.N, self.N >= 1, "N must be >= 1 (tau = T_d / N)"),
+            ("kappa", self.kappa, 0 < self.kappa < 1, "kappa must lie in the open interval (0, 1)"),
+            ("nu", self.nu, self.nu > 0, "nu must be > 0 1/s"),
+        ]
+        for name, value, ok, hint in checks:
+            if not _finite(value):
+                raise ParameterError(f"{name} = {value} is not a finite number; {hint}")
+            if not ok:
+                raise ParameterError(f"{name} = {value} is out of range: {hint}")
+        if dt is not None:
+            if not _finite(dt) or dt <= 0:
+                raise ParameterError(f"dt = {dt} must be a finite time step > 0 s (e.g. 0.001)")
+            if self.nu * dt > 1:
+                raise ParameterError(
+                    f"nu * dt = {self.nu} * {dt} = {self.nu * dt:g} > 1: the velocity bound "
+                    f"nu (L - q) would overshoot the limit in one step; lower nu or dt so that "
+                    f"nu * dt <= 1")
+        if duration is not None and (not _finite(duration) or duration <= 0):
+            raise ParameterError(f"duration = {duration} must be a finite time > 0 s")
+
+    def tau(self, duration: float) -> float:
+        """Midpoint of the sigmoid, ``tau = T_d / N`` [s]."""
+        return duration / self.N
+
+
+def _finite(x: float) -> bool:
+    try:
+        return math.isfinite(float(x))
+    except (TypeError, ValueError):
+        return False
+
+
+def validate_goal_band(
+    lower: np.ndarray,
+    upper: np.ndarray,
+    goal_lower: np.ndarray,
+    goal_upper: np.ndarray,
+    names: list[str] | None = None,
+) -> None:
+    """Check a goal band against the URDF limits; raise :class:`GestureError` if it is bad.
+
+    Each goal bound must be a number (not NaN), ``goal_lower <= goal_upper``, and the band must
+    lie inside ``[lower, upper]`` (touching a limit is allowed: a joint whose goal band equals its
+    URDF limits is left free). A finite goal bound on an unbounded (continuous) joint is refused:
+    the sigmoid of eq. (18) has no finite start there.
+    """
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    gl, gu = np.asarray(goal_lower, float), np.asarray(goal_upper, float)
+    names = names or [f"joint {i + 1}" for i in range(lower.size)]
+    tol = 1e-12
+    for i, name in enumerate(names):
+        lo, hi, a, b = lower[i], upper[i], gl[i], gu[i]
+        if np.isnan(a) or np.isnan(b):
+            raise GestureError(f"goal band of {name} is NaN; give finite lower/upper values")
+        if a > b:
+            raise GestureError(
+                f"goal band of {name} has lower {math.degrees(a):.4g} deg > upper "
+                f"{math.degrees(b):.4g} deg; swap them")
+        for bound, lim, side in ((a, lo, "lower"), (b, hi, "upper")):
+            if np.isfinite(bound) != np.isfinite(lim):
+                raise GestureError(
+                    f"goal {side} bound of {name} is {bound} but its URDF {side} limit is {lim}: "
+                    f"an unbounded (continuous) joint takes no goal band; leave it out")
+        if a < lo - tol or b > hi + tol:
+            raise GestureError(
+                f"goal band of {name} [{math.degrees(a):.4g}, {math.degrees(b):.4g}] deg lies "
+                f"outside its URDF limits [{math.degrees(lo):.4g}, {math.degrees(hi):.4g}] deg; "
+                f"choose a band inside the limits")
+
+
+def sigmoid(t: np.ndarray | float, tau: float, rho: float) -> np.ndarray:
+    """``1 / (1 + exp(-(t - tau) / rho))``, computed overflow-free as a tanh."""
+    return 0.5 * (1.0 + np.tanh((np.asarray(t, float) - tau) / (2.0 * rho)))
+
+
+def gesture_band(
+    t: np.ndarray | float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    goal_lower: np.ndarray,
+    goal_upper: np.ndarray,
+    tau: float,
+    rho: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """GDDF band ``Theta_set-(t), Theta_set+(t)`` of eq. (18) [rad].
+
+    ``t`` is a scalar or an array of shape (T,); the result has shape (n,) or (T, n).
+    Unbounded limits (continuous joints) stay unbounded.
+    """
+    s = sigmoid(t, tau, rho)
+    s = s[..., None] if np.ndim(s) else s
+    out = []
+    for lim, goal in ((lower, goal_lower), (upper, goal_upper)):
+        lim = np.asarray(lim, float)
+        delta = np.where(np.isfinite(lim), np.asarray(goal, float) - lim, 0.0)
+        out.append(lim + delta * s)
+    return out[0], out[1]
+
+
+def margined_band(
+    band_lower: np.ndarray,
+    band_upper: np.ndarray,
+    goal_lower: np.ndarray,
+    goal_upper: np.ndarray,
+    kappa: float,
+    hold: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """MGDDF moving limits ``L-(t), L+(t)``: the paper's margins plus the hold at the goal.
+
+    The case of each bound is chosen from its current sign (section IV.B):
+
+    =========  ======================  ============================  ===========================
+    case       signs                   lower bound L-                upper bound L+
+    =========  ======================  ============================  ===========================
+    MGDDF-1    0 < Theta-, 0 < Theta+  (2 - kappa) Theta_set-        kappa Theta_set+
+    MGDDF-2    Theta- < 0 < Theta+     kappa Theta_set-              kappa Theta_set+
+    MGDDF-3    Theta- < 0, Theta+ < 0  kappa Theta_set-              (2 - kappa) Theta_set+
+    =========  ======================  ============================  ===========================
+
+    i.e. every bound moves inwards by ``(1 - kappa) |bound|``; a bound at 0 gets no margin.
+    Departure from the printed formula: the paper prints MGDDF-3's lower bound without kappa,
+    but its prose gives the critical region ``(Theta-, kappa Theta-]``; we follow the prose.
+
+    Hold at the goal (section V.A): once the margined bound reaches the goal value it stays
+    there, ``L+ = max(margined upper, Theta_g+)``, ``L- = min(margined lower, Theta_g-)``, so the
+    margined band converges to the goal band instead of crossing over itself (joints 6, 7, 13,
+    14 have a zero-width goal band). A consequence of the paper's rule: a joint whose goal band
+    equals its URDF limits gets no margin (its limit is still guaranteed by the velocity
+    bounds). With ``hold=False`` the margined band is returned as is (Fig. 5a).
+
+    Shapes broadcast: ``band_*`` (n,) or (T, n), ``goal_*`` (n,).
+    """
+    bl, bu = np.asarray(band_lower, float), np.asarray(band_upper, float)
+    shrink = 1.0 - kappa
+    with np.errstate(invalid="ignore"):
+        lo = np.where(np.isfinite(bl), bl + shrink * np.abs(bl), bl)
+        hi = np.where(np.isfinite(bu), bu - shrink * np.abs(bu), bu)
+    if hold:
+        lo = np.minimum(lo, goal_lower)
+        hi = np.maximum(hi, goal_upper)
+    return lo, hi
+
+
+def moving_limits(
+    params: BoundParams,
+    t: np.ndarray | float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    goal_lower: np.ndarray,
+    goal_upper: np.ndarray,
+    duration: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The limits ``L-(t), L+(t)`` [rad] the velocity bounds steer towards, for ``params.method``.
+
+    They depend on time only, so the planner evaluates them once over the whole horizon.
+    """
+    band = gesture_band(t, lower, upper, goal_lower, goal_upper,
+                        params.tau(duration), params.rho)
+    if params.method == "gddf":
+        return band
+    if params.method == "mgddf":
+        return margined_band(band[0], band[1], goal_lower, goal_upper, params.kappa)
+    raise ParameterError(f"unknown method {params.method!r}; choose one of: {', '.join(METHODS)}")
+
+
+def velocity_bounds(
+    q: np.ndarray,
+    limit_lower: np.ndarray,
+    limit_upper: np.ndarray,
+    qd_min: np.ndarray,
+    qd_max: np.ndarray,
+    nu: float,
+    out: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity box ``zeta-, zeta+`` [rad/s] of eq. (34), always ordered.
+
+    ``zeta- = max(qd_min, nu (L- - q))`` and ``zeta+ = min(qd_max, nu (L+ - q))``.
+    When a joint is outside its moving band by more than one step of its velocity limit can
+    repair (``nu (L+ - q) < qd_min`` or ``nu (L- - q) > qd_max``), the raw pair is crossed; it is
+    replaced by the single point "move back at the velocity limit": ``[qd_min, qd_min]`` above
+    the band, ``[qd_max, qd_max]`` below it. Requires ``qd_min <= 0 <= qd_max``.
+
+    With ``nu dt <= 1`` Euler integration ``q + dt qd`` of any ``qd`` in this box never leaves
+    the URDF limits when ``L`` lies inside them and ``q`` starts inside them.
+    ``out``: optional preallocated ``(lo, hi)`` arrays written in place.
+    """
+    if out is None:
+        out = (np.empty_like(q, dtype=float), np.empty_like(q, dtype=float))
+    lo, hi = out
+    np.subtract(limit_lower, q, out=lo)
+    lo *= nu
+    np.maximum(lo, qd_min, out=lo)
+    np.minimum(lo, qd_max, out=lo)
+    np.subtract(limit_upper, q, out=hi)
+    hi *= nu
+    np.minimum(hi, qd_max, out=hi)
+    np.maximum(hi, qd_min, out=hi)
+    return lo, hi

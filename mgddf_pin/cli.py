@@ -1,0 +1,178 @@
+"""Command line: ``mgddf run | compare | replay | bench``.
+
+Every :class:`~mgddf_pin.exceptions.MGDDFError` becomes one line on stderr and exit code 2.
+Subcommands live in their own modules; each exposes ``register(subparsers)`` which adds its
+parser and sets ``func`` (taking the parsed args, returning an exit code).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+
+from . import humanoid
+from .bounds import BoundParams
+from .exceptions import MGDDFError, ParameterError
+from .planner import Planner, PlannerConfig
+from .robot import DualArm, embedded_urdf
+from .tasks import ball_catch
+from .trajectory import Trajectory
+
+# modules that add subcommands beside `run`; a missing one is skipped
+SUBCOMMAND_MODULES = ("compare", "viz", "bench")
+
+
+def _number(text: str) -> float:
+    """argparse type: a float; NaN and inf are rejected later with a named error."""
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def add_planner_args(p: argparse.ArgumentParser) -> None:
+    """Planner options shared by every command that plans."""
+    d, b = PlannerConfig(), BoundParams()
+    g = p.add_argument_group("planner")
+    g.add_argument("--method", default=None, help=f"gesture-bound method (default {b.method})")
+    g.add_argument("--scheme", default=None, help=f"mvn | rmp | mke (default {d.scheme})")
+    g.add_argument("--rho", type=_number, default=None, help=f"sigmoid time constant [s] "
+                   f"(default {b.rho})")
+    g.add_argument("--N", type=_number, default=None, help=f"tau = T_d / N (default {b.N:g})")
+    g.add_argument("--kappa", type=_number, default=None, help=f"margin coefficient in (0, 1) "
+                   f"(default {b.kappa})")
+    g.add_argument("--nu", type=_number, default=None, help=f"bound gain [1/s] (default {b.nu})")
+    g.add_argument("--dt", type=_number, default=None, help=f"control period [s] "
+                   f"(default {d.dt})")
+    g.add_argument("--gain", type=_number, default=None, help=f"position feedback gain K [1/s] "
+                   f"(default {d.gain})")
+    g.add_argument("--solver", default=None, help=f"QP solver: proxsuite | lvi | rnn "
+                   f"(default {d.solver})")
+
+
+def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
+                     ) -> PlannerConfig:
+    """A :class:`PlannerConfig` from ``base`` overridden by the options that were given."""
+    base = base or PlannerConfig()
+    b = base.bounds
+
+    def pick(name, default):
+        v = getattr(args, name, None)
+        return default if v is None else v
+
+    bounds = BoundParams(pick("method", b.method), pick("rho", b.rho), pick("N", b.N),
+                         pick("kappa", b.kappa), pick("nu", b.nu))
+    return PlannerConfig(bounds=bounds, scheme=pick("scheme", base.scheme),
+                         dt=pick("dt", base.dt), gain=pick("gain", base.gain),
+                         rmp_lambda=base.rmp_lambda, solver=pick("solver", base.solver),
+                         relax_weight=base.relax_weight)
+
+
+def summary(traj: Trajectory) -> dict:
+    """The JSON object of ``mgddf run --json``: the run's set-up and its metrics."""
+    meta = traj.meta
+    out = {k: meta.get(k) for k in ("robot", "urdf", "left_frame", "right_frame", "method",
+                                    "scheme", "solver", "rho", "N", "kappa", "nu", "dt",
+                                    "duration")}
+    out.update(traj.metrics().to_dict())
+    return out
+
+
+def print_summary(s: dict, file=sys.stdout) -> None:
+    print(f"{s['robot']}: {s['method']} / {s['scheme']} / {s['solver']}, {s['steps']} steps of "
+          f"{s['dt'] * 1e3:g} ms (rho={s['rho']:g}, N={s['N']:g}, kappa={s['kappa']:g}, "
+          f"nu={s['nu']:g})", file=file)
+    print(f"  URDF-limit excess   {s['max_limit_excess_deg']:.3g} deg", file=file)
+    print(f"  band excess         {s['max_band_excess_deg']:.3g} deg (against the GDDF band)",
+          file=file)
+    print(f"  velocity excess     {s['max_velocity_excess']:.3g} rad/s", file=file)
+    print(f"  tracking error      max {s['max_tracking_error_m'] * 1e3:.3g} mm, "
+          f"RMS {s['rms_tracking_error_m'] * 1e3:.3g} mm", file=file)
+    print(f"  relaxed steps       {s['relaxed_steps']}", file=file)
+    print(f"  median step         {s['median_step_us']:.1f} us", file=file)
+
+
+def run_embedded(config: PlannerConfig, duration: float | None = None,
+                 amplitude: float | None = None) -> tuple[DualArm, Trajectory]:
+    """Plan the paper's ball-catch task on the embedded humanoid."""
+    robot = DualArm(embedded_urdf(), humanoid.LEFT_FRAME, humanoid.RIGHT_FRAME)
+    q0 = humanoid.start_posture()
+    T = humanoid.BALL_CATCH_DURATION if duration is None else duration
+    amp = humanoid.BALL_CATCH_AMPLITUDE if amplitude is None else amplitude
+    if not math.isfinite(T) or T <= 0:
+        raise ParameterError(f"duration = {T} must be a finite time > 0 s")
+    path = ball_catch(robot.hand_positions(q0), amp, T)
+    gl, gu = humanoid.goal_band()
+    traj = Planner(robot, gl, gu, config).run(path, q0)
+    return robot, traj
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    _robot, traj = run_embedded(config, args.duration, args.amplitude)
+    if args.out:
+        traj.save(args.out)
+    s = summary(traj)
+    if args.json:
+        print(json.dumps(s, default=_json_default))
+    else:
+        print_summary(s)
+        if args.out:
+            print(f"  trajectory          {args.out}")
+    return 0
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(type(o).__name__)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line on stderr and exit code 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(
+        prog="mgddf", description="Joint-limit-safe dual-arm motion planning (MGDDF).")
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="plan the ball-catch task (default: embedded humanoid)")
+    add_planner_args(run)
+    run.add_argument("--duration", type=_number, default=None, help="task time T_d [s] "
+                     f"(default {humanoid.BALL_CATCH_DURATION:g})")
+    run.add_argument("--amplitude", type=_number, default=None, help="length of each leg of "
+                     f"the ball path [m] (default {humanoid.BALL_CATCH_AMPLITUDE:g})")
+    run.add_argument("--out", default=None, help="write the trajectory to this .npz file")
+    run.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    run.set_defaults(func=_cmd_run)
+    for name in SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"{__package__}.{name}")
+        except ImportError:
+            continue
+        if hasattr(module, "register"):
+            module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except MGDDFError as exc:
+        print(f"mgddf: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,45 @@
+"""Exceptions of ``mgddf_pin``: one base class, one subclass per kind of bad input.
+
+Every message names the offending item and says what to do about it. The CLI turns any
+:class:`MGDDFError` into one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+
+class MGDDFError(Exception):
+    """Base class of every error raised by ``mgddf_pin`` on purpose."""
+
+
+class ParameterError(MGDDFError, ValueError):
+    """A planner parameter is out of its valid range (rho, N, kappa, nu, dt, ...)."""
+
+
+class GestureError(MGDDFError, ValueError):
+    """A goal band (gesture) is malformed or lies outside the URDF limits."""
+
+
+class RobotModelError(MGDDFError):
+    """The URDF cannot be loaded or does not describe a usable dual-arm robot."""
+
+
+class FrameError(RobotModelError, KeyError):
+    """A frame name is not in the model."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class JointError(RobotModelError, KeyError):
+    """A joint name is not in the model, or a joint value is out of its limits."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+class TaskError(MGDDFError, ValueError):
+    """A task (trajectory, task file) is malformed."""
+
+
+class SolverError(MGDDFError):
+    """A QP solver could not be selected or failed in a way the planner cannot recover."""

@@ -1,0 +1,277 @@
+"""The dual-arm robot model: a URDF loaded with Pinocchio and reduced to the two arms.
+
+The arm joints are those on each hand frame's path to the root that the other path does not
+share; every other joint (torso, head, legs, a floating base) is locked at a reference posture,
+by default its neutral value clipped into its limits. The reduced model's velocity vector is
+ordered left arm (root to hand) then right arm; :attr:`DualArm.joint_names` gives that order.
+
+Joint coordinates ``q`` of this module are one number per arm joint [rad, or m for prismatic
+joints], so that ``q + dt * qd`` is the Euler step. For a continuous joint (Pinocchio stores
+``cos, sin``) the angle is converted by :meth:`DualArm.configuration`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import FrameError, JointError, RobotModelError
+
+DEFAULT_VELOCITY_LIMIT = 2.0  # [rad/s or m/s] for joints whose URDF gives none (or 0)
+# robots/ sits beside the package in a checkout and inside it in an installed wheel
+_HERE = Path(__file__).resolve().parent
+ROBOTS_DIR = _HERE / "robots" if (_HERE / "robots").is_dir() else _HERE.parent / "robots"
+
+
+def _close(name: str, options: Sequence[str]) -> str:
+    close = difflib.get_close_matches(name, options, n=5, cutoff=0.4)
+    return ", ".join(close) if close else ", ".join(list(options)[:10])
+
+
+class DualArm:
+    """A dual-arm robot reduced to its arm joints.
+
+    Parameters
+    ----------
+    urdf: path to the URDF file.
+    left_frame, right_frame: names of the two hand frames (any Pinocchio frame: link, joint or
+        fixed-joint frame).
+    posture: joint name -> value [rad or m] for locked joints (their locked value) and for arm
+        joints (nothing: the start posture is given to the planner); unknown names are errors.
+    package_dirs: folders to resolve ``package://`` mesh paths (visuals only).
+    root_joint: optional Pinocchio root joint, e.g. ``pin.JointModelFreeFlyer()``; it is locked.
+
+    Attributes
+    ----------
+    model, data: the reduced Pinocchio model (arm joints only) and its data.
+    joint_names: list of the n arm joint names, left arm first.
+    n_left, n_right: number of joints of each arm.
+    q_min, q_max: position limits (n,) [rad or m], ``-inf/+inf`` for continuous joints.
+    qd_max: velocity limits (n,) [rad/s or m/s]; the box is ``[-qd_max, qd_max]``.
+    """
+
+    def __init__(
+        self,
+        urdf: str | Path,
+        left_frame: str,
+        right_frame: str,
+        posture: Mapping[str, float] | None = None,
+        package_dirs: Sequence[str | Path] = (),
+        root_joint: pin.JointModel | None = None,
+    ) -> None:
+        self.urdf_path = Path(urdf)
+        self.left_frame, self.right_frame = left_frame, right_frame
+        self.package_dirs = [str(p) for p in package_dirs]
+        self.full_model = self._load(self.urdf_path, root_joint)
+        fm = self.full_model
+        for frame in (left_frame, right_frame):
+            if not fm.existFrame(frame):
+                names = [f.name for f in fm.frames]
+                raise FrameError(
+                    f"unknown frame {frame!r} in {self.urdf_path.name}; close names: "
+                    f"{_close(frame, names)}")
+        path_l = self._path_to_root(fm, left_frame)
+        path_r = self._path_to_root(fm, right_frame)
+        arm_l = [j for j in path_l if j not in path_r]
+        arm_r = [j for j in path_r if j not in path_l]
+        if not arm_l and not arm_r:
+            raise RobotModelError(
+                f"frames {left_frame!r} and {right_frame!r} are on the same chain (or the same "
+                f"body): no joint moves one hand and not the other; pick one frame per arm")
+        for side, frame, arm in (("left", left_frame, arm_l), ("right", right_frame, arm_r)):
+            if not arm:
+                raise RobotModelError(
+                    f"the {side} arm (frame {frame!r}) has no movable joint of its own; pick a "
+                    f"hand frame below the arms' branching point")
+            for j in arm:
+                if fm.joints[j].nv != 1:
+                    raise RobotModelError(
+                        f"joint {fm.names[j]!r} on the {side} arm has {fm.joints[j].nv} degrees "
+                        f"of freedom; only 1-DOF joints (revolute, continuous, prismatic) are "
+                        f"supported in an arm")
+        self.reference_configuration = self._reference(fm, posture or {}, arm_l + arm_r)
+        arm_set = set(arm_l + arm_r)
+        locked = [j for j in range(1, fm.njoints) if j not in arm_set]
+        self.locked_joint_ids = locked
+        self.model = (pin.buildReducedModel(fm, locked, self.reference_configuration)
+                      if locked else fm.copy())
+        self.data = self.model.createData()
+        m = self.model
+        names_l = [fm.names[j] for j in arm_l]
+        names_r = [fm.names[j] for j in arm_r]
+        self.joint_names: list[str] = names_l + names_r
+        self.n_left, self.n_right = len(names_l), len(names_r)
+        self.n = len(self.joint_names)
+        jids = [m.getJointId(name) for name in self.joint_names]
+        self._idx_v = np.array([m.joints[j].idx_v for j in jids])
+        self._idx_q = np.array([m.joints[j].idx_q for j in jids])
+        self._nq = np.array([m.joints[j].nq for j in jids])
+        self._identity = (m.nq == m.nv == self.n
+                          and np.array_equal(self._idx_v, np.arange(self.n)))
+        self.continuous = self._nq == 2
+        self.q_min = np.where(self.continuous, -np.inf, m.lowerPositionLimit[self._idx_q])
+        self.q_max = np.where(self.continuous, np.inf, m.upperPositionLimit[self._idx_q])
+        vel = np.array(m.velocityLimit[self._idx_v], float)
+        bad = ~np.isfinite(vel) | (vel <= 0)
+        if bad.any():
+            warnings.warn(
+                f"joints {[self.joint_names[i] for i in np.flatnonzero(bad)]} have no (or a zero) "
+                f"URDF velocity limit; using {DEFAULT_VELOCITY_LIMIT} per second", stacklevel=2)
+            vel[bad] = DEFAULT_VELOCITY_LIMIT
+        self.qd_max = vel
+        for i, name in enumerate(self.joint_names):
+            if not self.continuous[i] and not self.q_min[i] < self.q_max[i]:
+                raise RobotModelError(
+                    f"joint {name!r} has position limits [{self.q_min[i]}, {self.q_max[i]}]: "
+                    f"give it lower < upper in the URDF (or make it continuous)")
+        self.left_frame_id = m.getFrameId(left_frame)
+        self.right_frame_id = m.getFrameId(right_frame)
+        self._q_pin = pin.neutral(m)
+
+    # ---------------------------------------------------------------- loading
+    @staticmethod
+    def _load(urdf: Path, root_joint: pin.JointModel | None) -> pin.Model:
+        if not urdf.is_file():
+            raise RobotModelError(f"URDF file {str(urdf)!r} does not exist; check the path")
+        try:
+            if root_joint is None:
+                return pin.buildModelFromUrdf(str(urdf))
+            return pin.buildModelFromUrdf(str(urdf), root_joint)
+        except (RuntimeError, ValueError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise RobotModelError(
+                f"URDF {str(urdf)!r} does not parse ({first}); check that it is valid URDF XML"
+            ) from exc
+
+    @staticmethod
+    def _path_to_root(model: pin.Model, frame: str) -> list[int]:
+        j = model.frames[model.getFrameId(frame)].parentJoint
+        path = []
+        while j > 0:
+            path.append(j)
+            j = model.parents[j]
+        return path[::-1]
+
+    def _reference(self, fm: pin.Model, posture: Mapping[str, float], arm: list[int]) -> np.ndarray:
+        q = pin.neutral(fm)
+        lo, hi = fm.lowerPositionLimit, fm.upperPositionLimit
+        finite = np.isfinite(lo) & np.isfinite(hi)
+        q[finite] = np.clip(q[finite], lo[finite], hi[finite])
+        names = list(fm.names)
+        arm_names = {fm.names[j] for j in arm}
+        for name, value in posture.items():
+            if name not in names:
+                raise JointError(
+                    f"unknown joint {name!r} in the posture; close names: {_close(name, names)}")
+            if not math.isfinite(value):
+                raise JointError(f"posture value of joint {name!r} is {value}; give a number")
+            if name in arm_names:
+                continue  # arm joints' start values are the planner's business
+            j = fm.joints[fm.getJointId(name)]
+            if j.nq == 1:
+                if not lo[j.idx_q] - 1e-12 <= value <= hi[j.idx_q] + 1e-12:
+                    raise JointError(
+                        f"posture value {value} of locked joint {name!r} is outside its limits "
+                        f"[{lo[j.idx_q]:.4g}, {hi[j.idx_q]:.4g}]")
+                q[j.idx_q] = value
+            elif j.nq == 2 and j.nv == 1:
+                q[j.idx_q:j.idx_q + 2] = (math.cos(value), math.sin(value))
+            else:
+                raise JointError(f"joint {name!r} has {j.nq} coordinates; it cannot be set "
+                                 f"from one posture value")
+        return q
+
+    # ---------------------------------------------------------------- coordinates
+    def neutral(self) -> np.ndarray:
+        """Neutral posture of the arm joints (Pinocchio neutral = 0) clipped into the limits."""
+        return np.clip(np.zeros(self.n), self.q_min, self.q_max)
+
+    def configuration(self, q: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration (nq,) of the reduced model for joint coordinates ``q`` (n,)."""
+        if self._identity:
+            return q
+        qp = self._q_pin
+        one = self._nq == 1
+        qp[self._idx_q[one]] = q[one]
+        two = ~one
+        if two.any():
+            qp[self._idx_q[two]] = np.cos(q[two])
+            qp[self._idx_q[two] + 1] = np.sin(q[two])
+        return qp
+
+    def check_posture(self, q: np.ndarray) -> None:
+        """Raise :class:`JointError` if ``q`` is not finite or outside the position limits."""
+        q = np.asarray(q, float)
+        if q.shape != (self.n,):
+            raise JointError(f"posture has shape {q.shape}; expected ({self.n},) for joints "
+                             f"{self.joint_names}")
+        for i, name in enumerate(self.joint_names):
+            if not math.isfinite(q[i]):
+                raise JointError(f"start posture of joint {name!r} is {q[i]}; give a number")
+            if not self.q_min[i] <= q[i] <= self.q_max[i]:
+                raise JointError(
+                    f"start posture of joint {name!r} = {math.degrees(q[i]):.4g} deg is outside "
+                    f"its limits [{math.degrees(self.q_min[i]):.4g}, "
+                    f"{math.degrees(self.q_max[i]):.4g}] deg; move it inside")
+
+    # ---------------------------------------------------------------- kinematics
+    def hand_positions(self, q: np.ndarray) -> np.ndarray:
+        """World positions of the left and right hand frames, shape (2, 3) [m]."""
+        pin.framesForwardKinematics(self.model, self.data, self.configuration(q))
+        return np.stack([self.data.oMf[self.left_frame_id].translation,
+                         self.data.oMf[self.right_frame_id].translation])
+
+    def kinematics(self, q: np.ndarray, p_out: np.ndarray | None = None,
+                   J_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Hand positions ``f(q)`` (6,) [m] and position Jacobian ``J(q)`` (6, n) [m/rad].
+
+        Rows 0-2: left hand, 3-5: right hand; the Jacobian is the translational part of the
+        frames' LOCAL_WORLD_ALIGNED Jacobian, so ``J qd`` is the hands' world velocity [m/s].
+        Written into ``p_out`` / ``J_out`` when given (no allocation but Pinocchio's own).
+        """
+        m, d = self.model, self.data
+        qp = self.configuration(q)
+        pin.computeJointJacobians(m, d, qp)
+        pin.updateFramePlacements(m, d)
+        p = np.empty(6) if p_out is None else p_out
+        J = np.empty((6, self.n)) if J_out is None else J_out
+        p[:3] = d.oMf[self.left_frame_id].translation
+        p[3:] = d.oMf[self.right_frame_id].translation
+        Jl = pin.getFrameJacobian(m, d, self.left_frame_id, pin.LOCAL_WORLD_ALIGNED)
+        Jr = pin.getFrameJacobian(m, d, self.right_frame_id, pin.LOCAL_WORLD_ALIGNED)
+        if self._identity:
+            J[:3] = Jl[:3]
+            J[3:] = Jr[:3]
+        else:
+            J[:3] = Jl[:3, self._idx_v]
+            J[3:] = Jr[:3, self._idx_v]
+        return p, J
+
+    def inertia(self, q: np.ndarray) -> np.ndarray:
+        """Joint-space inertia matrix of the arm joints (n, n) [kg m^2], from CRBA (a new array)."""
+        Mfull = pin.crba(self.model, self.data, self.configuration(q))
+        M = np.triu(Mfull) + np.triu(Mfull, 1).T
+        if not self._identity:
+            M = M[np.ix_(self._idx_v, self._idx_v)]
+        return M
+
+    @staticmethod
+    def integrate(q: np.ndarray, qd: np.ndarray, dt: float) -> np.ndarray:
+        """Euler step ``q + dt qd`` [rad]."""
+        return q + dt * qd
+
+
+def embedded_urdf() -> Path:
+    """Path of the embedded humanoid upper body URDF (``robots/humanoid_upper_body.urdf``)."""
+    return ROBOTS_DIR / "humanoid_upper_body.urdf"
+
+
+def load_humanoid() -> DualArm:
+    """The embedded 14-DOF humanoid upper body (hand frames ``L_hand``, ``R_hand``)."""
+    return DualArm(embedded_urdf(), "L_hand", "R_hand")

@@ -1,0 +1,87 @@
+"""The step problem every solver takes and the result every solver returns.
+
+One control step of the planner is the strictly convex QP (paper eqs. (32)-(34))::
+
+    minimise    1/2 x^T M x + c^T x          x = joint velocities qd [rad/s], shape (n,)
+    subject to  A x = b                      tracking equality, A = J(q) (m, n), b (m,) [m/s]
+                lb <= x <= ub                velocity bounds zeta-(t), zeta+(t) [rad/s]
+
+``m`` may be 0 (the relaxed problem of a step whose equality cannot be met has no equality).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass
+class StepProblem:
+    """One step's QP. Arrays are float64 and C-contiguous; ``lb <= ub`` element-wise."""
+
+    M: np.ndarray  # (n, n) symmetric positive definite
+    c: np.ndarray  # (n,)
+    A: np.ndarray  # (m, n)
+    b: np.ndarray  # (m,)
+    lb: np.ndarray  # (n,)
+    ub: np.ndarray  # (n,)
+
+    @property
+    def n(self) -> int:
+        return self.M.shape[0]
+
+    @property
+    def m(self) -> int:
+        return self.A.shape[0]
+
+    def objective(self, x: np.ndarray) -> float:
+        """Value of ``1/2 x^T M x + c^T x``."""
+        return float(0.5 * x @ self.M @ x + self.c @ x)
+
+    def kkt_residual(self, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> float:
+        """Infinity norm of the KKT residual of ``(x, y, z)``.
+
+        Sign convention (the one ProxSuite uses): stationarity ``M x + c + A^T y + z = 0``,
+        ``z_i >= 0`` where ``x_i = ub_i``, ``z_i <= 0`` where ``x_i = lb_i``, 0 elsewhere.
+        Returned: max of stationarity, equality and box violation (complementarity is left to
+        the solvers' own tests).
+        """
+        stat = self.M @ x + self.c + self.A.T @ y + z
+        eq = self.A @ x - self.b if self.m else np.zeros(0)
+        box = np.maximum(np.maximum(self.lb - x, x - self.ub), 0.0)
+        return float(max(np.abs(stat).max(initial=0.0), np.abs(eq).max(initial=0.0),
+                         box.max(initial=0.0)))
+
+
+@dataclass
+class SolverResult:
+    """What a solver returns for one :class:`StepProblem`.
+
+    ``x`` joint velocities [rad/s]; ``y`` equality multipliers (m,); ``z`` box multipliers (n,)
+    in the sign convention of :meth:`StepProblem.kkt_residual`; ``iterations`` the solver's own
+    iteration count; ``converged`` whether it met its stopping rule; ``residual`` the value of
+    that rule at exit.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    iterations: int
+    converged: bool
+    residual: float
+    extra: dict = field(default_factory=dict)
+
+
+class Solver(Protocol):
+    """A stateful solver for a sequence of step problems of fixed sizes.
+
+    ``solve`` may warm-start from the previous call's solution. ``reset`` forgets it.
+    """
+
+    name: str
+
+    def solve(self, problem: StepProblem) -> SolverResult: ...
+
+    def reset(self) -> None: ...

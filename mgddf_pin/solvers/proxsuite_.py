@@ -1,0 +1,80 @@
+"""ProxSuite (ProxQP dense) backend: the default solver of the planner.
+
+One ``proxsuite.proxqp.dense.QP`` object per problem shape, built on the first call with box
+constraints for the velocity bounds, then updated in place each step and warm-started from the
+previous solution (``WARM_START_WITH_PREVIOUS_RESULT``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import proxsuite
+
+from .base import SolverResult, StepProblem
+
+_SOLVED = (
+    proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED,
+)
+
+
+class ProxSuiteSolver:
+    """Warm-started ProxQP dense solver.
+
+    ``eps_abs`` is ProxQP's absolute stopping tolerance on the primal and dual residuals
+    [rad/s and its dual units]; ``max_iter`` its iteration cap. A problem whose equality cannot
+    be met inside the box is reported as not converged (ProxQP detects primal infeasibility in a
+    few iterations), which is what the planner's relaxation keys on.
+
+    The Hessian is re-sent only when ``problem.M`` is a different array object from the one of
+    the previous call: pass a fresh array when M changes (the MKE scheme does).
+    """
+
+    name = "proxsuite"
+
+    def __init__(self, eps_abs: float = 1e-9, max_iter: int = 100) -> None:
+        self.eps_abs = eps_abs
+        self.max_iter = max_iter
+        self._qps: dict[tuple[int, int], object] = {}
+        self._last_M: dict[tuple[int, int], np.ndarray] = {}
+
+    def reset(self) -> None:
+        self._qps.clear()
+        self._last_M.clear()
+
+    def _new_qp(self, p: StepProblem):
+        qp = proxsuite.proxqp.dense.QP(p.n, p.m, 0, True)
+        qp.settings.eps_abs = self.eps_abs
+        qp.settings.eps_rel = 0.0
+        qp.settings.max_iter = self.max_iter
+        qp.settings.initial_guess = (
+            proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT)
+        qp.settings.verbose = False
+        A = p.A if p.m else None
+        b = p.b if p.m else None
+        qp.init(p.M, p.c, A, b, None, None, None, p.lb, p.ub)
+        return qp
+
+    def solve(self, problem: StepProblem) -> SolverResult:
+        key = (problem.n, problem.m)
+        qp = self._qps.get(key)
+        if qp is None:
+            qp = self._qps[key] = self._new_qp(problem)
+        else:
+            H = None if self._last_M.get(key) is problem.M else problem.M
+            if problem.m:
+                qp.update(H=H, g=problem.c, A=problem.A, b=problem.b,
+                          l_box=problem.lb, u_box=problem.ub, update_preconditioner=False)
+            else:
+                qp.update(H=H, g=problem.c, l_box=problem.lb, u_box=problem.ub,
+                          update_preconditioner=False)
+        self._last_M[key] = problem.M
+        qp.solve()
+        res = qp.results
+        info = res.info
+        converged = info.status in _SOLVED
+        z_box = np.asarray(res.z)[-problem.n:] if len(res.z) else np.zeros(problem.n)
+        return SolverResult(
+            x=np.asarray(res.x), y=np.asarray(res.y), z=z_box,
+            iterations=int(info.iter), converged=bool(converged),
+            residual=float(max(info.pri_res, info.dua_res)),
+        )

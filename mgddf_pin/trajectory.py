@@ -1,0 +1,143 @@
+"""The record of a planner run, its ``.npz`` file format and its metrics.
+
+Arrays (K steps, n joints; ``t`` has K + 1 samples, the last one after the final step):
+
+=================  ===========  ========================================================
+name               shape        meaning
+=================  ===========  ========================================================
+``t``              (K+1,)       time [s]
+``q``              (K+1, n)     joint positions [rad]
+``qd``             (K, n)       joint velocities commanded at step k [rad/s]
+``qd_lower/upper`` (K, n)       velocity box zeta-, zeta+ handed to the QP [rad/s]
+``limit_lower/..`` (K+1, n)     moving limits L-(t), L+(t) of the method [rad]
+``band_lower/..``  (K+1, n)     GDDF gesture band Theta_set(t) of eq. (18) [rad]
+``p_des``          (K+1, 2, 3)  desired hand positions (left, right) [m]
+``p_act``          (K+1, 2, 3)  actual hand positions [m]
+``relaxed``        (K,)         True where the tracking equality was relaxed
+``step_us``        (K,)         wall time of each step [us]
+``q_min/q_max``    (n,)         URDF position limits [rad]
+``qd_max``         (n,)         URDF velocity limits [rad/s]
+``joint_names``    (n,)         joint names, left arm first
+``meta``           ()           JSON string: robot, urdf, frames, method, scheme, params
+=================  ===========  ========================================================
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from .exceptions import MGDDFError
+
+
+@dataclass
+class Trajectory:
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qd_lower: np.ndarray
+    qd_upper: np.ndarray
+    limit_lower: np.ndarray
+    limit_upper: np.ndarray
+    band_lower: np.ndarray
+    band_upper: np.ndarray
+    p_des: np.ndarray
+    p_act: np.ndarray
+    relaxed: np.ndarray
+    step_us: np.ndarray
+    q_min: np.ndarray
+    q_max: np.ndarray
+    qd_max: np.ndarray
+    joint_names: list[str]
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        return int(self.qd.shape[0])
+
+    def save(self, path: str | Path) -> Path:
+        """Write the record to ``path`` (``.npz``, uncompressed arrays named as above)."""
+        path = Path(path)
+        arrays = {f.name: getattr(self, f.name) for f in fields(self)
+                  if f.name not in ("joint_names", "meta")}
+        np.savez(path, joint_names=np.array(self.joint_names), meta=json.dumps(self.meta),
+                 **arrays)
+        return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+
+    @classmethod
+    def load(cls, path: str | Path) -> Trajectory:
+        """Read a record written by :meth:`save`."""
+        path = Path(path)
+        if not path.is_file():
+            raise MGDDFError(f"trajectory file {str(path)!r} does not exist; check the path")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                kw = {f.name: z[f.name] for f in fields(cls)
+                      if f.name not in ("joint_names", "meta")}
+                kw["joint_names"] = [str(s) for s in z["joint_names"]]
+                kw["meta"] = json.loads(str(z["meta"]))
+        except (KeyError, ValueError, OSError) as exc:
+            raise MGDDFError(f"{str(path)!r} is not an mgddf trajectory file ({exc}); write one "
+                             f"with `mgddf run --out FILE.npz`") from exc
+        return cls(**kw)
+
+    def metrics(self) -> Metrics:
+        return compute_metrics(self)
+
+
+@dataclass
+class Metrics:
+    """Run metrics. Angles in degrees, positions in metres, velocities in rad/s.
+
+    max_limit_excess_deg: max over time and joints of how far ``q`` went outside the URDF limits.
+    max_band_excess_deg: the same against the GDDF band ``Theta_set(t)`` of eq. (18), which is
+        the reference for every method so that methods compare on one scale.
+    band_excess_deg_by_joint: joint name -> its band excess.
+    max_velocity_excess: max over steps of ``|qd| - qd_max`` clipped at 0 [rad/s].
+    max_tracking_error_m, rms_tracking_error_m: over time and both hands.
+    relaxed_steps: steps whose tracking equality was relaxed to keep the bounds.
+    median_step_us: median wall time of a planner step [us].
+    """
+
+    steps: int
+    max_limit_excess_deg: float
+    max_band_excess_deg: float
+    band_excess_deg_by_joint: dict[str, float]
+    max_velocity_excess: float
+    max_tracking_error_m: float
+    rms_tracking_error_m: float
+    relaxed_steps: int
+    median_step_us: float
+
+    def to_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def excess(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Per-sample, per-joint distance outside ``[lower, upper]`` (0 inside), same units as q."""
+    with np.errstate(invalid="ignore"):
+        out = np.maximum(np.maximum(lower - q, q - upper), 0.0)
+    return np.nan_to_num(out, nan=0.0)
+
+
+def compute_metrics(traj: Trajectory) -> Metrics:
+    """Metrics of a run (see :class:`Metrics`)."""
+    lim = excess(traj.q, traj.q_min, traj.q_max)
+    band = excess(traj.q, traj.band_lower, traj.band_upper)
+    band_by_joint = np.degrees(band.max(axis=0)) if band.size else np.zeros(len(traj.joint_names))
+    vel = np.maximum(np.abs(traj.qd) - traj.qd_max, 0.0)
+    err = np.linalg.norm(traj.p_des - traj.p_act, axis=-1)
+    return Metrics(
+        steps=traj.steps,
+        max_limit_excess_deg=float(np.degrees(lim.max(initial=0.0))),
+        max_band_excess_deg=float(band_by_joint.max(initial=0.0)),
+        band_excess_deg_by_joint={n: float(v) for n, v in zip(traj.joint_names, band_by_joint)},
+        max_velocity_excess=float(vel.max(initial=0.0)),
+        max_tracking_error_m=float(err.max(initial=0.0)),
+        rms_tracking_error_m=float(np.sqrt(np.mean(err ** 2))) if err.size else 0.0,
+        relaxed_steps=int(np.count_nonzero(traj.relaxed)),
+        median_step_us=float(np.median(traj.step_us)) if traj.step_us.size else 0.0,
+    )
