@@ -7,7 +7,7 @@ Angles are in rad (metres for prismatic joints), velocities in rad/s, times in s
 Notation (paper -> code):
 
 * ``Theta-``, ``Theta+``  URDF position limits                      -> ``lower``, ``upper``
-* ``Theta_g-``, ``Theta_g+``  goal ("gesture") band                 -> ``goal_lower``, ``goal_upper``
+* ``Theta_g-``, ``Theta_g+``  goal ("gesture") band  -> ``goal_lower``, ``goal_upper``
 * ``Theta_set(t)``, eq. (18)::
 
       Theta_set(t) = Theta + (Theta_g - Theta) / (1 + exp(-(t - tau) / rho)),   tau = T_d / N
@@ -210,10 +210,14 @@ def moving_limits(
     goal_lower: np.ndarray,
     goal_upper: np.ndarray,
     duration: float,
+    qd_max: np.ndarray | None = None,
+    dt: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The limits ``L-(t), L+(t)`` [rad] the velocity bounds steer towards, for ``params.method``.
 
     They depend on time only, so the planner evaluates them once over the whole horizon.
+    ``qd_max`` (n,) [rad/s] and ``dt`` [s] are passed by the planner for methods whose margin
+    depends on them; ``gddf`` and ``mgddf`` ignore them.
     """
     band = gesture_band(t, lower, upper, goal_lower, goal_upper,
                         params.tau(duration), params.rho)

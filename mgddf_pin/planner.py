@@ -91,7 +91,8 @@ class Planner:
     def limits(self, t: np.ndarray, duration: float) -> tuple[np.ndarray, ...]:
         """``(L-, L+, Theta_set-, Theta_set+)`` at times ``t`` (T,), each (T, n) [rad]."""
         r, b = self.robot, self.config.bounds
-        L = moving_limits(b, t, r.q_min, r.q_max, self.goal_lower, self.goal_upper, duration)
+        L = moving_limits(b, t, r.q_min, r.q_max, self.goal_lower, self.goal_upper, duration,
+                          qd_max=r.qd_max, dt=self.config.dt)
         gddf = BoundParams("gddf", b.rho, b.N, b.kappa, b.nu)
         band = moving_limits(gddf, t, r.q_min, r.q_max, self.goal_lower, self.goal_upper,
                              duration)

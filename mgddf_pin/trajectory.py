@@ -134,7 +134,7 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         steps=traj.steps,
         max_limit_excess_deg=float(np.degrees(lim.max(initial=0.0))),
         max_band_excess_deg=float(band_by_joint.max(initial=0.0)),
-        band_excess_deg_by_joint={n: float(v) for n, v in zip(traj.joint_names, band_by_joint)},
+        band_excess_deg_by_joint=dict(zip(traj.joint_names, band_by_joint.tolist(), strict=True)),
         max_velocity_excess=float(vel.max(initial=0.0)),
         max_tracking_error_m=float(err.max(initial=0.0)),
         rms_tracking_error_m=float(np.sqrt(np.mean(err ** 2))) if err.size else 0.0,

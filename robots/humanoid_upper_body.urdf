@@ -11,7 +11,8 @@
     <inertial>
       <origin xyz="0 0 -0.075" rpy="0 0 0"/>
       <mass value="10.0"/>
-      <inertia ixx="0.115083" ixy="0" ixz="0" iyy="0.0590833" iyz="0" izz="0.136667"/>
+      <inertia ixx="0.115083" ixy="0" ixz="0" iyy="0.0590833" iyz="0"
+               izz="0.136667"/>
     </inertial>
     <visual>
       <origin xyz="0 0 -0.075" rpy="0 0 0"/>
@@ -35,7 +36,8 @@
     <inertial>
       <origin xyz="0 0 0.25" rpy="0 0 0"/>
       <mass value="20.0"/>
-      <inertia ixx="0.554667" ixy="0" ixz="0" iyy="0.450667" iyz="0" izz="0.237333"/>
+      <inertia ixx="0.554667" ixy="0" ixz="0" iyy="0.450667" iyz="0"
+               izz="0.237333"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.25" rpy="0 0 0"/>
@@ -59,7 +61,8 @@
     <inertial>
       <origin xyz="0 0 0.13" rpy="0 0 0"/>
       <mass value="4.0"/>
-      <inertia ixx="0.016" ixy="0" ixz="0" iyy="0.016" iyz="0" izz="0.016"/>
+      <inertia ixx="0.016" ixy="0" ixz="0" iyy="0.016" iyz="0"
+               izz="0.016"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.13" rpy="0 0 0"/>
@@ -83,7 +86,8 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.5"/>
-      <inertia ixx="0.000605" ixy="0" ixz="0" iyy="0.000605" iyz="0" izz="0.000605"/>
+      <inertia ixx="0.000605" ixy="0" ixz="0" iyy="0.000605" iyz="0"
+               izz="0.000605"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>
@@ -106,7 +110,8 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.5"/>
-      <inertia ixx="0.0005" ixy="0" ixz="0" iyy="0.0005" iyz="0" izz="0.0005"/>
+      <inertia ixx="0.0005" ixy="0" ixz="0" iyy="0.0005" iyz="0"
+               izz="0.0005"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>
@@ -129,7 +134,8 @@
     <inertial>
       <origin xyz="0 0 -0.14" rpy="0 0 0"/>
       <mass value="2.0"/>
-      <inertia ixx="0.0140792" ixy="0" ixz="0" iyy="0.0140792" iyz="0" izz="0.002025"/>
+      <inertia ixx="0.0140792" ixy="0" ixz="0" iyy="0.0140792" iyz="0"
+               izz="0.002025"/>
     </inertial>
     <visual>
       <origin xyz="0 0 -0.14" rpy="0 0 0"/>
@@ -152,7 +158,8 @@
     <inertial>
       <origin xyz="0 0 -0.05" rpy="0 0 0"/>
       <mass value="0.7"/>
-      <inertia ixx="0.000863333" ixy="0" ixz="0" iyy="0.000863333" iyz="0" izz="0.00056"/>
+      <inertia ixx="0.000863333" ixy="0" ixz="0" iyy="0.000863333" iyz="0"
+               izz="0.00056"/>
     </inertial>
     <visual>
       <origin xyz="0 0 -0.05" rpy="0 0 0"/>
@@ -175,7 +182,8 @@
     <inertial>
       <origin xyz="0 0 -0.075" rpy="0 0 0"/>
       <mass value="0.6"/>
-      <inertia ixx="0.00130875" ixy="0" ixz="0" iyy="0.00130875" iyz="0" izz="0.0003675"/>
+      <inertia ixx="0.00130875" ixy="0" ixz="0" iyy="0.00130875" iyz="0"
+               izz="0.0003675"/>
     </inertial>
     <visual>
       <origin xyz="0 0 -0.075" rpy="0 0 0"/>
@@ -198,7 +206,8 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.15"/>
-      <inertia ixx="5.4e-05" ixy="0" ixz="0" iyy="5.4e-05" iyz="0" izz="5.4e-05"/>
+      <inertia ixx="5.4e-05" ixy="0" ixz="0" iyy="5.4e-05" iyz="0"
+               izz="5.4e-05"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>
@@ -221,7 +230,8 @@
     <inertial>
       <origin xyz="0 0 -0.06" rpy="0 0 0"/>
       <mass value="0.4"/>
-      <inertia ixx="0.000546667" ixy="0" ixz="0" iyy="0.000363333" iyz="0" izz="0.000243333"/>
+      <inertia ixx="0.000546667" ixy="0" ixz="0" iyy="0.000363333" iyz="0"
+               izz="0.000243333"/>
     </inertial>
     <visual>
       <origin xyz="0 0 -0.06" rpy="0 0 0"/>
@@ -250,7 +260,8 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.5"/>
-      <inertia ixx="0.000605" ixy="0" ixz="0" iyy="0.000605" iyz="0" izz="0.000605"/>
+      <inertia ixx="0.000605" ixy="0" ixz="0" iyy="0.000605" iyz="0"
+               izz="0.000605"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>
@@ -273,7 +284,8 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.5"/>
-      <inertia ixx="0.0005" ixy="0" ixz="0" iyy="0.0005" iyz="0" izz="0.0005"/>
+      <inertia ixx="0.0005" ixy="0" ixz="0" iyy="0.0005" iyz="0"
+               izz="0.0005"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>
@@ -296,7 +308,8 @@
     <inertial>
       <origin xyz="0 0 -0.14" rpy="0 0 0"/>
       <mass value="2.0"/>
-      <inertia ixx="0.0140792" ixy="0" ixz="0" iyy="0.0140792" iyz="0" izz="0.002025"/>
+      <inertia ixx="0.0140792" ixy="0" ixz="0" iyy="0.0140792" iyz="0"
+               izz="0.002025"/>
     </inertial>
     <visual>
       <origin xyz="0 0 -0.14" rpy="0 0 0"/>
@@ -319,7 +332,8 @@
     <inertial>
       <origin xyz="0 0 -0.05" rpy="0 0 0"/>
       <mass value="0.7"/>
-      <inertia ixx="0.000863333" ixy="0" ixz="0" iyy="0.000863333" iyz="0" izz="0.00056"/>
+      <inertia ixx="0.000863333" ixy="0" ixz="0" iyy="0.000863333" iyz="0"
+               izz="0.00056"/>
     </inertial>
     <visual>
       <origin xyz="0 0 -0.05" rpy="0 0 0"/>
@@ -342,7 +356,8 @@
     <inertial>
       <origin xyz="0 0 -0.075" rpy="0 0 0"/>
       <mass value="0.6"/>
-      <inertia ixx="0.00130875" ixy="0" ixz="0" iyy="0.00130875" iyz="0" izz="0.0003675"/>
+      <inertia ixx="0.00130875" ixy="0" ixz="0" iyy="0.00130875" iyz="0"
+               izz="0.0003675"/>
     </inertial>
     <visual>
       <origin xyz="0 0 -0.075" rpy="0 0 0"/>
@@ -365,7 +380,8 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.15"/>
-      <inertia ixx="5.4e-05" ixy="0" ixz="0" iyy="5.4e-05" iyz="0" izz="5.4e-05"/>
+      <inertia ixx="5.4e-05" ixy="0" ixz="0" iyy="5.4e-05" iyz="0"
+               izz="5.4e-05"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>
@@ -388,7 +404,8 @@
     <inertial>
       <origin xyz="0 0 -0.06" rpy="0 0 0"/>
       <mass value="0.4"/>
-      <inertia ixx="0.000546667" ixy="0" ixz="0" iyy="0.000363333" iyz="0" izz="0.000243333"/>
+      <inertia ixx="0.000546667" ixy="0" ixz="0" iyy="0.000363333" iyz="0"
+               izz="0.000243333"/>
     </inertial>
     <visual>
       <origin xyz="0 0 -0.06" rpy="0 0 0"/>

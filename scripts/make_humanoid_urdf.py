@@ -91,7 +91,8 @@ def link_xml(name: str, spec, colour: str) -> str:
     <inertial>
       <origin xyz="{fmt(com)}" rpy="0 0 0"/>
       <mass value="{mass}"/>
-      <inertia ixx="{inertia[0]:.6g}" ixy="0" ixz="0" iyy="{inertia[1]:.6g}" iyz="0" izz="{inertia[2]:.6g}"/>
+      <inertia ixx="{inertia[0]:.6g}" ixy="0" ixz="0" iyy="{inertia[1]:.6g}" iyz="0"
+               izz="{inertia[2]:.6g}"/>
     </inertial>
     <visual>
       <origin xyz="{fmt(com)}" rpy="0 0 0"/>
@@ -120,7 +121,7 @@ def joint_xml(name, parent, child, xyz, rotation, axis, limits_rad, vel, effort)
 
 def arm_xml(side: str) -> str:
     out, parent = [], "torso"
-    for i, (name, xyz, axis, lim, vel, eff, off, same, extra, spec) in enumerate(LEFT):
+    for name, xyz, axis, lim, vel, eff, off, same, extra, spec in LEFT:
         axis = np.asarray(axis, float)
         # left: origin rotation R(a, -offset) so that physical angle = q - offset
         r0 = rot(axis, -off * DEG)
