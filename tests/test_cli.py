@@ -1,0 +1,76 @@
+"""`mgddf run`: JSON keys, and one-line errors with exit code 2 for bad values."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from mgddf_pin.cli import main
+
+RUN_KEYS = {
+    "robot", "urdf", "left_frame", "right_frame", "method", "scheme", "steps",
+    "max_limit_excess_deg", "max_band_excess_deg", "band_excess_deg_by_joint",
+    "max_tracking_error_m", "rms_tracking_error_m", "relaxed_steps", "median_step_us",
+}
+
+
+def test_run_json_has_the_documented_keys(capsys):
+    assert main(["run", "--json", "--duration", "0.3", "--scheme", "mke"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert RUN_KEYS <= set(out)
+    assert out["steps"] == 300 and out["scheme"] == "mke" and out["method"] == "mgddf"
+    assert len(out["band_excess_deg_by_joint"]) == 14
+    assert out["max_limit_excess_deg"] == 0.0 and isinstance(out["relaxed_steps"], int)
+
+
+def test_run_human_summary_and_out_file(capsys, tmp_path):
+    out = tmp_path / "t.npz"
+    assert main(["run", "--duration", "0.2", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "URDF-limit excess" in text and "median step" in text
+    assert out.is_file()
+
+
+@pytest.mark.parametrize(
+    "args, word",
+    [
+        (["--kappa", "1.5"], "kappa"),
+        (["--kappa", "0"], "kappa"),
+        (["--dt", "0.6"], "nu * dt"),
+        (["--N", "0"], "N"),
+        (["--rho", "-1"], "rho"),
+        (["--dt", "nan"], "dt"),
+        (["--kappa", "abc"], "kappa"),
+        (["--scheme", "xyz"], "scheme"),
+        (["--method", "xyz"], "method"),
+        (["--solver", "xyz"], "solver"),
+    ],
+)
+def test_bad_values_exit_2_with_one_line(capsys, args, word):
+    with pytest.raises(SystemExit) if args[1] == "abc" else _nullcontext() as exc:
+        code = main(["run", "--duration", "0.05", *args])
+    if exc is not None and hasattr(exc, "value"):
+        code = exc.value.code
+    err = capsys.readouterr().err
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert word in lines[0]
+
+
+class _nullcontext:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return False
+
+
+def test_console_script_exit_code_and_no_traceback():
+    proc = subprocess.run([sys.executable, "-m", "mgddf_pin.cli", "run", "--kappa", "1.5"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
