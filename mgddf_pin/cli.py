@@ -84,7 +84,8 @@ def summary(traj: Trajectory) -> dict:
     return out
 
 
-def print_summary(s: dict, file=sys.stdout) -> None:
+def print_summary(s: dict, file=None) -> None:
+    file = file or sys.stdout
     print(f"{s['robot']}: {s['method']} / {s['scheme']} / {s['solver']}, {s['steps']} steps of "
           f"{s['dt'] * 1e3:g} ms (rho={s['rho']:g}, N={s['N']:g}, kappa={s['kappa']:g}, "
           f"nu={s['nu']:g})", file=file)
