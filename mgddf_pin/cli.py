@@ -13,15 +13,16 @@ import json
 import math
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from . import humanoid
 from .bounds import BoundParams
-from .exceptions import MGDDFError, ParameterError
-from .planner import Planner, PlannerConfig
-from .robot import DualArm, embedded_urdf
-from .tasks import ball_catch
+from .exceptions import MGDDFError, ParameterError, TaskError
+from .planner import PlannerConfig
+from .robot import DualArm
+from .taskfile import DEFAULT_TASK, RobotSpec, Task, TrajectorySpec, load_gesture, load_task
 from .trajectory import Trajectory
 
 # modules that add subcommands beside `run`; a missing one is skipped
@@ -101,24 +102,79 @@ def print_summary(s: dict, file=None) -> None:
 
 def run_embedded(config: PlannerConfig, duration: float | None = None,
                  amplitude: float | None = None) -> tuple[DualArm, Trajectory]:
-    """Plan the paper's ball-catch task on the embedded humanoid."""
-    robot = DualArm(embedded_urdf(), humanoid.LEFT_FRAME, humanoid.RIGHT_FRAME)
-    q0 = humanoid.start_posture()
-    T = humanoid.BALL_CATCH_DURATION if duration is None else duration
-    amp = humanoid.BALL_CATCH_AMPLITUDE if amplitude is None else amplitude
-    if not math.isfinite(T) or T <= 0:
-        raise ParameterError(f"duration = {T} must be a finite time > 0 s")
-    path = ball_catch(robot.hand_positions(q0), amp, T)
-    gl, gu = humanoid.goal_band()
-    traj = Planner(robot, gl, gu, config).run(path, q0)
-    return robot, traj
+    """Plan the paper's ball-catch task on the embedded humanoid (``robots/ball_catch.toml``).
+
+    ``config`` replaces the task file's planner parameters; ``duration`` [s] and
+    ``amplitude`` [m] override the file's when given.
+    """
+    task = load_task(DEFAULT_TASK)
+    _override_trajectory(task, duration, amplitude)
+    return task.plan(config)
+
+
+def _override_trajectory(task: Task, duration: float | None, amplitude: float | None) -> None:
+    tr = task.trajectory
+    if duration is not None:
+        if not math.isfinite(duration) or duration <= 0:
+            raise ParameterError(f"duration = {duration} must be a finite time > 0 s")
+        tr.duration = float(duration)
+    if amplitude is not None:
+        if not math.isfinite(amplitude) or amplitude < 0:
+            raise TaskError(f"amplitude = {amplitude} m must be a finite number >= 0")
+        if tr.kind != "ball_catch":
+            raise TaskError(f"--amplitude applies to a ball_catch trajectory, but the task's is "
+                            f"{tr.kind!r}; edit its waypoints instead")
+        tr.amplitude = float(amplitude)
+
+
+def task_from_args(args: argparse.Namespace) -> Task:
+    """The task of ``mgddf run``: the TASK file (default ``robots/ball_catch.toml`` unless
+    ``--urdf`` or ``--robot`` is given), overridden by the command-line flags."""
+    urdf, robot = getattr(args, "urdf", None), getattr(args, "robot", None)
+    if urdf and robot:
+        raise TaskError("give --urdf PATH or --robot NAME, not both")
+    task_path = getattr(args, "task", None)
+    if task_path is not None:
+        task = load_task(task_path)
+    elif urdf or robot:
+        task = Task(robot=RobotSpec(), trajectory=TrajectorySpec(), source="command line")
+    else:
+        task = load_task(DEFAULT_TASK)
+    spec = task.robot
+    if urdf:
+        spec.urdf, spec.name = Path(urdf), None
+    if robot:
+        spec.urdf, spec.name = None, robot
+    if getattr(args, "left_frame", None):
+        spec.left_frame = args.left_frame
+    if getattr(args, "right_frame", None):
+        spec.right_frame = args.right_frame
+    for d in getattr(args, "package_dir", None) or ():
+        spec.package_dirs.append(Path(d))
+    for name, value in (getattr(args, "posture", None) or {}).items():
+        spec.posture_deg.pop(name, None)
+        spec.posture[name] = value
+    if getattr(args, "gesture", None):
+        task.gesture = load_gesture(args.gesture)
+    _override_trajectory(task, getattr(args, "duration", None), getattr(args, "amplitude", None))
+    return task
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    config = config_from_args(args)
-    _robot, traj = run_embedded(config, args.duration, args.amplitude)
+    write_html = None
+    if args.html:
+        try:
+            from .viz import write_html
+        except ImportError as exc:
+            raise MGDDFError(f"--html needs mgddf_pin.viz, which cannot be imported ({exc}); "
+                             f"run without --html") from exc
+    task = task_from_args(args)
+    config = config_from_args(args, task.planner_config())
+    robot, traj = task.plan(config)
     if args.out:
         traj.save(args.out)
+    if write_html is not None:
+        write_html(robot, traj, args.html)
     s = summary(traj)
     if args.json:
         print(json.dumps(s, default=_json_default))
@@ -126,7 +182,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print_summary(s)
         if args.out:
             print(f"  trajectory          {args.out}")
+        if args.html:
+            print(f"  animation           {args.html}")
     return 0
+
+
+def _posture_arg(text: str) -> dict[str, float]:
+    """argparse type of --posture: ``joint=value,joint=value`` [rad or m]."""
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        name, eq, value = item.partition("=")
+        if not eq or not name.strip():
+            raise argparse.ArgumentTypeError(
+                f"posture item {item!r} is not joint=value (rad or m), e.g. L_elbow=0.5")
+        out[name.strip()] = _number(value.strip())
+    return out
+
+
+class _MergePosture(argparse.Action):
+    def __call__(self, parser, namespace, values, option_string=None):
+        merged = dict(getattr(namespace, self.dest, None) or {})
+        merged.update(values)
+        setattr(namespace, self.dest, merged)
 
 
 def _json_default(o):
@@ -146,13 +223,34 @@ def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="mgddf", description="Joint-limit-safe dual-arm motion planning (MGDDF).")
     sub = parser.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="plan the ball-catch task (default: embedded humanoid)")
+    run = sub.add_parser(
+        "run", help="plan a task (default: the ball catch on the embedded humanoid)",
+        description="Plan a task file (default robots/ball_catch.toml), or the ball-catch "
+                    "motion on --urdf PATH / --robot NAME. Flags override the task file.")
+    run.add_argument("task", nargs="?", default=None, metavar="TASK.toml",
+                     help="task file (robot, posture, gesture, trajectory, planner)")
+    g = run.add_argument_group("robot")
+    g.add_argument("--urdf", default=None, help="URDF file of the robot")
+    g.add_argument("--robot", default=None, help="example-robot-data robot: talos, baxter, "
+                   "romeo (frames and locked joints preset) or a URDF stem (give the frames)")
+    g.add_argument("--left-frame", default=None, help="left hand frame")
+    g.add_argument("--right-frame", default=None, help="right hand frame")
+    g.add_argument("--posture", type=_posture_arg, action=_MergePosture, default=None,
+                   metavar="JOINT=VALUE,...", help="locked-joint values and arm start posture "
+                   "[rad or m]; repeatable. Default start: neutral clipped into the middle 80%%"
+                   " of each range")
+    g.add_argument("--gesture", default=None, metavar="FILE.toml", help="goal bands per joint "
+                   "in degrees ({lower, upper} or {goal}); joints left out keep their limits")
+    g.add_argument("--package-dir", action="append", default=None, metavar="DIR",
+                   help="folder for package:// mesh paths; repeatable")
     add_planner_args(run)
     run.add_argument("--duration", type=_number, default=None, help="task time T_d [s] "
                      f"(default {humanoid.BALL_CATCH_DURATION:g})")
     run.add_argument("--amplitude", type=_number, default=None, help="length of each leg of "
                      f"the ball path [m] (default {humanoid.BALL_CATCH_AMPLITUDE:g})")
     run.add_argument("--out", default=None, help="write the trajectory to this .npz file")
+    run.add_argument("--html", default=None, metavar="OUT.html",
+                     help="write an animation of the run (mgddf_pin.viz)")
     run.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     run.set_defaults(func=_cmd_run)
     for name in SUBCOMMAND_MODULES:

@@ -1,41 +1,29 @@
-"""The embedded humanoid's ball-catch set-up: start posture and the paper's goal bands.
+"""The embedded humanoid's ball-catch set-up, read from ``robots/ball_catch.toml``.
 
-Joint numbering as in the paper: 1-7 left arm (``L_shoulder_roll`` ... ``L_wrist_roll``),
-8-14 right arm. The goal bands are those of section V.A, in the paper's joint conventions,
-which the embedded URDF follows (see ``scripts/make_humanoid_urdf.py``).
+The task file holds the start posture, the paper's goal bands (section V.A, in the paper's
+joint conventions, which the embedded URDF follows: see ``scripts/make_humanoid_urdf.py``), the
+amplitude and the duration; this module exposes them under their historical names. Joint
+numbering as in the paper: 1-7 left arm (``L_shoulder_roll`` ... ``L_wrist_roll``), 8-14 right.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .taskfile import DEFAULT_TASK, load_task
+
 JOINTS = ["shoulder_roll", "shoulder_pitch", "shoulder_yaw", "elbow",
           "wrist_yaw", "wrist_pitch", "wrist_roll"]
 JOINT_NAMES = [f"L_{j}" for j in JOINTS] + [f"R_{j}" for j in JOINTS]
-LEFT_FRAME, RIGHT_FRAME = "L_hand", "R_hand"
 
-# Section V.A, degrees: (lower, upper) per joint 1..14.
-GOAL_BANDS_DEG = {
-    "L_shoulder_roll": (0.0, 9.0), "L_shoulder_pitch": (-54.0, 18.0),
-    "L_shoulder_yaw": (-10.5, 22.5), "L_elbow": (0.0, 90.0), "L_wrist_yaw": (-131.0, 0.0),
-    "L_wrist_pitch": (60.0, 60.0), "L_wrist_roll": (55.0, 55.0),
-    "R_shoulder_roll": (-9.0, 0.0), "R_shoulder_pitch": (-18.0, 54.0),
-    "R_shoulder_yaw": (-22.5, 10.5), "R_elbow": (90.0, 180.0), "R_wrist_yaw": (-131.0, 0.0),
-    "R_wrist_pitch": (60.0, 60.0), "R_wrist_roll": (-125.0, -125.0),
-}
-
-# Start posture, degrees: the hands hold a ball (0.38 m apart) in front of the chest; joints
-# 1-5 inside their goal bands, the wrists (6, 7, 13, 14) away from their goals so that the
-# closing band has to move them.
-START_POSTURE_DEG = {
-    "L_shoulder_roll": 5.0, "L_shoulder_pitch": -38.6, "L_shoulder_yaw": 10.6, "L_elbow": 56.9,
-    "L_wrist_yaw": -100.3, "L_wrist_pitch": 30.0, "L_wrist_roll": 30.0,
-    "R_shoulder_roll": -5.0, "R_shoulder_pitch": 38.6, "R_shoulder_yaw": -10.6,
-    "R_elbow": 146.9, "R_wrist_yaw": -100.3, "R_wrist_pitch": 30.0, "R_wrist_roll": -150.0,
-}
-
-BALL_CATCH_AMPLITUDE = 0.06  # [m], each leg of the path
-BALL_CATCH_DURATION = 18.0  # [s]
+TASK = load_task(DEFAULT_TASK)
+LEFT_FRAME: str = TASK.robot.left_frame or "L_hand"
+RIGHT_FRAME: str = TASK.robot.right_frame or "R_hand"
+# degrees: (lower, upper) per joint 1..14 / start value per joint
+GOAL_BANDS_DEG: dict[str, tuple[float, float]] = dict(TASK.gesture)
+START_POSTURE_DEG: dict[str, float] = dict(TASK.robot.posture_deg)
+BALL_CATCH_AMPLITUDE: float = TASK.trajectory.amplitude  # [m], each leg of the path
+BALL_CATCH_DURATION: float = float(TASK.trajectory.duration or 18.0)  # [s]
 
 
 def by_name(values_deg: dict[str, float | tuple[float, float]], names: list[str]) -> np.ndarray:

@@ -8,13 +8,23 @@ ordered left arm (root to hand) then right arm; :attr:`DualArm.joint_names` give
 Joint coordinates ``q`` of this module are one number per arm joint [rad, or m for prismatic
 joints], so that ``q + dt * qd`` is the Euler step. For a continuous joint (Pinocchio stores
 ``cos, sin``) the angle is converted by :meth:`DualArm.configuration`.
+
+Joint kinds: revolute and prismatic (URDF limits), continuous (no position limit: ``q_min/q_max``
+are ``-inf/+inf``, the velocity limit holds), mimic joints (loaded with Pinocchio's mimic
+support: a mimic joint follows its primary joint and is not a decision variable; it is locked
+with its primary, and its URDF limits, mapped through ``multiplier``/``offset``, tighten the
+primary's), a fixed root or any Pinocchio root joint (e.g. a free flyer), which is locked.
+A URDF velocity limit that is missing or 0 becomes :data:`DEFAULT_VELOCITY_LIMIT` with a warning.
 """
 
 from __future__ import annotations
 
 import difflib
 import math
+import os
+import tempfile
 import warnings
+import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -24,6 +34,7 @@ import pinocchio as pin
 from .exceptions import FrameError, JointError, RobotModelError
 
 DEFAULT_VELOCITY_LIMIT = 2.0  # [rad/s or m/s] for joints whose URDF gives none (or 0)
+START_MARGIN = 0.1  # default start posture: neutral clipped into the middle 80% of each range
 # robots/ sits beside the package in a checkout and inside it in an installed wheel
 _HERE = Path(__file__).resolve().parent
 ROBOTS_DIR = _HERE / "robots" if (_HERE / "robots").is_dir() else _HERE.parent / "robots"
@@ -76,10 +87,13 @@ class DualArm:
                 raise FrameError(
                     f"unknown frame {frame!r} in {self.urdf_path.name}; close names: "
                     f"{_close(frame, names)}")
+        self._check_chains(fm, left_frame, right_frame)
+        # a mimic joint (Pinocchio mimic support) has nv = 0 and follows its primary joint
+        primary = self._mimic_primaries(fm)
         path_l = self._path_to_root(fm, left_frame)
         path_r = self._path_to_root(fm, right_frame)
-        arm_l = [j for j in path_l if j not in path_r]
-        arm_r = [j for j in path_r if j not in path_l]
+        arm_l = [j for j in path_l if j not in path_r and j not in primary]
+        arm_r = [j for j in path_r if j not in path_l and j not in primary]
         if not arm_l and not arm_r:
             raise RobotModelError(
                 f"frames {left_frame!r} and {right_frame!r} are on the same chain (or the same "
@@ -95,9 +109,12 @@ class DualArm:
                         f"joint {fm.names[j]!r} on the {side} arm has {fm.joints[j].nv} degrees "
                         f"of freedom; only 1-DOF joints (revolute, continuous, prismatic) are "
                         f"supported in an arm")
-        self.reference_configuration = self._reference(fm, posture or {}, arm_l + arm_r)
+        self.posture = {str(k): v for k, v in (posture or {}).items()}
+        self.reference_configuration = self._reference(fm, self.posture, arm_l + arm_r)
         arm_set = set(arm_l + arm_r)
-        locked = [j for j in range(1, fm.njoints) if j not in arm_set]
+        # a mimic joint is kept iff its primary is kept (it moves with it)
+        locked = [j for j in range(1, fm.njoints)
+                  if j not in arm_set and primary.get(j) not in arm_set]
         self.locked_joint_ids = locked
         self.model = (pin.buildReducedModel(fm, locked, self.reference_configuration)
                       if locked else fm.copy())
@@ -125,6 +142,7 @@ class DualArm:
                 f"URDF velocity limit; using {DEFAULT_VELOCITY_LIMIT} per second", stacklevel=2)
             vel[bad] = DEFAULT_VELOCITY_LIMIT
         self.qd_max = vel
+        self.mimics = self._apply_mimic_limits(fm, primary, arm_set)
         for i, name in enumerate(self.joint_names):
             if not self.continuous[i] and not self.q_min[i] < self.q_max[i]:
                 raise RobotModelError(
@@ -140,14 +158,96 @@ class DualArm:
         if not urdf.is_file():
             raise RobotModelError(f"URDF file {str(urdf)!r} does not exist; check the path")
         try:
-            if root_joint is None:
-                return pin.buildModelFromUrdf(str(urdf))
-            return pin.buildModelFromUrdf(str(urdf), root_joint)
-        except (RuntimeError, ValueError) as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            root = ET.parse(urdf).getroot()
+        except ET.ParseError as exc:
             raise RobotModelError(
-                f"URDF {str(urdf)!r} does not parse ({first}); check that it is valid URDF XML"
+                f"URDF {str(urdf)!r} is not well-formed XML ({exc}); fix the file") from exc
+        if root.tag != "robot":
+            raise RobotModelError(
+                f"URDF {str(urdf)!r} has root element <{root.tag}>, not <robot>; give a URDF file")
+        args: tuple = (str(urdf),) if root_joint is None else (str(urdf), root_joint)
+        with _captured_stderr() as err:
+            try:
+                model = pin.buildModelFromUrdf(*args, mimic=True)
+                exc = None
+            except (RuntimeError, ValueError) as e:
+                model, exc = None, e
+        if exc is not None or model is None:
+            lines = [ln.strip() for ln in err.text().splitlines()
+                     if ln.strip() and not ln.strip().startswith("at line")]
+            why = next((ln.removeprefix("Error:").strip() for ln in lines
+                        if "not initialized" not in ln), None)
+            why = why or (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise RobotModelError(
+                f"URDF {str(urdf)!r} does not parse ({why}); check that it is valid URDF"
             ) from exc
+        return model
+
+    @staticmethod
+    def _check_chains(fm: pin.Model, left: str, right: str) -> None:
+        """Refuse two hand frames of which one lies on the other's chain to the root."""
+        ids = {side: fm.getFrameId(name) for side, name in (("left", left), ("right", right))}
+
+        def ancestors(f: int) -> set[int]:
+            out = set()
+            while True:
+                out.add(f)
+                parent = fm.frames[f].parentFrame
+                if parent == f or parent >= fm.nframes or fm.frames[f].name == "universe":
+                    return out
+                f = parent
+
+        for a, b in (("left", "right"), ("right", "left")):
+            if ids[a] in ancestors(ids[b]):
+                na, nb = (left, right) if a == "left" else (right, left)
+                raise RobotModelError(
+                    f"frames {left!r} and {right!r} are on the same chain: {na!r} lies between "
+                    f"the root and {nb!r}, so no joint moves the {a} hand alone; pick one "
+                    f"frame per arm (e.g. each gripper or wrist link)")
+
+    @staticmethod
+    def _mimic_primaries(fm: pin.Model) -> dict[int, int]:
+        """Mimic joint id -> id of the joint it follows (same ``idx_q``, ``nv = 1``)."""
+        out = {}
+        for j in range(1, fm.njoints):
+            if fm.joints[j].shortname() != "JointModelMimic":
+                continue
+            for k in range(1, fm.njoints):
+                if fm.joints[k].nv > 0 and fm.joints[k].idx_q == fm.joints[j].idx_q:
+                    out[j] = k
+                    break
+        return out
+
+    def _apply_mimic_limits(self, fm: pin.Model, primary: dict[int, int],
+                            arm_set: set[int]) -> dict[str, tuple[str, float, float]]:
+        """Tighten an arm joint's limits by those of the mimic joints that follow it.
+
+        Returns mimic name -> (primary name, multiplier, offset) for the kept mimic joints.
+        """
+        kept = {fm.names[j]: fm.names[k] for j, k in primary.items() if k in arm_set}
+        if not kept:
+            return {}
+        out = {}
+        root = ET.parse(self.urdf_path).getroot()
+        for el in root.iter("joint"):
+            name = el.get("name")
+            mim, lim = el.find("mimic"), el.find("limit")
+            if name not in kept or mim is None:
+                continue
+            s, o = float(mim.get("multiplier", 1.0)), float(mim.get("offset", 0.0))
+            out[name] = (kept[name], s, o)
+            i = self.joint_names.index(kept[name])
+            if lim is None or s == 0:
+                continue
+            if el.get("type") in ("revolute", "prismatic"):
+                a = (float(lim.get("lower", 0.0)) - o) / s
+                b = (float(lim.get("upper", 0.0)) - o) / s
+                a, b = min(a, b), max(a, b)
+                self.q_min[i], self.q_max[i] = max(self.q_min[i], a), min(self.q_max[i], b)
+            v = float(lim.get("velocity", 0.0))
+            if v > 0:
+                self.qd_max[i] = min(self.qd_max[i], v / abs(s))
+        return out
 
     @staticmethod
     def _path_to_root(model: pin.Model, frame: str) -> list[int]:
@@ -169,11 +269,17 @@ class DualArm:
             if name not in names:
                 raise JointError(
                     f"unknown joint {name!r} in the posture; close names: {_close(name, names)}")
+            if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+                raise JointError(f"posture value of joint {name!r} is {value!r}; give a number "
+                                 f"[rad or m]")
             if not math.isfinite(value):
                 raise JointError(f"posture value of joint {name!r} is {value}; give a number")
             if name in arm_names:
-                continue  # arm joints' start values are the planner's business
+                continue  # arm joints' start values: see start_posture()
             j = fm.joints[fm.getJointId(name)]
+            if j.shortname() == "JointModelMimic":
+                raise JointError(f"joint {name!r} is a mimic joint (it follows another joint); "
+                                 f"set the joint it mimics instead")
             if j.nq == 1:
                 if not lo[j.idx_q] - 1e-12 <= value <= hi[j.idx_q] + 1e-12:
                     raise JointError(
@@ -191,6 +297,23 @@ class DualArm:
     def neutral(self) -> np.ndarray:
         """Neutral posture of the arm joints (Pinocchio neutral = 0) clipped into the limits."""
         return np.clip(np.zeros(self.n), self.q_min, self.q_max)
+
+    def start_posture(self, margin: float = START_MARGIN) -> np.ndarray:
+        """Start posture of the arm joints (n,) [rad or m].
+
+        An arm joint named in ``posture`` takes that value (checked against its limits by
+        :meth:`check_posture`); every other one the neutral value 0 clipped into the middle
+        ``1 - 2 margin`` of its range (the middle 80% by default), so no joint starts on a limit.
+        """
+        span = np.where(np.isfinite(self.q_max - self.q_min), self.q_max - self.q_min, 0.0)
+        lo = np.where(np.isfinite(self.q_min), self.q_min + margin * span, -np.inf)
+        hi = np.where(np.isfinite(self.q_max), self.q_max - margin * span, np.inf)
+        q = np.clip(np.zeros(self.n), lo, hi)
+        for i, name in enumerate(self.joint_names):
+            if name in self.posture:
+                q[i] = float(self.posture[name])
+        self.check_posture(q)
+        return q
 
     def configuration(self, q: np.ndarray) -> np.ndarray:
         """Pinocchio configuration (nq,) of the reduced model for joint coordinates ``q`` (n,)."""
@@ -265,6 +388,28 @@ class DualArm:
     def integrate(q: np.ndarray, qd: np.ndarray, dt: float) -> np.ndarray:
         """Euler step ``q + dt qd`` [rad]."""
         return q + dt * qd
+
+
+class _captured_stderr:
+    """Redirect file descriptor 2 (where urdfdom prints its parse errors) into a buffer."""
+
+    def __enter__(self) -> _captured_stderr:
+        self._buf = tempfile.TemporaryFile(mode="w+b")
+        try:
+            self._saved = os.dup(2)
+            os.dup2(self._buf.fileno(), 2)
+        except OSError:
+            self._saved = None
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._saved is not None:
+            os.dup2(self._saved, 2)
+            os.close(self._saved)
+
+    def text(self) -> str:
+        self._buf.seek(0)
+        return self._buf.read().decode(errors="replace")
 
 
 def embedded_urdf() -> Path:

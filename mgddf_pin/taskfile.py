@@ -1,0 +1,419 @@
+"""Task files: a robot, its start posture, a gesture, a hand trajectory and planner parameters
+in one TOML file, run with ``mgddf run TASK.toml``.
+
+Format (every table and key is optional except the robot's source and frames)::
+
+    [robot]
+    urdf = "humanoid_upper_body.urdf"   # path relative to this file, or ...
+    # name = "talos"                    # ... an example-robot-data robot (preset or URDF stem)
+    left_frame = "L_hand"               # hand frames (presets have their own)
+    right_frame = "R_hand"
+    package_dirs = ["meshes"]           # for package:// meshes, relative to this file
+    root_joint = "fixed"                # or "free_flyer" (locked either way)
+
+    [robot.posture]                     # rad (m for prismatic joints)
+    torso_joint = 0.0                   # locked joints: their value; arm joints: start value
+    [robot.posture_deg]                 # the same in degrees (revolute/continuous joints)
+    L_elbow = 56.9
+
+    [gesture]                           # goal band per arm joint: degrees (m if prismatic)
+    L_elbow = { lower = 0.0, upper = 90.0 }
+    L_wrist_pitch = { goal = 60.0 }     # a zero-width band; a joint left out keeps its limits
+
+    [trajectory]
+    kind = "ball_catch"                 # up, left, down, back: each leg `amplitude` m
+    amplitude = 0.06                    # [m]
+    duration = 18.0                     # [s]
+    # kind = "waypoints"
+    # times = [1.0, 2.0]                # [s] after the start, strictly increasing, > 0
+    # left = [[0, 0, 0.05], [0, 0, 0]]  # [m] per waypoint, left hand
+    # right = [[0, 0, 0.05], [0, 0, 0]] # right hand
+    # relative = true                   # offsets from the hands' start positions (default)
+    #                                   # false: absolute world positions
+    # duration = 3.0                    # optional planning horizon >= last time (hold after)
+
+    [planner]                           # method, scheme, rho, N, kappa, nu, dt, gain, solver,
+    method = "mgddf"                    # rmp_lambda, relax_weight (see PlannerConfig)
+
+The hand path of ``waypoints`` starts at the hands' start positions at t = 0 and moves through
+the waypoints with minimum-jerk segments. A start posture not given for an arm joint is its
+neutral value clipped into the middle 80% of its range (:meth:`DualArm.start_posture`).
+Unknown keys, non-numbers, NaN and inf are :class:`TaskError`; bad joints, frames and bands
+raise the errors of :mod:`mgddf_pin.robot` and :mod:`mgddf_pin.bounds`.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from . import erd
+from .bounds import BoundParams
+from .exceptions import JointError, TaskError
+from .planner import Planner, PlannerConfig
+from .robot import ROBOTS_DIR, DualArm, _close
+from .tasks import HandPath, ball_catch
+from .trajectory import Trajectory
+
+DEFAULT_TASK = ROBOTS_DIR / "ball_catch.toml"
+
+TOP_KEYS = ("description", "robot", "gesture", "trajectory", "planner")
+ROBOT_KEYS = ("urdf", "name", "left_frame", "right_frame", "package_dirs", "root_joint",
+              "posture", "posture_deg")
+TRAJECTORY_KEYS = ("kind", "amplitude", "duration", "times", "left", "right", "relative")
+PLANNER_KEYS = ("method", "scheme", "rho", "N", "kappa", "nu", "dt", "gain", "solver",
+                "rmp_lambda", "relax_weight")
+PLANNER_STRINGS = ("method", "scheme", "solver")
+BAND_KEYS = ("lower", "upper", "goal")
+ROOT_JOINTS = ("fixed", "free_flyer")
+KINDS = ("ball_catch", "waypoints")
+
+
+@dataclass
+class RobotSpec:
+    """Where the robot comes from and how it is set up (see the module doc)."""
+
+    urdf: Path | None = None
+    name: str | None = None
+    left_frame: str | None = None
+    right_frame: str | None = None
+    posture: dict[str, float] = field(default_factory=dict)  # rad / m
+    posture_deg: dict[str, float] = field(default_factory=dict)
+    package_dirs: list[Path] = field(default_factory=list)
+    root_joint: str = "fixed"
+
+
+@dataclass
+class TrajectorySpec:
+    """The hand trajectory: ``ball_catch`` (amplitude, duration) or ``waypoints``."""
+
+    kind: str = "ball_catch"
+    amplitude: float = 0.06
+    duration: float | None = 18.0
+    times: list[float] = field(default_factory=list)
+    left: list[list[float]] = field(default_factory=list)
+    right: list[list[float]] = field(default_factory=list)
+    relative: bool = True
+
+
+@dataclass
+class Task:
+    """A parsed task file. ``gesture``: joint -> (lower, upper) in degrees (m if prismatic)."""
+
+    robot: RobotSpec
+    gesture: dict[str, tuple[float, float]] = field(default_factory=dict)
+    trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)
+    planner: dict[str, Any] = field(default_factory=dict)
+    source: str = "<task>"
+    description: str = ""
+
+    # ------------------------------------------------------------------ building
+    def build_robot(self) -> DualArm:
+        """The :class:`DualArm` of the task (example-robot-data presets resolved)."""
+        r = self.robot
+        posture: dict[str, float] = {}
+        left, right, dirs = r.left_frame, r.right_frame, list(r.package_dirs)
+        if r.urdf is not None:
+            urdf = r.urdf
+        elif r.name is not None:
+            res = erd.resolve(r.name)
+            urdf, posture = res.urdf, dict(res.posture)
+            left = left or res.left_frame
+            right = right or res.right_frame
+            dirs = dirs + list(res.package_dirs)
+        else:
+            raise TaskError(f"{self.source}: [robot] needs `urdf` (a path) or `name` (an "
+                            f"example-robot-data robot: {', '.join(erd.PRESETS)}, ...)")
+        for side, frame in (("left_frame", left), ("right_frame", right)):
+            if not frame:
+                raise TaskError(f"{self.source}: [robot] has no `{side}`; name the hand frame "
+                                f"(--{side.replace('_', '-')} NAME on the command line)")
+        posture.update(r.posture)
+        posture.update({k: float(np.radians(v)) for k, v in r.posture_deg.items()})
+        root = pin.JointModelFreeFlyer() if r.root_joint == "free_flyer" else None
+        return DualArm(urdf, left, right, posture=posture, package_dirs=dirs, root_joint=root)
+
+    def goal_band(self, robot: DualArm) -> tuple[np.ndarray, np.ndarray]:
+        """Goal band (n,) [rad or m]: the gesture's joints, URDF limits for the others."""
+        gl, gu = robot.q_min.copy(), robot.q_max.copy()
+        prismatic = _prismatic(robot)
+        all_names = list(robot.full_model.names)
+        for name, (lo, hi) in self.gesture.items():
+            if name not in robot.joint_names:
+                where = ("is not an arm joint (it is locked); give bands for arm joints: "
+                         + ", ".join(robot.joint_names)) if name in all_names else \
+                    f"is not a joint of the robot; close names: {_close(name, robot.joint_names)}"
+                raise JointError(f"{self.source}: gesture joint {name!r} {where}")
+            i = robot.joint_names.index(name)
+            gl[i], gu[i] = (lo, hi) if prismatic[i] else (np.radians(lo), np.radians(hi))
+        return gl, gu
+
+    def hand_path(self, robot: DualArm, q0: np.ndarray) -> HandPath:
+        """The desired hand path from the start posture ``q0``."""
+        tr = self.trajectory
+        start = robot.hand_positions(q0)
+        if tr.kind == "ball_catch":
+            if tr.duration is None:
+                raise TaskError(f"{self.source}: [trajectory] ball_catch needs a `duration` [s]")
+            return ball_catch(start, tr.amplitude, tr.duration)
+        times = [0.0] + list(tr.times)
+        rel = np.asarray([tr.left, tr.right], float).transpose(1, 0, 2)  # (K, 2, 3)
+        pts = start[None] + rel if tr.relative else rel
+        return HandPath(np.asarray(times), np.concatenate([start[None], pts]))
+
+    def planner_config(self, base: PlannerConfig | None = None) -> PlannerConfig:
+        """The :class:`PlannerConfig` of ``[planner]`` over ``base`` (default: defaults)."""
+        base = base or PlannerConfig()
+        p, b = self.planner, base.bounds
+        bounds = BoundParams(p.get("method", b.method), p.get("rho", b.rho), p.get("N", b.N),
+                             p.get("kappa", b.kappa), p.get("nu", b.nu))
+        kw = {k: p[k] for k in ("scheme", "dt", "gain", "solver", "rmp_lambda", "relax_weight")
+              if k in p}
+        return replace(base, bounds=bounds, **kw)
+
+    def plan(self, config: PlannerConfig | None = None) -> tuple[DualArm, Trajectory]:
+        """Build the robot and plan the task; ``config`` default: :meth:`planner_config`."""
+        robot = self.build_robot()
+        q0 = robot.start_posture()
+        gl, gu = self.goal_band(robot)
+        path = self.hand_path(robot, q0)
+        cfg = config or self.planner_config()
+        traj = Planner(robot, gl, gu, cfg).run(path, q0, duration=self.duration(path))
+        traj.meta["task"] = self.source
+        return robot, traj
+
+    def duration(self, path: HandPath) -> float:
+        """Planning horizon T_d [s]: the trajectory's ``duration`` or the path's end."""
+        d = self.trajectory.duration
+        if d is None:
+            return path.duration
+        if d < path.duration:
+            raise TaskError(f"{self.source}: [trajectory] duration = {d} s is shorter than the "
+                            f"last waypoint time {path.duration} s; lengthen it or leave it out")
+        return float(d)
+
+
+# ---------------------------------------------------------------------- parsing
+def load_task(path: str | Path) -> Task:
+    """Read and check a task file (see the module doc)."""
+    path = Path(path)
+    data = _read_toml(path, "task file")
+    return parse_task(data, path.resolve().parent, str(path))
+
+
+def load_gesture(path: str | Path) -> dict[str, tuple[float, float]]:
+    """Read a gesture file: a ``[gesture]`` table or top-level joint = band entries."""
+    path = Path(path)
+    data = _read_toml(path, "gesture file")
+    table = data["gesture"] if set(data) == {"gesture"} else data
+    return parse_gesture(_table(table, f"{path}: gesture"), f"{path}")
+
+
+def _read_toml(path: Path, what: str) -> dict:
+    if not path.is_file():
+        raise TaskError(f"{what} {str(path)!r} does not exist; check the path")
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise TaskError(f"{what} {str(path)!r} is not valid TOML ({exc}); fix the file") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TaskError(f"{what} {str(path)!r} cannot be read ({exc})") from exc
+
+
+def parse_task(data: Mapping[str, Any], base_dir: Path = Path("."),
+               source: str = "<task>") -> Task:
+    """A :class:`Task` from a TOML mapping; relative paths are resolved against ``base_dir``."""
+    _keys(data, TOP_KEYS, source, "the top level")
+    if "robot" not in data:
+        raise TaskError(f"{source}: no [robot] table; give [robot] with urdf (or name), "
+                        f"left_frame and right_frame")
+    rob = _table(data["robot"], f"{source}: [robot]")
+    _keys(rob, ROBOT_KEYS, source, "[robot]")
+    spec = RobotSpec()
+    if "urdf" in rob and "name" in rob:
+        raise TaskError(f"{source}: [robot] has both `urdf` and `name`; give one of them")
+    if "urdf" in rob:
+        spec.urdf = _resolve_path(_string(rob["urdf"], source, "robot.urdf"), base_dir)
+    if "name" in rob:
+        spec.name = _string(rob["name"], source, "robot.name")
+    for key in ("left_frame", "right_frame"):
+        if key in rob:
+            setattr(spec, key, _string(rob[key], source, f"robot.{key}"))
+    if "package_dirs" in rob:
+        dirs = rob["package_dirs"]
+        dirs = [dirs] if isinstance(dirs, str) else dirs
+        if not isinstance(dirs, list):
+            raise TaskError(f"{source}: robot.package_dirs must be a list of folder paths")
+        spec.package_dirs = [_resolve_path(_string(d, source, "robot.package_dirs"), base_dir)
+                             for d in dirs]
+    if "root_joint" in rob:
+        spec.root_joint = _string(rob["root_joint"], source, "robot.root_joint")
+        if spec.root_joint not in ROOT_JOINTS:
+            raise TaskError(f"{source}: robot.root_joint = {spec.root_joint!r}; choose one of: "
+                            f"{', '.join(ROOT_JOINTS)}")
+    for key in ("posture", "posture_deg"):
+        if key in rob:
+            table = _table(rob[key], f"{source}: [robot.{key}]")
+            setattr(spec, key, {str(k): _number(v, source, f"robot.{key}.{k}")
+                                for k, v in table.items()})
+
+    task = Task(robot=spec, source=source)
+    if "description" in data:
+        task.description = _string(data["description"], source, "description")
+    if "gesture" in data:
+        task.gesture = parse_gesture(_table(data["gesture"], f"{source}: [gesture]"), source)
+    if "trajectory" in data:
+        task.trajectory = parse_trajectory(
+            _table(data["trajectory"], f"{source}: [trajectory]"), source)
+    if "planner" in data:
+        task.planner = parse_planner(_table(data["planner"], f"{source}: [planner]"), source)
+    return task
+
+
+def parse_gesture(table: Mapping[str, Any], source: str = "<gesture>"
+                  ) -> dict[str, tuple[float, float]]:
+    """joint -> (lower, upper) from ``{lower, upper}``, ``{goal}``, ``[lower, upper]`` or a
+    number (the goal), in degrees (metres for prismatic joints). Checks numbers and order."""
+    out = {}
+    for joint, band in table.items():
+        where = f"gesture.{joint}"
+        if isinstance(band, Mapping):
+            _keys(band, BAND_KEYS, source, f"[gesture] {joint}")
+            if "goal" in band:
+                if "lower" in band or "upper" in band:
+                    raise TaskError(f"{source}: {where} has `goal` and `lower`/`upper`; give "
+                                    f"either goal = G or lower = A, upper = B")
+                lo = hi = _number(band["goal"], source, f"{where}.goal")
+            else:
+                missing = [k for k in ("lower", "upper") if k not in band]
+                if missing:
+                    raise TaskError(f"{source}: {where} has no `{missing[0]}`; give "
+                                    f"{{ lower = A, upper = B }} or {{ goal = G }} in degrees")
+                lo = _number(band["lower"], source, f"{where}.lower")
+                hi = _number(band["upper"], source, f"{where}.upper")
+        elif isinstance(band, list):
+            if len(band) != 2:
+                raise TaskError(f"{source}: {where} = {band!r}; give [lower, upper] in degrees")
+            lo = _number(band[0], source, f"{where}[0]")
+            hi = _number(band[1], source, f"{where}[1]")
+        else:
+            lo = hi = _number(band, source, where)
+        if lo > hi:
+            raise TaskError(f"{source}: {where} has lower {lo:g} > upper {hi:g} (degrees); "
+                            f"swap them")
+        out[str(joint)] = (lo, hi)
+    return out
+
+
+def parse_trajectory(table: Mapping[str, Any], source: str = "<task>") -> TrajectorySpec:
+    """A :class:`TrajectorySpec` from the ``[trajectory]`` table."""
+    _keys(table, TRAJECTORY_KEYS, source, "[trajectory]")
+    spec = TrajectorySpec()
+    spec.kind = _string(table.get("kind", "ball_catch"), source, "trajectory.kind")
+    if spec.kind not in KINDS:
+        raise TaskError(f"{source}: trajectory.kind = {spec.kind!r}; choose one of: "
+                        f"{', '.join(KINDS)}")
+    allowed = {"ball_catch": ("kind", "amplitude", "duration"),
+               "waypoints": ("kind", "times", "left", "right", "relative", "duration")}[spec.kind]
+    for key in table:
+        if key not in allowed:
+            raise TaskError(f"{source}: trajectory.{key} does not apply to kind = "
+                            f"{spec.kind!r}; valid keys: {', '.join(allowed)}")
+    if "amplitude" in table:
+        spec.amplitude = _number(table["amplitude"], source, "trajectory.amplitude")
+        if spec.amplitude < 0:
+            raise TaskError(f"{source}: trajectory.amplitude = {spec.amplitude} m must be >= 0")
+    spec.duration = None if spec.kind == "waypoints" else spec.duration
+    if "duration" in table:
+        spec.duration = _number(table["duration"], source, "trajectory.duration")
+        if spec.duration <= 0:
+            raise TaskError(f"{source}: trajectory.duration = {spec.duration} s must be > 0")
+    if spec.kind == "waypoints":
+        for key in ("times", "left", "right"):
+            if key not in table:
+                raise TaskError(f"{source}: a waypoints trajectory needs `{key}` (times [s], "
+                                f"left and right [[x, y, z], ...] [m])")
+        if not isinstance(table["times"], list) or not table["times"]:
+            raise TaskError(f"{source}: trajectory.times must be a non-empty list of times [s]")
+        spec.times = [_number(t, source, f"trajectory.times[{i}]")
+                      for i, t in enumerate(table["times"])]
+        prev = 0.0
+        for i, t in enumerate(spec.times):
+            if t <= prev:
+                raise TaskError(
+                    f"{source}: trajectory.times[{i}] = {t:g} s does not come after "
+                    f"{'the start (0 s)' if i == 0 else f'times[{i - 1}] = {prev:g} s'}; "
+                    f"waypoint times must increase (and be > 0)")
+            prev = t
+        for hand in ("left", "right"):
+            pts = table[hand]
+            if not isinstance(pts, list) or len(pts) != len(spec.times):
+                raise TaskError(f"{source}: trajectory.{hand} must list {len(spec.times)} "
+                                f"points [x, y, z] [m], one per time")
+            rows = []
+            for i, p in enumerate(pts):
+                if not isinstance(p, list) or len(p) != 3:
+                    raise TaskError(f"{source}: trajectory.{hand}[{i}] = {p!r}; give [x, y, z]")
+                rows.append([_number(v, source, f"trajectory.{hand}[{i}][{k}]")
+                             for k, v in enumerate(p)])
+            setattr(spec, hand, rows)
+        if "relative" in table:
+            if not isinstance(table["relative"], bool):
+                raise TaskError(f"{source}: trajectory.relative must be true or false")
+            spec.relative = table["relative"]
+    return spec
+
+
+def parse_planner(table: Mapping[str, Any], source: str = "<task>") -> dict[str, Any]:
+    """Planner parameters of ``[planner]``: strings for method/scheme/solver, numbers else."""
+    _keys(table, PLANNER_KEYS, source, "[planner]")
+    return {k: (_string(v, source, f"planner.{k}") if k in PLANNER_STRINGS
+                else _number(v, source, f"planner.{k}")) for k, v in table.items()}
+
+
+# ---------------------------------------------------------------------- helpers
+def _keys(table: Mapping[str, Any], valid: tuple[str, ...], source: str, where: str) -> None:
+    for key in table:
+        if key not in valid:
+            raise TaskError(f"{source}: unknown key {key!r} in {where}; valid keys: "
+                            f"{', '.join(valid)}")
+
+
+def _table(value: Any, where: str) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise TaskError(f"{where} must be a table (key = value entries), got {value!r}")
+    return value
+
+
+def _number(value: Any, source: str, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TaskError(f"{source}: {key} = {value!r} is not a number; give a number")
+    if not math.isfinite(value):
+        raise TaskError(f"{source}: {key} = {value} is not a finite number; give a number")
+    return float(value)
+
+
+def _string(value: Any, source: str, key: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise TaskError(f"{source}: {key} = {value!r} must be a non-empty string")
+    return value
+
+
+def _resolve_path(text: str, base_dir: Path) -> Path:
+    p = Path(text).expanduser()
+    return p if p.is_absolute() else base_dir / p
+
+
+def _prismatic(robot: DualArm) -> np.ndarray:
+    m = robot.model
+    return np.array([m.joints[m.getJointId(n)].shortname().startswith(("JointModelP",
+                                                                        "JointModelPrismatic"))
+                     for n in robot.joint_names])
