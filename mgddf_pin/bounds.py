@@ -16,6 +16,7 @@ Notation (paper -> code):
   the band-excess metric for every method.
 * ``L-(t)``, ``L+(t)``: the moving limits the velocity bounds steer towards.
   GDDF: ``L = Theta_set``.  MGDDF: the margined band of :func:`margined_band`.
+  MGDDF-safe: the band of :func:`safe_band`, whose margin is safe by construction.
 * velocity bounds, eq. (34) with (29)-(31)::
 
       zeta-(t) = max(qd_min, nu (L-(t) - q)),   zeta+(t) = min(qd_max, nu (L+(t) - q))
@@ -32,17 +33,19 @@ import numpy as np
 
 from .exceptions import GestureError, ParameterError
 
-METHODS = ("gddf", "mgddf")
+METHODS = ("gddf", "mgddf", "mgddf-safe")
 
 
 @dataclass(frozen=True)
 class BoundParams:
     """Parameters of the gesture bounds.
 
-    method: ``"gddf"`` (no margin) or ``"mgddf"`` (the paper's sign-based margins).
+    method: ``"gddf"`` (no margin), ``"mgddf"`` (the paper's sign-based margins) or
+        ``"mgddf-safe"`` (the speed-based margin of :func:`safe_margin`, safe by construction).
     rho: sigmoid time constant [s], > 0 (paper: varrho).
     N: >= 1; the sigmoid's midpoint is ``tau = T_d / N`` [s].
-    kappa: margin coefficient in (0, 1); the margin is ``(1 - kappa) |bound|``.
+    kappa: margin coefficient in (0, 1); the margin is ``(1 - kappa) |bound|`` (mgddf); for
+        mgddf-safe ``(1 - kappa)`` is the cushion's share of the distance left to the goal.
     nu: gain of the position-to-velocity bound [1/s], > 0, with ``nu * dt <= 1``.
     """
 
@@ -78,6 +81,8 @@ class BoundParams:
                     f"nu * dt <= 1")
         if duration is not None and (not _finite(duration) or duration <= 0):
             raise ParameterError(f"duration = {duration} must be a finite time > 0 s")
+        if self.method == "mgddf-safe":
+            _check_safe_order(self)
 
     def tau(self, duration: float) -> float:
         """Midpoint of the sigmoid, ``tau = T_d / N`` [s]."""
@@ -153,7 +158,8 @@ def gesture_band(
     out = []
     for lim, goal in ((lower, goal_lower), (upper, goal_upper)):
         lim = np.asarray(lim, float)
-        delta = np.where(np.isfinite(lim), np.asarray(goal, float) - lim, 0.0)
+        with np.errstate(invalid="ignore"):
+            delta = np.where(np.isfinite(lim), np.asarray(goal, float) - lim, 0.0)
         out.append(lim + delta * s)
     return out[0], out[1]
 
@@ -217,7 +223,8 @@ def moving_limits(
 
     They depend on time only, so the planner evaluates them once over the whole horizon.
     ``qd_max`` (n,) [rad/s] and ``dt`` [s] are passed by the planner for methods whose margin
-    depends on them; ``gddf`` and ``mgddf`` ignore them.
+    depends on them; ``gddf`` and ``mgddf`` ignore them, ``mgddf-safe`` requires them and checks
+    its conditions (:func:`validate_safe_margin`) before building :func:`safe_band`.
     """
     band = gesture_band(t, lower, upper, goal_lower, goal_upper,
                         params.tau(duration), params.rho)
@@ -225,7 +232,180 @@ def moving_limits(
         return band
     if params.method == "mgddf":
         return margined_band(band[0], band[1], goal_lower, goal_upper, params.kappa)
+    if params.method == "mgddf-safe":
+        validate_safe_margin(params, lower, upper, goal_lower, goal_upper, qd_max, dt)
+        return safe_band(t, lower, upper, goal_lower, goal_upper, params.tau(duration),
+                         params.rho, params.kappa, params.nu, dt)
     raise ParameterError(f"unknown method {params.method!r}; choose one of: {', '.join(METHODS)}")
+
+
+def safe_margin(
+    t: np.ndarray | float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    goal_lower: np.ndarray,
+    goal_upper: np.ndarray,
+    tau: float,
+    rho: float,
+    kappa: float,
+    nu: float,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Margins ``m-(t), m+(t) >= 0`` [rad] of MGDDF-safe, one per bound of the GDDF band (18).
+
+    With ``Delta = Theta_g - Theta`` (goal minus URDF limit, per bound) and the sigmoid
+    ``sigma`` of eq. (18), so that ``Theta_set(t) = Theta + Delta sigma(t)``::
+
+        m(t) = |Theta_set(t + dt) - Theta_set(t)| / (nu dt)  +  (1 - kappa) |Theta_set(t) - Theta_g|
+             = |Delta| [ (sigma(t + dt) - sigma(t)) / (nu dt)  +  (1 - kappa) (1 - sigma(t)) ]
+
+    * the *lag term* is the band's travel during the coming Euler step [rad] divided by
+      ``nu dt``: the distance a joint steered by ``nu (L - q)`` (eq. 34) trails a bound moving
+      at that speed, i.e. ``speed / nu``. It is what the proof of :func:`safe_band` needs.
+    * the *cushion* is the share ``1 - kappa`` of the distance the bound still has to travel to
+      its goal, i.e. of the joint's range still being closed. Unlike the paper's
+      ``(1 - kappa) |bound|`` it does not depend on where the joint's zero is and it vanishes
+      at the goal (so no hold is needed). The proof does not need it; it is slack.
+
+    Both terms vanish for a bound whose goal equals its URDF limit (``Delta = 0``) and for
+    unbounded (continuous) joints. ``t``: scalar or (T,); result (n,) or (T, n).
+    """
+    t = np.asarray(t, float)
+    s0 = sigmoid(t, tau, rho)
+    s1 = sigmoid(t + dt, tau, rho)
+    rest = sigmoid(-t, -tau, rho)  # 1 - sigma(t) without cancellation
+    if t.ndim:
+        s0, s1, rest = s0[..., None], s1[..., None], rest[..., None]
+    out = []
+    for lim, goal in ((lower, goal_lower), (upper, goal_upper)):
+        lim = np.asarray(lim, float)
+        with np.errstate(invalid="ignore"):
+            delta = np.abs(np.where(np.isfinite(lim), np.asarray(goal, float) - lim, 0.0))
+        out.append(delta * ((s1 - s0) / (nu * dt) + (1.0 - kappa) * rest))
+    return out[0], out[1]
+
+
+def safe_band(
+    t: np.ndarray | float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    goal_lower: np.ndarray,
+    goal_upper: np.ndarray,
+    tau: float,
+    rho: float,
+    kappa: float,
+    nu: float,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """MGDDF-safe moving limits ``L- = Theta_set- + m-``, ``L+ = Theta_set+ - m+`` [rad].
+
+    ``Theta_set`` is the GDDF band of eq. (18), ``m`` the margin of :func:`safe_margin`.
+
+    **Guarantee.** Let the joint follow ``q_{k+1} = q_k + dt qd_k`` with ``qd_k`` *any* value in
+    the box ``[zeta-, zeta+]`` of :func:`velocity_bounds` (eq. 34) for ``L(t_k)``,
+    ``qd_min = -qd_max``, ``t_k = k dt``. If, for every joint i and each bound with
+    ``Delta_i != 0``,
+
+    * (S0) ``nu dt <= 1``;
+    * (S1) ``|Delta_i| / (4 rho) <= qd_max_i``: the band's top speed
+      ``max_t |dTheta_set/dt| = |Delta| max sigma' = |Delta| / (4 rho)`` does not exceed the
+      joint's velocity limit (the band moves no faster than the joint can follow);
+    * (S2) ``kappa rho nu >= 1`` (keeps the margined band ordered, see (i));
+    * (S3) ``Theta_set-(0) <= q_0 <= Theta_set+(0)`` (the joint starts inside the band),
+
+    then ``Theta_set-(t_k) <= q_k <= Theta_set+(t_k)`` for every k: the joint never leaves the
+    GDDF band, whatever the QP chooses inside the box. Moreover
+    ``L- <= Theta_g- <= Theta_g+ <= L+`` at all times and ``L -> Theta_g`` as ``t -> inf``.
+
+    *Proof* (upper bound; the lower one is its mirror image). Write ``B_k = Theta_set+(t_k)``,
+    ``g = Theta_g+``, ``v_k = (B_k - B_{k+1}) / dt >= 0`` (B decreases towards g), so that
+    ``m_k = v_k / nu + (1 - kappa)(B_k - g)`` and ``L_k = B_k - m_k``.
+
+    (i) Order. On ``[t_k, t_k + dt]``, ``sigma' = sigma (1 - sigma) / rho <= (1 - sigma(t_k))
+    / rho`` because sigma increases, so ``v_k <= |Delta| (1 - sigma(t_k)) / rho =
+    (B_k - g) / rho`` and, by (S2), ``v_k / nu <= kappa (B_k - g)``; hence ``m_k <= B_k - g``,
+    i.e. ``L+_k >= g+``. Likewise ``L-_k <= g-``, so ``L- <= L+`` and the box is ordered
+    (``velocity_bounds`` clips monotonically), hence
+    ``qd_k <= zeta+_k = clip(nu (L_k - q_k), -qd_max, qd_max)``.
+
+    (ii) Induction on ``q_k <= B_k`` (true for k = 0 by (S3)).
+    Case ``nu (L_k - q_k) >= -qd_max``: ``qd_k <= nu (L_k - q_k)``, so with ``0 <= nu dt <= 1``
+    (S0) ``q_{k+1} <= (1 - nu dt) q_k + nu dt L_k <= (1 - nu dt) B_k + nu dt L_k =
+    B_k - nu dt m_k <= B_k - dt v_k = B_{k+1}``, using ``nu m_k >= v_k``.
+    Case ``nu (L_k - q_k) < -qd_max``: ``qd_k = -qd_max``, so ``q_{k+1} = q_k - dt qd_max <=
+    B_k - dt v_k = B_{k+1}``, using ``v_k <= |Delta| / (4 rho) <= qd_max`` (S1).  QED
+
+    The proof is in discrete time, so the lag term is exactly one step's band travel over
+    ``nu dt``; no extra ``dt * speed`` is needed. (S0) and (S2) are checked by
+    :meth:`BoundParams.validate`, (S1) by :func:`validate_safe_margin` (called by
+    :func:`moving_limits`), (S3) by :func:`validate_safe_margin` when given ``q0``.
+    """
+    bl, bu = gesture_band(t, lower, upper, goal_lower, goal_upper, tau, rho)
+    ml, mu = safe_margin(t, lower, upper, goal_lower, goal_upper, tau, rho, kappa, nu, dt)
+    return bl + np.nan_to_num(ml), bu - np.nan_to_num(mu)
+
+
+def _check_safe_order(params: BoundParams) -> None:
+    """Condition (S2) of :func:`safe_band`: ``kappa rho nu >= 1``."""
+    value = params.kappa * params.rho * params.nu
+    if not value >= 1.0 - 1e-12:
+        need_nu = 1.0 / (params.kappa * params.rho)
+        need_rho = 1.0 / (params.kappa * params.nu)
+        raise ParameterError(
+            f"mgddf-safe needs kappa * rho * nu >= 1 so that its margined band stays ordered "
+            f"(condition S2), got {params.kappa:g} * {params.rho:g} * {params.nu:g} = "
+            f"{value:.4g}; raise nu to >= {need_nu:.4g} 1/s or rho to >= {need_rho:.4g} s "
+            f"(or kappa)")
+
+
+def validate_safe_margin(
+    params: BoundParams,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    goal_lower: np.ndarray,
+    goal_upper: np.ndarray,
+    qd_max: np.ndarray | None,
+    dt: float | None,
+    names: list[str] | None = None,
+    q0: np.ndarray | None = None,
+    duration: float | None = None,
+) -> None:
+    """Check the conditions (S0)-(S3) of :func:`safe_band`; raise :class:`ParameterError`.
+
+    qd_max: velocity limits (n,) [rad/s]; dt: control period [s]; names: joint names (default
+    ``joint 1`` ... ``joint n``, the paper's numbering). q0 (n,) [rad] and duration [s]: when
+    both are given, (S3) ``q0`` inside the GDDF band at t = 0 is checked too.
+    The message names the joint and says how to fix it.
+    """
+    if qd_max is None or dt is None:
+        raise ParameterError("mgddf-safe needs the joint velocity limits qd_max and the control "
+                             "period dt (the margin depends on them); pass both")
+    params.validate(dt)  # (S0) nu dt <= 1 and (S2) kappa rho nu >= 1
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    qd_max = np.broadcast_to(np.asarray(qd_max, float), lower.shape)
+    names = names or [f"joint {i + 1}" for i in range(lower.size)]
+    for lim, goal, side in ((lower, goal_lower, "lower"), (upper, goal_upper, "upper")):
+        with np.errstate(invalid="ignore"):
+            delta = np.abs(np.where(np.isfinite(lim), np.asarray(goal, float) - lim, 0.0))
+        speed = delta / (4.0 * params.rho)
+        for i in np.flatnonzero(speed > qd_max * (1 + 1e-12)):
+            raise ParameterError(
+                f"mgddf-safe: the {side} bound of {names[i]} moves at up to |Theta_g - Theta| / "
+                f"(4 rho) = {speed[i]:.4g} rad/s, faster than its velocity limit "
+                f"{qd_max[i]:.4g} rad/s, so the joint cannot follow (condition S1); raise rho "
+                f"to >= {delta[i] / (4.0 * qd_max[i]):.4g} s or move the goal closer to the "
+                f"limit")
+    if q0 is not None and duration is not None:
+        bl, bu = gesture_band(0.0, lower, upper, goal_lower, goal_upper,
+                              params.tau(duration), params.rho)
+        q0 = np.asarray(q0, float)
+        bad = np.flatnonzero((q0 < bl - 1e-12) | (q0 > bu + 1e-12))
+        for i in bad:
+            raise ParameterError(
+                f"mgddf-safe: {names[i]} starts at {math.degrees(q0[i]):.4g} deg, outside the "
+                f"GDDF band [{math.degrees(bl[i]):.4g}, {math.degrees(bu[i]):.4g}] deg at t = 0 "
+                f"(condition S3); start it inside, or delay the band (smaller N or rho, longer "
+                f"task)")
 
 
 def velocity_bounds(
