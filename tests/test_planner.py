@@ -126,7 +126,7 @@ def test_no_urdf_limit_is_ever_crossed(humanoid_robot, method, scheme, rho, N, k
     """Random parameter groups and random start postures inside the limits: bounds hold."""
     r = humanoid_robot
     dt = min(0.01, 1.0 / nu)
-    q0 = r.q_min + np.array(frac) * (r.q_max - r.q_min)
+    q0 = np.clip(r.q_min + np.array(frac) * (r.q_max - r.q_min), r.q_min, r.q_max)
     cfg = PlannerConfig(BoundParams(method, rho, N, kappa, nu), scheme=scheme, dt=dt)
     traj = plan(r, cfg, q0=q0, duration=0.6, amplitude=amplitude)
     check_invariants(traj)
