@@ -16,6 +16,13 @@ _SOLVED = (
     proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED,
 )
 
+_HESSIAN = {False: proxsuite.proxqp.dense.HessianType.Dense,
+            True: proxsuite.proxqp.dense.HessianType.Diagonal}
+
+
+def _is_diagonal(M: np.ndarray) -> bool:
+    return bool(np.array_equal(M, np.diag(np.diagonal(M))))
+
 
 class ProxSuiteSolver:
     """Warm-started ProxQP dense solver.
@@ -27,31 +34,60 @@ class ProxSuiteSolver:
 
     The Hessian is re-sent only when ``problem.M`` is a different array object from the one of
     the previous call: pass a fresh array when M changes (the MKE scheme does).
+
+    Speed options (ProxQP settings that do not change the problem): ``bcl_update`` is ProxQP's
+    BCL rule for its penalty parameters (default on; off, its other rule, MVN's ball-catch QPs
+    take 1.1 iterations instead of 3.4). ``diagonal_hessian``: a problem whose M is diagonal
+    when its QP object is built gets ProxQP's diagonal-Hessian mode; a non-diagonal M sent
+    later rebuilds that QP object (cold start).
     """
 
     name = "proxsuite"
+    SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED  # the status that counts as converged
 
-    def __init__(self, eps_abs: float = 1e-9, max_iter: int = 100) -> None:
+    def __init__(self, eps_abs: float = 1e-9, max_iter: int = 100, bcl_update: bool = True,
+                 diagonal_hessian: bool = False) -> None:
         self.eps_abs = eps_abs
         self.max_iter = max_iter
+        self.bcl_update = bcl_update
+        self.diagonal_hessian = diagonal_hessian
         self._qps: dict[tuple[int, int], object] = {}
         self._last_M: dict[tuple[int, int], np.ndarray] = {}
+        self._diagonal: dict[tuple[int, int], bool] = {}
 
     def reset(self) -> None:
         self._qps.clear()
         self._last_M.clear()
+        self._diagonal.clear()
 
-    def _new_qp(self, p: StepProblem):
-        qp = proxsuite.proxqp.dense.QP(p.n, p.m, 0, True)
+    def _new_qp(self, p: StepProblem) -> proxsuite.proxqp.dense.QP:
+        diagonal = self.diagonal_hessian and _is_diagonal(p.M)
+        self._diagonal[(p.n, p.m)] = diagonal
+        hessian = _HESSIAN[diagonal]
+        qp = proxsuite.proxqp.dense.QP(p.n, p.m, 0, True, hessian)
         qp.settings.eps_abs = self.eps_abs
         qp.settings.eps_rel = 0.0
         qp.settings.max_iter = self.max_iter
         qp.settings.initial_guess = (
             proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT)
         qp.settings.verbose = False
+        qp.settings.bcl_update = self.bcl_update
         A = p.A if p.m else None
         b = p.b if p.m else None
         qp.init(p.M, p.c, A, b, None, None, None, p.lb, p.ub)
+        return qp
+
+    def qp_for(self, problem: StepProblem) -> proxsuite.proxqp.dense.QP:
+        """The ProxQP object that :meth:`solve` uses for problems of ``problem``'s shape.
+
+        For a caller that updates and solves it in place (the planner's fast loop); built from
+        ``problem`` (``init``, no solve) if :meth:`solve` has not met that shape yet.
+        """
+        key = (problem.n, problem.m)
+        qp = self._qps.get(key)
+        if qp is None:
+            qp = self._qps[key] = self._new_qp(problem)
+            self._last_M[key] = problem.M
         return qp
 
     def solve(self, problem: StepProblem) -> SolverResult:
@@ -59,6 +95,9 @@ class ProxSuiteSolver:
         qp = self._qps.get(key)
         if qp is None:
             qp = self._qps[key] = self._new_qp(problem)
+        elif self._diagonal.get(key) and self._last_M.get(key) is not problem.M and not (
+                _is_diagonal(problem.M)):
+            qp = self._qps[key] = self._new_qp(problem)  # M is no longer diagonal: rebuild
         else:
             H = None if self._last_M.get(key) is problem.M else problem.M
             if problem.m:

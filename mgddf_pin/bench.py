@@ -1,0 +1,388 @@
+"""``mgddf bench``: time one control step of the planner against Pink and against the floor.
+
+All in one process and one run, on the same 14-DOF ball-catch task (embedded humanoid,
+dt = 1 ms, 18 s by default):
+
+* **ours**: the planner's own per-step time (``Trajectory.step_us``: kinematics, bounds, QP,
+  relaxation if needed, clip, Euler step) for MVN, RMP and MKE;
+* **Pink** (``pin-pink``, optional): the same task the way a Pink user writes it:
+  ``pink.Configuration`` on the reduced model, two position-only ``FrameTask``s (orientation
+  cost 0) whose targets move along the same path, ``ConfigurationLimit`` and ``VelocityLimit``,
+  ``solve_ik(configuration, tasks, dt, solver=...)`` then ``integrate_inplace``; once with
+  ``proxqp`` and once with ``daqp``. A step where Pink raises is counted and gets zero velocity;
+* **floor**: Pinocchio's Jacobians and frame placements (``computeJointJacobians``,
+  ``updateFramePlacements``, two ``getFrameJacobian``) plus one bare, warm-started ProxSuite
+  update-and-solve of the very QPs our run produced (recorded with ``problem_log``, replayed
+  with our solver settings), nothing else.
+
+The runs are interleaved in rounds (ours MVN, RMP, MKE, floors, Pink backends, again ...) and
+their step times pooled, so that a machine shared with other work loads every row alike; the
+first ``warmup`` steps of every run are dropped. The ratios are what to read on a busy machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import json
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from . import humanoid
+from .planner import Planner, PlannerConfig, solver_options
+from .robot import DualArm, embedded_urdf
+from .solvers import StepProblem
+from .solvers.proxsuite_ import ProxSuiteSolver
+from .tasks import HandPath, ball_catch
+from .trajectory import excess
+
+SCHEMES = ("mvn", "rmp", "mke")
+PINK_BACKENDS = ("proxqp", "daqp")
+
+
+@dataclass
+class Row:
+    """Step times [us] of one benchmark row, pooled over rounds, and its task metrics."""
+
+    name: str
+    step_us: list[np.ndarray] = field(default_factory=list)
+    limit_excess_deg: float = 0.0
+    tracking_error_m: float = 0.0
+    failures: int = 0
+    relaxed: int = 0
+    wall_s: list[float] = field(default_factory=list)
+
+    def stats(self) -> dict[str, float]:
+        a = np.concatenate(self.step_us) if self.step_us else np.zeros(0)
+        if not a.size:
+            return {"median_us": float("nan"), "p90_us": float("nan"), "p99_us": float("nan")}
+        p50, p90, p99 = np.percentile(a, [50, 90, 99])
+        return {"median_us": float(p50), "p90_us": float(p90), "p99_us": float(p99)}
+
+
+@dataclass
+class Setup:
+    robot: DualArm
+    q0: np.ndarray
+    path: HandPath
+    goal_lower: np.ndarray
+    goal_upper: np.ndarray
+    duration: float
+    dt: float
+
+
+def make_setup(duration: float = humanoid.BALL_CATCH_DURATION) -> Setup:
+    """The embedded humanoid's ball-catch task (the one ``run_embedded`` plans)."""
+    robot = DualArm(embedded_urdf(), humanoid.LEFT_FRAME, humanoid.RIGHT_FRAME)
+    q0 = humanoid.start_posture()
+    path = ball_catch(robot.hand_positions(q0), humanoid.BALL_CATCH_AMPLITUDE, duration)
+    gl, gu = humanoid.goal_band()
+    return Setup(robot, q0, path, gl, gu, duration, PlannerConfig().dt)
+
+
+# ------------------------------------------------------------------------------------ ours
+def run_ours(setup: Setup, scheme: str, problem_log: list[StepProblem] | None = None):
+    """One planner run; returns ``(trajectory, wall seconds)``."""
+    planner = Planner(setup.robot, setup.goal_lower, setup.goal_upper,
+                      PlannerConfig(scheme=scheme))
+    t0 = time.perf_counter()
+    traj = planner.run(setup.path, setup.q0, problem_log=problem_log)
+    return traj, time.perf_counter() - t0
+
+
+# ------------------------------------------------------------------------------------ floor
+def run_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProblem]
+              ) -> np.ndarray:
+    """Per-step ns of: Pinocchio kinematics at ``q[k]`` + bare warm-started ProxSuite update
+    and solve of ``problems[k]`` (ProxQP built on ``problems[0]`` with our settings)."""
+    robot = setup.robot
+    m, d = robot.model, pin.Data(robot.model)
+    lid, rid, lwa = robot.left_frame_id, robot.right_frame_id, pin.LOCAL_WORLD_ALIGNED
+    cjj, ufp, gfj = pin.computeJointJacobians, pin.updateFramePlacements, pin.getFrameJacobian
+    opts = solver_options(PlannerConfig(scheme=scheme))
+    solver = ProxSuiteSolver(**opts)
+    qp = solver.qp_for(problems[0])
+    qp.solve()
+    upd, slv = qp.update, qp.solve
+    send_H, send_g = scheme == "mke", scheme == "rmp"
+    clock = time.perf_counter_ns
+    out = np.empty(len(problems) - 1, np.int64)
+    for i, (qk, p) in enumerate(zip(q[1:len(problems)], problems[1:], strict=True)):
+        H, g = (p.M if send_H else None), (p.c if send_g else None)
+        t0 = clock()
+        cjj(m, d, qk)
+        ufp(m, d)
+        gfj(m, d, lid, lwa)
+        gfj(m, d, rid, lwa)
+        upd(H=H, g=g, A=p.A, b=p.b, l_box=p.lb, u_box=p.ub, update_preconditioner=False)
+        slv()
+        out[i] = clock() - t0
+    return out
+
+
+# ------------------------------------------------------------------------------------ pink
+def pink_version() -> str | None:
+    """Installed pin-pink version, or None when Pink cannot be imported."""
+    try:
+        import pink  # noqa: F401
+    except ImportError:
+        return None
+    try:
+        return importlib.metadata.version("pin-pink")
+    except importlib.metadata.PackageNotFoundError:
+        return "?"
+
+
+def run_pink(setup: Setup, backend: str) -> dict:
+    """The task with Pink and QP backend ``backend``; step times, excess, tracking, failures."""
+    import pink
+    from pink.limits import ConfigurationLimit, VelocityLimit
+    from pink.tasks import FrameTask
+
+    robot = setup.robot
+    model = robot.model
+    dt = setup.dt
+    K = int(round(setup.duration / dt))
+    t = np.arange(K + 1) * dt
+    pdes, _ = setup.path.sample(t)  # (K+1, 2, 3)
+    configuration = pink.Configuration(model, model.createData(), robot.configuration(setup.q0))
+    tasks = [FrameTask(robot.left_frame, position_cost=1.0, orientation_cost=0.0),
+             FrameTask(robot.right_frame, position_cost=1.0, orientation_cost=0.0)]
+    for task in tasks:
+        task.set_target_from_configuration(configuration)
+    targets = [task.transform_target_to_world for task in tasks]
+    limits = [ConfigurationLimit(model), VelocityLimit(model, robot.qd_max)]
+    zero = np.zeros(model.nv)
+    lid, rid = robot.left_frame_id, robot.right_frame_id
+    Q = np.empty((K + 1, model.nq))
+    P = np.empty((K + 1, 2, 3))
+    Q[0] = configuration.q
+    P[0] = configuration.data.oMf[lid].translation, configuration.data.oMf[rid].translation
+    step_ns = np.empty(K, np.int64)
+    failures = 0
+    clock = time.perf_counter_ns
+    for k in range(K):
+        t0 = clock()
+        targets[0].translation = pdes[k + 1, 0]
+        targets[1].translation = pdes[k + 1, 1]
+        try:
+            velocity = pink.solve_ik(configuration, tasks, dt, solver=backend, limits=limits)
+        except Exception:  # noqa: BLE001 - Pink's and the backends' errors alike
+            failures += 1
+            velocity = zero
+        configuration.integrate_inplace(velocity, dt)
+        step_ns[k] = clock() - t0
+        Q[k + 1] = configuration.q
+        data = configuration.data
+        P[k + 1] = data.oMf[lid].translation, data.oMf[rid].translation
+    if robot._identity:
+        q_arm = Q
+    else:  # angles of continuous joints are not compared; position limits are what matters
+        q_arm = Q[:, robot._idx_q]
+    lim = excess(q_arm, robot.q_min, robot.q_max)
+    err = np.linalg.norm(P - pdes, axis=-1)
+    return {"step_ns": step_ns, "limit_excess_deg": float(np.degrees(lim.max(initial=0.0))),
+            "tracking_error_m": float(err.max(initial=0.0)), "failures": failures}
+
+
+# ------------------------------------------------------------------------------------ bench
+def machine() -> dict[str, str | int]:
+    """CPU model name (``lscpu``) and core count."""
+    name = platform.processor() or platform.machine()
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=5).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name:"):
+                name = line.split(":", 1)[1].strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    import os
+    return {"cpu": name, "cores": os.cpu_count() or 0}
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version(), "numpy": np.__version__,
+           "pinocchio": pin.__version__}
+    for dist in ("proxsuite", "pin-pink", "daqp", "qpsolvers"):
+        try:
+            out[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
+              warmup: int = 200, pink: bool = True, log=None) -> dict:
+    """Run every row ``rounds`` times, interleaved; return the result dictionary."""
+    def say(msg: str) -> None:
+        if log is not None:
+            print(msg, file=log, flush=True)
+
+    setup = make_setup(duration)
+    have_pink = pink and pink_version() is not None
+    backends = PINK_BACKENDS if have_pink else ()
+    if have_pink:
+        import qpsolvers
+        backends = tuple(b for b in PINK_BACKENDS if b in qpsolvers.available_solvers)
+    rows: dict[str, Row] = {}
+    for s in SCHEMES:
+        rows[f"ours:{s}"] = Row(f"ours {s.upper()}")
+    for s in SCHEMES:
+        rows[f"floor:{s}"] = Row(f"floor {s.upper()}")
+    for bk in backends:
+        rows[f"pink:{bk}"] = Row(f"Pink {bk}")
+
+    # the QPs our runs produce (deterministic: the same in every round), recorded once
+    problems, qs = {}, {}
+    for s in SCHEMES:
+        log_s: list[StepProblem] = []
+        traj, _ = run_ours(setup, s, problem_log=log_s)
+        problems[s], qs[s] = log_s, traj.q
+    # warm-up: one short run of every row
+    short = make_setup(min(1.0, duration))
+    for s in SCHEMES:
+        run_ours(short, s)
+    for bk in backends:
+        run_pink(short, bk)
+
+    for r in range(rounds):
+        say(f"round {r + 1}/{rounds}")
+        for s in SCHEMES:
+            traj, wall = run_ours(setup, s)
+            row = rows[f"ours:{s}"]
+            row.step_us.append(traj.step_us[warmup:])
+            row.wall_s.append(wall)
+            m = traj.metrics()
+            row.limit_excess_deg = max(row.limit_excess_deg, m.max_limit_excess_deg)
+            row.tracking_error_m = max(row.tracking_error_m, m.max_tracking_error_m)
+            row.relaxed = max(row.relaxed, m.relaxed_steps)
+            ns = run_floor(setup, s, qs[s], problems[s])
+            rows[f"floor:{s}"].step_us.append(ns[warmup:] / 1e3)
+        for bk in backends:
+            t0 = time.perf_counter()
+            res = run_pink(setup, bk)
+            row = rows[f"pink:{bk}"]
+            row.wall_s.append(time.perf_counter() - t0)
+            row.step_us.append(res["step_ns"][warmup:] / 1e3)
+            row.limit_excess_deg = max(row.limit_excess_deg, res["limit_excess_deg"])
+            row.tracking_error_m = max(row.tracking_error_m, res["tracking_error_m"])
+            row.failures = max(row.failures, res["failures"])
+            say(f"  pink {bk}: {row.stats()['median_us']:.1f} us")
+
+    stats = {k: row.stats() for k, row in rows.items()}
+    ours = {s: stats[f"ours:{s}"]["median_us"] for s in SCHEMES}
+    floors = {s: stats[f"floor:{s}"]["median_us"] for s in SCHEMES}
+    pink_med = {bk: stats[f"pink:{bk}"]["median_us"] for bk in backends}
+    steps = int(round(duration / setup.dt))
+    return {
+        "machine": machine(), "versions": versions(),
+        "task": {"name": "ball-catch", "dof": setup.robot.n, "dt_s": setup.dt,
+                 "duration_s": duration, "steps": steps, "rounds": rounds, "warmup": warmup},
+        "pink_installed": pink_version() is not None,
+        "rows": {k: {"name": row.name, **stats[k], "limit_excess_deg": row.limit_excess_deg,
+                     "tracking_error_m": row.tracking_error_m, "failures": row.failures,
+                     "relaxed": row.relaxed,
+                     "wall_s": float(np.median(row.wall_s)) if row.wall_s else None}
+                 for k, row in rows.items()},
+        "ours_median_us": ours,
+        "pink_median_us": pink_med,
+        "floor_median_us": floors["mvn"],
+        "floor_median_us_by_scheme": floors,
+        "pink_over_ours": {bk: v / ours["mvn"] for bk, v in pink_med.items()},
+        "ours_over_floor": {s: ours[s] / floors[s] for s in SCHEMES},
+        "task_wall_s": float(np.median(rows["ours:mvn"].wall_s)),
+        "task_wall_s_by_scheme": {s: float(np.median(rows[f"ours:{s}"].wall_s))
+                                  for s in SCHEMES},
+        "solver_options": {s: solver_options(PlannerConfig(scheme=s)) for s in SCHEMES},
+    }
+
+
+def format_table(res: dict) -> str:
+    """The result of :func:`run_bench` as a plain-text table (the README's)."""
+    mach, task = res["machine"], res["task"]
+    v = res["versions"]
+    lines = [
+        f"machine: {mach['cpu']}, {mach['cores']} cores; python {v['python']}, numpy "
+        f"{v['numpy']}, pinocchio {v['pinocchio']}, proxsuite {v.get('proxsuite', '?')}"
+        + (f", pin-pink {v['pin-pink']}, daqp {v.get('daqp', '?')}" if "pin-pink" in v else ""),
+        f"task: ball-catch, {task['dof']} DOF, dt = {task['dt_s'] * 1e3:g} ms, "
+        f"{task['duration_s']:g} s ({task['steps']} steps); {task['rounds']} interleaved "
+        f"rounds, first {task['warmup']} steps of each run dropped",
+        "",
+        f"{'step':<34}{'median':>8}{'p90':>8}{'p99':>8}  {'limit exc.':>10}"
+        f"{'track err':>11}{'raised':>8}{'relaxed':>8}",
+        f"{'':<34}{'[us]':>8}{'[us]':>8}{'[us]':>8}  {'[deg]':>10}{'[mm]':>11}",
+    ]
+    labels = {
+        "ours": "ours {s} (bounds+QP+Euler)",
+        "floor": "floor {s} (pin kin + bare QP)",
+        "pink": "Pink + {s}",
+    }
+    for key, row in res["rows"].items():
+        kind, what = key.split(":")
+        label = labels[kind].format(s=what.upper() if kind != "pink" else what)
+        metrics = (f"  {row['limit_excess_deg']:>10.3g}{row['tracking_error_m'] * 1e3:>11.3g}"
+                   f"{row['failures']:>8d}{row['relaxed']:>8d}") if kind != "floor" else ""
+        lines.append(f"{label:<34}{row['median_us']:>8.1f}{row['p90_us']:>8.1f}"
+                     f"{row['p99_us']:>8.1f}{metrics}")
+    lines.append("")
+    if res["pink_median_us"]:
+        lines.append("Pink / ours (MVN, medians): " + ", ".join(
+            f"{bk} {r:.1f}x" for bk, r in res["pink_over_ours"].items()))
+    elif not res["pink_installed"]:
+        lines.append("Pink (pin-pink) is not installed: its rows are skipped "
+                     "(pip install 'mgddf_pin[bench]')")
+    lines.append("ours / floor (medians): " + ", ".join(
+        f"{s.upper()} {r:.2f}x" for s, r in res["ours_over_floor"].items()))
+    walls = res["task_wall_s_by_scheme"]
+    lines.append(f"whole {task['duration_s']:g} s task, planner.run wall time: " + ", ".join(
+        f"{s.upper()} {w:.2f} s" for s, w in walls.items()))
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------ CLI
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--duration", type=float, default=humanoid.BALL_CATCH_DURATION,
+                   help=f"task time [s] (default {humanoid.BALL_CATCH_DURATION:g})")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved rounds (default 3)")
+    p.add_argument("--warmup", type=int, default=200,
+                   help="steps dropped at the start of every run (default 200)")
+    p.add_argument("--no-pink", action="store_true", help="skip the Pink rows")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    if not args.duration > 0 or args.rounds < 1 or args.warmup < 0:
+        print("mgddf bench: error: need --duration > 0, --rounds >= 1, --warmup >= 0",
+              file=sys.stderr)
+        return 2
+    steps = int(round(args.duration / PlannerConfig().dt))
+    warmup = min(args.warmup, max(steps - 2, 0))
+    res = run_bench(args.duration, args.rounds, warmup, pink=not args.no_pink,
+                    log=None if args.json else sys.stderr)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(format_table(res))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``bench`` subcommand."""
+    p = subparsers.add_parser("bench", help="time one step: ours vs Pink vs the floor")
+    add_arguments(p)
+    p.set_defaults(func=_cmd_bench)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python scripts/bench.py`` entry point (same options as ``mgddf bench``)."""
+    parser = argparse.ArgumentParser(prog="bench.py", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return _cmd_bench(parser.parse_args(argv))
