@@ -216,6 +216,8 @@ class Planner:
             meta={
                 "robot": robot.model.name, "urdf": str(robot.urdf_path),
                 "left_frame": robot.left_frame, "right_frame": robot.right_frame,
+                "posture": {k: float(v) for k, v in robot.posture.items()},
+                "package_dirs": list(robot.package_dirs),
                 "duration": T_d, **cfg.to_dict(),
             },
         )
