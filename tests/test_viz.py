@@ -9,6 +9,7 @@ Chromium tests are skipped when ``chromium`` is not on PATH (CI installs it).
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 import shutil
 import subprocess
@@ -26,8 +27,10 @@ from mgddf_pin.trajectory import Trajectory
 
 MAX_PAGE_BYTES = 10_000_000
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+# In CI (CI=true, where .ci/run installs chromium) a missing browser fails instead of skipping.
 needs_chromium = pytest.mark.skipif(
-    CHROMIUM is None, reason="chromium is not on PATH (apt-get install -y chromium)")
+    CHROMIUM is None and not os.environ.get("CI"),
+    reason="chromium is not on PATH (apt-get install -y chromium)")
 ALL_PARTS = "robot,ball,paths,limits"
 
 
