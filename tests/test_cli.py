@@ -34,6 +34,14 @@ def test_run_human_summary_and_out_file(capsys, tmp_path):
     assert out.is_file()
 
 
+def _exit_code(argv: list[str]) -> int:
+    """``main(argv)``'s exit code, whether it returns it or argparse raises SystemExit."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code)
+
+
 @pytest.mark.parametrize(
     "args, word",
     [
@@ -50,23 +58,12 @@ def test_run_human_summary_and_out_file(capsys, tmp_path):
     ],
 )
 def test_bad_values_exit_2_with_one_line(capsys, args, word):
-    with pytest.raises(SystemExit) if args[1] == "abc" else _nullcontext() as exc:
-        code = main(["run", "--duration", "0.05", *args])
-    if exc is not None and hasattr(exc, "value"):
-        code = exc.value.code
+    code = _exit_code(["run", "--duration", "0.05", *args])
     err = capsys.readouterr().err
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
     assert word in lines[0]
-
-
-class _nullcontext:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
 
 
 def test_console_script_exit_code_and_no_traceback():
