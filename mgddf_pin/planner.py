@@ -16,7 +16,7 @@ clipped into the box, so solver tolerances never loosen a bound.
 Two implementations of the loop give the same trajectory (to rounding; checked to 1e-9 rad by
 ``tests/test_fast_path.py``): :meth:`Planner._reference_loop`, the plain one, and
 :meth:`Planner._fast_loop` (the default with ProxSuite), the same arithmetic with few numpy
-calls on preallocated rows and the ProxSuite QP updated in place; ``docs/readme_speed.md``.
+calls on preallocated rows and the ProxSuite QP updated in place (README, section Speed).
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 from mgddf_pin.compare import compare, markdown_table  # noqa: I001
 
-# the figures the README shows (docs/readme_results.md links them)
+# the figures the README shows (its Results section links them)
 README_FIGURES = ("group_rho2_N2.png", "fig5_adjustment.png", "fig11_ball_catch.png")
 
 

@@ -156,10 +156,7 @@ def test_unknown_keys_are_named_with_the_valid_ones(table, key):
 
 
 def test_readme_task_file_runs(tmp_path):
-    doc = Path(__file__).resolve().parents[1] / "docs" / "readme_robots.md"
-    if not doc.is_file():
-        pytest.skip("docs/readme_robots.md not in this checkout")
-    text = doc.read_text()
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     block = text.split("```toml\n", 1)[1].split("```", 1)[0]
     path = tmp_path / "talos_task.toml"
     path.write_text(block)
@@ -171,19 +168,9 @@ def test_readme_task_file_runs(tmp_path):
     assert abs(np.degrees(traj.q[-1, i]) - 20.0) < 0.5
 
 
-def test_html_calls_viz_write_html_lazily(tmp_path, monkeypatch, capsys):
-    import sys
-    import types
-
-    calls = []
-    fake = types.ModuleType("mgddf_pin.viz")
-    fake.write_html = lambda robot, traj, out: calls.append((robot.n, traj.steps, out))
-    monkeypatch.setitem(sys.modules, "mgddf_pin.viz", fake)
-    out = str(tmp_path / "run.html")
-    assert main(["run", "--duration", "0.2", "--html", out]) == 0
-    assert calls == [(14, 200, out)]
-    monkeypatch.setitem(sys.modules, "mgddf_pin.viz", None)  # viz missing: a clear error
-    capsys.readouterr()
-    assert main(["run", "--duration", "0.2", "--html", out]) == 2
-    assert "--html needs mgddf_pin.viz" in capsys.readouterr().err
-    assert main(["run", "--duration", "0.2"]) == 0  # and `run` without --html still works
+def test_run_html_writes_the_replay_page(tmp_path, capsys):
+    out = tmp_path / "run.html"
+    assert main(["run", "--duration", "0.2", "--html", str(out)]) == 0
+    page = out.read_text()
+    assert page.lstrip().lower().startswith("<!doctype html") or "<html" in page[:2000].lower()
+    assert str(out) in capsys.readouterr().out
