@@ -25,7 +25,7 @@ from .robot import DualArm
 from .taskfile import DEFAULT_TASK, RobotSpec, Task, TrajectorySpec, load_gesture, load_task
 from .trajectory import Trajectory
 
-# modules that add subcommands beside `run`; a missing one is skipped
+# modules that add subcommands beside `run`, each with register(subparsers)
 SUBCOMMAND_MODULES = ("compare", "viz", "bench")
 
 
@@ -161,19 +161,14 @@ def task_from_args(args: argparse.Namespace) -> Task:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    write_html = None
-    if args.html:
-        try:
-            from .viz import write_html
-        except ImportError as exc:
-            raise MGDDFError(f"--html needs mgddf_pin.viz, which cannot be imported ({exc}); "
-                             f"run without --html") from exc
     task = task_from_args(args)
     config = config_from_args(args, task.planner_config())
     robot, traj = task.plan(config)
     if args.out:
         traj.save(args.out)
-    if write_html is not None:
+    if args.html:
+        from .viz import write_html  # meshcat is imported only when a page is written
+
         write_html(robot, traj, args.html)
     s = summary(traj)
     if args.json:
@@ -254,12 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     run.set_defaults(func=_cmd_run)
     for name in SUBCOMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"{__package__}.{name}")
-        except ImportError:
-            continue
-        if hasattr(module, "register"):
-            module.register(sub)
+        importlib.import_module(f"{__package__}.{name}").register(sub)
     return parser
 
 
