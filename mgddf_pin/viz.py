@@ -594,17 +594,35 @@ def play_live(robot: DualArm, traj: Trajectory, speed: float = 1.0, loop: bool =
 
     if not math.isfinite(speed) or speed <= 0:
         raise ParameterError(f"speed = {speed} must be a finite playback rate > 0")
-    if vis is None:
+    own = vis is None
+    if own:
         try:
             vis = meshcat.Visualizer()
         except Exception as exc:  # zmq / tornado failures have many types
             raise VizError(f"cannot start the Meshcat server ({exc}); use --html OUT.html "
                            f"to write a page instead") from exc
-        if open_browser:
+    try:
+        if own and open_browser:
             vis.open()
-    if wait or open_browser:
-        print("waiting for a browser to open the viewer's page ...", flush=True)
-        vis.wait()
+        if wait or open_browser:
+            print("waiting for a browser to open the viewer's page ...", flush=True)
+            vis.wait()
+        _play(vis, robot, traj, speed, loop, package_dirs, fps)
+    finally:
+        if own:
+            _stop_server(vis)
+
+
+def _stop_server(vis: Any) -> None:
+    """Stop the zmq server process a :class:`meshcat.Visualizer` started."""
+    proc = getattr(getattr(vis, "window", None), "server_proc", None)
+    if proc is not None and proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
+def _play(vis: Any, robot: DualArm, traj: Trajectory, speed: float, loop: bool,
+          package_dirs: Sequence[str | Path], fps: float) -> None:
     scene = _Scene(vis, robot, traj, package_dirs, mesh_budget=math.inf)
     t = traj.t
     duration = float(t[-1] - t[0])
@@ -668,13 +686,13 @@ def replay(args: argparse.Namespace, robot: DualArm | None = None,
         print(f"wrote {out} ({size:.1f} MB, {args.fps:g} frames/s)")
         return 0
     if threading.current_thread() is threading.main_thread():
-        # SIGTERM exits through SystemExit so that meshcat's atexit hook stops its server
+        # SIGTERM exits through SystemExit, so that play_live's cleanup stops the server
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     try:
         play_live(robot, traj, speed=args.speed, loop=args.loop, package_dirs=args.package_dir,
                   open_browser=args.open, wait=args.wait)
     except KeyboardInterrupt:
-        return 0
+        pass
     return 0
 
 

@@ -245,19 +245,27 @@ def test_replay_errors_are_one_line(tmp_path, capsys):
     assert err.startswith("mgddf: error:") and "\n" not in err
 
 
-def test_live_viewer_plays_short_run(tmp_path):
+def _meshcat_servers() -> set[int]:
+    """Pids of meshcat zmq servers that are children of this process."""
+    me, pids = os.getpid(), set()
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ")
+            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == me and b"meshcat.servers.zmqserver" in cmd:
+            pids.add(int(d.name))
+    return pids
+
+
+def test_live_viewer_plays_and_stops_its_server():
     robot, traj = run_embedded(PlannerConfig(), duration=0.2)
-    npz = traj.save(tmp_path / "short.npz")
+    before = _meshcat_servers()
     try:
-        import meshcat
-        vis = meshcat.Visualizer()
-    except Exception as exc:  # no zmq server in this sandbox
+        viz.play_live(robot, traj, speed=10.0)
+    except viz.VizError as exc:  # no zmq server in this sandbox
         pytest.skip(f"the Meshcat server cannot start here ({exc})")
-    try:
-        viz.play_live(robot, traj, speed=10.0, vis=vis)
-    finally:
-        proc = getattr(vis.window, "server_proc", None)
-        if proc is not None:
-            proc.kill()
-            proc.wait()
-    assert npz.is_file()
+    assert _meshcat_servers() - before == set()
