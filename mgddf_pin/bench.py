@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import importlib.metadata
 import json
+import math
 import platform
 import subprocess
 import sys
@@ -36,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import humanoid
+from .exceptions import MGDDFError, ParameterError
 from .planner import Planner, PlannerConfig, solver_options
 from .robot import DualArm, embedded_urdf
 from .solvers import StepProblem
@@ -359,11 +361,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    if not args.duration > 0 or args.rounds < 1 or args.warmup < 0:
-        print("mgddf bench: error: need --duration > 0, --rounds >= 1, --warmup >= 0",
-              file=sys.stderr)
-        return 2
-    steps = int(round(args.duration / PlannerConfig().dt))
+    dt = PlannerConfig().dt
+    if not math.isfinite(args.duration) or args.duration < 2 * dt:
+        raise ParameterError(f"--duration {args.duration} must be a finite time of at least "
+                             f"two steps ({2 * dt:g} s)")
+    if args.rounds < 1 or args.warmup < 0:
+        raise ParameterError("need --rounds >= 1 and --warmup >= 0")
+    steps = int(round(args.duration / dt))
     warmup = min(args.warmup, max(steps - 2, 0))
     res = run_bench(args.duration, args.rounds, warmup, pink=not args.no_pink,
                     log=None if args.json else sys.stderr)
@@ -385,4 +389,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python scripts/bench.py`` entry point (same options as ``mgddf bench``)."""
     parser = argparse.ArgumentParser(prog="bench.py", description=__doc__.splitlines()[0])
     add_arguments(parser)
-    return _cmd_bench(parser.parse_args(argv))
+    try:
+        return _cmd_bench(parser.parse_args(argv))
+    except MGDDFError as exc:
+        print(f"bench.py: error: {exc}", file=sys.stderr)
+        return 2

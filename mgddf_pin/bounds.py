@@ -61,25 +61,26 @@ class BoundParams:
             raise ParameterError(
                 f"unknown method {self.method!r}; choose one of: {', '.join(METHODS)}")
         checks = [
-            ("rho", self.rho, self.rho > 0, "rho must be > 0 s (the sigmoid's time constant)"),
-            ("N", self.N, self.N >= 1, "N must be >= 1 (tau = T_d / N)"),
-            ("kappa", self.kappa, 0 < self.kappa < 1, "kappa must lie in the open interval (0, 1)"),
-            ("nu", self.nu, self.nu > 0, "nu must be > 0 1/s"),
+            ("rho", self.rho, lambda v: v > 0, "rho must be > 0 s (the sigmoid's time constant)"),
+            ("N", self.N, lambda v: v >= 1, "N must be >= 1 (tau = T_d / N)"),
+            ("kappa", self.kappa, lambda v: 0 < v < 1,
+             "kappa must lie in the open interval (0, 1)"),
+            ("nu", self.nu, lambda v: v > 0, "nu must be > 0 1/s"),
         ]
         for name, value, ok, hint in checks:
-            if not _finite(value):
-                raise ParameterError(f"{name} = {value} is not a finite number; {hint}")
-            if not ok:
+            if not is_finite_number(value):
+                raise ParameterError(f"{name} = {value!r} is not a finite number; {hint}")
+            if not ok(float(value)):
                 raise ParameterError(f"{name} = {value} is out of range: {hint}")
         if dt is not None:
-            if not _finite(dt) or dt <= 0:
+            if not is_finite_number(dt) or dt <= 0:
                 raise ParameterError(f"dt = {dt} must be a finite time step > 0 s (e.g. 0.001)")
             if self.nu * dt > 1:
                 raise ParameterError(
                     f"nu * dt = {self.nu} * {dt} = {self.nu * dt:g} > 1: the velocity bound "
                     f"nu (L - q) would overshoot the limit in one step; lower nu or dt so that "
                     f"nu * dt <= 1")
-        if duration is not None and (not _finite(duration) or duration <= 0):
+        if duration is not None and (not is_finite_number(duration) or duration <= 0):
             raise ParameterError(f"duration = {duration} must be a finite time > 0 s")
         if self.method == "mgddf-safe":
             _check_safe_order(self)
@@ -89,9 +90,12 @@ class BoundParams:
         return duration / self.N
 
 
-def _finite(x: float) -> bool:
+def is_finite_number(x: object) -> bool:
+    """True for a real number that is not NaN or infinite (strings, bools, None are not)."""
+    if isinstance(x, str | bytes | bool) or x is None:
+        return False
     try:
-        return math.isfinite(float(x))
+        return math.isfinite(float(x))  # type: ignore[arg-type]
     except (TypeError, ValueError):
         return False
 

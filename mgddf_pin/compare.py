@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
 import sys
 import time
@@ -43,6 +42,7 @@ from . import humanoid
 from .bounds import METHODS, BoundParams
 from .exceptions import ParameterError
 from .planner import PlannerConfig
+from .trajectory import excess
 
 GROUPS: tuple[tuple[float, float], ...] = ((2, 1), (2, 2), (2, 3), (2, 4), (3, 1), (4, 1))
 COMPARE_METHODS: tuple[str, ...] = ("gddf", "mgddf", "mgddf-safe")
@@ -61,11 +61,6 @@ class RunSpec:
     config: PlannerConfig
     duration: float | None = None
     amplitude: float | None = None
-
-    @property
-    def key(self) -> tuple[float, float, str]:
-        b = self.config.bounds
-        return (b.rho, b.N, b.method)
 
 
 @dataclass
@@ -95,16 +90,16 @@ def run_one(spec: RunSpec) -> RunResult:
     seconds = time.perf_counter() - t0
     s = summary(traj)
     stride = max(1, traj.t.size // FIGURE_SAMPLES)
-    sl = slice(None, None, stride)
+    idx = np.arange(0, traj.t.size, stride)
+    if idx[-1] != traj.t.size - 1:
+        idx = np.append(idx, traj.t.size - 1)  # the final sample, always
     data: dict[str, Any] = {
-        name: np.ascontiguousarray(getattr(traj, name)[sl])
+        name: np.ascontiguousarray(getattr(traj, name)[idx])
         for name in ("t", "q", "limit_lower", "limit_upper", "band_lower", "band_upper",
                      "p_des", "p_act")
     }
-    # keep the final sample and the worst band excess of every joint at full resolution
-    with np.errstate(invalid="ignore"):
-        exc = np.maximum(np.maximum(traj.band_lower - traj.q, traj.q - traj.band_upper), 0.0)
-    exc = np.nan_to_num(exc)
+    # and the worst band excess of every joint at full resolution
+    exc = excess(traj.q, traj.band_lower, traj.band_upper)
     worst = exc.argmax(axis=0)
     data["worst_t"] = traj.t[worst]
     data["worst_q"] = traj.q[worst, np.arange(traj.q.shape[1])]
@@ -160,6 +155,8 @@ def make_specs(config: PlannerConfig, groups: Sequence[tuple[float, float]],
                methods: Sequence[str], duration: float | None = None,
                amplitude: float | None = None) -> list[RunSpec]:
     """One :class:`RunSpec` per (group, method), each validated before any run starts."""
+    if not methods:
+        raise ParameterError(f"--methods is empty; give some of: {', '.join(METHODS)}")
     for m in methods:
         if m not in METHODS:
             raise ParameterError(f"unknown method {m!r}; choose from: {', '.join(METHODS)}")
@@ -197,7 +194,11 @@ def run_study(specs: Sequence[RunSpec], jobs: int | None = None,
         with ProcessPoolExecutor(max_workers=jobs) as pool:
             futures = {pool.submit(run_one, spec): i for i, spec in enumerate(specs)}
             for fut in as_completed(futures):
-                r = fut.result()
+                try:
+                    r = fut.result()
+                except BaseException:
+                    pool.shutdown(cancel_futures=True)  # do not wait for the other runs
+                    raise
                 results[futures[fut]] = r
                 if bar:
                     bar.step(label(r))
@@ -326,7 +327,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         methods = [args.method]
     else:
         methods = list(COMPARE_METHODS)
-    if args.jobs is not None and (not math.isfinite(args.jobs) or args.jobs < 1):
+    if args.jobs is not None and args.jobs < 1:
         raise ParameterError(f"--jobs = {args.jobs} must be a whole number >= 1")
     rows = compare(args.out, config, groups, methods, args.duration, args.amplitude,
                    int(args.jobs) if args.jobs else None, figures=not args.no_figures,

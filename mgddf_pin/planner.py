@@ -21,7 +21,6 @@ calls on preallocated rows and the ProxSuite QP updated in place (README, sectio
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -29,7 +28,14 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .bounds import BoundParams, moving_limits, validate_goal_band, velocity_bounds
+from .bounds import (
+    BoundParams,
+    is_finite_number,
+    moving_limits,
+    validate_goal_band,
+    validate_safe_margin,
+    velocity_bounds,
+)
 from .exceptions import ParameterError
 from .robot import DualArm
 from .schemes import MKE, MVN, RMP, SCHEMES, make_scheme
@@ -61,15 +67,18 @@ class PlannerConfig:
     def validate(self, duration: float | None = None) -> None:
         """Raise :class:`ParameterError` naming the first bad parameter."""
         self.bounds.validate(self.dt, duration)
+        if duration is not None and duration < self.dt:
+            raise ParameterError(f"duration = {duration} s is shorter than one step "
+                                 f"(dt = {self.dt} s); give a longer task time")
         if self.scheme not in SCHEMES:
             raise ParameterError(
                 f"unknown scheme {self.scheme!r}; choose one of: {', '.join(SCHEMES)}")
-        for name, value in (("gain", self.gain), ("rmp_lambda", self.rmp_lambda),
-                            ("relax_weight", self.relax_weight)):
-            if not math.isfinite(value) or value < 0:
-                raise ParameterError(f"{name} = {value} must be a finite number >= 0")
-        if self.relax_weight <= 0:
-            raise ParameterError("relax_weight must be > 0")
+        for name, value, low in (("gain", self.gain, ">= 0"),
+                                 ("rmp_lambda", self.rmp_lambda, ">= 0"),
+                                 ("relax_weight", self.relax_weight, "> 0")):
+            if (not is_finite_number(value)
+                    or (value <= 0 if low == "> 0" else value < 0)):
+                raise ParameterError(f"{name} = {value!r} must be a finite number {low}")
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -178,6 +187,10 @@ class Planner:
         cfg.validate(T_d)
         q0 = np.array(q0, float)
         robot.check_posture(q0)
+        if cfg.bounds.method == "mgddf-safe":  # (S0)-(S3) of bounds.safe_band, joints named
+            validate_safe_margin(cfg.bounds, robot.q_min, robot.q_max, self.goal_lower,
+                                 self.goal_upper, robot.qd_max, cfg.dt,
+                                 names=robot.joint_names, q0=q0, duration=T_d)
         n, dt = robot.n, cfg.dt
         K = int(round(T_d / dt))
         t = np.arange(K + 1) * dt

@@ -138,7 +138,14 @@ class Task:
         posture.update(r.posture)
         posture.update({k: float(np.radians(v)) for k, v in r.posture_deg.items()})
         root = pin.JointModelFreeFlyer() if r.root_joint == "free_flyer" else None
-        return DualArm(urdf, left, right, posture=posture, package_dirs=dirs, root_joint=root)
+        robot = DualArm(urdf, left, right, posture=posture, package_dirs=dirs, root_joint=root)
+        fm = robot.full_model
+        for name in r.posture_deg:
+            if fm.joints[fm.getJointId(name)].shortname().startswith("JointModelP"):
+                raise TaskError(f"{self.source}: prismatic joint {name!r} is in "
+                                f"[robot.posture_deg]; give its value in metres in "
+                                f"[robot.posture]")
+        return robot
 
     def goal_band(self, robot: DualArm) -> tuple[np.ndarray, np.ndarray]:
         """Goal band (n,) [rad or m]: the gesture's joints, URDF limits for the others."""
@@ -414,6 +421,5 @@ def _resolve_path(text: str, base_dir: Path) -> Path:
 
 def _prismatic(robot: DualArm) -> np.ndarray:
     m = robot.model
-    return np.array([m.joints[m.getJointId(n)].shortname().startswith(("JointModelP",
-                                                                        "JointModelPrismatic"))
+    return np.array([m.joints[m.getJointId(n)].shortname().startswith("JointModelP")
                      for n in robot.joint_names])

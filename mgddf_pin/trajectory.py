@@ -79,7 +79,7 @@ class Trajectory:
                       if f.name not in ("joint_names", "meta")}
                 kw["joint_names"] = [str(s) for s in z["joint_names"]]
                 kw["meta"] = json.loads(str(z["meta"]))
-        except (KeyError, ValueError, OSError) as exc:
+        except (KeyError, ValueError, OSError, TypeError, AttributeError) as exc:
             raise MGDDFError(f"{str(path)!r} is not an mgddf trajectory file ({exc}); write one "
                              f"with `mgddf run --out FILE.npz`") from exc
         return cls(**kw)

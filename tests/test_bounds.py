@@ -197,3 +197,9 @@ def test_goal_band_validation(gl, gu, word):
         validate_goal_band(np.array([-1.0, -1.0]), np.array([1.0, 1.0]), np.array(gl),
                            np.array(gu), ["j_a", "j_b"])
     assert "j_a" in str(info.value) or "j_b" in str(info.value)
+
+
+@pytest.mark.parametrize("value", [None, "2", True, float("inf")])
+def test_non_numbers_are_parameter_errors(value):
+    with pytest.raises(ParameterError, match="rho"):
+        BoundParams(rho=value).validate(1e-3, 18.0)

@@ -71,3 +71,26 @@ def test_console_script_exit_code_and_no_traceback():
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    "argv, word",
+    [
+        (["run", "--duration", "0.0004"], "shorter than one step"),
+        (["run", "--method", "mgddf-safe", "--N", "20", "--duration", "2",
+          "--posture", "L_shoulder_roll=1.74"], "L_shoulder_roll"),
+        (["compare", "--methods", ",", "--out", "unused"], "--methods"),
+        (["bench", "--duration", "inf"], "--duration"),
+        (["replay", "not_a_trajectory.npy"], "not_a_trajectory.npy"),
+    ],
+)
+def test_more_bad_input_exits_2_with_one_line(capsys, tmp_path, monkeypatch, argv, word):
+    monkeypatch.chdir(tmp_path)
+    if argv[0] == "replay":
+        import numpy as np
+
+        np.save(tmp_path / "not_a_trajectory.npy", np.zeros(3))
+    code = _exit_code(argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert word in err

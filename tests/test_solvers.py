@@ -398,3 +398,17 @@ def test_pinocchio_fallback_problems() -> None:
         assert p.M.shape == (N, N) and p.A.shape == (6, N) and p.b.shape == (6,)
         assert np.all(p.lb <= 0.0) and np.all(p.ub >= 0.0)
         assert _reference(p).converged
+
+
+def test_proxsuite_results_are_not_overwritten_by_the_next_solve():
+    from mgddf_pin.solvers import StepProblem, make_solver
+
+    rng = np.random.default_rng(7)
+    s = make_solver("proxsuite")
+    n, m = 5, 2
+    A = rng.standard_normal((m, n))
+    first = s.solve(StepProblem(np.eye(n), np.zeros(n), A, np.ones(m), -np.ones(n) * 5,
+                                np.ones(n) * 5))
+    x1 = first.x.copy()
+    s.solve(StepProblem(np.eye(n), np.zeros(n), A, -np.ones(m), -np.ones(n) * 5, np.ones(n) * 5))
+    assert np.array_equal(first.x, x1)

@@ -43,7 +43,10 @@ def make_solver(name: str, **options) -> Solver:
         raise SolverError(
             f"solver {name!r} cannot be imported ({exc}); available solvers: "
             f"{', '.join(available_solvers())}") from exc
-    return getattr(module, cls)(**options)
+    try:
+        return getattr(module, cls)(**options)
+    except TypeError as exc:
+        raise SolverError(f"bad options {sorted(options)} for solver {name!r} ({exc})") from exc
 
 
 __all__ = ["Solver", "SolverResult", "StepProblem", "available_solvers", "make_solver"]

@@ -12,10 +12,6 @@ import proxsuite
 
 from .base import SolverResult, StepProblem
 
-_SOLVED = (
-    proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED,
-)
-
 _HESSIAN = {False: proxsuite.proxqp.dense.HessianType.Dense,
             True: proxsuite.proxqp.dense.HessianType.Diagonal}
 
@@ -29,8 +25,9 @@ class ProxSuiteSolver:
 
     ``eps_abs`` is ProxQP's absolute stopping tolerance on the primal and dual residuals
     [rad/s and its dual units]; ``max_iter`` its iteration cap. A problem whose equality cannot
-    be met inside the box is reported as not converged (ProxQP detects primal infeasibility in a
-    few iterations), which is what the planner's relaxation keys on.
+    be met inside the box is reported as not converged (ProxQP's primal-infeasibility status, or
+    the iteration cap when it does not detect it first), which is what the planner's relaxation
+    keys on.
 
     The Hessian is re-sent only when ``problem.M`` is a different array object from the one of
     the previous call: pass a fresh array when M changes (the MKE scheme does).
@@ -110,10 +107,11 @@ class ProxSuiteSolver:
         qp.solve()
         res = qp.results
         info = res.info
-        converged = info.status in _SOLVED
-        z_box = np.asarray(res.z)[-problem.n:] if len(res.z) else np.zeros(problem.n)
+        converged = info.status == self.SOLVED
+        # copies: ProxQP's result arrays are overwritten by its next solve
+        z_box = np.array(res.z[-problem.n:]) if len(res.z) else np.zeros(problem.n)
         return SolverResult(
-            x=np.asarray(res.x), y=np.asarray(res.y), z=z_box,
+            x=np.array(res.x), y=np.array(res.y), z=z_box,
             iterations=int(info.iter), converged=bool(converged),
             residual=float(max(info.pri_res, info.dua_res)),
         )
