@@ -12,7 +12,6 @@ feasible problem primal infeasible.
 from __future__ import annotations
 
 import functools
-import inspect
 from pathlib import Path
 
 import numpy as np
@@ -76,17 +75,13 @@ def _complementarity(p: StepProblem, x: np.ndarray, z: np.ndarray, tol: float = 
 
 
 @functools.lru_cache(maxsize=4)
-def _planner_problems() -> tuple[StepProblem, ...] | None:
-    """Every step problem of the planner's ball-catch run, or None if the planner has no log."""
-    try:
-        from mgddf_pin import humanoid
-        from mgddf_pin.planner import Planner
-        from mgddf_pin.robot import load_humanoid
-        from mgddf_pin.tasks import ball_catch
-    except ImportError:
-        return None
-    if "problem_log" not in inspect.signature(Planner.run).parameters:
-        return None
+def _planner_problems() -> tuple[StepProblem, ...]:
+    """Every step problem of the planner's ball-catch run on the embedded humanoid."""
+    from mgddf_pin import humanoid
+    from mgddf_pin.planner import Planner
+    from mgddf_pin.robot import load_humanoid
+    from mgddf_pin.tasks import ball_catch
+
     robot = load_humanoid()
     q0 = humanoid.start_posture()
     planner = Planner(robot, *humanoid.goal_band())
@@ -138,16 +133,9 @@ def _pinocchio_problems(k: int, seed: int = 0) -> list[StepProblem]:
 
 
 def _ball_catch_problems(k: int) -> list[StepProblem]:
-    """``k`` step problems sampled evenly from the ball-catch run.
-
-    From the planner's ``Planner.run(..., problem_log=...)`` on the embedded humanoid's
-    ball-catch task (``mgddf_pin.humanoid``) when the planner offers it, otherwise from
-    :func:`_pinocchio_problems` (random postures; much harder problems for lvi/rnn).
-    ``scripts/bench_solvers.py`` uses this function too.
-    """
+    """``k`` step problems sampled evenly from the ball-catch run (``Planner.run(...,
+    problem_log=...)``). ``scripts/bench_solvers.py`` uses this function too."""
     log = _planner_problems()
-    if log is None:
-        return _pinocchio_problems(k)
     idx = np.linspace(0, len(log) - 1, min(k, len(log))).round().astype(int)
     return [log[i] for i in idx]
 
