@@ -17,6 +17,9 @@ Two implementations of the loop give the same trajectory (to rounding; checked t
 ``tests/test_fast_path.py``): :meth:`Planner._reference_loop`, the plain one, and
 :meth:`Planner._fast_loop` (the default with ProxSuite), the same arithmetic with few numpy
 calls on preallocated rows and the ProxSuite QP updated in place (README, section Speed).
+Over a long run of relaxed steps the two can drift apart (4e-3 rad after ~400 relaxed steps
+seen): the relaxed QP's Hessian ``M + w J^T J`` amplifies rounding differences. Every bound
+holds in both.
 """
 
 from __future__ import annotations
