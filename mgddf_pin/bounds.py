@@ -138,6 +138,13 @@ def validate_goal_band(
                 f"choose a band inside the limits")
 
 
+def goal_minus_limit(limit: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """``Delta = Theta_g - Theta`` of eq. (18) per bound [rad]; 0 for an unbounded limit."""
+    limit = np.asarray(limit, float)
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isfinite(limit), np.asarray(goal, float) - limit, 0.0)
+
+
 def sigmoid(t: np.ndarray | float, tau: float, rho: float) -> np.ndarray:
     """``1 / (1 + exp(-(t - tau) / rho))``, computed overflow-free as a tanh."""
     return 0.5 * (1.0 + np.tanh((np.asarray(t, float) - tau) / (2.0 * rho)))
@@ -162,8 +169,7 @@ def gesture_band(
     out = []
     for lim, goal in ((lower, goal_lower), (upper, goal_upper)):
         lim = np.asarray(lim, float)
-        with np.errstate(invalid="ignore"):
-            delta = np.where(np.isfinite(lim), np.asarray(goal, float) - lim, 0.0)
+        delta = goal_minus_limit(lim, goal)
         out.append(lim + delta * s)
     return out[0], out[1]
 
@@ -282,9 +288,7 @@ def safe_margin(
         s0, s1, rest = s0[..., None], s1[..., None], rest[..., None]
     out = []
     for lim, goal in ((lower, goal_lower), (upper, goal_upper)):
-        lim = np.asarray(lim, float)
-        with np.errstate(invalid="ignore"):
-            delta = np.abs(np.where(np.isfinite(lim), np.asarray(goal, float) - lim, 0.0))
+        delta = np.abs(goal_minus_limit(lim, goal))
         out.append(delta * ((s1 - s0) / (nu * dt) + (1.0 - kappa) * rest))
     return out[0], out[1]
 
@@ -389,8 +393,7 @@ def validate_safe_margin(
     qd_max = np.broadcast_to(np.asarray(qd_max, float), lower.shape)
     names = names or [f"joint {i + 1}" for i in range(lower.size)]
     for lim, goal, side in ((lower, goal_lower, "lower"), (upper, goal_upper, "upper")):
-        with np.errstate(invalid="ignore"):
-            delta = np.abs(np.where(np.isfinite(lim), np.asarray(goal, float) - lim, 0.0))
+        delta = np.abs(goal_minus_limit(lim, goal))
         speed = delta / (4.0 * params.rho)
         for i in np.flatnonzero(speed > qd_max * (1 + 1e-12)):
             raise ParameterError(

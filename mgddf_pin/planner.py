@@ -33,6 +33,7 @@ import pinocchio as pin
 
 from .bounds import (
     BoundParams,
+    gesture_band,
     is_finite_number,
     moving_limits,
     validate_goal_band,
@@ -170,9 +171,8 @@ class Planner:
         r, b = self.robot, self.config.bounds
         L = moving_limits(b, t, r.q_min, r.q_max, self.goal_lower, self.goal_upper, duration,
                           qd_max=r.qd_max, dt=self.config.dt)
-        gddf = BoundParams("gddf", b.rho, b.N, b.kappa, b.nu)
-        band = moving_limits(gddf, t, r.q_min, r.q_max, self.goal_lower, self.goal_upper,
-                             duration)
+        band = gesture_band(t, r.q_min, r.q_max, self.goal_lower, self.goal_upper,
+                            b.tau(duration), b.rho)
         return L[0], L[1], band[0], band[1]
 
     def run(self, path: HandPath, q0: np.ndarray, duration: float | None = None,
