@@ -5,6 +5,8 @@ Consideration of Margins for Motion Planning of Humanoid Robots", on Pinocchio a
 """
 
 from .bounds import BoundParams, gesture_band, margined_band, moving_limits, velocity_bounds
+from .config import PlannerConfig
+from .controller import Controller, StepInfo
 from .exceptions import (
     FrameError,
     GestureError,
@@ -13,9 +15,10 @@ from .exceptions import (
     ParameterError,
     RobotModelError,
     SolverError,
+    StepInputError,
     TaskError,
 )
-from .planner import Planner, PlannerConfig
+from .planner import Planner
 from .robot import DualArm, embedded_urdf, load_humanoid
 from .tasks import HandPath, ball_catch
 from .trajectory import Metrics, Trajectory
@@ -23,8 +26,9 @@ from .trajectory import Metrics, Trajectory
 __version__ = "0.1.0"
 
 __all__ = [
-    "BoundParams", "DualArm", "FrameError", "GestureError", "HandPath", "JointError",
+    "BoundParams", "Controller", "DualArm", "FrameError", "GestureError", "HandPath", "JointError",
     "MGDDFError", "Metrics", "ParameterError", "Planner", "PlannerConfig", "RobotModelError",
-    "SolverError", "TaskError", "Trajectory", "ball_catch", "embedded_urdf", "gesture_band",
+    "SolverError", "StepInfo", "StepInputError", "TaskError", "Trajectory", "ball_catch",
+    "embedded_urdf", "gesture_band",
     "load_humanoid", "margined_band", "moving_limits", "velocity_bounds",
 ]

@@ -3,15 +3,17 @@
 All in one process and one run, on the same 14-DOF ball-catch task (embedded humanoid,
 dt = 1 ms, 18 s by default):
 
-* **ours**: the planner's own per-step time (``Trajectory.step_us``: kinematics, bounds, QP,
-  relaxation if needed, clip, Euler step) for MVN, RMP and MKE;
+* **ours**: the time of one :meth:`Controller.step` as the planner calls it
+  (``Trajectory.step_us``: input checks, kinematics, moving limits, box, QP, relaxation if
+  needed, clip; the planner's Euler step and record are outside it) for MVN, RMP and MKE;
 * **Pink** (``pin-pink``, optional): the same task the way a Pink user writes it:
   ``pink.Configuration`` on the reduced model, two position-only ``FrameTask``s (orientation
   cost 0) whose targets move along the same path, ``ConfigurationLimit`` and ``VelocityLimit``,
   ``solve_ik(configuration, tasks, dt, solver=...)`` then ``integrate_inplace``; once with
   ``proxqp`` and once with ``daqp``. A step where Pink raises is counted and gets zero velocity;
 * **floor**: Pinocchio's Jacobians and frame placements (``computeJointJacobians``,
-  ``updateFramePlacements``, two ``getFrameJacobian``) plus one bare, warm-started ProxSuite
+  ``updateFramePlacements``, two ``getFrameJacobian``; for MKE also ``crba``, the inertia its
+  cost needs) plus one bare, warm-started ProxSuite
   update-and-solve of the very QPs our run produced (recorded with ``problem_log``, replayed
   with our solver settings), nothing else.
 
@@ -114,6 +116,7 @@ def run_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProbl
     qp.solve()
     upd, slv = qp.update, qp.solve
     send_H, send_g = scheme == "mke", scheme == "rmp"
+    crba = pin.crba
     clock = time.perf_counter_ns
     out = np.empty(len(problems) - 1, np.int64)
     for i, (qk, p) in enumerate(zip(q[1:len(problems)], problems[1:], strict=True)):
@@ -123,6 +126,8 @@ def run_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProbl
         ufp(m, d)
         gfj(m, d, lid, lwa)
         gfj(m, d, rid, lwa)
+        if send_H:  # MKE's inertia is Pinocchio work the scheme needs (its upper triangle)
+            crba(m, d, qk)
         upd(H=H, g=g, A=p.A, b=p.b, l_box=p.lb, u_box=p.ub, update_preconditioner=False)
         slv()
         out[i] = clock() - t0
@@ -323,7 +328,7 @@ def format_table(res: dict) -> str:
         f"{'':<34}{'[us]':>8}{'[us]':>8}{'[us]':>8}  {'[deg]':>10}{'[mm]':>11}",
     ]
     labels = {
-        "ours": "ours {s} (bounds+QP+Euler)",
+        "ours": "ours {s} (Controller.step)",
         "floor": "floor {s} (pin kin + bare QP)",
         "pink": "Pink + {s}",
     }

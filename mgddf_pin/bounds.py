@@ -150,6 +150,72 @@ def sigmoid(t: np.ndarray | float, tau: float, rho: float) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh((np.asarray(t, float) - tau) / (2.0 * rho)))
 
 
+def sigmoid_basis(t: np.ndarray | float, tau: float, rho: float, dt: float = 0.0) -> np.ndarray:
+    """The time functions the moving limits are affine in: ``phi(t)`` (..., 4).
+
+    ``phi = [sigma(t), sigma(t + dt) - sigma(t), 1 - sigma(t), 1]`` with the sigmoid of
+    eq. (18); ``1 - sigma`` is computed as ``sigma`` of the mirrored argument (no cancellation).
+    Every method's band before its nonlinear margin is ``P @ phi`` with the coefficients of
+    :func:`band_coefficients`. ``dt`` [s] only matters to MGDDF-safe's lag term.
+    """
+    t = np.asarray(t, float)
+    out = np.empty(t.shape + (4,))
+    out[..., 0] = sigmoid(t, tau, rho)
+    out[..., 1] = sigmoid(t + dt, tau, rho) - out[..., 0]
+    out[..., 2] = sigmoid(-t, -tau, rho)
+    out[..., 3] = 1.0
+    return out
+
+
+def band_coefficients(
+    method: str,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    goal_lower: np.ndarray,
+    goal_upper: np.ndarray,
+    kappa: float = 0.85,
+    nu: float = 1.0,
+    dt: float = 1.0,
+) -> np.ndarray:
+    """Coefficients ``P`` (2, n, 4) of the band ``P @ phi(t)`` [rad] (:func:`sigmoid_basis`).
+
+    Row 0 is the lower bound, row 1 the upper bound. This is the one place eq. (18) is written:
+
+    * ``gddf`` and ``mgddf`` (before its margin, :func:`apply_margin`): the GDDF band
+      ``Theta_set = Theta + Delta sigma``, i.e. ``P = [Delta, 0, 0, Theta]``;
+    * ``mgddf-safe``: ``Theta_set -+ m`` with the margin of :func:`safe_margin`,
+      ``m = |Delta| ((sigma(t+dt) - sigma(t)) / (nu dt) + (1 - kappa)(1 - sigma))``, i.e.
+      ``P = [Delta, -+|Delta| / (nu dt), -+(1 - kappa)|Delta|, Theta]`` (inwards on each side).
+
+    ``Delta = Theta_g - Theta`` (:func:`goal_minus_limit`); an unbounded (continuous) limit has
+    ``Delta = 0`` and keeps its infinite ``Theta`` in the last column only.
+    """
+    out = []
+    for lim, goal, inward in ((lower, goal_lower, 1.0), (upper, goal_upper, -1.0)):
+        lim = np.asarray(lim, float)
+        delta = goal_minus_limit(lim, goal)
+        P = np.zeros(lim.shape + (4,))
+        P[..., 0] = delta
+        P[..., 3] = lim
+        if method == "mgddf-safe":
+            P[..., 1] = inward * np.abs(delta) / (nu * dt)
+            P[..., 2] = inward * (1.0 - kappa) * np.abs(delta)
+        out.append(P)
+    return np.stack(out)
+
+
+def evaluate_band(P: np.ndarray, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(lower, upper)`` of ``P @ phi``: shapes (n,) for one time, (T, n) for ``phi`` (T, 4).
+
+    Unbounded limits stay infinite (their only coefficient multiplies ``phi[3] = 1``).
+    """
+    finite = np.isfinite(P[..., 3])
+    Pf = np.where(finite[..., None], P, 0.0)
+    band = np.einsum("snk,...k->...sn", Pf, phi)
+    band = np.where(finite, band, P[..., 3])
+    return band[..., 0, :], band[..., 1, :]
+
+
 def gesture_band(
     t: np.ndarray | float,
     lower: np.ndarray,
@@ -164,14 +230,8 @@ def gesture_band(
     ``t`` is a scalar or an array of shape (T,); the result has shape (n,) or (T, n).
     Unbounded limits (continuous joints) stay unbounded.
     """
-    s = sigmoid(t, tau, rho)
-    s = s[..., None] if np.ndim(s) else s
-    out = []
-    for lim, goal in ((lower, goal_lower), (upper, goal_upper)):
-        lim = np.asarray(lim, float)
-        delta = goal_minus_limit(lim, goal)
-        out.append(lim + delta * s)
-    return out[0], out[1]
+    P = band_coefficients("gddf", lower, upper, goal_lower, goal_upper)
+    return evaluate_band(P, sigmoid_basis(t, tau, rho))
 
 
 def margined_band(
@@ -207,15 +267,49 @@ def margined_band(
 
     Shapes broadcast: ``band_*`` (n,) or (T, n), ``goal_*`` (n,).
     """
-    bl, bu = np.asarray(band_lower, float), np.asarray(band_upper, float)
-    shrink = 1.0 - kappa
-    with np.errstate(invalid="ignore"):
-        lo = np.where(np.isfinite(bl), bl + shrink * np.abs(bl), bl)
-        hi = np.where(np.isfinite(bu), bu - shrink * np.abs(bu), bu)
+    bl, bu = np.broadcast_arrays(np.asarray(band_lower, float), np.asarray(band_upper, float))
+    band = np.stack([bl, bu], axis=-2)  # (..., 2, n)
+    finite = np.isfinite(band)
+    work = np.where(finite, band, 0.0)
+    shrink, hold_lo, hold_hi = margin_terms(goal_lower, goal_upper, kappa, hold)
+    apply_margin(work, shrink, hold_lo, hold_hi, np.empty_like(work))
+    band = np.where(finite, work, band)
+    return band[..., 0, :], band[..., 1, :]
+
+
+def margin_terms(goal_lower: np.ndarray, goal_upper: np.ndarray, kappa: float,
+                 hold: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Constants of :func:`apply_margin` (each (2, n), row 0 lower, row 1 upper bound).
+
+    ``shrink = [+(1 - kappa), -(1 - kappa)]`` (inwards on each side); the hold at the goal as a
+    clip: ``hold_lo = [-inf, Theta_g+]``, ``hold_hi = [Theta_g-, +inf]`` (no clip when
+    ``hold`` is False).
+    """
+    gl, gu = np.asarray(goal_lower, float), np.asarray(goal_upper, float)
+    n = gl.shape[-1]
+    shrink = np.empty((2, n))
+    shrink[0], shrink[1] = 1.0 - kappa, -(1.0 - kappa)
+    inf = np.full(n, np.inf)
     if hold:
-        lo = np.minimum(lo, goal_lower)
-        hi = np.maximum(hi, goal_upper)
-    return lo, hi
+        hold_lo, hold_hi = np.stack([-inf, gu]), np.stack([gl, inf])
+    else:
+        hold_lo, hold_hi = np.stack([-inf, -inf]), np.stack([inf, inf])
+    return shrink, hold_lo, hold_hi
+
+
+def apply_margin(band: np.ndarray, shrink: np.ndarray, hold_lo: np.ndarray,
+                 hold_hi: np.ndarray, scratch: np.ndarray) -> np.ndarray:
+    """MGDDF's margin and hold on a stacked band (..., 2, n) [rad], in place (the one place).
+
+    ``L = band + shrink |band|`` (every bound moves inwards by ``(1 - kappa) |bound|``), then
+    ``L = clip(L, hold_lo, hold_hi)`` (the hold at the goal); constants from
+    :func:`margin_terms`. ``band`` must be finite (callers substitute infinite limits);
+    ``scratch`` has its shape. Returns ``band``.
+    """
+    np.abs(band, out=scratch)
+    np.multiply(scratch, shrink, out=scratch)
+    np.add(band, scratch, out=band)
+    return np.clip(band, hold_lo, hold_hi, out=band)
 
 
 def moving_limits(
@@ -280,17 +374,10 @@ def safe_margin(
     Both terms vanish for a bound whose goal equals its URDF limit (``Delta = 0``) and for
     unbounded (continuous) joints. ``t``: scalar or (T,); result (n,) or (T, n).
     """
-    t = np.asarray(t, float)
-    s0 = sigmoid(t, tau, rho)
-    s1 = sigmoid(t + dt, tau, rho)
-    rest = sigmoid(-t, -tau, rho)  # 1 - sigma(t) without cancellation
-    if t.ndim:
-        s0, s1, rest = s0[..., None], s1[..., None], rest[..., None]
-    out = []
-    for lim, goal in ((lower, goal_lower), (upper, goal_upper)):
-        delta = np.abs(goal_minus_limit(lim, goal))
-        out.append(delta * ((s1 - s0) / (nu * dt) + (1.0 - kappa) * rest))
-    return out[0], out[1]
+    bl, bu = gesture_band(t, lower, upper, goal_lower, goal_upper, tau, rho)
+    ll, lu = safe_band(t, lower, upper, goal_lower, goal_upper, tau, rho, kappa, nu, dt)
+    with np.errstate(invalid="ignore"):
+        return np.nan_to_num(ll - bl), np.nan_to_num(bu - lu)
 
 
 def safe_band(
@@ -348,9 +435,8 @@ def safe_band(
     :meth:`BoundParams.validate`, (S1) by :func:`validate_safe_margin` (called by
     :func:`moving_limits`), (S3) by :func:`validate_safe_margin` when given ``q0``.
     """
-    bl, bu = gesture_band(t, lower, upper, goal_lower, goal_upper, tau, rho)
-    ml, mu = safe_margin(t, lower, upper, goal_lower, goal_upper, tau, rho, kappa, nu, dt)
-    return bl + np.nan_to_num(ml), bu - np.nan_to_num(mu)
+    P = band_coefficients("mgddf-safe", lower, upper, goal_lower, goal_upper, kappa, nu, dt)
+    return evaluate_band(P, sigmoid_basis(t, tau, rho, dt))
 
 
 def _check_safe_order(params: BoundParams) -> None:

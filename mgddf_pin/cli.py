@@ -26,7 +26,7 @@ from .taskfile import DEFAULT_TASK, RobotSpec, Task, TrajectorySpec, load_gestur
 from .trajectory import Trajectory
 
 # modules that add subcommands beside `run`, each with register(subparsers)
-SUBCOMMAND_MODULES = ("compare", "viz", "bench")
+SUBCOMMAND_MODULES = ("compare", "viz", "bench", "export")
 
 
 def _number(text: str) -> float:
@@ -93,10 +93,12 @@ def print_summary(s: dict, file=None) -> None:
     print(f"  URDF-limit excess   {s['max_limit_excess_deg']:.3g} deg", file=file)
     print(f"  band excess         {s['max_band_excess_deg']:.3g} deg (against the GDDF band)",
           file=file)
-    print(f"  velocity excess     {s['max_velocity_excess']:.3g} rad/s", file=file)
+    print(f"  margin excess       {s['max_margin_excess_deg']:.3g} deg (against the method's "
+          f"own moving limits L)", file=file)
     print(f"  tracking error      max {s['max_tracking_error_m'] * 1e3:.3g} mm, "
           f"RMS {s['rms_tracking_error_m'] * 1e3:.3g} mm", file=file)
     print(f"  relaxed steps       {s['relaxed_steps']}", file=file)
+    print(f"  budget hits         {s['budget_hits']}", file=file)
     print(f"  median step         {s['median_step_us']:.1f} us", file=file)
 
 
@@ -154,6 +156,10 @@ def task_from_args(args: argparse.Namespace) -> Task:
     for name, value in (getattr(args, "posture", None) or {}).items():
         spec.posture_deg.pop(name, None)
         spec.posture[name] = value
+    if getattr(args, "start", None) is not None:
+        from .start import check_start_mode
+
+        spec.start = check_start_mode(args.start, "--start")
     if getattr(args, "gesture", None):
         task.gesture = load_gesture(args.gesture)
     _override_trajectory(task, getattr(args, "duration", None), getattr(args, "amplitude", None))
@@ -232,8 +238,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--right-frame", default=None, help="right hand frame")
     g.add_argument("--posture", type=_posture_arg, action=_MergePosture, default=None,
                    metavar="JOINT=VALUE,...", help="locked-joint values and arm start posture "
-                   "[rad or m]; repeatable. Default start: neutral clipped into the middle 80%%"
-                   " of each range")
+                   "[rad or m]; repeatable. Arm joints not given start as --start says")
+    g.add_argument("--start", default=None, metavar="auto|neutral",
+                   help="arm start posture: auto (searched: hands in front of the chest, away "
+                   "from singularity and limits) or neutral (neutral clipped into the middle "
+                   "80%% of each range). Default: auto unless arm start values are given")
     g.add_argument("--gesture", default=None, metavar="FILE.toml", help="goal bands per joint "
                    "in degrees ({lower, upper} or {goal}); joints left out keep their limits")
     g.add_argument("--package-dir", action="append", default=None, metavar="DIR",

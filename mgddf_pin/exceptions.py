@@ -43,3 +43,15 @@ class TaskError(MGDDFError, ValueError):
 
 class SolverError(MGDDFError):
     """A QP solver could not be selected or failed in a way the planner cannot recover."""
+
+
+class ExportError(MGDDFError):
+    """A trajectory cannot be exported (format, output path, a missing optional package)."""
+
+
+class StepInputError(MGDDFError, ValueError):
+    """A control step's input (time, measured posture, hand targets) is malformed.
+
+    The controller that raised it is unchanged: the next valid call works as if the bad one
+    never happened.
+    """

@@ -304,6 +304,8 @@ class DualArm:
         An arm joint named in ``posture`` takes that value (checked against its limits by
         :meth:`check_posture`); every other one the neutral value 0 clipped into the middle
         ``1 - 2 margin`` of its range (the middle 80% by default), so no joint starts on a limit.
+        This is the ``neutral`` start; the ``auto`` start (:mod:`mgddf_pin.start`, the default
+        of a task without arm start values) keeps the given values and searches the others.
         """
         span = np.where(np.isfinite(self.q_max - self.q_min), self.q_max - self.q_min, 0.0)
         lo = np.where(np.isfinite(self.q_min), self.q_min + margin * span, -np.inf)
@@ -375,6 +377,49 @@ class DualArm:
             J[:3] = Jl[:3, self._idx_v]
             J[3:] = Jr[:3, self._idx_v]
         return p, J
+
+    def kinematics_into(self, p_out: np.ndarray, J_out: np.ndarray):
+        """A function ``f(q)`` that writes :meth:`kinematics` of ``q`` into ``p_out`` (6,) [m]
+        and ``J_out`` (6, n) [m/rad], with Pinocchio's calls and the output views bound once.
+
+        For the control step: the same quantities as :meth:`kinematics`, fewer Python calls.
+        After it, ``data`` holds the joint Jacobians and frame placements at ``q`` (other tasks
+        read further frames from it).
+        """
+        if not self._identity:
+            return lambda q: self.kinematics(q, p_out, J_out)
+        m, d = self.model, self.data
+        cjj, ufp, gfj = pin.computeJointJacobians, pin.updateFramePlacements, pin.getFrameJacobian
+        lid, rid, lwa = self.left_frame_id, self.right_frame_id, pin.LOCAL_WORLD_ALIGNED
+        pl, pr, Jl, Jr = p_out[:3], p_out[3:], J_out[:3], J_out[3:]
+        tl = d.oMf[lid].translation  # views, refreshed by updateFramePlacements
+        tr = d.oMf[rid].translation
+
+        def kinematics(q: np.ndarray) -> None:
+            cjj(m, d, q)
+            ufp(m, d)
+            pl[...] = tl
+            pr[...] = tr
+            Jl[...] = gfj(m, d, lid, lwa)[:3]
+            Jr[...] = gfj(m, d, rid, lwa)[:3]
+
+        return kinematics
+
+    def inertia_into(self, H: np.ndarray):
+        """A function ``f(q)`` that writes :meth:`inertia` of ``q`` into ``H`` (n, n) [kg m^2]."""
+        if not self._identity:
+            def inertia(q: np.ndarray) -> None:
+                H[...] = self.inertia(q)
+            return inertia
+        m, d, crba = self.model, self.data, pin.crba
+        HT = H.T
+        lower = np.tril(np.ones(H.shape, bool), -1)
+
+        def inertia(q: np.ndarray) -> None:
+            H[...] = crba(m, d, q)
+            np.copyto(H, HT, where=lower)  # = np.triu(M) + np.triu(M, 1).T
+
+        return inertia
 
     def inertia(self, q: np.ndarray) -> np.ndarray:
         """Joint-space inertia matrix of the arm joints (n, n) [kg m^2], from CRBA (a new array)."""

@@ -25,60 +25,81 @@ SCHEMES = ("mvn", "rmp", "mke")
 
 
 class Scheme(Protocol):
+    """The cost term of the step: writes ``(M, c)`` into the QP's preallocated ``H``, ``g``."""
+
     name: str
 
-    def objective(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(M, c)`` at posture ``q``. A scheme whose M is constant returns the same array."""
+    def write(self, q: np.ndarray, H: np.ndarray, g: np.ndarray, first: bool = False
+              ) -> tuple[bool, bool]:
+        """Write ``M(q)`` into ``H`` (n, n) and ``c(q)`` into ``g`` (n,) where they change
+        (everything when ``first``); return ``(H changed, g changed)``."""
         ...
 
 
 class MVN:
-    """Minimum velocity norm: ``M = I``, ``c = 0`` (constant arrays, returned every step)."""
+    """Minimum velocity norm: ``M = I``, ``c = 0`` (constant, written once)."""
 
     name = "mvn"
+    diagonal = True
 
     def __init__(self, n: int) -> None:
-        self._M = np.eye(n)
-        self._c = np.zeros(n)
+        self.n = n
 
-    def objective(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self._M, self._c
+    def write(self, q: np.ndarray, H: np.ndarray, g: np.ndarray, first: bool = False
+              ) -> tuple[bool, bool]:
+        if first:
+            H[...] = np.eye(self.n)
+            g[...] = 0.0
+        return first, first
 
 
 class RMP:
     """Repetitive motion planning: ``M = I``, ``c = lam (q - q0)``, ``lam >= 0`` [1/s]."""
 
     name = "rmp"
+    diagonal = True
 
     def __init__(self, q0: np.ndarray, lam: float = 1.0) -> None:
         if not np.isfinite(lam) or lam < 0:
             raise ParameterError(f"RMP lambda = {lam} must be a finite number >= 0 (1/s)")
         self.q0 = np.array(q0, float)
         self.lam = float(lam)
-        self._M = np.eye(self.q0.size)
-        self._c = np.zeros(self.q0.size)
 
-    def objective(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        np.subtract(q, self.q0, out=self._c)
-        self._c *= self.lam
-        return self._M, self._c
+    def write(self, q: np.ndarray, H: np.ndarray, g: np.ndarray, first: bool = False
+              ) -> tuple[bool, bool]:
+        if first:
+            H[...] = np.eye(self.q0.size)
+        np.subtract(q, self.q0, out=g)
+        np.multiply(g, self.lam, out=g)
+        return first, True
 
 
 class MKE:
-    """Minimum kinetic energy: ``M`` = the arm joints' CRBA inertia matrix, ``c = 0``.
-
-    A fresh ``M`` array is returned each step (the solvers re-send the Hessian when the array
-    object changes).
-    """
+    """Minimum kinetic energy: ``M`` = the arm joints' CRBA inertia matrix, ``c = 0``."""
 
     name = "mke"
+    diagonal = False
 
     def __init__(self, robot: DualArm) -> None:
         self.robot = robot
-        self._c = np.zeros(robot.n)
+        self._H: np.ndarray | None = None
+        self._inertia = None
 
-    def objective(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self.robot.inertia(q), self._c
+    def write(self, q: np.ndarray, H: np.ndarray, g: np.ndarray, first: bool = False
+              ) -> tuple[bool, bool]:
+        if self._H is not H:
+            self._H, self._inertia = H, self.robot.inertia_into(H)
+        self._inertia(q)
+        if first:
+            g[...] = 0.0
+        return True, first
+
+
+def objective(scheme: Scheme, q: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(M, c)`` of ``scheme`` at ``q`` as new arrays (for inspection and tests)."""
+    H, g = np.zeros((n, n)), np.zeros(n)
+    scheme.write(q, H, g, first=True)
+    return H, g
 
 
 def make_scheme(name: str, robot: DualArm, q0: np.ndarray, rmp_lambda: float = 1.0) -> Scheme:

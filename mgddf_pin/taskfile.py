@@ -10,6 +10,7 @@ Format (every table and key is optional except the robot's source and frames)::
     right_frame = "R_hand"
     package_dirs = ["meshes"]           # for package:// meshes, relative to this file
     root_joint = "fixed"                # or "free_flyer" (locked either way)
+    start = "auto"                      # arm start posture: "auto" (searched) or "neutral"
 
     [robot.posture]                     # rad (m for prismatic joints)
     torso_joint = 0.0                   # locked joints: their value; arm joints: start value
@@ -36,8 +37,17 @@ Format (every table and key is optional except the robot's source and frames)::
     method = "mgddf"                    # rmp_lambda, relax_weight (see PlannerConfig)
 
 The hand path of ``waypoints`` starts at the hands' start positions at t = 0 and moves through
-the waypoints with minimum-jerk segments. A start posture not given for an arm joint is its
-neutral value clipped into the middle 80% of its range (:meth:`DualArm.start_posture`).
+the waypoints with minimum-jerk segments.
+
+Start posture (``start``): arm joints given in the posture keep their values. ``"neutral"``:
+every other arm joint starts at its neutral value clipped into the middle 80% of its range
+(:meth:`DualArm.start_posture`). ``"auto"``: the others are searched so that the hands are in
+front of the chest (at the first waypoint of an absolute ``waypoints`` path), away from
+singularity and inside the limits and the gesture band at t = 0
+(:func:`mgddf_pin.start.auto_start`). Without ``start`` the mode is ``"auto"`` when no arm
+joint has a start value (and no preset gives one) and ``"neutral"`` otherwise, so a hand-made
+start posture (the shipped ball catch, the presets) is used as it is. Before the run a reach
+check (:mod:`mgddf_pin.preflight`) warns, in one line, when part of the path is out of reach.
 Unknown keys, non-numbers, NaN and inf are :class:`TaskError`; bad joints, frames and bands
 raise the errors of :mod:`mgddf_pin.robot` and :mod:`mgddf_pin.bounds`.
 """
@@ -55,10 +65,12 @@ import numpy as np
 import pinocchio as pin
 
 from . import erd
-from .bounds import BoundParams
+from .bounds import BoundParams, validate_goal_band, validate_safe_margin
 from .exceptions import JointError, TaskError
 from .planner import Planner, PlannerConfig
+from .preflight import preflight
 from .robot import ROBOTS_DIR, DualArm, _close
+from .start import auto_start_posture, check_start_mode, given_mask
 from .tasks import HandPath, ball_catch
 from .trajectory import Trajectory
 
@@ -66,7 +78,7 @@ DEFAULT_TASK = ROBOTS_DIR / "ball_catch.toml"
 
 TOP_KEYS = ("description", "robot", "gesture", "trajectory", "planner")
 ROBOT_KEYS = ("urdf", "name", "left_frame", "right_frame", "package_dirs", "root_joint",
-              "posture", "posture_deg")
+              "posture", "posture_deg", "start")
 TRAJECTORY_KEYS = ("kind", "amplitude", "duration", "times", "left", "right", "relative")
 PLANNER_KEYS = ("method", "scheme", "rho", "N", "kappa", "nu", "dt", "gain", "solver",
                 "rmp_lambda", "relax_weight")
@@ -88,6 +100,7 @@ class RobotSpec:
     posture_deg: dict[str, float] = field(default_factory=dict)
     package_dirs: list[Path] = field(default_factory=list)
     root_joint: str = "fixed"
+    start: str | None = None  # "auto" | "neutral"; None: auto unless arm start values given
 
 
 @dataclass
@@ -185,15 +198,61 @@ class Task:
               if k in p}
         return replace(base, bounds=bounds, **kw)
 
-    def plan(self, config: PlannerConfig | None = None) -> tuple[DualArm, Trajectory]:
-        """Build the robot and plan the task; ``config`` default: :meth:`planner_config`."""
+    def start_mode(self, robot: DualArm) -> str:
+        """``"auto"`` or ``"neutral"``: ``[robot] start`` if given, else ``"auto"`` when no arm
+        joint has a start value in the posture (task file, preset or ``--posture``)."""
+        if self.robot.start is not None:
+            return check_start_mode(self.robot.start, f"{self.source}: robot.start")
+        return "neutral" if given_mask(robot).any() else "auto"
+
+    def start_posture(self, robot: DualArm, goal_lower: np.ndarray, goal_upper: np.ndarray,
+                      config: PlannerConfig) -> np.ndarray:
+        """The start posture (n,) [rad or m] of :meth:`start_mode` (module doc)."""
+        q0 = robot.start_posture()  # checks the given values; the neutral start
+        if self.start_mode(robot) == "neutral":
+            return q0
+        tr, targets = self.trajectory, None
+        if tr.kind == "waypoints" and not tr.relative:
+            targets = np.array([tr.left[0], tr.right[0]], float)
+        horizon = max([tr.duration or 0.0] + list(tr.times))
+        if horizon <= 0:  # a ball catch without a duration: hand_path names the problem
+            return q0
+        # the planner's own checks, before they are used here
+        validate_goal_band(robot.q_min, robot.q_max, goal_lower, goal_upper, robot.joint_names)
+        config.validate(horizon)
+        return auto_start_posture(robot, goal_lower, goal_upper, config.bounds, horizon,
+                                  config.dt, targets)
+
+    def plan(self, config: PlannerConfig | None = None, check_reach: bool = True
+             ) -> tuple[DualArm, Trajectory]:
+        """Build the robot and plan the task; ``config`` default: :meth:`planner_config`.
+
+        With ``check_reach`` the path is checked first (:func:`mgddf_pin.preflight.preflight`):
+        a part out of reach gives one :class:`~mgddf_pin.preflight.ReachWarning`.
+        """
         robot = self.build_robot()
-        q0 = robot.start_posture()
+        mode = self.start_mode(robot)
+        robot.start_posture()  # the given start values are checked first, as before
         gl, gu = self.goal_band(robot)
-        path = self.hand_path(robot, q0)
         cfg = config or self.planner_config()
-        traj = Planner(robot, gl, gu, cfg).run(path, q0, duration=self.duration(path))
+        q0 = self.start_posture(robot, gl, gu, cfg)
+        path = self.hand_path(robot, q0)
+        duration = self.duration(path)
+        planner = Planner(robot, gl, gu, cfg)
+        if check_reach:
+            # the planner's own checks first: bad input is one error line and no warning
+            cfg.validate(duration)
+            if cfg.bounds.method == "mgddf-safe":
+                validate_safe_margin(cfg.bounds, robot.q_min, robot.q_max, gl, gu, robot.qd_max,
+                                     cfg.dt, names=robot.joint_names, q0=q0, duration=duration)
+            other = "--posture JOINT=VALUE" if mode == "auto" else \
+                "--start auto or --posture JOINT=VALUE"
+            hint = (f"a smaller amplitude or nearer waypoints, another start ({other}) or a "
+                    f"later gesture (larger N or rho)")
+            preflight(robot, path, q0, gl, gu, cfg.bounds, duration, cfg.dt, hint=hint)
+        traj = planner.run(path, q0, duration=duration)
         traj.meta["task"] = self.source
+        traj.meta["start"] = mode
         return robot, traj
 
     def duration(self, path: HandPath) -> float:
@@ -271,6 +330,9 @@ def parse_task(data: Mapping[str, Any], base_dir: Path = Path("."),
             table = _table(rob[key], f"{source}: [robot.{key}]")
             setattr(spec, key, {str(k): _number(v, source, f"robot.{key}.{k}")
                                 for k, v in table.items()})
+    if "start" in rob:
+        spec.start = check_start_mode(_string(rob["start"], source, "robot.start"),
+                                      f"{source}: robot.start")
 
     task = Task(robot=spec, source=source)
     if "description" in data:

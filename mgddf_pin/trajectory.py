@@ -14,6 +14,7 @@ name               shape        meaning
 ``p_des``          (K+1, 2, 3)  desired hand positions (left, right) [m]
 ``p_act``          (K+1, 2, 3)  actual hand positions [m]
 ``relaxed``        (K,)         True where the tracking equality was relaxed
+``budget_hit``     (K,)         True where the step returned its fallback command (optional)
 ``step_us``        (K,)         wall time of each step [us]
 ``q_min/q_max``    (n,)         URDF position limits [rad]
 ``qd_max``         (n,)         URDF velocity limits [rad/s]
@@ -31,6 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import MGDDFError
+
+OPTIONAL = ("budget_hit",)  # arrays that records written before they existed do not have
 
 
 @dataclass
@@ -53,6 +56,7 @@ class Trajectory:
     qd_max: np.ndarray
     joint_names: list[str]
     meta: dict = field(default_factory=dict)
+    budget_hit: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -62,7 +66,7 @@ class Trajectory:
         """Write the record to ``path`` (``.npz``, uncompressed arrays named as above)."""
         path = Path(path)
         arrays = {f.name: getattr(self, f.name) for f in fields(self)
-                  if f.name not in ("joint_names", "meta")}
+                  if f.name not in ("joint_names", "meta") and getattr(self, f.name) is not None}
         np.savez(path, joint_names=np.array(self.joint_names), meta=json.dumps(self.meta),
                  **arrays)
         return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
@@ -76,7 +80,7 @@ class Trajectory:
         try:
             with np.load(path, allow_pickle=False) as z:
                 kw = {f.name: z[f.name] for f in fields(cls)
-                      if f.name not in ("joint_names", "meta")}
+                      if f.name not in ("joint_names", "meta") + OPTIONAL or f.name in z.files}
                 kw["joint_names"] = [str(s) for s in z["joint_names"]]
                 kw["meta"] = json.loads(str(z["meta"]))
         except (KeyError, ValueError, OSError, TypeError, AttributeError) as exc:
@@ -96,9 +100,11 @@ class Metrics:
     max_band_excess_deg: the same against the GDDF band ``Theta_set(t)`` of eq. (18), which is
         the reference for every method so that methods compare on one scale.
     band_excess_deg_by_joint: joint name -> its band excess.
-    max_velocity_excess: max over steps of ``|qd| - qd_max`` clipped at 0 [rad/s].
+    max_margin_excess_deg: the same against the method's own moving limits ``L(t)`` (for MGDDF
+        the margined band): how far the joints trail the limit they are steered towards.
     max_tracking_error_m, rms_tracking_error_m: over time and both hands.
     relaxed_steps: steps whose tracking equality was relaxed to keep the bounds.
+    budget_hits: steps that returned the fallback command (time or iteration budget used up).
     median_step_us: median wall time of a planner step [us].
     """
 
@@ -106,10 +112,11 @@ class Metrics:
     max_limit_excess_deg: float
     max_band_excess_deg: float
     band_excess_deg_by_joint: dict[str, float]
-    max_velocity_excess: float
+    max_margin_excess_deg: float
     max_tracking_error_m: float
     rms_tracking_error_m: float
     relaxed_steps: int
+    budget_hits: int
     median_step_us: float
 
     def to_dict(self) -> dict:
@@ -128,16 +135,17 @@ def compute_metrics(traj: Trajectory) -> Metrics:
     lim = excess(traj.q, traj.q_min, traj.q_max)
     band = excess(traj.q, traj.band_lower, traj.band_upper)
     band_by_joint = np.degrees(band.max(axis=0)) if band.size else np.zeros(len(traj.joint_names))
-    vel = np.maximum(np.abs(traj.qd) - traj.qd_max, 0.0)
+    margin = excess(traj.q, traj.limit_lower, traj.limit_upper)
     err = np.linalg.norm(traj.p_des - traj.p_act, axis=-1)
     return Metrics(
         steps=traj.steps,
         max_limit_excess_deg=float(np.degrees(lim.max(initial=0.0))),
         max_band_excess_deg=float(band_by_joint.max(initial=0.0)),
         band_excess_deg_by_joint=dict(zip(traj.joint_names, band_by_joint.tolist(), strict=True)),
-        max_velocity_excess=float(vel.max(initial=0.0)),
+        max_margin_excess_deg=float(np.degrees(margin.max(initial=0.0))),
         max_tracking_error_m=float(err.max(initial=0.0)),
         rms_tracking_error_m=float(np.sqrt(np.mean(err ** 2))) if err.size else 0.0,
         relaxed_steps=int(np.count_nonzero(traj.relaxed)),
+        budget_hits=int(np.count_nonzero(traj.budget_hit)) if traj.budget_hit is not None else 0,
         median_step_us=float(np.median(traj.step_us)) if traj.step_us.size else 0.0,
     )

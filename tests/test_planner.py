@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from mgddf_pin import humanoid
 from mgddf_pin.bounds import BoundParams
 from mgddf_pin.planner import Planner, PlannerConfig
-from mgddf_pin.schemes import MKE
+from mgddf_pin.schemes import MKE, objective
 from mgddf_pin.tasks import ball_catch
 from mgddf_pin.trajectory import Trajectory
 
@@ -45,7 +45,7 @@ def test_ball_catch_defaults_hold_every_bound_and_track(humanoid_robot, default_
     check_invariants(traj)
     assert m.steps == 18000
     assert m.max_limit_excess_deg <= 1e-9
-    assert m.max_velocity_excess == 0.0
+    assert m.budget_hits == 0
     assert m.max_tracking_error_m < 1e-3
     assert m.relaxed_steps == 0
     # the gesture actually happened: the wrists moved toward their goals
@@ -63,7 +63,7 @@ def test_gddf_holds_urdf_limits_and_mgddf_band_excess_is_no_larger(default_runs)
 
 def test_mke_uses_the_crba_inertia(humanoid_robot):
     q = humanoid.start_posture()
-    M, c = MKE(humanoid_robot).objective(q)
+    M, c = objective(MKE(humanoid_robot), q, humanoid_robot.n)
     assert np.allclose(M, M.T) and np.all(np.linalg.eigvalsh(M) > 0)
     # arms are independent once the torso is locked
     assert np.allclose(M[:7, 7:], 0.0)

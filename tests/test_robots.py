@@ -76,7 +76,7 @@ def plan_ball_catch(robot: DualArm, posture=None, duration=1.0, amplitude=0.03,
 
 def assert_safe(m, tracking=1e-3) -> None:
     assert m.max_limit_excess_deg == 0.0
-    assert m.max_velocity_excess <= 1e-12
+    assert m.budget_hits == 0
     assert math.isfinite(m.max_tracking_error_m)
     assert m.max_tracking_error_m < tracking
 
@@ -231,7 +231,7 @@ def test_unreachable_waypoint_holds_limits_and_reports(tmp_path):
     traj = Planner(robot, robot.q_min, robot.q_max).run(path, q0)
     m = traj.metrics()
     assert m.max_limit_excess_deg == 0.0
-    assert m.max_velocity_excess <= 1e-12
+    assert m.budget_hits == 0
     assert m.relaxed_steps > 0
     assert 4.0 < m.max_tracking_error_m < 6.0
     assert np.isfinite(traj.q).all()

@@ -162,7 +162,7 @@ def test_readme_task_file_runs(tmp_path):
     path.write_text(block)
     robot, traj = load_task(path).plan()
     m = traj.metrics()
-    assert m.max_limit_excess_deg == 0.0 and m.max_velocity_excess == 0.0
+    assert m.max_limit_excess_deg == 0.0 and m.budget_hits == 0
     assert m.max_tracking_error_m < 1e-3 and m.relaxed_steps == 0
     i = robot.joint_names.index("arm_left_7_joint")
     assert abs(np.degrees(traj.q[-1, i]) - 20.0) < 0.5

@@ -20,6 +20,9 @@ def _is_diagonal(M: np.ndarray) -> bool:
     return bool(np.array_equal(M, np.diag(np.diagonal(M))))
 
 
+MAX_ITER_IN = 1500  # ProxQP's inner-iteration cap per outer iteration
+
+
 class ProxSuiteSolver:
     """Warm-started ProxQP dense solver.
 
@@ -43,9 +46,10 @@ class ProxSuiteSolver:
     SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED  # the status that counts as converged
 
     def __init__(self, eps_abs: float = 1e-9, max_iter: int = 100, bcl_update: bool = True,
-                 diagonal_hessian: bool = False) -> None:
+                 diagonal_hessian: bool = False, max_iter_in: int = MAX_ITER_IN) -> None:
         self.eps_abs = eps_abs
         self.max_iter = max_iter
+        self.max_iter_in = max_iter_in
         self.bcl_update = bcl_update
         self.diagonal_hessian = diagonal_hessian
         self._qps: dict[tuple[int, int], object] = {}
@@ -65,6 +69,7 @@ class ProxSuiteSolver:
         qp.settings.eps_abs = self.eps_abs
         qp.settings.eps_rel = 0.0
         qp.settings.max_iter = self.max_iter
+        qp.settings.max_iter_in = self.max_iter_in
         qp.settings.initial_guess = (
             proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT)
         qp.settings.verbose = False

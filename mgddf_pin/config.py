@@ -1,0 +1,87 @@
+"""Parameters of a run: the gesture bounds, the scheme, the control period, the solver."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from .bounds import BoundParams, is_finite_number
+from .exceptions import ParameterError
+from .schemes import SCHEMES
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Planner parameters.
+
+    bounds: the gesture-bound parameters (method, rho, N, kappa, nu).
+    scheme: ``mvn``, ``rmp`` or ``mke``.
+    dt: control period [s]. gain: position feedback gain K [1/s].
+    rmp_lambda: RMP's lambda [1/s]. solver: solver name (see ``mgddf_pin.solvers``).
+    relax_weight: weight w of the relaxed equality penalty [dimensionless, relative to M].
+    budget: time budget of one control step [s]. A step whose first QP solve has used it up
+        skips the relaxed re-solve and returns the fallback command (the previous command
+        clipped into the step's box), counted as a budget hit; every QP solve is also capped
+        in iterations (``ProxSuiteSolver.max_iter``, ``max_iter_in``), so no solve runs away.
+    """
+
+    bounds: BoundParams = field(default_factory=BoundParams)
+    scheme: str = "mvn"
+    dt: float = 1e-3
+    gain: float = 20.0
+    rmp_lambda: float = 1.0
+    solver: str = "proxsuite"
+    relax_weight: float = 1e6
+    budget: float = 1e-2
+
+    def validate(self, duration: float | None = None) -> None:
+        """Raise :class:`ParameterError` naming the first bad parameter."""
+        self.bounds.validate(self.dt, duration)
+        if duration is not None and duration < self.dt:
+            raise ParameterError(f"duration = {duration} s is shorter than one step "
+                                 f"(dt = {self.dt} s); give a longer task time")
+        if self.scheme not in SCHEMES:
+            raise ParameterError(
+                f"unknown scheme {self.scheme!r}; choose one of: {', '.join(SCHEMES)}")
+        for name, value, low in (("gain", self.gain, ">= 0"),
+                                 ("rmp_lambda", self.rmp_lambda, ">= 0"),
+                                 ("relax_weight", self.relax_weight, "> 0"),
+                                 ("budget", self.budget, "> 0")):
+            if (not is_finite_number(value)
+                    or (value <= 0 if low == "> 0" else value < 0)):
+                raise ParameterError(f"{name} = {value!r} must be a finite number {low}")
+        if self.gain * self.dt > 1:
+            raise ParameterError(
+                f"gain * dt = {self.gain:g} * {self.dt:g} = {self.gain * self.dt:g} > 1: the "
+                f"tracking feedback K (p_d - f(q)) would overshoot the target in one step (the "
+                f"error follows e_(k+1) = (1 - K dt) e_k: it oscillates for K dt in (1, 2) and "
+                f"diverges beyond); lower the gain to <= {1 / self.dt:g} 1/s or dt")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d.update(d.pop("bounds"))
+        return d
+
+
+# Solver options the planner adds per (solver, scheme), all ProxQP settings that leave the
+# problem as it is (see ProxSuiteSolver). BCL off: MVN's well-conditioned QPs (M = I) take 1.1
+# ProxQP iterations per step on the ball-catch task instead of 3.4, for the same solution to
+# ProxQP's tolerance (the 18 s trajectory moves by 2.3e-10 rad). MKE keeps the BCL rule: its
+# inertia Hessian is so badly conditioned that the switch moves its trajectory by 0.4 rad (its
+# QP solutions are only determined to ~1e-2 rad/s); RMP's iterations do not change with it.
+# Diagonal Hessian (M = I for MVN and RMP): the same iterates, ~5 % less time per solve.
+#
+# Iteration cap: the ball catch's QPs converge in at most 9 ProxQP iterations (mean 1.1-4.1,
+# every scheme and method); a step QP that has not converged after 20 is taken as unsolvable
+# and relaxed (the relaxed QPs keep the solver's own cap, 100). Without the cap an infeasible
+# RMP or MKE step ran ProxQP's 100 iterations (~4 ms).
+SOLVER_OPTIONS: dict[tuple[str, str], dict[str, Any]] = {
+    ("proxsuite", "mvn"): {"bcl_update": False, "diagonal_hessian": True, "max_iter": 20},
+    ("proxsuite", "rmp"): {"diagonal_hessian": True, "max_iter": 20},
+    ("proxsuite", "mke"): {"max_iter": 20},
+}
+
+
+def solver_options(config: PlannerConfig) -> dict[str, Any]:
+    """Keyword options :meth:`Planner.run` passes to ``make_solver`` for ``config``."""
+    return dict(SOLVER_OPTIONS.get((config.solver, config.scheme), {}))

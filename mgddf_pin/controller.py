@@ -1,0 +1,397 @@
+"""The reactive control step: measured state in, joint velocities out.
+
+One call of :meth:`Controller.step` at time ``t`` [s] with the measured posture ``q`` [rad] and
+the hands' targets ``p_des`` [m], ``v_des`` [m/s] (each (2, 3), left hand first) solves::
+
+    minimise    1/2 qd^T M qd + c^T qd            the scheme's cost (MVN, RMP, MKE)
+    subject to  A qd = b                          the tasks' equality rows (the hands: eq. 32)
+                lo <= qd <= hi                    the limits' boxes, intersected by priority
+
+and returns ``qd`` (n,) [rad/s] clipped into the box. It does not integrate: the caller does
+(``q <- q + dt qd`` in :class:`~mgddf_pin.planner.Planner`), or the robot does.
+
+The QP is assembled from objects: *tasks* (``mgddf_pin.objectives``) write equality rows into
+their slice of ``A, b``; *limits* (``mgddf_pin.limits``) write velocity boxes, projected onto
+each other in priority order (velocity limits first, then the MGDDF moving-limit box of
+eq. 34). Adding a task or a limit is a new object in the lists given to the constructor, not an
+edit of the step. Every buffer is allocated once; the ProxSuite QP is updated in place and
+warm-started.
+
+When the equality rows cannot all be met inside the box (the QP is not solved), the step
+*relaxes* them, lowest priority first: the task's rows become the penalty
+``w/2 ||A_i qd - b_i||^2`` of a QP with the remaining rows; the box stays hard, so an
+unreachable target degrades tracking, never a limit. Every solve is capped in iterations and the
+step has a time budget (``PlannerConfig.budget``); when it is used up, or the last solve still
+fails, the step returns the fallback command: the previous command clipped into this step's box
+(inside every limit by construction), counted as a *budget hit*.
+
+Bad input (NaN or inf, a wrong shape, ``t`` going backwards) raises
+:class:`~mgddf_pin.exceptions.StepInputError` before anything is changed: the next valid call
+works as if the bad one never happened. A measured ``q`` outside its band or a little outside a
+URDF limit is not bad input: the box stays ordered and points back inside.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bounds import validate_goal_band, validate_safe_margin
+from .config import PlannerConfig, solver_options
+from .exceptions import ParameterError, StepInputError
+from .limits import BoxLimit, GestureLimit, VelocityLimit
+from .objectives import EqualityTask, HandPositionTask
+from .robot import DualArm
+from .schemes import make_scheme
+from .solvers import StepProblem, make_solver
+from .solvers.proxsuite_ import ProxSuiteSolver
+
+# numpy's clip ufunc without np.clip's Python wrapper: min(max(x, lo), hi)
+_clock = time.perf_counter_ns
+_SOLVED = ProxSuiteSolver.SOLVED
+_clip = getattr(getattr(getattr(np, "_core", None) or np.core, "umath", None), "clip", None)
+if _clip is None:  # pragma: no cover - older numpy
+    def _clip(x, lo, hi, out):
+        np.maximum(x, lo, out=out)
+        return np.minimum(out, hi, out=out)
+
+
+@dataclass
+class StepInfo:
+    """What the last accepted step did (updated in place each step; copy what you keep).
+
+    t: the step's time [s]. relaxed: True when an equality was relaxed; relaxed_tasks: the
+    names of the relaxed tasks. budget_hit: the fallback command was returned. iterations: the
+    solver's iterations of the final solve. lo, hi: the box (n,) [rad/s] the command lies in
+    (views). solve_us: wall time of the QP solves [us]. The moving limits ``L(t)`` of the step:
+    ``Controller.gesture.limits_now(out)``.
+    """
+
+    t: float = math.nan
+    relaxed: bool = False
+    relaxed_tasks: tuple[str, ...] = ()
+    budget_hit: bool = False
+    iterations: int = 0
+    lo: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    hi: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    solve_us: float = 0.0
+
+
+@dataclass
+class StepCounters:
+    """Counts since the last :meth:`Controller.reset`."""
+
+    steps: int = 0
+    relaxed_steps: int = 0
+    budget_hits: int = 0
+    rejected: int = 0
+
+
+class Controller:
+    """The MGDDF control step for ``robot`` and a goal band.
+
+    goal_lower, goal_upper: goal ("gesture") band per arm joint (n,) [rad]; config: the
+    parameters (:class:`~mgddf_pin.config.PlannerConfig`); duration: task time T_d [s], the
+    sigmoid's midpoint is ``tau = T_d / N``. tasks, limits: extra task / limit objects, added
+    after the default ones (hand positions; velocity limits then the moving-limit box), in
+    priority order.
+
+    Use::
+
+        ctrl = Controller(robot, goal_lower, goal_upper, config, duration=T_d)
+        ctrl.reset(q0)                                  # t = 0; q0 (n,) rad
+        qd = ctrl.step(t, q, p_des, v_des)              # (n,) rad/s
+        ctrl.info                                       # this step: relaxed, box lo/hi, ...
+    """
+
+    def __init__(self, robot: DualArm, goal_lower: np.ndarray, goal_upper: np.ndarray,
+                 config: PlannerConfig | None = None, *, duration: float,
+                 tasks: Sequence[EqualityTask] = (), limits: Sequence[BoxLimit] = ()) -> None:
+        cfg = config or PlannerConfig()
+        if not isinstance(duration, int | float) or isinstance(duration, bool):
+            raise ParameterError(f"duration = {duration!r} must be a number of seconds > 0")
+        duration = float(duration)
+        cfg.validate(duration)
+        n = robot.n
+        gl, gu = np.asarray(goal_lower, float), np.asarray(goal_upper, float)
+        for g in (gl, gu):
+            if g.shape != (n,):
+                raise ParameterError(f"goal band has shape {g.shape}; expected ({n},)")
+        validate_goal_band(robot.q_min, robot.q_max, gl, gu, robot.joint_names)
+        if cfg.bounds.method == "mgddf-safe":
+            validate_safe_margin(cfg.bounds, robot.q_min, robot.q_max, gl, gu, robot.qd_max,
+                                 cfg.dt, names=robot.joint_names)
+        self.robot, self.config, self.duration = robot, cfg, duration
+        self.goal_lower, self.goal_upper = gl, gu
+        self.n = n
+        self.position = HandPositionTask(robot, cfg.gain)
+        self.gesture = GestureLimit(robot.q_min, robot.q_max, gl, gu, cfg.bounds, duration,
+                                    cfg.dt)
+        self.tasks: list[EqualityTask] = [self.position, *tasks]
+        self.limits: list[BoxLimit] = [VelocityLimit(robot.qd_max), self.gesture, *limits]
+        self.solver = make_solver(cfg.solver, **solver_options(cfg))
+        # the relaxed QPs (no or fewer equality rows, always solvable): the solver's own cap
+        relax_options = {k: v for k, v in solver_options(cfg).items() if k != "max_iter"}
+        self._relax_solver = make_solver(cfg.solver, **relax_options)
+        # the QP's buffers
+        m = sum(task.rows for task in self.tasks)
+        self.H, self.g = np.zeros((n, n)), np.zeros(n)
+        self.A, self.b = np.zeros((m, n)), np.zeros(m)
+        self._slices: list[slice] = []
+        row = 0
+        for task in self.tasks:
+            sl = slice(row, row + task.rows)
+            task.bind(self.A[sl], self.b[sl])
+            self._slices.append(sl)
+            row += task.rows
+        self._box = np.zeros((2, n))        # the intersected box, rows lo / hi [rad/s]
+        self._raw = np.zeros((2, n))        # one limit's raw box
+        self._full = np.zeros((2, 2, n))    # the box so far, each row repeated (for the clip)
+        self._qd_prev = np.zeros(n)         # the last command [rad/s] (fallback)
+        self._fallback = np.zeros(n)
+        self._qd = np.zeros(n)
+        self._p2 = self.position.p_des.reshape(2, 3)
+        self._v2 = self.position.v_des.reshape(2, 3)
+        v = self.limits[0]
+        self._first_box = None
+        if getattr(v, "constant", False):
+            b0 = np.zeros((2, n))
+            v.box(0.0, np.zeros(n), b0)
+            self._first_box = np.stack([np.stack([b0[0], b0[0]]), np.stack([b0[1], b0[1]])])
+            if len(self.limits) == 1:
+                raise ParameterError("the controller needs a limit after the velocity limits")
+        self._problem = StepProblem(self.H, self.g, self.A, self.b, self._box[0], self._box[1])
+        self.info = StepInfo(lo=self._box[0], hi=self._box[1])
+        self.counters = StepCounters()
+        self.problem_log: list[StepProblem] | None = None
+        self._t_prev = math.inf  # no step before reset
+        self._scheme = None
+        self._upd = self._slv = None
+        self._diagonal = False
+        self._qshape = (n,)
+        self._targets = self.position._y[:12]  # [p_des | v_des] of the step
+        self._later_limits = tuple(self.limits[1:])
+        self._last_limit = self.limits[-1]
+        self._stateful_limits = tuple(lim for lim in self.limits
+                                      if not getattr(lim, "stateless", False))
+
+    # ------------------------------------------------------------------ run set-up
+    def reset(self, q0: np.ndarray, qd0: np.ndarray | None = None) -> None:
+        """Start a run at t = 0 from posture ``q0`` (n,) [rad] and velocity ``qd0`` [rad/s]."""
+        n = self.n
+        q0 = self._vector(q0, "q0", n)
+        qd0 = np.zeros(n) if qd0 is None else self._vector(qd0, "qd0", n)
+        self.robot.check_posture(q0)
+        cfg = self.config
+        self._scheme = make_scheme(cfg.scheme, self.robot, q0, cfg.rmp_lambda)
+        for task in self.tasks:
+            task.reset(q0)
+        for lim in self.limits:
+            lim.reset(q0, qd0)
+        self.solver.reset()
+        self._relax_solver.reset()
+        self._upd = self._slv = None
+        self._qd_prev[...] = qd0
+        self._t_prev = 0.0
+        self.counters = StepCounters()
+        self.info.t, self.info.relaxed, self.info.relaxed_tasks = math.nan, False, ()
+        self.info.budget_hit, self.info.iterations = False, 0
+
+    # ------------------------------------------------------------------ the step
+    def step(self, t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
+             out: np.ndarray | None = None) -> np.ndarray:
+        """The command ``qd`` (n,) [rad/s] for time ``t`` [s], measured ``q`` (n,) [rad] and
+        the hands' targets ``p_des`` [m], ``v_des`` [m/s] (each (2, 3), left hand first).
+
+        Written into ``out`` (n,) when given (and returned), else a new array.
+        Raises :class:`StepInputError` (controller unchanged) on bad input.
+        """
+        t0 = _clock()
+        # ---- inputs, checked before anything changes
+        if type(t) is not float:
+            t = self._time(t)
+        if not t >= self._t_prev or t == math.inf:
+            self._reject_time(t)
+        if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype != np.float64:
+            q = self._measured(q)
+        if type(p_des) is not np.ndarray or p_des.shape != (2, 3):
+            p_des = self._target(p_des, "p_des")
+        if type(v_des) is not np.ndarray or v_des.shape != (2, 3):
+            v_des = self._target(v_des, "v_des")
+        self._p2[...] = p_des
+        self._v2[...] = v_des
+        y = self._targets
+        if not (math.isfinite(q @ q) and math.isfinite(y @ y)):
+            self._check_finite(q)
+        # ---- the QP's rows
+        for task in self.tasks:
+            task.write(t, q)
+        box, raw, full = self._box, self._raw, self._first_box
+        if full is None:
+            full = self._full
+            self.limits[0].box(t, q, box)
+            full[0, :], full[1, :] = box[0], box[1]
+        last = self._last_limit
+        for lim in self._later_limits:
+            lim.box(t, q, raw)
+            _clip(raw, full[0], full[1], box)  # projected onto the boxes before it
+            if lim is not last:
+                full = self._full
+                full[0, :], full[1, :] = box[0], box[1]
+        lo, hi = box[0], box[1]
+        H_new, g_new = self._scheme.write(q, self.H, self.g, self._upd is None)
+        # ---- solve
+        upd = self._upd
+        if upd is not None and not (H_new and self._diagonal):
+            upd(H=self.H if H_new else None, g=self.g if g_new else None, A=self.A, b=self.b,
+                l_box=lo, u_box=hi, update_preconditioner=False)
+            self._slv()
+            info_qp = self._qp_info
+            x, solved, iterations = self._x, info_qp.status is _SOLVED, info_qp.iter
+            checked = solved  # ProxQP's residual test fails on NaN: a solved x is finite
+        else:
+            x, solved, iterations = self._solve()
+            checked = False
+        relaxed: tuple[str, ...] = ()
+        budget_hit = False
+        if not solved:
+            if (_clock() - t0) * 1e-9 < self.config.budget:
+                x, solved, iterations, relaxed = self._relax()
+            if not solved:
+                budget_hit = True
+                x = self._fallback
+                _clip(self._qd_prev, lo, hi, x)
+        qd = self._qd if out is None else out
+        _clip(x, lo, hi, qd)
+        if not checked and not math.isfinite(qd @ qd):  # NaN from a solver: the fallback
+            budget_hit = True
+            _clip(self._qd_prev, lo, hi, qd)
+        # ---- commit
+        for lim in self._stateful_limits:
+            lim.commit(qd)
+        self._qd_prev[...] = qd
+        self._t_prev = t
+        info = self.info
+        info.t, info.iterations, info.budget_hit = t, iterations, budget_hit
+        c = self.counters
+        c.steps += 1
+        if relaxed or info.relaxed:
+            info.relaxed, info.relaxed_tasks = bool(relaxed), relaxed
+            c.relaxed_steps += bool(relaxed)
+        if budget_hit:
+            c.budget_hits += 1
+        if self.problem_log is not None:
+            self.problem_log.append(StepProblem(self.H.copy(), self.g.copy(), self.A.copy(),
+                                                self.b.copy(), lo.copy(), hi.copy()))
+        return qd if out is not None else qd.copy()
+
+    # ------------------------------------------------------------------ solving
+    def _solve(self) -> tuple[np.ndarray, bool, int]:
+        """Solve the step's QP through the solver's own path; ``(x, solved, iterations)``.
+
+        ProxSuite: the first step of a run builds its QP (init + solve), and so does a Hessian
+        that stopped being diagonal; the step then updates that QP in place (``_upd``).
+        """
+        solver = self.solver
+        if isinstance(solver, ProxSuiteSolver):
+            res = solver.solve(self._problem)
+            qp = solver.qp_for(self._problem)
+            self._upd, self._slv = qp.update, qp.solve
+            self._x, self._qp_info = qp.results.x, qp.results.info
+            self._diagonal = bool(solver._diagonal.get((self.n, self.A.shape[0])))
+            return res.x, res.converged, res.iterations
+        self._problem.M = self.H.copy()  # the other solvers re-send M when it is a new array
+        res = solver.solve(self._problem)
+        return res.x, res.converged and bool(np.isfinite(res.x).all()), res.iterations
+
+    def _relax(self) -> tuple[np.ndarray, bool, int, tuple[str, ...]]:
+        """Relax the equality tasks, lowest priority first, until a QP is solved."""
+        w = self.config.relax_weight
+        order = sorted(range(len(self.tasks)), key=lambda i: -self.tasks[i].priority)
+        relaxed: list[int] = []
+        lo, hi = self._box[0], self._box[1]
+        res = None
+        for i in order:
+            relaxed.append(i)
+            keep = [j for j in range(len(self.tasks)) if j not in relaxed]
+            H, g = self.H.copy(), self.g.copy()
+            for j in relaxed:
+                A_j, b_j = self.A[self._slices[j]], self.b[self._slices[j]]
+                H += w * (A_j.T @ A_j)
+                g -= w * (A_j.T @ b_j)
+            rows = np.concatenate([np.arange(self.A.shape[0])[self._slices[j]] for j in keep]
+                                  ) if keep else np.zeros(0, int)
+            problem = StepProblem(H, g, np.ascontiguousarray(self.A[rows]),
+                                  np.ascontiguousarray(self.b[rows]), lo, hi)
+            res = self._relax_solver.solve(problem)
+            if res.converged and np.isfinite(res.x).all():
+                names = tuple(self.tasks[j].name for j in relaxed)
+                return res.x, True, res.iterations, names
+        names = tuple(self.tasks[j].name for j in relaxed)
+        return (res.x if res is not None else self._fallback), False, (
+            res.iterations if res is not None else 0), names
+
+    # ------------------------------------------------------------------ input checks
+    def _reject_time(self, t: object) -> None:
+        self.counters.rejected += 1
+        if math.isinf(self._t_prev) and self._t_prev > 0:
+            raise StepInputError("step() before reset(): call ctrl.reset(q0) first")
+        try:
+            tf = float(t)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            raise StepInputError(f"step time t = {t!r} is not a number; give seconds since "
+                                 f"reset() as a float") from None
+        if isinstance(t, bool) or not math.isfinite(tf):
+            raise StepInputError(f"step time t = {t!r} is not a finite number of seconds")
+        raise StepInputError(f"step time t = {tf:g} s goes backwards (the last step was at "
+                             f"{self._t_prev:g} s); give non-decreasing times, or reset()")
+
+    def _time(self, t: object) -> float:
+        if isinstance(t, bool) or not isinstance(t, int | float | np.floating):
+            self._reject_time(t)
+        return float(t)  # type: ignore[arg-type]
+
+    def _measured(self, q: object) -> np.ndarray:
+        try:
+            return self._vector(q, "q", self.n)
+        except StepInputError:
+            self.counters.rejected += 1
+            raise
+
+    def _check_finite(self, q: np.ndarray) -> None:
+        for name, a in (("q", q), ("p_des", self._p2), ("v_des", self._v2)):
+            bad = np.flatnonzero(~np.isfinite(a.ravel()))
+            if bad.size:
+                self.counters.rejected += 1
+                raise StepInputError(
+                    f"step input {name} has a non-finite value ({a.ravel()[bad[0]]}) at index "
+                    f"{int(bad[0])}; drop the sample or hold the last valid one")
+
+    @staticmethod
+    def _vector(x: object, name: str, n: int) -> np.ndarray:
+        try:
+            a = np.asarray(x, dtype=float)
+        except (TypeError, ValueError):
+            raise StepInputError(f"{name} is not a numeric array; give ({n},) floats") from None
+        if a.shape != (n,):
+            raise StepInputError(f"{name} has shape {a.shape}; expected ({n},), one value per "
+                                 f"arm joint")
+        if name in ("q0", "qd0") and not np.isfinite(a).all():
+            raise StepInputError(f"{name} has a non-finite value; give finite numbers")
+        return a
+
+    def _target(self, x: object, name: str) -> np.ndarray:
+        self.counters.rejected += 1  # undone below when x is a usable (2, 3)
+        try:
+            a = np.asarray(x, dtype=float)
+        except (TypeError, ValueError):
+            raise StepInputError(f"{name} is not a numeric array; give (2, 3) floats") from None
+        if a.shape != (2, 3):
+            raise StepInputError(f"{name} has shape {a.shape}; expected (2, 3): left and right "
+                                 f"hand, xyz")
+        self.counters.rejected -= 1
+        return a
