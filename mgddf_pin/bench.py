@@ -92,10 +92,11 @@ def make_setup(duration: float = humanoid.BALL_CATCH_DURATION) -> Setup:
 
 
 # ------------------------------------------------------------------------------------ ours
-def run_ours(setup: Setup, scheme: str, problem_log: list[StepProblem] | None = None):
+def run_ours(setup: Setup, scheme: str, problem_log: list[StepProblem] | None = None,
+             solver: str = "proxsuite"):
     """One planner run; returns ``(trajectory, wall seconds)``."""
     planner = Planner(setup.robot, setup.goal_lower, setup.goal_upper,
-                      PlannerConfig(scheme=scheme))
+                      PlannerConfig(scheme=scheme, solver=solver))
     t0 = time.perf_counter()
     traj = planner.run(setup.path, setup.q0, problem_log=problem_log)
     return traj, time.perf_counter() - t0
@@ -242,6 +243,8 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
     for s in SCHEMES:
         rows[f"ours:{s}"] = Row(f"ours {s.upper()}")
     for s in SCHEMES:
+        rows[f"daqp:{s}"] = Row(f"ours {s.upper()} DAQP")
+    for s in SCHEMES:
         rows[f"floor:{s}"] = Row(f"floor {s.upper()}")
     for bk in backends:
         rows[f"pink:{bk}"] = Row(f"Pink {bk}")
@@ -256,6 +259,7 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
     short = make_setup(min(1.0, duration))
     for s in SCHEMES:
         run_ours(short, s)
+        run_ours(short, s, solver="daqp")
     for bk in backends:
         run_pink(short, bk)
 
@@ -272,6 +276,15 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
             row.relaxed = max(row.relaxed, m.relaxed_steps)
             ns = run_floor(setup, s, qs[s], problems[s])
             rows[f"floor:{s}"].step_us.append(ns[warmup:] / 1e3)
+        for s in SCHEMES:
+            traj, wall = run_ours(setup, s, solver="daqp")
+            row = rows[f"daqp:{s}"]
+            row.step_us.append(traj.step_us[warmup:])
+            row.wall_s.append(wall)
+            m = traj.metrics()
+            row.limit_excess_deg = max(row.limit_excess_deg, m.max_limit_excess_deg)
+            row.tracking_error_m = max(row.tracking_error_m, m.max_tracking_error_m)
+            row.relaxed = max(row.relaxed, m.relaxed_steps)
         for bk in backends:
             t0 = time.perf_counter()
             res = run_pink(setup, bk)
@@ -285,6 +298,7 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
 
     stats = {k: row.stats() for k, row in rows.items()}
     ours = {s: stats[f"ours:{s}"]["median_us"] for s in SCHEMES}
+    ours_daqp = {s: stats[f"daqp:{s}"]["median_us"] for s in SCHEMES}
     floors = {s: stats[f"floor:{s}"]["median_us"] for s in SCHEMES}
     pink_med = {bk: stats[f"pink:{bk}"]["median_us"] for bk in backends}
     steps = int(round(duration / setup.dt))
@@ -299,6 +313,9 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
                      "wall_s": float(np.median(row.wall_s)) if row.wall_s else None}
                  for k, row in rows.items()},
         "ours_median_us": ours,
+        "ours_daqp_median_us": ours_daqp,
+        "pink_over_ours_daqp": {bk: v / ours_daqp["mvn"] for bk, v in pink_med.items()},
+        "proxsuite_over_daqp": {s: ours[s] / ours_daqp[s] for s in SCHEMES},
         "pink_median_us": pink_med,
         "floor_median_us": floors["mvn"],
         "floor_median_us_by_scheme": floors,
@@ -329,6 +346,7 @@ def format_table(res: dict) -> str:
     ]
     labels = {
         "ours": "ours {s} (Controller.step)",
+        "daqp": "ours {s} (step, DAQP)",
         "floor": "floor {s} (pin kin + bare QP)",
         "pink": "Pink + {s}",
     }
@@ -342,12 +360,16 @@ def format_table(res: dict) -> str:
     lines.append("")
     if res["pink_median_us"]:
         lines.append("Pink / ours (MVN, medians): " + ", ".join(
-            f"{bk} {r:.1f}x" for bk, r in res["pink_over_ours"].items()))
+            f"{bk} {r:.1f}x" for bk, r in res["pink_over_ours"].items())
+            + "; Pink / ours with DAQP: " + ", ".join(
+            f"{bk} {r:.1f}x" for bk, r in res["pink_over_ours_daqp"].items()))
     elif not res["pink_installed"]:
         lines.append("Pink (pin-pink) is not installed: its rows are skipped "
                      "(pip install 'mgddf_pin[bench]')")
-    lines.append("ours / floor (medians): " + ", ".join(
+    lines.append("ours / floor (medians, ProxSuite): " + ", ".join(
         f"{s.upper()} {r:.2f}x" for s, r in res["ours_over_floor"].items()))
+    lines.append("ProxSuite / DAQP step (medians): " + ", ".join(
+        f"{s.upper()} {r:.2f}x" for s, r in res["proxsuite_over_daqp"].items()))
     walls = res["task_wall_s_by_scheme"]
     lines.append(f"whole {task['duration_s']:g} s task, planner.run wall time: " + ", ".join(
         f"{s.upper()} {w:.2f} s" for s, w in walls.items()))

@@ -5,7 +5,7 @@ For every parameter group ``(rho, N)`` of section V.B -- (2, 1), (2, 2), (2, 3),
 V.C is planned on the embedded humanoid (kappa = 0.85, nu = 2 by default, the goal bands of
 section V.A). Runs go in parallel processes; each worker receives plain parameters (a
 :class:`~mgddf_pin.planner.PlannerConfig`, the duration and the amplitude), builds its own
-robot and returns the :func:`~mgddf_pin.cli.summary` of its run plus down-sampled arrays for
+robot and returns the :func:`~mgddf_pin.trajectory.summary` of its run plus down-sampled arrays for
 the figures.
 
 Outputs in ``--out`` (default ``results/``):
@@ -32,82 +32,20 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import IO, Any
-
-import numpy as np
+from typing import IO
 
 from . import humanoid
 from .bounds import METHODS, BoundParams
+from .cliargs import add_planner_args, config_from_args, json_default, number
 from .exceptions import ParameterError
 from .planner import PlannerConfig
-from .trajectory import excess
+from .study import RunResult, RunSpec, run_one
 
 GROUPS: tuple[tuple[float, float], ...] = ((2, 1), (2, 2), (2, 3), (2, 4), (3, 1), (4, 1))
 COMPARE_METHODS: tuple[str, ...] = ("gddf", "mgddf", "mgddf-safe")
 FOCUS_JOINTS: tuple[int, ...] = (6, 7, 13, 14)  # paper numbering, 1-based
-FIGURE_SAMPLES = 2000  # arrays shipped back for the figures are down-sampled to about this
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One run of the study: plain, picklable parameters only.
-
-    config: planner configuration whose ``bounds`` already carry method, rho and N.
-    duration: task time T_d [s] (None: the paper's 18 s). amplitude: ball-path leg [m].
-    """
-
-    config: PlannerConfig
-    duration: float | None = None
-    amplitude: float | None = None
-
-
-@dataclass
-class RunResult:
-    """What a worker sends back: the summary row and down-sampled arrays for the figures."""
-
-    rho: float
-    N: float
-    method: str
-    summary: dict
-    data: dict[str, Any]
-    seconds: float
-    start_outside_band: list[str]
-
-    @property
-    def row(self) -> dict:
-        """``rho``, ``N``, ``method`` followed by the keys of ``mgddf run --json``."""
-        return {"rho": self.rho, "N": self.N, "method": self.method, **self.summary}
-
-
-def run_one(spec: RunSpec) -> RunResult:
-    """Plan one run (in a worker process) and return its :class:`RunResult`."""
-    from .cli import run_embedded, summary  # the CLI module imports this one
-
-    t0 = time.perf_counter()
-    _robot, traj = run_embedded(spec.config, spec.duration, spec.amplitude)
-    seconds = time.perf_counter() - t0
-    s = summary(traj)
-    stride = max(1, traj.t.size // FIGURE_SAMPLES)
-    idx = np.arange(0, traj.t.size, stride)
-    if idx[-1] != traj.t.size - 1:
-        idx = np.append(idx, traj.t.size - 1)  # the final sample, always
-    data: dict[str, Any] = {
-        name: np.ascontiguousarray(getattr(traj, name)[idx])
-        for name in ("t", "q", "limit_lower", "limit_upper", "band_lower", "band_upper",
-                     "p_des", "p_act")
-    }
-    # and the worst band excess of every joint at full resolution
-    exc = excess(traj.q, traj.band_lower, traj.band_upper)
-    worst = exc.argmax(axis=0)
-    data["worst_t"] = traj.t[worst]
-    data["worst_q"] = traj.q[worst, np.arange(traj.q.shape[1])]
-    data["worst_excess_deg"] = np.degrees(exc.max(axis=0))
-    data.update(q_min=traj.q_min, q_max=traj.q_max, joint_names=list(traj.joint_names))
-    outside = [n for n, e in zip(traj.joint_names, exc[0], strict=True) if e > 0]
-    b = spec.config.bounds
-    return RunResult(b.rho, b.N, b.method, s, data, seconds, outside)
 
 
 class Progress:
@@ -310,7 +248,6 @@ def compare(
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from .cli import _json_default, config_from_args
 
     config = config_from_args(args)
     if args.groups is not None:
@@ -333,7 +270,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                    int(args.jobs) if args.jobs else None, figures=not args.no_figures,
                    progress=not args.quiet)
     if args.json:
-        print(json.dumps(rows, default=_json_default))
+        print(json.dumps(rows, default=json_default))
     else:
         print(markdown_table(rows), end="")
     return 0
@@ -341,16 +278,15 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``mgddf compare`` to the CLI."""
-    from .cli import _number, add_planner_args
 
     p = subparsers.add_parser(
         "compare", help="GDDF vs MGDDF vs MGDDF-safe over the paper's parameter groups",
         description="Plan the ball-catch task for every (rho, N) group of the paper's section "
                     "V.B and every method; write table.md, table.csv and figures.")
     add_planner_args(p)
-    p.add_argument("--duration", type=_number, default=None,
+    p.add_argument("--duration", type=number, default=None,
                    help=f"task time T_d [s] (default {humanoid.BALL_CATCH_DURATION:g})")
-    p.add_argument("--amplitude", type=_number, default=None,
+    p.add_argument("--amplitude", type=number, default=None,
                    help=f"ball-path leg [m] (default {humanoid.BALL_CATCH_AMPLITUDE:g})")
     p.add_argument("--groups", default=None,
                    help="(rho,N) groups, e.g. '2,1 3,1' (default: the six of the paper; "

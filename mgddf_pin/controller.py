@@ -48,11 +48,9 @@ from .objectives import EqualityTask, HandPositionTask
 from .robot import DualArm
 from .schemes import make_scheme
 from .solvers import StepProblem, make_solver
-from .solvers.proxsuite_ import ProxSuiteSolver
 
 # numpy's clip ufunc without np.clip's Python wrapper: min(max(x, lo), hi)
 _clock = time.perf_counter_ns
-_SOLVED = ProxSuiteSolver.SOLVED
 _clip = getattr(getattr(getattr(np, "_core", None) or np.core, "umath", None), "clip", None)
 if _clip is None:  # pragma: no cover - older numpy
     def _clip(x, lo, hi, out):
@@ -170,7 +168,7 @@ class Controller:
         self.problem_log: list[StepProblem] | None = None
         self._t_prev = math.inf  # no step before reset
         self._scheme = None
-        self._upd = self._slv = None
+        self._fast = None  # the solver's bound in-place solve, after the first step
         self._diagonal = False
         self._qshape = (n,)
         self._targets = self.position._y[:12]  # [p_des | v_des] of the step
@@ -194,7 +192,7 @@ class Controller:
             lim.reset(q0, qd0)
         self.solver.reset()
         self._relax_solver.reset()
-        self._upd = self._slv = None
+        self._fast = None
         self._qd_prev[...] = qd0
         self._t_prev = 0.0
         self.counters = StepCounters()
@@ -243,16 +241,12 @@ class Controller:
                 full = self._full
                 full[0, :], full[1, :] = box[0], box[1]
         lo, hi = box[0], box[1]
-        H_new, g_new = self._scheme.write(q, self.H, self.g, self._upd is None)
+        H_new, g_new = self._scheme.write(q, self.H, self.g, self._fast is None)
         # ---- solve
-        upd = self._upd
-        if upd is not None and not (H_new and self._diagonal):
-            upd(H=self.H if H_new else None, g=self.g if g_new else None, A=self.A, b=self.b,
-                l_box=lo, u_box=hi, update_preconditioner=False)
-            self._slv()
-            info_qp = self._qp_info
-            x, solved, iterations = self._x, info_qp.status is _SOLVED, info_qp.iter
-            checked = solved  # ProxQP's residual test fails on NaN: a solved x is finite
+        fast = self._fast
+        if fast is not None and not (H_new and self._diagonal):
+            x, solved, iterations = fast(H_new, g_new)
+            checked = solved  # ProxQP / DAQP report no success on NaN: a solved x is finite
         else:
             x, solved, iterations = self._solve()
             checked = False
@@ -293,19 +287,19 @@ class Controller:
     def _solve(self) -> tuple[np.ndarray, bool, int]:
         """Solve the step's QP through the solver's own path; ``(x, solved, iterations)``.
 
-        ProxSuite: the first step of a run builds its QP (init + solve), and so does a Hessian
-        that stopped being diagonal; the step then updates that QP in place (``_upd``).
+        The first step of a run builds the solver's QP (ProxSuite: init + solve) and binds its
+        in-place solve (``solver.bind``), which every later step uses; a Hessian that stopped
+        being diagonal rebuilds it the same way. Solvers without ``bind`` (LVI, RNN) always
+        take this path.
         """
         solver = self.solver
-        if isinstance(solver, ProxSuiteSolver):
+        if getattr(solver, "bind", None) is None:
+            self._problem.M = self.H.copy()  # they re-send M when it is a new array object
             res = solver.solve(self._problem)
-            qp = solver.qp_for(self._problem)
-            self._upd, self._slv = qp.update, qp.solve
-            self._x, self._qp_info = qp.results.x, qp.results.info
-            self._diagonal = bool(solver._diagonal.get((self.n, self.A.shape[0])))
-            return res.x, res.converged, res.iterations
-        self._problem.M = self.H.copy()  # the other solvers re-send M when it is a new array
+            return res.x, res.converged and bool(np.isfinite(res.x).all()), res.iterations
         res = solver.solve(self._problem)
+        self._fast = solver.bind(self._problem)
+        self._diagonal = bool(getattr(solver, "_diagonal", {}).get((self.n, self.A.shape[0])))
         return res.x, res.converged and bool(np.isfinite(res.x).all()), res.iterations
 
     def _relax(self) -> tuple[np.ndarray, bool, int, tuple[str, ...]]:

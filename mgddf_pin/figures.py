@@ -27,7 +27,7 @@ from .bounds import gesture_band, margined_band
 from .planner import PlannerConfig
 
 if TYPE_CHECKING:
-    from .compare import RunResult
+    from .study import RunResult
 
 LIMIT = "black"  # the paper: joint limit in black
 MARGIN = "#1a9641"  # the paper: limit with margin in green

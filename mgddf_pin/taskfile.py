@@ -66,7 +66,7 @@ import pinocchio as pin
 
 from . import erd
 from .bounds import BoundParams, validate_goal_band, validate_safe_margin
-from .exceptions import JointError, TaskError
+from .exceptions import JointError, ParameterError, TaskError
 from .planner import Planner, PlannerConfig
 from .preflight import preflight
 from .robot import ROBOTS_DIR, DualArm, _close
@@ -114,6 +114,25 @@ class TrajectorySpec:
     left: list[list[float]] = field(default_factory=list)
     right: list[list[float]] = field(default_factory=list)
     relative: bool = True
+
+
+@dataclass
+class TaskSetup:
+    """A task made ready to run: what :meth:`Task.setup` returns.
+
+    robot; q0 (n,) start posture [rad]; goal_lower, goal_upper (n,) goal band [rad]; path: the
+    hands' desired path; duration: task time T_d [s]; config: the planner parameters;
+    start_mode: ``"auto"`` or ``"neutral"``.
+    """
+
+    robot: DualArm
+    q0: np.ndarray
+    goal_lower: np.ndarray
+    goal_upper: np.ndarray
+    path: HandPath
+    duration: float
+    config: PlannerConfig
+    start_mode: str
 
 
 @dataclass
@@ -223,12 +242,11 @@ class Task:
         return auto_start_posture(robot, goal_lower, goal_upper, config.bounds, horizon,
                                   config.dt, targets)
 
-    def plan(self, config: PlannerConfig | None = None, check_reach: bool = True
-             ) -> tuple[DualArm, Trajectory]:
-        """Build the robot and plan the task; ``config`` default: :meth:`planner_config`.
+    def setup(self, config: PlannerConfig | None = None) -> TaskSetup:
+        """Everything a loop needs to run the task (robot, start, band, path, horizon, config).
 
-        With ``check_reach`` the path is checked first (:func:`mgddf_pin.preflight.preflight`):
-        a part out of reach gives one :class:`~mgddf_pin.preflight.ReachWarning`.
+        The one set-up of a task: :meth:`plan`, ``mgddf sim`` and ``scripts/control_loop.py``
+        all use it. ``config`` default: :meth:`planner_config`.
         """
         robot = self.build_robot()
         mode = self.start_mode(robot)
@@ -237,23 +255,40 @@ class Task:
         cfg = config or self.planner_config()
         q0 = self.start_posture(robot, gl, gu, cfg)
         path = self.hand_path(robot, q0)
-        duration = self.duration(path)
-        planner = Planner(robot, gl, gu, cfg)
+        return TaskSetup(robot, q0, gl, gu, path, self.duration(path), cfg, mode)
+
+    def check_reach(self, s: TaskSetup) -> None:
+        """The pre-flight reach check of ``s`` (:func:`mgddf_pin.preflight.preflight`): a part
+        of the path out of reach gives one :class:`~mgddf_pin.preflight.ReachWarning`."""
+        cfg, robot = s.config, s.robot
+        # the planner's own checks first: bad input is one error line and no warning
+        cfg.validate(s.duration)
+        if cfg.bounds.method == "mgddf-safe":
+            validate_safe_margin(cfg.bounds, robot.q_min, robot.q_max, s.goal_lower,
+                                 s.goal_upper, robot.qd_max, cfg.dt, names=robot.joint_names,
+                                 q0=s.q0, duration=s.duration)
+        other = "--posture JOINT=VALUE" if s.start_mode == "auto" else \
+            "--start auto or --posture JOINT=VALUE"
+        hint = (f"a smaller amplitude or nearer waypoints, another start ({other}) or a "
+                f"later gesture (larger N or rho)")
+        preflight(robot, s.path, s.q0, s.goal_lower, s.goal_upper, cfg.bounds, s.duration,
+                  cfg.dt, hint=hint)
+
+    def plan(self, config: PlannerConfig | None = None, check_reach: bool = True,
+             record_every: int = 1) -> tuple[DualArm, Trajectory]:
+        """Build the robot and plan the task; ``config`` default: :meth:`planner_config`.
+
+        With ``check_reach`` the path is checked first (:meth:`check_reach`).
+        ``record_every``: keep every k-th sample of the record (``Planner.run``).
+        """
+        s = self.setup(config)
+        planner = Planner(s.robot, s.goal_lower, s.goal_upper, s.config)
         if check_reach:
-            # the planner's own checks first: bad input is one error line and no warning
-            cfg.validate(duration)
-            if cfg.bounds.method == "mgddf-safe":
-                validate_safe_margin(cfg.bounds, robot.q_min, robot.q_max, gl, gu, robot.qd_max,
-                                     cfg.dt, names=robot.joint_names, q0=q0, duration=duration)
-            other = "--posture JOINT=VALUE" if mode == "auto" else \
-                "--start auto or --posture JOINT=VALUE"
-            hint = (f"a smaller amplitude or nearer waypoints, another start ({other}) or a "
-                    f"later gesture (larger N or rho)")
-            preflight(robot, path, q0, gl, gu, cfg.bounds, duration, cfg.dt, hint=hint)
-        traj = planner.run(path, q0, duration=duration)
+            self.check_reach(s)
+        traj = planner.run(s.path, s.q0, duration=s.duration, record_every=record_every)
         traj.meta["task"] = self.source
-        traj.meta["start"] = mode
-        return robot, traj
+        traj.meta["start"] = s.start_mode
+        return s.robot, traj
 
     def duration(self, path: HandPath) -> float:
         """Planning horizon T_d [s]: the trajectory's ``duration`` or the path's end."""
@@ -485,3 +520,31 @@ def _prismatic(robot: DualArm) -> np.ndarray:
     m = robot.model
     return np.array([m.joints[m.getJointId(n)].shortname().startswith("JointModelP")
                      for n in robot.joint_names])
+
+
+def run_embedded(config: PlannerConfig, duration: float | None = None,
+                 amplitude: float | None = None) -> tuple[DualArm, Trajectory]:
+    """Plan the paper's ball-catch task on the embedded humanoid (``robots/ball_catch.toml``).
+
+    ``config`` replaces the task file's planner parameters; ``duration`` [s] and
+    ``amplitude`` [m] override the file's when given.
+    """
+    task = load_task(DEFAULT_TASK)
+    override_trajectory(task, duration, amplitude)
+    return task.plan(config)
+
+
+def override_trajectory(task: Task, duration: float | None, amplitude: float | None) -> None:
+    """Set ``duration`` [s] and ``amplitude`` [m] of ``task``'s trajectory when given."""
+    tr = task.trajectory
+    if duration is not None:
+        if not math.isfinite(duration) or duration <= 0:
+            raise ParameterError(f"duration = {duration} must be a finite time > 0 s")
+        tr.duration = float(duration)
+    if amplitude is not None:
+        if not math.isfinite(amplitude) or amplitude < 0:
+            raise TaskError(f"amplitude = {amplitude} m must be a finite number >= 0")
+        if tr.kind != "ball_catch":
+            raise TaskError(f"--amplitude applies to a ball_catch trajectory, but the task's is "
+                            f"{tr.kind!r}; edit its waypoints instead")
+        tr.amplitude = float(amplitude)

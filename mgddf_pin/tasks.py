@@ -71,7 +71,7 @@ class HandPath:
         return p, v
 
 
-def ball_catch(start: np.ndarray, amplitude: float = 0.1, duration: float = 18.0) -> HandPath:
+def ball_catch(start: np.ndarray, amplitude: float = 0.06, duration: float = 18.0) -> HandPath:
     """The paper's ball-catch path: up, left, down, back, each leg ``duration / 4``.
 
     start: (2, 3) hand start positions [m]; amplitude: length of each leg [m] (world +z is up,

@@ -149,3 +149,13 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         budget_hits=int(np.count_nonzero(traj.budget_hit)) if traj.budget_hit is not None else 0,
         median_step_us=float(np.median(traj.step_us)) if traj.step_us.size else 0.0,
     )
+
+
+def summary(traj: Trajectory) -> dict:
+    """The JSON object of ``mgddf run --json``: the run's set-up and its metrics."""
+    meta = traj.meta
+    out = {k: meta.get(k) for k in ("robot", "urdf", "left_frame", "right_frame", "method",
+                                    "scheme", "solver", "rho", "N", "kappa", "nu", "dt",
+                                    "duration")}
+    out.update(traj.metrics().to_dict())
+    return out

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from mgddf_pin import viz  # noqa: I001
-from mgddf_pin.cli import run_embedded
+from mgddf_pin.taskfile import run_embedded
 from mgddf_pin.exceptions import MGDDFError
 from mgddf_pin.planner import PlannerConfig
 

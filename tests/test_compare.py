@@ -9,9 +9,11 @@ import pytest
 
 from mgddf_pin import compare, humanoid
 from mgddf_pin.bounds import BoundParams
-from mgddf_pin.cli import main, run_embedded, summary
+from mgddf_pin.cli import main
 from mgddf_pin.exceptions import ParameterError
 from mgddf_pin.planner import PlannerConfig
+from mgddf_pin.taskfile import run_embedded
+from mgddf_pin.trajectory import summary
 
 DURATION = 2.0
 GROUP = (2.0, 2.0)

@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 
 from mgddf_pin import export
-from mgddf_pin.cli import main, run_embedded
+from mgddf_pin.cli import main
 from mgddf_pin.exceptions import ExportError, MGDDFError
 from mgddf_pin.planner import PlannerConfig
+from mgddf_pin.taskfile import run_embedded
 from mgddf_pin.trajectory import Trajectory
 
 rosbag2 = pytest.importorskip("rosbags.rosbag2")

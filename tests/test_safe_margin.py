@@ -26,9 +26,9 @@ from mgddf_pin.bounds import (
     validate_safe_margin,
     velocity_bounds,
 )
-from mgddf_pin.cli import run_embedded
 from mgddf_pin.exceptions import ParameterError
 from mgddf_pin.planner import PlannerConfig
+from mgddf_pin.taskfile import run_embedded
 from mgddf_pin.trajectory import excess
 
 TOL_RAD = math.radians(1e-6)  # 1e-6 deg

@@ -26,7 +26,7 @@ from mgddf_pin.solvers.rnn import RNNSolver
 N = 14
 REL_TOL = 1e-6  # ||x - x_ref|| <= REL_TOL * max(1, ||x_ref||)
 ITERATIVE = ("lvi", "rnn")
-ALL = ("proxsuite", "lvi", "rnn")
+ALL = ("proxsuite", "daqp", "lvi", "rnn")
 URDF = Path(__file__).resolve().parent.parent / "robots" / "humanoid_upper_body.urdf"
 
 

@@ -19,9 +19,10 @@ import numpy as np
 import pytest
 
 from mgddf_pin import viz
-from mgddf_pin.cli import main, run_embedded
+from mgddf_pin.cli import main
 from mgddf_pin.planner import Planner, PlannerConfig
 from mgddf_pin.robot import DualArm
+from mgddf_pin.taskfile import run_embedded
 from mgddf_pin.tasks import ball_catch
 from mgddf_pin.trajectory import Trajectory
 

@@ -1,7 +1,8 @@
 """QP solvers for the planner's step problem, selectable by name.
 
-``proxsuite`` (default) wraps ProxQP; ``lvi`` and ``rnn`` are the paper's own reference
-solvers (section IV.C). Each module exposes one solver class with the :class:`Solver` protocol.
+``proxsuite`` (default) wraps ProxQP; ``daqp`` the dual active-set solver DAQP; ``lvi`` and
+``rnn`` are the paper's own reference solvers (section IV.C). Each module exposes one solver
+class with the :class:`Solver` protocol.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from .base import Solver, SolverResult, StepProblem
 # name -> (module, class)
 _REGISTRY: dict[str, tuple[str, str]] = {
     "proxsuite": ("proxsuite_", "ProxSuiteSolver"),
+    "daqp": ("daqp_", "DAQPSolver"),
     "lvi": ("lvi", "LVISolver"),
     "rnn": ("rnn", "RNNSolver"),
 }

@@ -92,6 +92,26 @@ class ProxSuiteSolver:
             self._last_M[key] = problem.M
         return qp
 
+    def bind(self, problem: StepProblem):
+        """An in-place solve of ``problem``'s buffers on its QP (after a first :meth:`solve`):
+        ``f(H_new, g_new) -> (x, solved, iterations)`` updates A, b and the box (H and g
+        only when they changed; no preconditioner update), solves warm-started and reads
+        ``x`` and the status through views cached once (``x`` is ProxQP's own array)."""
+        qp = self.qp_for(problem)
+        update, solve = qp.update, qp.solve
+        x, info = qp.results.x, qp.results.info  # views, refreshed by each solve
+        H, g, A, b, lb, ub = (problem.M, problem.c, problem.A, problem.b, problem.lb,
+                              problem.ub)
+        solved = self.SOLVED
+
+        def solve_in_place(H_new: bool, g_new: bool):
+            update(H=H if H_new else None, g=g if g_new else None, A=A, b=b, l_box=lb,
+                   u_box=ub, update_preconditioner=False)
+            solve()
+            return x, info.status is solved, info.iter
+
+        return solve_in_place
+
     def solve(self, problem: StepProblem) -> SolverResult:
         key = (problem.n, problem.m)
         qp = self._qps.get(key)

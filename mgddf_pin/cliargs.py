@@ -1,0 +1,152 @@
+"""Helpers shared by the sub-commands: argument types, the planner and robot options, the
+task a command line describes, the run summary's printout, the one-line error parser.
+
+Every command module imports these from here (commands -> this module -> the core); nothing
+below the commands imports a command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .bounds import BoundParams
+from .config import PlannerConfig
+from .exceptions import TaskError
+from .taskfile import (
+    DEFAULT_TASK,
+    RobotSpec,
+    Task,
+    TrajectorySpec,
+    load_gesture,
+    load_task,
+    override_trajectory,
+)
+
+
+def number(text: str) -> float:
+    """argparse type: a float; NaN and inf are rejected later with a named error."""
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+def add_planner_args(p: argparse.ArgumentParser) -> None:
+    """Planner options shared by every command that plans."""
+    d, b = PlannerConfig(), BoundParams()
+    g = p.add_argument_group("planner")
+    g.add_argument("--method", default=None, help=f"gesture-bound method (default {b.method})")
+    g.add_argument("--scheme", default=None, help=f"mvn | rmp | mke (default {d.scheme})")
+    g.add_argument("--rho", type=number, default=None, help=f"sigmoid time constant [s] "
+                   f"(default {b.rho})")
+    g.add_argument("--N", type=number, default=None, help=f"tau = T_d / N (default {b.N:g})")
+    g.add_argument("--kappa", type=number, default=None, help=f"margin coefficient in (0, 1) "
+                   f"(default {b.kappa})")
+    g.add_argument("--nu", type=number, default=None, help=f"bound gain [1/s] (default {b.nu})")
+    g.add_argument("--dt", type=number, default=None, help=f"control period [s] "
+                   f"(default {d.dt})")
+    g.add_argument("--gain", type=number, default=None, help=f"position feedback gain K [1/s] "
+                   f"(default {d.gain})")
+    g.add_argument("--solver", default=None, help=f"QP solver: proxsuite | lvi | rnn "
+                   f"(default {d.solver})")
+
+def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
+                     ) -> PlannerConfig:
+    """A :class:`PlannerConfig` from ``base`` overridden by the options that were given."""
+    base = base or PlannerConfig()
+    b = base.bounds
+
+    def pick(name, default):
+        v = getattr(args, name, None)
+        return default if v is None else v
+
+    bounds = BoundParams(pick("method", b.method), pick("rho", b.rho), pick("N", b.N),
+                         pick("kappa", b.kappa), pick("nu", b.nu))
+    return PlannerConfig(bounds=bounds, scheme=pick("scheme", base.scheme),
+                         dt=pick("dt", base.dt), gain=pick("gain", base.gain),
+                         rmp_lambda=base.rmp_lambda, solver=pick("solver", base.solver),
+                         relax_weight=base.relax_weight)
+
+def print_summary(s: dict, file=None) -> None:
+    file = file or sys.stdout
+    print(f"{s['robot']}: {s['method']} / {s['scheme']} / {s['solver']}, {s['steps']} steps of "
+          f"{s['dt'] * 1e3:g} ms (rho={s['rho']:g}, N={s['N']:g}, kappa={s['kappa']:g}, "
+          f"nu={s['nu']:g})", file=file)
+    print(f"  URDF-limit excess   {s['max_limit_excess_deg']:.3g} deg", file=file)
+    print(f"  band excess         {s['max_band_excess_deg']:.3g} deg (against the GDDF band)",
+          file=file)
+    print(f"  margin excess       {s['max_margin_excess_deg']:.3g} deg (against the method's "
+          f"own moving limits L)", file=file)
+    print(f"  tracking error      max {s['max_tracking_error_m'] * 1e3:.3g} mm, "
+          f"RMS {s['rms_tracking_error_m'] * 1e3:.3g} mm", file=file)
+    print(f"  relaxed steps       {s['relaxed_steps']}", file=file)
+    print(f"  budget hits         {s['budget_hits']}", file=file)
+    print(f"  median step         {s['median_step_us']:.1f} us", file=file)
+
+def task_from_args(args: argparse.Namespace) -> Task:
+    """The task of ``mgddf run``: the TASK file (default ``robots/ball_catch.toml`` unless
+    ``--urdf`` or ``--robot`` is given), overridden by the command-line flags."""
+    urdf, robot = getattr(args, "urdf", None), getattr(args, "robot", None)
+    if urdf and robot:
+        raise TaskError("give --urdf PATH or --robot NAME, not both")
+    task_path = getattr(args, "task", None)
+    if task_path is not None:
+        task = load_task(task_path)
+    elif urdf or robot:
+        task = Task(robot=RobotSpec(), trajectory=TrajectorySpec(), source="command line")
+    else:
+        task = load_task(DEFAULT_TASK)
+    spec = task.robot
+    if urdf:
+        spec.urdf, spec.name = Path(urdf), None
+    if robot:
+        spec.urdf, spec.name = None, robot
+    if getattr(args, "left_frame", None):
+        spec.left_frame = args.left_frame
+    if getattr(args, "right_frame", None):
+        spec.right_frame = args.right_frame
+    for d in getattr(args, "package_dir", None) or ():
+        spec.package_dirs.append(Path(d))
+    for name, value in (getattr(args, "posture", None) or {}).items():
+        spec.posture_deg.pop(name, None)
+        spec.posture[name] = value
+    if getattr(args, "start", None) is not None:
+        from .start import check_start_mode
+
+        spec.start = check_start_mode(args.start, "--start")
+    if getattr(args, "gesture", None):
+        task.gesture = load_gesture(args.gesture)
+    override_trajectory(task, getattr(args, "duration", None), getattr(args, "amplitude", None))
+    return task
+
+def posture_arg(text: str) -> dict[str, float]:
+    """argparse type of --posture: ``joint=value,joint=value`` [rad or m]."""
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        name, eq, value = item.partition("=")
+        if not eq or not name.strip():
+            raise argparse.ArgumentTypeError(
+                f"posture item {item!r} is not joint=value (rad or m), e.g. L_elbow=0.5")
+        out[name.strip()] = number(value.strip())
+    return out
+
+
+class MergePosture(argparse.Action):
+    def __call__(self, parser, namespace, values, option_string=None):
+        merged = dict(getattr(namespace, self.dest, None) or {})
+        merged.update(values)
+        setattr(namespace, self.dest, merged)
+
+def json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(type(o).__name__)
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line on stderr and exit code 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

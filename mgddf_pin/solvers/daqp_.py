@@ -1,0 +1,102 @@
+"""DAQP backend: a dual active-set solver (Arnström, Bemporad, Axehill), warm-started.
+
+One ``daqp.Model`` per problem shape: ``setup`` on the first problem of that shape allocates
+its workspace; later problems are ``update`` + ``solve`` on it, so the active set of the
+previous step is the next step's starting point. DAQP takes the box as its first ``n``
+"simple bounds" and the equality rows as general constraints whose ``sense`` is 5 (equality)::
+
+    blower = [lb | b],   bupper = [ub | b],   A = the equality rows,   sense = [0 ... | 5 ...]
+
+``iter_limit`` and ``time_limit`` [s] are DAQP's own caps (the step budget of the controller);
+a solve that hits one, or finds the problem infeasible (``exitflag <= 0``), is not converged.
+"""
+
+from __future__ import annotations
+
+from ctypes import c_int
+
+import daqp
+import numpy as np
+
+from .base import SolverResult, StepProblem
+
+
+class DAQPSolver:
+    """Warm-started DAQP; the same :class:`~mgddf_pin.solvers.base.Solver` protocol as the rest.
+
+    ``primal_tol`` is DAQP's feasibility tolerance [rad/s on the box, m/s on the equality];
+    ``iter_limit`` its iteration cap; ``time_limit`` [s] its wall-time cap (0: none).
+    """
+
+    name = "daqp"
+
+    def __init__(self, primal_tol: float = 1e-9, iter_limit: int = 1000,
+                 time_limit: float = 0.0) -> None:
+        self.primal_tol = float(primal_tol)
+        self.iter_limit = int(iter_limit)
+        self.time_limit = float(time_limit)
+        self._models: dict[tuple[int, int], tuple] = {}
+
+    def reset(self) -> None:
+        self._models.clear()
+
+    def _model(self, p: StepProblem):
+        key = (p.n, p.m)
+        entry = self._models.get(key)
+        if entry is None:
+            model = daqp.Model()
+            bu, bl = np.concatenate([p.ub, p.b]), np.concatenate([p.lb, p.b])
+            sense = np.zeros(p.n + p.m, dtype=c_int)
+            sense[p.n:] = 5
+            A = p.A if p.m else np.zeros((0, p.n))
+            flag, _ = model.setup(np.ascontiguousarray(p.M), p.c, A, bu, bl, sense)
+            if flag < 0:
+                model = None
+            else:
+                s = model.settings
+                s["primal_tol"], s["iter_limit"] = self.primal_tol, self.iter_limit
+                s["time_limit"] = self.time_limit
+                model.settings = s
+            entry = self._models[key] = (model, bu, bl, p.M)
+            return entry, True
+        return entry, False
+
+    def solve(self, problem: StepProblem) -> SolverResult:
+        p = problem
+        (model, bu, bl, last_M), fresh = self._model(p)
+        if model is None:  # setup refused (e.g. a singular Hessian)
+            self._models.pop((p.n, p.m), None)
+            return SolverResult(np.full(p.n, np.nan), np.zeros(p.m), np.zeros(p.n), 0, False,
+                                np.inf)
+        if not fresh:
+            bu[:p.n], bl[:p.n] = p.ub, p.lb
+            if p.m:
+                bu[p.n:], bl[p.n:] = p.b, p.b
+            model.update(H=None if last_M is p.M else np.ascontiguousarray(p.M), f=p.c,
+                         A=p.A if p.m else None, bupper=bu, blower=bl)
+            self._models[(p.n, p.m)] = (model, bu, bl, p.M)
+        x, _f, flag, info = model.solve()
+        lam = np.asarray(info["lam"], float)
+        return SolverResult(x=np.array(x), y=lam[p.n:].copy(), z=lam[:p.n].copy(),
+                            iterations=int(info["iterations"]), converged=flag > 0,
+                            residual=0.0 if flag > 0 else np.inf)
+
+    def bind(self, problem: StepProblem):
+        """An in-place solve of ``problem``'s buffers (after a first :meth:`solve` of it):
+        ``f(H_new, g_new) -> (x, solved, iterations)`` re-sends what changed."""
+        p = problem
+        model, bu, bl, _ = self._models[(p.n, p.m)][0], *self._models[(p.n, p.m)][1:]
+        n, H, g, A, b, lb, ub = p.n, p.M, p.c, p.A, p.b, p.lb, p.ub
+        bu_box, bu_eq, bl_box, bl_eq = bu[:n], bu[n:], bl[:n], bl[n:]
+        update, solve = model.update, model.solve
+
+        def solve_in_place(H_new: bool, g_new: bool):
+            bu_box[...] = ub
+            bl_box[...] = lb
+            bu_eq[...] = b
+            bl_eq[...] = b
+            update(H=H if H_new else None, f=g if g_new else None, A=A, bupper=bu, blower=bl)
+            x, _f, flag, info = solve()
+            return x, flag > 0, info["iterations"]
+
+        return solve_in_place

@@ -1,0 +1,165 @@
+"""The controller in a fixed-rate loop against a simulated robot with lag, noise and latency.
+
+    python scripts/control_loop.py --noise 1e-4 --lag 0.005 --delay 1 --json
+
+Each period (``--rate`` Hz, default 1000) the loop
+
+1. measures the simulated joints: ``q_meas = q + N(0, noise^2)`` [rad];
+2. asks :meth:`mgddf_pin.Controller.step` for the command at the nominal tick time ``t_k = k /
+   rate`` (the targets are the ball catch's, sampled at ``t_k``);
+3. sends the command; the simulated robot applies it ``--delay`` periods later through a
+   first-order actuator lag with time constant ``--lag`` [s] (exact discretisation:
+   ``qd <- qd + (1 - exp(-dt / lag)) (qd_cmd - qd)``), then ``q <- q + dt qd``;
+4. sleeps until the next tick. A period whose work (measure, step, actuate) ends after the next
+   tick is a *deadline miss*; the loop then carries on at the next free tick.
+
+The metrics are computed on the simulated (true) joints, not on what the controller was told:
+URDF-limit excess, band excess (GDDF band), margin excess (the method's own limits), the
+executed velocity's excess over the velocity limits (the actuator lags the command, so this one
+can fail), the hands' tracking error, and the step's wall time. ``--json`` prints them as one
+object. The rate limiter is our own (``time.perf_counter`` and ``time.sleep``), no extra
+package.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections import deque
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from mgddf_pin import Controller, MGDDFError, ParameterError  # noqa: E402
+from mgddf_pin.bounds import gesture_band  # noqa: E402
+from mgddf_pin.cliargs import add_planner_args, config_from_args, number  # noqa: E402
+from mgddf_pin.taskfile import DEFAULT_TASK, load_task, override_trajectory  # noqa: E402
+from mgddf_pin.trajectory import excess  # noqa: E402
+
+
+def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0.0,
+             noise: float = 0.0, delay: int = 0, seed: int = 0, args=None,
+             realtime: bool = True, stop: float | None = None) -> dict:
+    """Run the loop (see the module doc); return the metrics dictionary.
+
+    duration: the task time T_d [s] (the gesture's tau = T_d / N); stop: end the loop after
+    this much task time [s] (default: at T_d).
+    """
+    for name, value, ok in (("rate", rate, rate > 0), ("lag", lag, lag >= 0),
+                            ("noise", noise, noise >= 0), ("delay", delay, delay >= 0)):
+        if not (math.isfinite(value) and ok):
+            raise ParameterError(f"--{name} = {value} is out of range (rate > 0 Hz, lag >= 0 s, "
+                                 f"noise >= 0 rad, delay >= 0 periods)")
+    task = load_task(DEFAULT_TASK)
+    override_trajectory(task, duration, None)
+    dt = 1.0 / rate
+    base = task.planner_config()
+    cfg = replace(config_from_args(args, base) if args is not None else base, dt=dt)
+    s = task.setup(cfg)
+    robot, q0, gl, gu, path, T = s.robot, s.q0, s.goal_lower, s.goal_upper, s.path, s.duration
+    ctrl = Controller(robot, gl, gu, cfg, duration=T)
+    ctrl.reset(q0)
+    if stop is not None and not (math.isfinite(stop) and 0 < stop):
+        raise ParameterError(f"--stop = {stop} must be a time > 0 s")
+    K = int(round(min(T, stop if stop is not None else T) / dt))
+    n = robot.n
+    rng = np.random.default_rng(seed)
+    alpha = 1.0 - math.exp(-dt / lag) if lag > 0 else 1.0
+    q, qd_act = q0.copy(), np.zeros(n)
+    pending: deque[np.ndarray] = deque(np.zeros(n) for _ in range(delay))
+    Q = np.empty((K + 1, n))
+    QD_ACT = np.empty((K, n))
+    LIM = np.empty((K + 1, 2, n))
+    step_ns = np.empty(K, np.int64)
+    P, V = path.sample(np.arange(K + 1) * dt)
+    misses = 0
+    clock = time.perf_counter
+    start = clock()
+    Q[0] = q
+    for k in range(K):
+        t = k * dt
+        q_meas = q + rng.normal(0.0, noise, n) if noise > 0 else q.copy()
+        t0 = time.perf_counter_ns()
+        cmd = ctrl.step(t, q_meas, P[k], V[k])
+        step_ns[k] = time.perf_counter_ns() - t0
+        ctrl.gesture.limits_now(LIM[k])
+        pending.append(cmd)
+        applied = pending.popleft()
+        qd_act += alpha * (applied - qd_act)
+        q = q + dt * qd_act
+        Q[k + 1], QD_ACT[k] = q, qd_act
+        if realtime:
+            next_tick = start + (k + 1) * dt
+            now = clock()
+            if now > next_tick:
+                misses += 1
+                start += (math.floor((now - next_tick) / dt) + 1) * dt  # next free tick
+            else:
+                time.sleep(max(0.0, next_tick - now - 5e-5))
+                while clock() < next_tick:
+                    pass
+    ctrl.gesture.limits_at(K * dt, out=LIM[K])
+    t_all = np.arange(K + 1) * dt
+    band = gesture_band(t_all, robot.q_min, robot.q_max, gl, gu, cfg.bounds.tau(T), cfg.bounds.rho)
+    hands = np.array([robot.hand_positions(qk) for qk in Q])
+    err = np.linalg.norm(hands - P, axis=-1)
+    vel = np.maximum(np.abs(QD_ACT) - robot.qd_max, 0.0)
+    return {
+        "steps": K, "rate_hz": rate, "lag_s": lag, "noise_rad": noise, "delay_steps": delay,
+        "deadline_misses": misses,
+        "max_limit_excess_deg": float(np.degrees(excess(Q, robot.q_min, robot.q_max).max())),
+        "max_band_excess_deg": float(np.degrees(excess(Q, band[0], band[1]).max())),
+        "max_margin_excess_deg": float(np.degrees(excess(Q, LIM[:, 0], LIM[:, 1]).max())),
+        "max_velocity_excess": float(vel.max()),
+        "max_tracking_error_m": float(err.max()),
+        "relaxed_steps": ctrl.counters.relaxed_steps,
+        "budget_hits": ctrl.counters.budget_hits,
+        "median_step_us": float(np.median(step_ns) / 1e3),
+        "p99_step_us": float(np.percentile(step_ns, 99) / 1e3),
+        "max_step_us": float(step_ns.max() / 1e3),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="control_loop.py", description=__doc__.splitlines()[0])
+    add_planner_args(p)
+    p.add_argument("--rate", type=number, default=1000.0, help="loop rate [Hz] (default 1000)")
+    p.add_argument("--duration", type=number, default=None,
+                   help="task time [s] (default: the ball catch's 18 s)")
+    p.add_argument("--stop", type=number, default=None,
+                   help="end the loop after this much task time [s] (default: the whole task)")
+    p.add_argument("--lag", type=number, default=0.0,
+                   help="actuator time constant [s] (default 0: none)")
+    p.add_argument("--noise", type=number, default=0.0,
+                   help="measurement noise, standard deviation [rad] (default 0)")
+    p.add_argument("--delay", type=int, default=0,
+                   help="periods between measurement and actuation (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    args = p.parse_args(argv)
+    if args.dt is not None:
+        print("control_loop.py: error: the period is 1 / --rate; do not give --dt",
+              file=sys.stderr)
+        return 2
+    try:
+        res = run_loop(args.rate, args.duration, args.lag, args.noise, args.delay, args.seed,
+                       args, stop=args.stop)
+    except MGDDFError as exc:
+        print(f"control_loop.py: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(res))
+    else:
+        for k, v in res.items():
+            print(f"  {k:<24}{v}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

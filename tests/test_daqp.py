@@ -1,0 +1,57 @@
+"""The DAQP backend: the ProxSuite trajectory to 1e-6 rad (MVN, RMP), KKT-exact step QPs, and
+its relaxation and budget paths."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mgddf_pin import humanoid
+from mgddf_pin.planner import Planner, PlannerConfig
+from mgddf_pin.solvers import StepProblem, make_solver
+from mgddf_pin.tasks import HandPath, ball_catch
+
+
+@pytest.fixture(scope="module")
+def setup(humanoid_robot):
+    q0 = humanoid.start_posture()
+    path = ball_catch(humanoid_robot.hand_positions(q0), humanoid.BALL_CATCH_AMPLITUDE,
+                      humanoid.BALL_CATCH_DURATION)
+    gl, gu = humanoid.goal_band()
+    return humanoid_robot, q0, path, gl, gu
+
+
+@pytest.mark.parametrize("scheme", ["mvn", "rmp"])
+def test_daqp_plans_the_proxsuite_ball_catch(setup, scheme):
+    robot, q0, path, gl, gu = setup
+    prox = Planner(robot, gl, gu, PlannerConfig(scheme=scheme)).run(path, q0)
+    daqp = Planner(robot, gl, gu, PlannerConfig(scheme=scheme, solver="daqp")).run(path, q0)
+    np.testing.assert_allclose(daqp.q, prox.q, rtol=0, atol=1e-6)
+    m = daqp.metrics()
+    assert m.max_limit_excess_deg == 0 and m.max_band_excess_deg == 0 and m.relaxed_steps == 0
+
+
+def test_daqp_solves_the_mke_step_qps_exactly(setup):
+    """MKE's inertia Hessian is badly conditioned: ProxQP's answers are loose (README, Solvers);
+    DAQP's active-set solutions meet the KKT conditions to round-off."""
+    robot, q0, path, gl, gu = setup
+    log: list[StepProblem] = []
+    Planner(robot, gl, gu, PlannerConfig(scheme="mke")).run(path, q0, duration=2.0,
+                                                             problem_log=log)
+    solver = make_solver("daqp")
+    worst = 0.0
+    for p in log[::20]:
+        res = solver.solve(p)
+        assert res.converged
+        worst = max(worst, p.kkt_residual(res.x, res.y, res.z))  # ProxSuite's signs
+    assert worst < 1e-7
+
+
+def test_daqp_relaxes_an_unreachable_target(setup):
+    robot, q0, _path, gl, gu = setup
+    start = robot.hand_positions(q0)
+    far = start + np.array([[1.5, 1.5, 1.5], [1.5, -1.5, 1.5]])
+    path = HandPath(np.array([0.0, 0.05]), np.stack([start, far]))
+    traj = Planner(robot, gl, gu, PlannerConfig(solver="daqp")).run(path, q0, duration=0.06)
+    m = traj.metrics()
+    assert m.relaxed_steps > 0 and m.max_limit_excess_deg == 0 and m.budget_hits == 0
