@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -50,8 +51,11 @@ def add_planner_args(p: argparse.ArgumentParser) -> None:
                    f"(default {d.dt})")
     g.add_argument("--gain", type=number, default=None, help=f"position feedback gain K [1/s] "
                    f"(default {d.gain})")
-    g.add_argument("--solver", default=None, help=f"QP solver: proxsuite | lvi | rnn "
+    g.add_argument("--solver", default=None, help=f"QP solver: proxsuite | daqp | lvi | rnn "
                    f"(default {d.solver})")
+    g.add_argument("--accel-max", dest="accel_max", type=number, default=None,
+                   metavar="A", help="acceleration limit of every arm joint [rad/s^2] "
+                   "(default: none; per joint: [limits.acceleration] in a task file)")
 
 def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
                      ) -> PlannerConfig:
@@ -65,10 +69,10 @@ def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
 
     bounds = BoundParams(pick("method", b.method), pick("rho", b.rho), pick("N", b.N),
                          pick("kappa", b.kappa), pick("nu", b.nu))
-    return PlannerConfig(bounds=bounds, scheme=pick("scheme", base.scheme),
-                         dt=pick("dt", base.dt), gain=pick("gain", base.gain),
-                         rmp_lambda=base.rmp_lambda, solver=pick("solver", base.solver),
-                         relax_weight=base.relax_weight)
+    return replace(base, bounds=bounds, scheme=pick("scheme", base.scheme),
+                   dt=pick("dt", base.dt), gain=pick("gain", base.gain),
+                   solver=pick("solver", base.solver),
+                   accel_max=pick("accel_max", base.accel_max))
 
 def print_summary(s: dict, file=None) -> None:
     file = file or sys.stdout

@@ -153,8 +153,8 @@ def focus_names() -> list[str]:
 
 CSV_COLUMNS = (["rho", "N", "method"]
                + [f"band_excess_j{j}_deg" for j in FOCUS_JOINTS]
-               + ["band_excess_deg", "worst_joint", "urdf_excess_deg", "max_tracking_error_m",
-                  "relaxed_steps"])
+               + ["band_excess_deg", "worst_joint", "urdf_excess_deg", "margin_excess_deg",
+                  "max_tracking_error_m", "relaxed_steps", "max_accel"])
 
 
 def table_row(row: dict) -> dict:
@@ -166,8 +166,9 @@ def table_row(row: dict) -> dict:
         out[f"band_excess_j{j}_deg"] = by_joint[name]
     out.update(band_excess_deg=row["max_band_excess_deg"], worst_joint=worst,
                urdf_excess_deg=row["max_limit_excess_deg"],
+               margin_excess_deg=row["max_margin_excess_deg"],
                max_tracking_error_m=row["max_tracking_error_m"],
-               relaxed_steps=row["relaxed_steps"])
+               relaxed_steps=row["relaxed_steps"], max_accel=row.get("max_accel"))
     return out
 
 
@@ -179,14 +180,17 @@ def markdown_table(rows: Sequence[dict]) -> str:
     """The rows as a GitHub markdown table (degrees to 3 decimals, errors in µm)."""
     head = (["rho [s]", "N", "method"]
             + [f"j{j} {n}" for j, n in zip(FOCUS_JOINTS, focus_names(), strict=True)]
-            + ["all 14 (worst joint)", "URDF excess", "max track. err. [µm]", "relaxed"])
+            + ["all 14 (worst joint)", "URDF excess", "margin excess", "max track. err. [µm]",
+               "relaxed", "max accel. [rad/s²]"])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in map(table_row, rows):
         cells = [f"{r['rho']:g}", f"{r['N']:g}", r["method"]]
         cells += [_deg(r[f"band_excess_j{j}_deg"]) for j in FOCUS_JOINTS]
         worst = f" ({r['worst_joint']})" if r["worst_joint"] else ""
+        accel = "–" if r["max_accel"] is None else f"{r['max_accel']:.3g}"
         cells += [_deg(r["band_excess_deg"]) + worst, _deg(r["urdf_excess_deg"]),
-                  f"{r['max_tracking_error_m'] * 1e6:.3g}", str(r["relaxed_steps"])]
+                  _deg(r["margin_excess_deg"]), f"{r['max_tracking_error_m'] * 1e6:.3g}",
+                  str(r["relaxed_steps"]), accel]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -5,9 +5,14 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import numpy as np
+
 from .bounds import BoundParams, is_finite_number
 from .exceptions import ParameterError
 from .schemes import SCHEMES
+
+TASK_MODES = ("off", "soft", "hard")  # orientation / relative task modes
+NO_ACCEL_LIMIT = 1e12  # [rad/s^2] a joint without an acceleration limit (finite for the maths)
 
 
 @dataclass(frozen=True)
@@ -23,6 +28,14 @@ class PlannerConfig:
         skips the relaxed re-solve and returns the fallback command (the previous command
         clipped into the step's box), counted as a budget hit; every QP solve is also capped
         in iterations (``ProxSuiteSolver.max_iter``, ``max_iter_in``), so no solve runs away.
+    accel_max: acceleration limits [rad/s^2]: one number for every arm joint, a mapping joint
+        name -> limit (joints left out: none), or None (default: no acceleration limit). See
+        :class:`~mgddf_pin.limits.AccelerationLimit`.
+    orientation: the hands' orientation task, ``off`` | ``soft`` | ``hard``
+        (:mod:`mgddf_pin.objectives.orientation`); orientation_weight: its cost weight when
+        ``soft`` [dimensionless, relative to the scheme's M; rows in rad/s].
+    relative: the two-hand relative-pose task, ``off`` | ``soft`` | ``hard``
+        (:mod:`mgddf_pin.objectives.relative`); relative_weight: its cost weight when ``soft``.
     """
 
     bounds: BoundParams = field(default_factory=BoundParams)
@@ -33,6 +46,11 @@ class PlannerConfig:
     solver: str = "proxsuite"
     relax_weight: float = 1e6
     budget: float = 1e-2
+    accel_max: float | dict[str, float] | None = None
+    orientation: str = "off"
+    orientation_weight: float = 1.0
+    relative: str = "off"
+    relative_weight: float = 1.0
 
     def validate(self, duration: float | None = None) -> None:
         """Raise :class:`ParameterError` naming the first bad parameter."""
@@ -50,12 +68,44 @@ class PlannerConfig:
             if (not is_finite_number(value)
                     or (value <= 0 if low == "> 0" else value < 0)):
                 raise ParameterError(f"{name} = {value!r} must be a finite number {low}")
+        for name, mode in (("orientation", self.orientation), ("relative", self.relative)):
+            if mode not in TASK_MODES:
+                raise ParameterError(f"{name} = {mode!r} is unknown; choose one of: "
+                                     f"{', '.join(TASK_MODES)}")
+        for name, value in (("orientation_weight", self.orientation_weight),
+                            ("relative_weight", self.relative_weight)):
+            if not is_finite_number(value) or value <= 0:
+                raise ParameterError(f"{name} = {value!r} must be a finite number > 0")
+        a = self.accel_max
+        if a is not None:
+            items = a.items() if isinstance(a, dict) else [("accel_max", a)]
+            for name, value in items:
+                if not is_finite_number(value) or value <= 0:
+                    raise ParameterError(
+                        f"acceleration limit {name} = {value!r} must be a finite number > 0 "
+                        f"rad/s^2 (leave it out for no limit)")
         if self.gain * self.dt > 1:
             raise ParameterError(
                 f"gain * dt = {self.gain:g} * {self.dt:g} = {self.gain * self.dt:g} > 1: the "
                 f"tracking feedback K (p_d - f(q)) would overshoot the target in one step (the "
                 f"error follows e_(k+1) = (1 - K dt) e_k: it oscillates for K dt in (1, 2) and "
                 f"diverges beyond); lower the gain to <= {1 / self.dt:g} 1/s or dt")
+
+    def accel_limits(self, joint_names: list[str]) -> np.ndarray | None:
+        """``accel_max`` per joint (n,) [rad/s^2] in ``joint_names`` order, or None.
+
+        A joint a mapping leaves out gets :data:`NO_ACCEL_LIMIT`; an unknown name is an error.
+        """
+        a = self.accel_max
+        if a is None:
+            return None
+        if not isinstance(a, dict):
+            return np.full(len(joint_names), float(a))
+        unknown = sorted(set(a) - set(joint_names))
+        if unknown:
+            raise ParameterError(f"acceleration limit for unknown joint {unknown[0]!r}; arm "
+                                 f"joints: {', '.join(joint_names)}")
+        return np.array([float(a.get(j, NO_ACCEL_LIMIT)) for j in joint_names])
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -43,8 +43,8 @@ import numpy as np
 from .bounds import validate_goal_band, validate_safe_margin
 from .config import PlannerConfig, solver_options
 from .exceptions import ParameterError, StepInputError
-from .limits import BoxLimit, GestureLimit, VelocityLimit
-from .objectives import EqualityTask, HandPositionTask
+from .limits import AccelerationLimit, BoxLimit, GestureLimit, VelocityLimit
+from .objectives import EqualityTask, HandOrientationTask, HandPositionTask, RelativePoseTask
 from .robot import DualArm
 from .schemes import make_scheme
 from .solvers import StepProblem, make_solver
@@ -129,23 +129,53 @@ class Controller:
         self.position = HandPositionTask(robot, cfg.gain)
         self.gesture = GestureLimit(robot.q_min, robot.q_max, gl, gu, cfg.bounds, duration,
                                     cfg.dt)
-        self.tasks: list[EqualityTask] = [self.position, *tasks]
-        self.limits: list[BoxLimit] = [VelocityLimit(robot.qd_max), self.gesture, *limits]
+        # the hands' orientations and relative pose (config ``orientation`` / ``relative``),
+        # written after the positions, whose kinematics call they read
+        self.orientation = (None if cfg.orientation == "off" else HandOrientationTask(
+            robot, cfg.gain, cfg.orientation, cfg.orientation_weight))
+        self.relative = (None if cfg.relative == "off" else RelativePoseTask(
+            robot, cfg.gain, cfg.relative, cfg.relative_weight))
+        extra = [task for task in (self.relative, self.orientation) if task is not None]
+        self.tasks: list[EqualityTask] = [self.position, *extra, *tasks]
+        a_max = cfg.accel_limits(robot.joint_names)
+        if a_max is None:
+            self.acceleration = None
+            self.limits: list[BoxLimit] = [VelocityLimit(robot.qd_max), self.gesture, *limits]
+        else:  # its box holds the velocity limits and the moving limits (limits.acceleration)
+            self.acceleration = AccelerationLimit(
+                self.gesture, robot.q_min, robot.q_max, robot.qd_max, a_max, cfg.dt,
+                cfg.bounds.nu, robot.joint_names)
+            self.limits = [self.acceleration, *limits]
         self.solver = make_solver(cfg.solver, **solver_options(cfg))
         # the relaxed QPs (no or fewer equality rows, always solvable): the solver's own cap
         relax_options = {k: v for k, v in solver_options(cfg).items() if k != "max_iter"}
         self._relax_solver = make_solver(cfg.solver, **relax_options)
         # the QP's buffers
-        m = sum(task.rows for task in self.tasks)
+        # hard tasks own rows of A qd = b; soft tasks (``soft = True``, ``weight``) own rows of
+        # the cost sum_i weight_i / 2 ||A_i qd - b_i||^2, added to the scheme's (M, c)
+        self._hard = [task for task in self.tasks if not getattr(task, "soft", False)]
+        self._soft = [task for task in self.tasks if getattr(task, "soft", False)]
+        m = sum(task.rows for task in self._hard)
+        ms = sum(task.rows for task in self._soft)
         self.H, self.g = np.zeros((n, n)), np.zeros(n)
         self.A, self.b = np.zeros((m, n)), np.zeros(m)
         self._slices: list[slice] = []
         row = 0
-        for task in self.tasks:
+        for task in self._hard:
             sl = slice(row, row + task.rows)
             task.bind(self.A[sl], self.b[sl])
             self._slices.append(sl)
             row += task.rows
+        self._As, self._bs = np.zeros((ms, n)), np.zeros(ms)
+        self._ws = np.zeros((ms, 1))
+        self._WA = np.zeros((ms, n))
+        row = 0
+        for task in self._soft:
+            sl = slice(row, row + task.rows)
+            task.bind(self._As[sl], self._bs[sl])
+            self._ws[sl] = float(task.weight)
+            row += task.rows
+        self._M, self._c = (np.zeros((n, n)), np.zeros(n)) if ms else (self.H, self.g)
         self._box = np.zeros((2, n))        # the intersected box, rows lo / hi [rad/s]
         self._raw = np.zeros((2, n))        # one limit's raw box
         self._full = np.zeros((2, 2, n))    # the box so far, each row repeated (for the clip)
@@ -160,8 +190,6 @@ class Controller:
             b0 = np.zeros((2, n))
             v.box(0.0, np.zeros(n), b0)
             self._first_box = np.stack([np.stack([b0[0], b0[0]]), np.stack([b0[1], b0[1]])])
-            if len(self.limits) == 1:
-                raise ParameterError("the controller needs a limit after the velocity limits")
         self._problem = StepProblem(self.H, self.g, self.A, self.b, self._box[0], self._box[1])
         self.info = StepInfo(lo=self._box[0], hi=self._box[1])
         self.counters = StepCounters()
@@ -241,7 +269,12 @@ class Controller:
                 full = self._full
                 full[0, :], full[1, :] = box[0], box[1]
         lo, hi = box[0], box[1]
-        H_new, g_new = self._scheme.write(q, self.H, self.g, self._fast is None)
+        if self._soft:
+            self._scheme.write(q, self._M, self._c, self._fast is None)
+            self._add_soft_costs()
+            H_new = g_new = True
+        else:
+            H_new, g_new = self._scheme.write(q, self.H, self.g, self._fast is None)
         # ---- solve
         fast = self._fast
         if fast is not None and not (H_new and self._diagonal):
@@ -284,6 +317,15 @@ class Controller:
         return qd if out is not None else qd.copy()
 
     # ------------------------------------------------------------------ solving
+    def _add_soft_costs(self) -> None:
+        """``H = M + A_s^T W A_s``, ``g = c - A_s^T W b_s`` (W: the soft rows' weights)."""
+        WA = self._WA
+        np.multiply(self._As, self._ws, out=WA)
+        np.matmul(self._As.T, WA, out=self.H)
+        self.H += self._M
+        np.matmul(WA.T, self._bs, out=self.g)
+        np.subtract(self._c, self.g, out=self.g)
+
     def _solve(self) -> tuple[np.ndarray, bool, int]:
         """Solve the step's QP through the solver's own path; ``(x, solved, iterations)``.
 
@@ -305,13 +347,14 @@ class Controller:
     def _relax(self) -> tuple[np.ndarray, bool, int, tuple[str, ...]]:
         """Relax the equality tasks, lowest priority first, until a QP is solved."""
         w = self.config.relax_weight
-        order = sorted(range(len(self.tasks)), key=lambda i: -self.tasks[i].priority)
+        tasks = self._hard
+        order = sorted(range(len(tasks)), key=lambda i: -tasks[i].priority)
         relaxed: list[int] = []
         lo, hi = self._box[0], self._box[1]
         res = None
         for i in order:
             relaxed.append(i)
-            keep = [j for j in range(len(self.tasks)) if j not in relaxed]
+            keep = [j for j in range(len(tasks)) if j not in relaxed]
             H, g = self.H.copy(), self.g.copy()
             for j in relaxed:
                 A_j, b_j = self.A[self._slices[j]], self.b[self._slices[j]]
@@ -323,9 +366,9 @@ class Controller:
                                   np.ascontiguousarray(self.b[rows]), lo, hi)
             res = self._relax_solver.solve(problem)
             if res.converged and np.isfinite(res.x).all():
-                names = tuple(self.tasks[j].name for j in relaxed)
+                names = tuple(tasks[j].name for j in relaxed)
                 return res.x, True, res.iterations, names
-        names = tuple(self.tasks[j].name for j in relaxed)
+        names = tuple(tasks[j].name for j in relaxed)
         return (res.x if res is not None else self._fallback), False, (
             res.iterations if res is not None else 0), names
 

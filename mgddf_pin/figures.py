@@ -245,9 +245,56 @@ def ball_catch_figure(run: RunResult, path: Path) -> Path:
     return path
 
 
+def acceleration_figure(path: Path, config: PlannerConfig | None = None,
+                        a_max: float = 5.0) -> Path:
+    """The ball catch's commanded accelerations with and without an acceleration limit.
+
+    Two plans of the embedded humanoid's ball catch with ``config`` (default: the paper's),
+    one with ``accel_max = a_max`` [rad/s^2] (``config``'s own limit if it has one); plotted:
+    the largest ``|qd_k - qd_(k-1)| / dt`` over the joints at each step [rad/s^2], log scale,
+    and the wrist joints' velocity [rad/s] near the start, where the commands jump.
+    """
+    from dataclasses import replace
+
+    from .taskfile import run_embedded
+    from .trajectory import accelerations
+
+    plt = _plt()
+    config = config or PlannerConfig()
+    limit = config.accel_max if config.accel_max is not None else a_max
+    runs = {"no limit": replace(config, accel_max=None),
+            f"a_max = {limit:g} rad/s²" if not isinstance(limit, dict) else "a_max per joint":
+            replace(config, accel_max=limit)}
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(9, 6.5), constrained_layout=True)
+    j = None
+    for (label, cfg), color in zip(runs.items(), ("tab:red", "tab:blue"), strict=True):
+        _robot, traj = run_embedded(cfg)
+        A = np.abs(accelerations(traj))
+        acc = A.max(axis=1)
+        if j is None:  # the joint whose command jumps most without the limit
+            j = int(np.unravel_index(A.argmax(), A.shape)[1])
+        ax.semilogy(traj.t[:-1], np.maximum(acc, 1e-6), color=color, lw=0.8,
+                    label=f"{label} (max {acc.max():.3g})")
+        sel = traj.t[:-1] < 0.08
+        ax2.step(traj.t[:-1][sel] * 1e3, traj.qd[sel, j], where="post", color=color, lw=1.2,
+                 label=label)
+    if not isinstance(limit, dict):
+        ax.axhline(limit, color="k", ls="--", lw=0.8, label="the limit")
+    ax.set(xlabel="t [s]", ylabel="max |qdd| over joints [rad/s²]",
+           title="Ball catch: commanded accelerations, with and without the limit")
+    ax.legend(loc="upper right")
+    ax2.set(xlabel="t [ms]", ylabel=f"{traj.joint_names[j]} command [rad/s]",
+            title="The first 80 ms: the command ramps instead of jumping")
+    ax2.legend(loc="lower right")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def all_figures(results: Sequence[RunResult], out: Path,
                 config: PlannerConfig | None = None, jobs: int | None = 1) -> list[Path]:
-    """Every figure of the study into ``out``: one per group, Fig. 5 and Fig. 11.
+    """Every figure of the study into ``out``: one per group, Fig. 5, Fig. 11 and the
+    accelerations with and without a limit (:func:`acceleration_figure`).
 
     jobs: processes that render figures in parallel (1: in this process; None: all cores).
     """
@@ -269,6 +316,7 @@ def all_figures(results: Sequence[RunResult], out: Path,
         paper = next((r for r in results if (r.rho, r.N, r.method) == (2, 1, "mgddf")), None)
         catch = paper or next((r for r in results if r.method == "mgddf"), results[0])
         tasks.append((ball_catch_figure, (catch, out / "fig11_ball_catch.png")))
+        tasks.append((acceleration_figure, (out / "acceleration.png", config)))
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(tasks)))
     if jobs == 1:
         return [f(*a) for f, a in tasks]

@@ -36,6 +36,10 @@ Format (every table and key is optional except the robot's source and frames)::
     [planner]                           # method, scheme, rho, N, kappa, nu, dt, gain, solver,
     method = "mgddf"                    # rmp_lambda, relax_weight (see PlannerConfig)
 
+    [limits]
+    acceleration = 10.0                 # [rad/s^2] every arm joint; or a table per joint:
+    # [limits.acceleration]             # L_elbow = 5.0 (joints left out: no limit)
+
 The hand path of ``waypoints`` starts at the hands' start positions at t = 0 and moves through
 the waypoints with minimum-jerk segments.
 
@@ -76,7 +80,8 @@ from .trajectory import Trajectory
 
 DEFAULT_TASK = ROBOTS_DIR / "ball_catch.toml"
 
-TOP_KEYS = ("description", "robot", "gesture", "trajectory", "planner")
+TOP_KEYS = ("description", "robot", "gesture", "trajectory", "planner", "limits")
+LIMITS_KEYS = ("acceleration",)
 ROBOT_KEYS = ("urdf", "name", "left_frame", "right_frame", "package_dirs", "root_joint",
               "posture", "posture_deg", "start")
 TRAJECTORY_KEYS = ("kind", "amplitude", "duration", "times", "left", "right", "relative")
@@ -213,8 +218,8 @@ class Task:
         p, b = self.planner, base.bounds
         bounds = BoundParams(p.get("method", b.method), p.get("rho", b.rho), p.get("N", b.N),
                              p.get("kappa", b.kappa), p.get("nu", b.nu))
-        kw = {k: p[k] for k in ("scheme", "dt", "gain", "solver", "rmp_lambda", "relax_weight")
-              if k in p}
+        kw = {k: p[k] for k in ("scheme", "dt", "gain", "solver", "rmp_lambda", "relax_weight",
+                                "accel_max") if k in p}
         return replace(base, bounds=bounds, **kw)
 
     def start_mode(self, robot: DualArm) -> str:
@@ -379,7 +384,24 @@ def parse_task(data: Mapping[str, Any], base_dir: Path = Path("."),
             _table(data["trajectory"], f"{source}: [trajectory]"), source)
     if "planner" in data:
         task.planner = parse_planner(_table(data["planner"], f"{source}: [planner]"), source)
+    if "limits" in data:
+        task.planner.update(parse_limits(_table(data["limits"], f"{source}: [limits]"), source))
     return task
+
+
+def parse_limits(table: Mapping[str, Any], source: str = "<task>") -> dict[str, Any]:
+    """``[limits]``: ``acceleration = A`` [rad/s^2] for every arm joint, or a table
+    ``[limits.acceleration]`` of joint name -> A; returned as the planner's ``accel_max``."""
+    _keys(table, LIMITS_KEYS, source, "[limits]")
+    out: dict[str, Any] = {}
+    if "acceleration" in table:
+        a = table["acceleration"]
+        if isinstance(a, Mapping):
+            out["accel_max"] = {str(k): _number(v, source, f"limits.acceleration.{k}")
+                                for k, v in a.items()}
+        else:
+            out["accel_max"] = _number(a, source, "limits.acceleration")
+    return out
 
 
 def parse_gesture(table: Mapping[str, Any], source: str = "<gesture>"

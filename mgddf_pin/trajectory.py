@@ -105,6 +105,11 @@ class Metrics:
     max_tracking_error_m, rms_tracking_error_m: over time and both hands.
     relaxed_steps: steps whose tracking equality was relaxed to keep the bounds.
     budget_hits: steps that returned the fallback command (time or iteration budget used up).
+    max_accel: max over steps and joints of the executed command's change ``|qd_k - qd_{k-1}|
+        / dt`` [rad/s^2] (``qd_{-1} = 0``: the run starts at rest); None for a record that
+        keeps every k-th sample only.
+    max_accel_excess: how far that went past the run's acceleration limit [rad/s^2] (0 when
+        it has none).
     median_step_us: median wall time of a planner step [us].
     """
 
@@ -117,6 +122,8 @@ class Metrics:
     rms_tracking_error_m: float
     relaxed_steps: int
     budget_hits: int
+    max_accel: float | None
+    max_accel_excess: float | None
     median_step_us: float
 
     def to_dict(self) -> dict:
@@ -130,12 +137,41 @@ def excess(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     return np.nan_to_num(out, nan=0.0)
 
 
+def accelerations(traj: Trajectory) -> np.ndarray | None:
+    """The executed commands' accelerations ``(qd_k - qd_{k-1}) / dt`` (K, n) [rad/s^2], the run
+    starting at rest; None when the record keeps every k-th sample only (or has no dt)."""
+    dt = traj.meta.get("dt")
+    if not dt or int(traj.meta.get("record_every", 1)) != 1 or not traj.qd.size:
+        return None
+    return np.diff(traj.qd, axis=0, prepend=np.zeros((1, traj.qd.shape[1]))) / float(dt)
+
+
+def accel_limits(traj: Trajectory) -> np.ndarray:
+    """The run's acceleration limit per joint (n,) [rad/s^2], inf where it has none."""
+    a = traj.meta.get("accel_max")
+    n = len(traj.joint_names)
+    if a is None:
+        return np.full(n, np.inf)
+    if isinstance(a, dict):
+        return np.array([float(a.get(j, np.inf)) for j in traj.joint_names])
+    return np.full(n, float(a))
+
+
+def _accelerations(traj: Trajectory) -> tuple[float | None, float | None]:
+    acc = accelerations(traj)
+    if acc is None:
+        return None, None
+    over = np.maximum(np.abs(acc) - accel_limits(traj), 0.0)
+    return float(np.abs(acc).max(initial=0.0)), float(over.max(initial=0.0))
+
+
 def compute_metrics(traj: Trajectory) -> Metrics:
     """Metrics of a run (see :class:`Metrics`)."""
     lim = excess(traj.q, traj.q_min, traj.q_max)
     band = excess(traj.q, traj.band_lower, traj.band_upper)
     band_by_joint = np.degrees(band.max(axis=0)) if band.size else np.zeros(len(traj.joint_names))
     margin = excess(traj.q, traj.limit_lower, traj.limit_upper)
+    accel, accel_excess = _accelerations(traj)
     err = np.linalg.norm(traj.p_des - traj.p_act, axis=-1)
     return Metrics(
         steps=traj.steps,
@@ -147,6 +183,8 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         rms_tracking_error_m=float(np.sqrt(np.mean(err ** 2))) if err.size else 0.0,
         relaxed_steps=int(np.count_nonzero(traj.relaxed)),
         budget_hits=int(np.count_nonzero(traj.budget_hit)) if traj.budget_hit is not None else 0,
+        max_accel=accel,
+        max_accel_excess=accel_excess,
         median_step_us=float(np.median(traj.step_us)) if traj.step_us.size else 0.0,
     )
 

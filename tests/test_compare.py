@@ -102,7 +102,8 @@ def test_markdown_table_has_one_row_per_run(study, reference):
 def test_figures_and_progress_bar(study):
     out, _rows, err = study
     pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
-    assert pngs == ["fig11_ball_catch.png", "fig5_adjustment.png", "group_rho2_N2.png"]
+    assert pngs == ["acceleration.png", "fig11_ball_catch.png", "fig5_adjustment.png",
+                    "group_rho2_N2.png"]
     for name in pngs:
         data = (out / "figures" / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000

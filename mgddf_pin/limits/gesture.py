@@ -131,6 +131,15 @@ class GestureLimit:
         self._q[...] = q
         self._G.dot(self._x, out=out.reshape(-1))
 
+    def limits_into(self, t: float, out: np.ndarray) -> np.ndarray:
+        """``L(t)`` (2, n) [rad] into ``out`` the way :meth:`box` evaluates it (its segment),
+        for a limit that needs the moving limits themselves (the acceleration limit)."""
+        s = self._basis(t)
+        if s >= self._next:
+            self._segment(s)
+        self._Gl.dot(self._phi, out=out.reshape(-1))
+        return out
+
     def commit(self, qd: np.ndarray) -> None:
         pass
 

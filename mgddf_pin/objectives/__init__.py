@@ -2,5 +2,8 @@
 
 from .base import EqualityTask
 from .hand_position import HandPositionTask
+from .orientation import HandOrientationTask, OrientationPath
+from .relative import RelativePoseTask
 
-__all__ = ["EqualityTask", "HandPositionTask"]
+__all__ = ["EqualityTask", "HandOrientationTask", "HandPositionTask", "OrientationPath",
+           "RelativePoseTask"]

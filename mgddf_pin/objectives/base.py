@@ -6,6 +6,10 @@ all tasks cannot be met inside the box, the step relaxes them in order of ``prio
 task with the largest number first (its rows become the penalty ``w/2 ||A_i qd - b_i||^2``),
 then the next, until the QP is solvable. The hands' positions are priority 0, relaxed last.
 
+A *soft* task (``soft = True``) owns rows of the cost instead: each step adds
+``weight / 2 ||A_i qd - b_i||^2`` (``weight`` read once, at the controller's construction) to
+the scheme's ``1/2 qd^T M qd + c^T qd``; soft rows are never relaxed, they are costs already.
+
 Tasks read the robot's kinematics from ``robot.data`` after the controller's kinematics call
 of the step (joint Jacobians and frame placements at the measured ``q``).
 """

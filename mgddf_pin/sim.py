@@ -1,0 +1,882 @@
+"""``mgddf sim``: the controller in closed loop with a MuJoCo simulation, faults injected.
+
+Every figure of ``mgddf run`` comes from integrating the controller's own commands
+(``q <- q + dt qd``). Here the command drives a simulated robot instead, and the controller
+reads the *simulated* joint positions back each control period::
+
+    q_meas(t_k)  = q_sim(t_k) + noise                         measurement [rad]
+    qd_k         = Controller.step(t_k, q_meas, p_d(t_k), pd_dot(t_k))    command [rad/s]
+    the command reaches the actuators ``delay`` periods later (or is lost with probability
+    ``drop``: the actuators keep the last command they received), and the physics runs
+    ``dt / timestep`` steps of MuJoCo until t_(k+1); pushes act on the physics steps
+
+The robot (:func:`build_model`): the task's URDF loaded with ``mujoco.MjSpec``; mesh geometry
+is dropped first (the inertias come from the URDF's ``<inertial>`` tags; contacts are off by
+default, the planner does not model collisions, so the meshes play no part; with
+``contacts=True`` the primitive shapes collide, except body pairs that already touch at the
+start posture). The joints the :class:`~mgddf_pin.robot.DualArm` locks are made fixed at their
+locked values (the body frames are moved by the joint's motion, so the chain is exact), and
+MuJoCo's body origins are checked against Pinocchio's frames at the start (1 um). Physics:
+``implicitfast`` integrator, step ``timestep`` (0.5 ms: two steps per 1 ms control period).
+Every arm joint gets
+
+* a joint servo (one ``general`` actuator) that integrates the command into a position
+  reference and tracks it with velocity feed-forward::
+
+      q_ref <- q_ref + h qd_cmd         (each physics step h)
+      tau    = kp (q_ref - q) + kv (qd_cmd - qdot)  clipped to +-effort * force_scale  [N m]
+
+  with ``kp = I w^2``, ``kv = 2 zeta I w``, ``w = 2 pi bandwidth`` and ``I`` the joint's
+  diagonal of the joint-space inertia at the start posture (armature included);
+* armature ``armature * effort`` [kg m^2] (reflected rotor inertia) and viscous damping
+  ``damping * effort`` [N m s/rad], ``effort`` the URDF effort limit [N m] (10 N m if none);
+* gravity on; gravity compensation by the actuators (MuJoCo ``gravcomp`` with
+  ``actuatorgravcomp``: it counts against the same force limit) unless ``gravcomp=False``;
+* no joint stops unless ``joint_stops=True``: the URDF excess measured is the controller's
+  doing, not MuJoCo's limit constraint.
+
+Faults (:class:`Faults`): Gaussian noise on the measured positions, a delay in control periods,
+dropped commands, torque pulses (``data.qfrc_applied``) and weaker actuators.
+
+The run is recorded as a :class:`~mgddf_pin.trajectory.Trajectory` of the *simulated* joint
+positions (``q``), the controller's commands (``qd``), boxes, moving limits, GDDF band and the
+hands at the simulated posture, so that :meth:`Trajectory.metrics`, ``mgddf replay`` and
+``mgddf export`` apply to it as to a planner run. :class:`SimRun` adds the executed joint
+velocities and the figures only a simulation has (velocity excess, command-to-motion lag).
+
+MuJoCo is an optional dependency: ``pip install 'mgddf_pin[sim]'``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+import xml.etree.ElementTree as ET
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .bounds import gesture_band, validate_safe_margin
+from .config import PlannerConfig
+from .controller import Controller
+from .exceptions import JointError, MGDDFError, ParameterError, RobotModelError
+from .planner import BIG_LIMIT
+from .preflight import preflight
+from .robot import DualArm, _close
+from .taskfile import Task
+from .trajectory import Trajectory
+
+DEFAULT_EFFORT = 10.0  # [N m or N] for a joint whose URDF gives no effort limit
+KINEMATIC_CHECK_TOL = 1e-6  # [m] MuJoCo and Pinocchio body origins must agree at the start
+
+
+class SimError(MGDDFError):
+    """The simulation cannot be set up (MuJoCo missing, a model MuJoCo cannot compile)."""
+
+
+def require_mujoco() -> Any:
+    """Import and return ``mujoco``; :class:`SimError` naming the extra when it is missing."""
+    try:
+        import mujoco
+    except ImportError as exc:
+        raise SimError("mgddf sim needs MuJoCo, which is not installed; install the extra: "
+                       "pip install 'mgddf_pin[sim]'") from exc
+    return mujoco
+
+
+# ---------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class Push:
+    """An external torque pulse: ``torque`` [N m, N if prismatic] on arm joint ``joint`` from
+    time ``t`` [s] for ``duration`` [s] (``data.qfrc_applied``)."""
+
+    t: float
+    joint: str
+    torque: float
+    duration: float = 0.05
+
+    @classmethod
+    def parse(cls, text: str) -> Push:
+        """``T:JOINT:TORQUE`` or ``T:JOINT:TORQUE:DURATION`` (s, name, N m, s)."""
+        parts = text.split(":")
+        if len(parts) not in (3, 4) or not parts[1].strip():
+            raise ParameterError(f"--push {text!r} is not T:JOINT:TORQUE[:DURATION] (s, joint "
+                                 f"name, N m, s), e.g. 5:L_elbow:20")
+        try:
+            nums = [float(p) for i, p in enumerate(parts) if i != 1]
+        except ValueError:
+            raise ParameterError(f"--push {text!r}: T, TORQUE and DURATION must be numbers "
+                                 f"(T:JOINT:TORQUE[:DURATION], e.g. 5:L_elbow:20)") from None
+        push = cls(nums[0], parts[1].strip(), nums[1], *nums[2:])
+        push.validate()
+        return push
+
+    def validate(self) -> None:
+        if not (math.isfinite(self.t) and self.t >= 0):
+            raise ParameterError(f"push time {self.t} s must be a finite time >= 0")
+        if not math.isfinite(self.torque):
+            raise ParameterError(f"push torque {self.torque} N m must be a finite number")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ParameterError(f"push duration {self.duration} s must be a finite time > 0")
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Faults injected into the loop.
+
+    noise: standard deviation of Gaussian noise on each measured joint position [rad or m].
+    delay: control periods between a measurement and the actuation of its command (int >= 0).
+    drop: probability that a command is lost on its way [0, 1]; the actuators keep the last
+        command they received. pushes: torque pulses (:class:`Push`). force_scale: factor on
+        every actuator force limit (> 0; < 1 is a weaker actuator). seed: random seed of the
+        noise and the drops.
+    """
+
+    noise: float = 0.0
+    delay: int = 0
+    drop: float = 0.0
+    pushes: tuple[Push, ...] = ()
+    force_scale: float = 1.0
+    seed: int = 0
+
+    def validate(self) -> None:
+        """Raise :class:`ParameterError` naming the first bad value."""
+        if not (_finite(self.noise) and self.noise >= 0):
+            raise ParameterError(f"noise = {self.noise!r} rad must be a finite number >= 0")
+        if isinstance(self.delay, bool) or not isinstance(self.delay, int | np.integer) \
+                or self.delay < 0:
+            raise ParameterError(f"delay = {self.delay!r} must be a whole number of control "
+                                 f"periods >= 0")
+        if not (_finite(self.drop) and 0 <= self.drop <= 1):
+            raise ParameterError(f"drop = {self.drop!r} is a probability: give a number in "
+                                 f"[0, 1]")
+        if not (_finite(self.force_scale) and self.force_scale > 0):
+            raise ParameterError(f"force_scale = {self.force_scale!r} must be a finite "
+                                 f"number > 0")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) \
+                or self.seed < 0:
+            raise ParameterError(f"seed = {self.seed!r} must be a whole number >= 0")
+        for p in self.pushes:
+            p.validate()
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The simulated robot.
+
+    timestep: physics step h [s]; the control period ``dt`` must be a whole multiple of it.
+    bandwidth: natural frequency of each joint servo [Hz]; damping_ratio: its zeta [-].
+    armature: reflected rotor inertia per N m of effort limit [kg m^2 / (N m)].
+    damping: joint viscous damping per N m of effort limit [N m s/rad / (N m)].
+    gravcomp: the actuators compensate gravity (within their force limits).
+    joint_stops: MuJoCo enforces the URDF position limits (hard stops) on the arm joints.
+    contacts: collision geometry (primitive shapes only) is simulated.
+    """
+
+    timestep: float = 5e-4
+    bandwidth: float = 20.0
+    damping_ratio: float = 1.0
+    armature: float = 1e-3
+    damping: float = 1e-2
+    gravcomp: bool = True
+    joint_stops: bool = False
+    contacts: bool = False
+
+    def substeps(self, dt: float) -> int:
+        """Physics steps per control period ``dt`` [s]; :class:`ParameterError` if not whole."""
+        h = self.timestep
+        if not (_finite(h) and 0 < h <= dt):
+            raise ParameterError(f"timestep = {h!r} s must be a finite time in (0, dt = {dt} s]")
+        s = round(dt / h)
+        if abs(s * h - dt) > 1e-9 * dt:
+            raise ParameterError(f"the control period dt = {dt} s is not a whole multiple of the "
+                                 f"physics timestep {h} s; give e.g. --timestep {dt / max(s, 1):g}")
+        return s
+
+    def validate(self, dt: float) -> None:
+        """Raise :class:`ParameterError` naming the first bad value."""
+        self.substeps(dt)
+        for name, low in (("bandwidth", "> 0"), ("damping_ratio", "> 0"),
+                          ("armature", ">= 0"), ("damping", ">= 0")):
+            v = getattr(self, name)
+            if not _finite(v) or (v <= 0 if low == "> 0" else v < 0):
+                raise ParameterError(f"{name} = {v!r} must be a finite number {low}")
+        w = 2 * math.pi * self.bandwidth
+        if w * self.timestep > 0.5:
+            raise ParameterError(
+                f"servo bandwidth {self.bandwidth:g} Hz is too high for the physics timestep "
+                f"{self.timestep:g} s (2 pi f h = {w * self.timestep:.3g} > 0.5): the explicit "
+                f"position gain would be unstable; lower --bandwidth or --timestep")
+
+
+def _finite(v: Any) -> bool:
+    return (not isinstance(v, bool) and isinstance(v, int | float | np.floating)
+            and math.isfinite(v))
+
+
+# ---------------------------------------------------------------------- the model
+@dataclass
+class SimModel:
+    """A compiled MuJoCo model of a :class:`DualArm` with servos on its arm joints.
+
+    model, data: MuJoCo's. qpos_adr, dof_adr: (n,) addresses of the arm joints (order of
+    ``robot.joint_names``) in ``qpos`` / ``qvel``. actuators: (n,) actuator ids. kp [N m/rad],
+    kv [N m s/rad]: (n,) servo gains. force_limit: (n,) actuator force limits [N m].
+    armature [kg m^2], damping [N m s/rad]: (n,) the values set. locked: locked joint -> value
+    it was fixed at [rad or m].
+    """
+
+    model: Any
+    data: Any
+    qpos_adr: np.ndarray
+    dof_adr: np.ndarray
+    actuators: np.ndarray
+    kp: np.ndarray
+    kv: np.ndarray
+    force_limit: np.ndarray
+    armature: np.ndarray
+    damping: np.ndarray
+    locked: dict[str, float] = field(default_factory=dict)
+
+    def set_state(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
+        """Arm posture ``q`` [rad] and velocity ``qd`` [rad/s] (default 0); forward kinematics."""
+        mujoco = require_mujoco()
+        self.data.qpos[self.qpos_adr] = q
+        self.data.qvel[:] = 0.0
+        if qd is not None:
+            self.data.qvel[self.dof_adr] = qd
+        mujoco.mj_forward(self.model, self.data)
+
+
+def _strip_meshes(urdf: Path) -> str:
+    """The URDF's text without ``<visual>`` / ``<collision>`` elements that use a mesh."""
+    try:
+        root = ET.parse(urdf).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise RobotModelError(f"URDF {str(urdf)!r} cannot be read ({exc})") from exc
+    for link in root.iter("link"):
+        for tag in ("visual", "collision"):
+            for el in list(link.findall(tag)):
+                if el.find("geometry/mesh") is not None:
+                    link.remove(el)
+    return ET.tostring(root, encoding="unicode")
+
+
+def _urdf_joints(urdf: Path) -> dict[str, dict[str, Any]]:
+    """joint name -> {effort [N m] or None, mimic: (joint, multiplier, offset) or None}."""
+    out = {}
+    for el in ET.parse(urdf).getroot().findall("joint"):  # not <transmission>s' joints
+        lim, mim = el.find("limit"), el.find("mimic")
+        effort = float(lim.get("effort", 0.0)) if lim is not None else 0.0
+        mimic = None
+        if mim is not None:
+            mimic = (mim.get("joint"), float(mim.get("multiplier", 1.0)),
+                     float(mim.get("offset", 0.0)))
+        out[el.get("name")] = {"effort": effort if effort > 0 else None, "mimic": mimic}
+    return out
+
+
+def _locked_values(robot: DualArm, urdf_joints: dict[str, dict[str, Any]]) -> dict[str, float]:
+    """Value [rad or m] of every joint of the full model that is not an arm joint."""
+    fm, ref = robot.full_model, robot.reference_configuration
+    values, arm = {}, set(robot.joint_names)
+    for j in range(1, fm.njoints):
+        name, jm = fm.names[j], fm.joints[j]
+        if name in arm:
+            continue
+        if jm.nq == 1:
+            values[name] = float(ref[jm.idx_q])
+        elif jm.nq == 2 and jm.nv == 1:
+            values[name] = math.atan2(ref[jm.idx_q + 1], ref[jm.idx_q])
+    for name, info in urdf_joints.items():  # mimic joints follow their primary
+        if info["mimic"] is not None and name not in arm:
+            prim, s, o = info["mimic"]
+            if prim in values:
+                values[name] = s * values[prim] + o
+    return values
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
+    qv = np.concatenate([[0.0], v])
+    conj = quat * np.array([1.0, -1.0, -1.0, -1.0])
+    return _quat_mul(_quat_mul(quat, qv), conj)[1:]
+
+
+def _fix_joint(mujoco: Any, spec: Any, joint: Any, value: float) -> None:
+    """Replace a hinge or slide ``joint`` by its motion at ``value``, baked into its body."""
+    body = joint.parent
+    pos, quat = np.array(body.pos, float), np.array(body.quat, float)
+    quat /= np.linalg.norm(quat)
+    axis = np.array(joint.axis, float)
+    axis /= np.linalg.norm(axis)
+    jpos = np.array(joint.pos, float)
+    x = value - float(joint.ref)
+    if joint.type == mujoco.mjtJoint.mjJNT_HINGE:
+        r = np.concatenate([[math.cos(x / 2)], math.sin(x / 2) * axis])
+        t = jpos - _rotate(r, jpos)  # rotation about the axis through the joint's position
+    elif joint.type == mujoco.mjtJoint.mjJNT_SLIDE:
+        r, t = np.array([1.0, 0.0, 0.0, 0.0]), x * axis
+    else:
+        raise RobotModelError(f"locked joint {joint.name!r} is neither a hinge nor a slide in "
+                              f"MuJoCo; it cannot be fixed")
+    body.pos = pos + _rotate(quat, t)
+    body.quat = _quat_mul(quat, r)
+    spec.delete(joint)
+
+
+def build_model(robot: DualArm, sim: SimConfig | None = None, force_scale: float = 1.0,
+                q0: np.ndarray | None = None) -> SimModel:
+    """The MuJoCo model of ``robot`` (see the module doc) at posture ``q0`` [rad].
+
+    ``q0`` (default: ``robot.start_posture()``) is where the servo gains are computed from
+    the joint-space inertia and where MuJoCo's and Pinocchio's kinematics are compared
+    (:class:`RobotModelError` if a body origin differs by more than 1 um).
+    """
+    mujoco = require_mujoco()
+    sim = sim or SimConfig()
+    q0 = robot.start_posture() if q0 is None else np.asarray(q0, float)
+    urdf_joints = _urdf_joints(robot.urdf_path)
+    try:
+        spec = mujoco.MjSpec.from_string(_strip_meshes(robot.urdf_path))
+    except Exception as exc:  # mujoco raises ValueError with a multi-line text
+        raise SimError(f"MuJoCo cannot load {str(robot.urdf_path)!r}: "
+                       f"{' '.join(str(exc).split())}") from exc
+    spec.compiler.balanceinertia = True
+    spec.compiler.boundmass = 1e-4
+    spec.compiler.boundinertia = 1e-8
+    spec.compiler.fusestatic = False  # keep the bodies of the fixed joints, named as links
+    spec.option.timestep = sim.timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.gravity = [0.0, 0.0, -9.81]
+    if not sim.contacts:
+        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    joints = {j.name: j for j in spec.joints}
+    missing = [n for n in robot.joint_names if n not in joints]
+    if missing:
+        raise SimError(f"arm joints {missing} are not in MuJoCo's model of "
+                       f"{robot.urdf_path.name} (its joints: {_close(missing[0], list(joints))})")
+    arm = set(robot.joint_names)
+    follows_arm = {n for n, info in urdf_joints.items()
+                   if info["mimic"] is not None and info["mimic"][0] in arm}
+    values = _locked_values(robot, urdf_joints)
+    locked = {}
+    for name, joint in list(joints.items()):
+        if name in arm or name in follows_arm:
+            continue
+        if joint.type == mujoco.mjtJoint.mjJNT_FREE:
+            spec.delete(joint)
+            continue
+        value = values.get(name, 0.0)
+        locked[name] = value
+        _fix_joint(mujoco, spec, joint, value)
+    for eq in list(spec.equalities):  # mimic constraints of joints made fixed
+        if eq.type == mujoco.mjtEq.mjEQ_JOINT and (eq.name1 in locked or eq.name2 in locked):
+            spec.delete(eq)
+    effort = np.array([urdf_joints.get(n, {}).get("effort") or DEFAULT_EFFORT
+                       for n in robot.joint_names])
+    limit = effort * force_scale
+    armature, damping = sim.armature * effort, sim.damping * effort
+    moved = set()
+    for i, name in enumerate(robot.joint_names):
+        j = joints[name]
+        j.armature = float(armature[i])
+        j.damping = [float(damping[i]), 0.0, 0.0]  # MuJoCo 4: polynomial, linear first
+        if not sim.joint_stops:
+            j.limited = mujoco.mjtLimited.mjLIMITED_FALSE
+        j.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        j.actfrcrange = [-limit[i], limit[i]]
+        j.actgravcomp = bool(sim.gravcomp)
+        moved.add(j.parent.name)
+        a = spec.add_actuator()
+        a.name = f"servo_{name}"
+        a.target = name
+        a.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        a.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        a.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        a.forcerange = [-limit[i], limit[i]]
+        a.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+    if sim.gravcomp:
+        for body in spec.bodies:  # every body an arm joint moves
+            b = body
+            while b is not None and b.name != "world":
+                if b.name in moved:
+                    body.gravcomp = 1.0
+                    break
+                b = b.parent
+    model = _compile(spec, robot)
+    jid = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.joint_names]
+    qadr = np.array([model.jnt_qposadr[j] for j in jid])
+    if sim.contacts:  # body pairs that already touch at q0 are excluded (overlapping shapes)
+        data = mujoco.MjData(model)
+        data.qpos[qadr] = q0
+        mujoco.mj_forward(model, data)
+        pairs = {tuple(sorted((model.body(model.geom_bodyid[c.geom1]).name,
+                               model.body(model.geom_bodyid[c.geom2]).name)))
+                 for c in data.contact[:data.ncon]}
+        for a, b in sorted(pairs):
+            spec.add_exclude(bodyname1=a, bodyname2=b)
+        if pairs:
+            model = _compile(spec, robot)
+    data = mujoco.MjData(model)
+    dadr = np.array([model.jnt_dofadr[j] for j in jid])
+    act = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"servo_{n}")
+                    for n in robot.joint_names])
+    sm = SimModel(model, data, qadr, dadr, act, np.zeros(robot.n), np.zeros(robot.n), limit,
+                  armature, damping, locked)
+    sm.set_state(q0)
+    M = _full_inertia(mujoco, model, data)
+    inertia = M[dadr, dadr]
+    w = 2 * math.pi * sim.bandwidth
+    sm.kp, sm.kv = inertia * w * w, 2 * sim.damping_ratio * inertia * w
+    model.actuator_gainprm[act, 0] = sm.kp
+    model.actuator_biasprm[act, 0] = 0.0
+    model.actuator_biasprm[act, 1] = -sm.kp
+    model.actuator_biasprm[act, 2] = -sm.kv
+    _check_kinematics(mujoco, robot, sm, q0)
+    return sm
+
+
+def _compile(spec: Any, robot: DualArm) -> Any:
+    try:
+        return spec.compile()
+    except Exception as exc:
+        raise SimError(f"MuJoCo cannot compile {str(robot.urdf_path)!r}: "
+                       f"{' '.join(str(exc).split())}") from exc
+
+
+def _full_inertia(mujoco: Any, model: Any, data: Any) -> np.ndarray:
+    """The dense joint-space inertia (nv, nv) [kg m^2] (MuJoCo 3 and 4 signatures)."""
+    M = np.zeros((model.nv, model.nv))
+    if hasattr(data, "qM"):  # MuJoCo 3: mj_fullM(m, dst, qM)
+        mujoco.mj_fullM(model, M, data.qM)
+    else:  # MuJoCo 4: mj_fullM(m, d, dst)
+        mujoco.mj_fullM(model, data, M)
+    return M
+
+
+def _check_kinematics(mujoco: Any, robot: DualArm, sm: SimModel, q0: np.ndarray) -> None:
+    """MuJoCo's body origins against Pinocchio's frames of the same links at ``q0``."""
+    import pinocchio as pin
+
+    m, model = robot.model, sm.model
+    pin.framesForwardKinematics(m, robot.data, robot.configuration(q0))
+    worst, where = 0.0, ""
+    for b in range(1, model.nbody):
+        name = model.body(b).name
+        if not m.existFrame(name):
+            continue
+        d = float(np.linalg.norm(sm.data.xpos[b] - robot.data.oMf[m.getFrameId(name)].translation))
+        if d > worst:
+            worst, where = d, name
+    if worst > KINEMATIC_CHECK_TOL:
+        raise SimError(f"MuJoCo's model of {robot.urdf_path.name} does not match Pinocchio's: "
+                       f"body {where!r} is {worst * 1e3:.3g} mm away at the start posture")
+
+
+# ---------------------------------------------------------------------- the loop
+@dataclass
+class SimRun:
+    """A simulated run.
+
+    robot: the :class:`DualArm`; traj: the record (simulated ``q``, see the module doc);
+    qvel: (K+1, n) simulated joint velocities at the samples [rad/s]; applied: (K, n) the
+    command the actuators used during each period [rad/s]; max_velocity_excess: max over the
+    physics steps of ``|qdot| - qd_max`` [rad/s] (0 inside); max_force_ratio: max over the
+    physics steps of ``|actuator force| / force limit`` (1 = saturated); dropped: commands
+    lost; sim, faults: the settings; wall_s: the loop's wall time [s].
+    """
+
+    robot: DualArm
+    traj: Trajectory
+    qvel: np.ndarray
+    applied: np.ndarray
+    max_velocity_excess: float
+    max_force_ratio: float
+    saturated_steps: int
+    dropped: int
+    sim: SimConfig
+    faults: Faults
+    wall_s: float
+
+    def lag(self, window: float = 0.06, settle: float = 0.25) -> float:
+        """Command-to-motion lag [s]: the mean delay of the response of the executed joint
+        velocities to the commands (:func:`command_lag`, impulse response ``window`` [s]
+        long). The pushes, and ``settle`` [s] after each, are left out (there the motion is
+        not the command's)."""
+        dt = float(self.traj.meta["dt"])
+        t = self.traj.t[:-1]
+        keep = np.ones(t.size, bool)
+        for p in self.faults.pushes:
+            keep &= ~((t >= p.t) & (t < p.t + p.duration + settle + window))
+        return command_lag(self.traj.qd, self.qvel, dt, window, keep)
+
+    def metrics(self) -> dict[str, Any]:
+        """:meth:`Trajectory.metrics` of the simulated record plus the simulation's figures:
+        ``max_velocity_excess_rad_s``, ``lag_ms``, ``max_force_ratio``, ``saturated_steps``
+        (physics steps with an actuator at its force limit), ``dropped_commands``."""
+        out = self.traj.metrics().to_dict()
+        out.update(max_velocity_excess_rad_s=self.max_velocity_excess,
+                   lag_ms=self.lag() * 1e3, max_force_ratio=self.max_force_ratio,
+                   saturated_steps=self.saturated_steps, dropped_commands=self.dropped,
+                   sim_wall_s=self.wall_s)
+        return out
+
+
+def command_lag(qd: np.ndarray, qvel: np.ndarray, dt: float, window: float = 0.06,
+                keep: np.ndarray | None = None) -> float:
+    """Lag [s] of the executed velocities ``qvel`` (K+1, n) [rad/s] behind the commands ``qd``
+    (K, n) [rad/s], both sampled every ``dt`` [s].
+
+    The impulse response ``h`` (``S = window / dt`` taps, the same for every joint) of
+    ``qvel[k] = sum_s h[s] qd[k - s]`` is identified by least squares over the samples ``k``
+    with ``keep[k]`` (default all; a tiny ridge term keeps it defined for smooth commands);
+    the lag is its centroid ``dt sum_s s h[s] / sum_s h[s]``: the mean delay, which is the
+    delay of a slow command. A pure delay of d periods gives d dt; MuJoCo's servo adds about
+    one period (the command acts during the period, the velocity is read at its end).
+    """
+    K, n = qd.shape
+    S = int(max(1, min(round(window / dt), K // 2)))
+    if K <= S:
+        return 0.0
+    keep = np.ones(K, bool) if keep is None else np.asarray(keep, bool)
+    rows = np.flatnonzero(keep[S:K]) + S  # k with S <= k < K
+    if rows.size < S:
+        return 0.0
+    lags = np.arange(S)
+    A, b = np.zeros((S, S)), np.zeros(S)
+    for j in range(n):
+        X = qd[rows[:, None] - lags[None, :], j]  # (rows, S): qd[k - s]
+        A += X.T @ X
+        b += X.T @ qvel[rows, j]
+    A[np.diag_indices(S)] += 1e-9 * max(np.trace(A) / S, 1e-300)
+    try:
+        h = np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        return float("nan")
+    total = h.sum()
+    return float(dt * (lags @ h) / total) if abs(total) > 1e-12 else float("nan")
+
+
+def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | None = None,
+             faults: Faults | None = None, check_reach: bool = True) -> SimRun:
+    """Run ``task`` in closed loop with MuJoCo (see the module doc).
+
+    The robot, goal band, start posture, hand path and task time are built as
+    :meth:`Task.plan` builds them; ``config`` default: the task's ``[planner]``. With
+    ``check_reach`` the path's reach is checked first, as by ``mgddf run``.
+    """
+    sim, faults = sim or SimConfig(), faults or Faults()
+    cfg = config or task.planner_config()
+    faults.validate()
+    sim.validate(cfg.dt)
+    mujoco = require_mujoco()
+    # ---- the task, as Task.plan builds it
+    robot = task.build_robot()
+    mode = task.start_mode(robot)
+    robot.start_posture()
+    gl, gu = task.goal_band(robot)
+    q0 = task.start_posture(robot, gl, gu, cfg)
+    path = task.hand_path(robot, q0)
+    T_d = task.duration(path)
+    cfg.validate(T_d)
+    if cfg.bounds.method == "mgddf-safe":
+        validate_safe_margin(cfg.bounds, robot.q_min, robot.q_max, gl, gu, robot.qd_max, cfg.dt,
+                             names=robot.joint_names, q0=q0, duration=T_d)
+    for p in faults.pushes:
+        if p.joint not in robot.joint_names:
+            raise JointError(f"push joint {p.joint!r} is not an arm joint; close names: "
+                             f"{_close(p.joint, robot.joint_names)}")
+    if check_reach:  # as Task.plan: one ReachWarning line if part of the path is out of reach
+        other = "--posture JOINT=VALUE" if mode == "auto" else \
+            "--start auto or --posture JOINT=VALUE"
+        hint = (f"a smaller amplitude or nearer waypoints, another start ({other}) or a "
+                f"later gesture (larger N or rho)")
+        preflight(robot, path, q0, gl, gu, cfg.bounds, T_d, cfg.dt, hint=hint)
+    ctrl = Controller(robot, gl, gu, cfg, duration=T_d)
+    sm = build_model(robot, sim, faults.force_scale, q0)
+    # ---- the loop
+    n, dt, h = robot.n, cfg.dt, sim.timestep
+    sub = sim.substeps(dt)
+    K = int(round(T_d / dt))
+    model, data = sm.model, sm.data
+    qadr, dadr, act = sm.qpos_adr, sm.dof_adr, sm.actuators
+    ratio = sm.kv / sm.kp
+    qd_max, flim = robot.qd_max, sm.force_limit
+    push_dof = [(p.t, p.t + p.duration, int(dadr[robot.joint_names.index(p.joint)]), p.torque)
+                for p in faults.pushes]
+    rng_noise, rng_drop = (np.random.default_rng(s)
+                           for s in np.random.SeedSequence(int(faults.seed)).spawn(2))
+    Q, QV = np.empty((K + 1, n)), np.empty((K + 1, n))
+    QD, APPLIED = np.empty((K, n)), np.empty((K, n))
+    BOX, LIM = np.empty((K, 2, n)), np.empty((K + 1, 2, n))
+    PDES, PACT = np.empty((K + 1, 2, 3)), np.empty((K + 1, 2, 3))
+    relaxed, budget = np.zeros(K, bool), np.zeros(K, bool)
+    step_ns = np.empty(K, np.int64)
+    ctrl.reset(q0)
+    info, gesture, step = ctrl.info, ctrl.gesture, ctrl.step
+    q_ref, v_cmd = q0.copy(), np.zeros(n)
+    pending: deque[np.ndarray] = deque()
+    qd, noise = np.empty(n), np.zeros(n)
+    vmax = fmax = 0.0
+    saturated = dropped = 0
+    clock, mj_step = time.perf_counter_ns, mujoco.mj_step
+    wall0 = time.perf_counter()
+    P = V = None
+    for k in range(K):
+        c = k % 4096
+        if c == 0:
+            P, V = path.sample(np.arange(k, min(k + 4096, K)) * dt)
+        t = k * dt
+        q = data.qpos[qadr]
+        Q[k], QV[k] = q, data.qvel[dadr]
+        if faults.noise > 0:
+            noise = rng_noise.normal(0.0, faults.noise, n)
+        q_meas = q + noise
+        t0 = clock()
+        step(t, q_meas, P[c], V[c], out=qd)
+        step_ns[k] = clock() - t0
+        QD[k], PDES[k] = qd, P[c]
+        PACT[k] = robot.hand_positions(Q[k])
+        BOX[k, 0], BOX[k, 1] = info.lo, info.hi
+        gesture.limits_now(LIM[k])
+        relaxed[k], budget[k] = info.relaxed, info.budget_hit
+        # ---- the command on its way to the actuators
+        pending.append(qd.copy())
+        if len(pending) > faults.delay:
+            arriving = pending.popleft()
+            if faults.drop > 0 and rng_drop.random() < faults.drop:
+                dropped += 1
+            else:
+                v_cmd = arriving
+        APPLIED[k] = v_cmd
+        # ---- the physics until t + dt
+        for s in range(sub):
+            ts = t + s * h
+            if push_dof:  # the pulses on at ts, summed per joint [N m]
+                data.qfrc_applied[dadr] = 0.0
+                for t_on, t_off, dof, torque in push_dof:
+                    if t_on <= ts + 1e-12 < t_off:
+                        data.qfrc_applied[dof] += torque
+            data.ctrl[act] = q_ref + ratio * v_cmd
+            mj_step(model, data)
+            q_ref += h * v_cmd
+            ve = float(np.max(np.abs(data.qvel[dadr]) - qd_max))
+            if ve > vmax:
+                vmax = ve
+            fr = float(np.max(np.abs(data.qfrc_actuator[dadr]) / flim))
+            if fr > fmax:
+                fmax = fr
+            if fr >= 1 - 1e-9:
+                saturated += 1
+        if not np.isfinite(data.qpos[qadr]).all():
+            raise SimError(f"the simulation diverged at t = {t:.4g} s (non-finite joint "
+                           f"positions); lower --bandwidth or --timestep")
+    wall = time.perf_counter() - wall0
+    # the final sample, after the last period
+    Q[K], QV[K] = data.qpos[qadr], data.qvel[dadr]
+    PDES[K] = path.sample(K * dt)[0]
+    PACT[K] = robot.hand_positions(Q[K])
+    ctrl.gesture.limits_at(K * dt, out=LIM[K])
+    big = np.abs(LIM) >= BIG_LIMIT
+    LIM[big] = np.copysign(np.inf, LIM[big])
+    t_all = np.arange(K + 1) * dt
+    band = gesture_band(t_all, robot.q_min, robot.q_max, gl, gu, cfg.bounds.tau(T_d),
+                        cfg.bounds.rho)
+    sim_meta = {**asdict(sim), **asdict(faults), "substeps": sub,
+                "kp": sm.kp.tolist(), "kv": sm.kv.tolist(), "force_limit": flim.tolist(),
+                "mujoco": mujoco.__version__}
+    traj = Trajectory(
+        t=t_all, q=Q, qd=QD, qd_lower=BOX[:, 0], qd_upper=BOX[:, 1],
+        limit_lower=LIM[:, 0], limit_upper=LIM[:, 1], band_lower=band[0], band_upper=band[1],
+        p_des=PDES, p_act=PACT, relaxed=relaxed, step_us=step_ns / 1e3,
+        q_min=robot.q_min.copy(), q_max=robot.q_max.copy(), qd_max=robot.qd_max.copy(),
+        joint_names=list(robot.joint_names),
+        meta={"robot": robot.model.name, "urdf": str(robot.urdf_path),
+              "left_frame": robot.left_frame, "right_frame": robot.right_frame,
+              "posture": {k: float(v) for k, v in robot.posture.items()},
+              "package_dirs": list(robot.package_dirs), "duration": T_d, "record_every": 1,
+              **cfg.to_dict(), "task": task.source, "start": mode, "source": "mujoco",
+              "sim": sim_meta},
+        budget_hit=budget)
+    return SimRun(robot, traj, QV, APPLIED, max(vmax, 0.0), fmax, saturated, dropped, sim,
+                  faults, wall)
+
+
+# ---------------------------------------------------------------------- command line
+def _int_arg(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+
+
+def _push_arg(text: str) -> Push:
+    try:
+        return Push.parse(text)
+    except ParameterError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``mgddf sim``: those of ``mgddf run`` plus the simulation's."""
+    from .cliargs import MergePosture, add_planner_args, number, posture_arg
+
+    p.add_argument("task", nargs="?", default=None, metavar="TASK.toml",
+                   help="task file (default robots/ball_catch.toml)")
+    g = p.add_argument_group("robot (as mgddf run)")
+    g.add_argument("--urdf", default=None, help="URDF file of the robot")
+    g.add_argument("--robot", default=None, help="example-robot-data robot (talos, baxter, "
+                   "romeo or a URDF stem)")
+    g.add_argument("--left-frame", default=None, help="left hand frame")
+    g.add_argument("--right-frame", default=None, help="right hand frame")
+    g.add_argument("--posture", type=posture_arg, action=MergePosture, default=None,
+                   metavar="JOINT=VALUE,...", help="locked-joint values and arm start posture "
+                   "[rad or m]; repeatable")
+    g.add_argument("--start", default=None, metavar="auto|neutral", help="arm start posture")
+    g.add_argument("--gesture", default=None, metavar="FILE.toml", help="goal bands [deg]")
+    g.add_argument("--package-dir", action="append", default=None, metavar="DIR",
+                   help="folder for package:// paths; repeatable")
+    add_planner_args(p)
+    p.add_argument("--duration", type=number, default=None, help="task time T_d [s]")
+    p.add_argument("--amplitude", type=number, default=None,
+                   help="length of each leg of the ball path [m]")
+    s, d = p.add_argument_group("simulated robot"), SimConfig()
+    s.add_argument("--timestep", type=number, default=d.timestep,
+                   help=f"physics step [s] (default {d.timestep:g}); dt must be a multiple")
+    s.add_argument("--bandwidth", type=number, default=d.bandwidth,
+                   help=f"joint servo natural frequency [Hz] (default {d.bandwidth:g})")
+    s.add_argument("--damping-ratio", type=number, default=d.damping_ratio,
+                   help=f"joint servo damping ratio (default {d.damping_ratio:g})")
+    s.add_argument("--armature", type=number, default=d.armature, help="rotor inertia per N m "
+                   f"of effort limit [kg m^2/(N m)] (default {d.armature:g})")
+    s.add_argument("--joint-damping", type=number, default=d.damping, help="viscous damping "
+                   f"per N m of effort limit [N m s/rad/(N m)] (default {d.damping:g})")
+    s.add_argument("--gravcomp", action=argparse.BooleanOptionalAction, default=d.gravcomp,
+                   help="actuators compensate gravity within their force limits (default on)")
+    s.add_argument("--joint-stops", action="store_true", help="MuJoCo enforces the URDF "
+                   "position limits as hard stops (default off: only the controller does)")
+    s.add_argument("--contacts", action="store_true", help="simulate contacts between the "
+                   "primitive collision shapes (default off)")
+    f = p.add_argument_group("faults")
+    f.add_argument("--noise", type=number, default=0.0,
+                   help="std of Gaussian noise on the measured positions [rad]")
+    f.add_argument("--delay", type=_int_arg, default=0,
+                   help="control periods between measurement and actuation")
+    f.add_argument("--drop", type=number, default=0.0,
+                   help="probability that a command is lost (the actuators keep the last one)")
+    f.add_argument("--push", type=_push_arg, action="append", default=None,
+                   metavar="T:JOINT:TORQUE[:DUR]", help="torque pulse [s, joint, N m, s "
+                   "(default 0.05)] on an arm joint; repeatable")
+    f.add_argument("--force-scale", type=number, default=1.0,
+                   help="factor on the actuator force limits (< 1: weaker actuators)")
+    f.add_argument("--seed", type=_int_arg, default=0, help="random seed of noise and drops")
+    p.add_argument("--kinematic", action="store_true", help="also plan the task kinematically "
+                   "(mgddf run) and report each figure's difference")
+    p.add_argument("--out", default=None, help="write the simulated trajectory (.npz)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def settings_from_args(args: argparse.Namespace) -> tuple[SimConfig, Faults]:
+    """The :class:`SimConfig` and :class:`Faults` of the parsed options."""
+    sim = SimConfig(timestep=args.timestep, bandwidth=args.bandwidth,
+                    damping_ratio=args.damping_ratio, armature=args.armature,
+                    damping=args.joint_damping, gravcomp=args.gravcomp,
+                    joint_stops=args.joint_stops, contacts=args.contacts)
+    faults = Faults(noise=args.noise, delay=args.delay, drop=args.drop,
+                    pushes=tuple(args.push or ()), force_scale=args.force_scale, seed=args.seed)
+    faults.validate()
+    return sim, faults
+
+
+COMPARED = ("max_limit_excess_deg", "max_band_excess_deg", "max_margin_excess_deg",
+            "max_tracking_error_m", "rms_tracking_error_m", "relaxed_steps")
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from .cliargs import config_from_args, json_default, print_summary, task_from_args
+    from .trajectory import summary
+
+    sim, faults = settings_from_args(args)
+    task = task_from_args(args)
+    config = config_from_args(args, task.planner_config())
+    sim.validate(config.dt)
+    require_mujoco()
+    run = simulate(task, config, sim, faults)
+    if args.out:
+        run.traj.save(args.out)
+    s = summary(run.traj)
+    s.update(run.metrics())
+    s["sim"] = {k: v for k, v in run.traj.meta["sim"].items() if k not in ("kp", "kv")}
+    if args.kinematic:
+        _, ktraj = task.plan(config, check_reach=False)
+        km = ktraj.metrics().to_dict()
+        s["kinematic"] = {k: km[k] for k in COMPARED}
+        s["sim_minus_kinematic"] = {k: s[k] - km[k] for k in COMPARED}
+    if args.json:
+        print(json.dumps(s, default=json_default))
+        return 0
+    print_summary(s)
+    pushes = ", ".join(f"{p.torque:g} N m on {p.joint} at {p.t:g} s" for p in faults.pushes)
+    print(f"  MuJoCo {s['sim']['mujoco']}: {sim.timestep * 1e3:g} ms x {s['sim']['substeps']} "
+          f"physics steps per period, servo {sim.bandwidth:g} Hz, gravity compensation "
+          f"{'on' if sim.gravcomp else 'off'}, force scale {faults.force_scale:g}")
+    print(f"  faults              noise {faults.noise:g} rad, delay {faults.delay}, drop "
+          f"{faults.drop:g} ({run.dropped} lost){', push ' + pushes if pushes else ''}")
+    print(f"  executed vel. excess {s['max_velocity_excess_rad_s']:.3g} rad/s")
+    print(f"  command-motion lag  {s['lag_ms']:.3g} ms")
+    print(f"  actuator force      max {s['max_force_ratio']:.3g} of the limit, "
+          f"{s['saturated_steps']} saturated physics steps")
+    if args.kinematic:
+        k, dlt = s["kinematic"], s["sim_minus_kinematic"]
+        print(f"  vs kinematic run    URDF {dlt['max_limit_excess_deg']:+.3g} deg, band "
+              f"{dlt['max_band_excess_deg']:+.3g} deg, margin {dlt['max_margin_excess_deg']:+.3g}"
+              f" deg, tracking {dlt['max_tracking_error_m'] * 1e3:+.3g} mm (kinematic "
+              f"{k['max_tracking_error_m'] * 1e3:.3g} mm)")
+    print(f"  simulated in        {run.wall_s:.2f} s")
+    if args.out:
+        print(f"  trajectory          {args.out}")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``sim`` subcommand."""
+    p = subparsers.add_parser(
+        "sim", help="run a task in closed loop with a MuJoCo simulation, faults injected",
+        description="Run a task (default robots/ball_catch.toml) with the controller in closed "
+                    "loop against a MuJoCo simulation of the robot (needs the [sim] extra: "
+                    "pip install 'mgddf_pin[sim]'). Flags as mgddf run, plus the simulated "
+                    "robot's and the faults'.")
+    add_arguments(p)
+    p.set_defaults(func=_cmd_sim)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m mgddf_pin.sim`` entry point (same options as ``mgddf sim``)."""
+    from .cliargs import OneLineParser
+
+    parser = OneLineParser(prog="mgddf sim", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return _cmd_sim(args)
+    except MGDDFError as exc:
+        print(f"mgddf sim: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
