@@ -147,7 +147,8 @@ def goal_minus_limit(limit: np.ndarray, goal: np.ndarray) -> np.ndarray:
 
 def sigmoid(t: np.ndarray | float, tau: float, rho: float) -> np.ndarray:
     """``1 / (1 + exp(-(t - tau) / rho))``, computed overflow-free as a tanh."""
-    return 0.5 * (1.0 + np.tanh((np.asarray(t, float) - tau) / (2.0 * rho)))
+    with np.errstate(over="ignore", divide="ignore"):  # a tiny rho: +-inf, tanh(+-inf) = +-1
+        return 0.5 * (1.0 + np.tanh((np.asarray(t, float) - tau) / (2.0 * rho)))
 
 
 def sigmoid_basis(t: np.ndarray | float, tau: float, rho: float, dt: float = 0.0) -> np.ndarray:

@@ -39,7 +39,7 @@ SUBCOMMAND_MODULES = ("compare", "viz", "bench", "export", "sim")
 def _cmd_run(args: argparse.Namespace) -> int:
     task = task_from_args(args)
     config = config_from_args(args, task.planner_config())
-    robot, traj = task.plan(config)
+    robot, traj = task.plan(config, record_every=args.record_every)
     if args.out:
         traj.save(args.out)
     if args.html:
@@ -90,6 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
                      f"(default {humanoid.BALL_CATCH_DURATION:g})")
     run.add_argument("--amplitude", type=number, default=None, help="length of each leg of "
                      f"the ball path [m] (default {humanoid.BALL_CATCH_AMPLITUDE:g})")
+    run.add_argument("--record-every", type=int, default=1, metavar="K",
+                     help="keep every K-th sample of the record (long runs; default 1)")
     run.add_argument("--out", default=None, help="write the trajectory to this .npz file")
     run.add_argument("--html", default=None, metavar="OUT.html",
                      help="write an animation of the run (mgddf_pin.viz)")
@@ -101,6 +103,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    for token in argv:  # argparse turns --flag=-- into [] without calling the flag's type
+        if token.startswith("--") and token.endswith("=--"):
+            flag = token[:-3]
+            print(f"mgddf: error: {flag} needs a value, got '--' (see mgddf --help)",
+                  file=sys.stderr)
+            return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -56,6 +56,18 @@ def add_planner_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--accel-max", dest="accel_max", type=number, default=None,
                    metavar="A", help="acceleration limit of every arm joint [rad/s^2] "
                    "(default: none; per joint: [limits.acceleration] in a task file)")
+    g.add_argument("--orientation", default=None, metavar="off|soft|hard",
+                   help=f"the hands' orientation task: off, soft (a cost) or hard (an "
+                   f"equality, relaxed before the positions) (default {d.orientation})")
+    g.add_argument("--orientation-weight", dest="orientation_weight", type=number,
+                   default=None, metavar="W", help=f"cost weight of a soft orientation task "
+                   f"(default {d.orientation_weight:g})")
+    g.add_argument("--relative", default=None, metavar="off|soft|hard",
+                   help=f"hold the left hand's pose in the right hand's frame: off, soft or "
+                   f"hard (default {d.relative})")
+    g.add_argument("--relative-weight", dest="relative_weight", type=number, default=None,
+                   metavar="W", help=f"cost weight of a soft relative task "
+                   f"(default {d.relative_weight:g})")
 
 def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
                      ) -> PlannerConfig:
@@ -72,7 +84,11 @@ def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
     return replace(base, bounds=bounds, scheme=pick("scheme", base.scheme),
                    dt=pick("dt", base.dt), gain=pick("gain", base.gain),
                    solver=pick("solver", base.solver),
-                   accel_max=pick("accel_max", base.accel_max))
+                   accel_max=pick("accel_max", base.accel_max),
+                   orientation=pick("orientation", base.orientation),
+                   orientation_weight=pick("orientation_weight", base.orientation_weight),
+                   relative=pick("relative", base.relative),
+                   relative_weight=pick("relative_weight", base.relative_weight))
 
 def print_summary(s: dict, file=None) -> None:
     file = file or sys.stdout
@@ -86,7 +102,15 @@ def print_summary(s: dict, file=None) -> None:
           f"own moving limits L)", file=file)
     print(f"  tracking error      max {s['max_tracking_error_m'] * 1e3:.3g} mm, "
           f"RMS {s['rms_tracking_error_m'] * 1e3:.3g} mm", file=file)
-    print(f"  relaxed steps       {s['relaxed_steps']}", file=file)
+    if s.get("max_orientation_error_deg") is not None:
+        print(f"  orientation error   max {s['max_orientation_error_deg']:.3g} deg (each hand "
+              f"against its target)", file=file)
+        print(f"  relative pose       max {s['max_relative_error_m'] * 1e3:.3g} mm, "
+              f"{s['max_relative_error_deg']:.3g} deg from the start", file=file)
+    by_task = [f"{k} {s.get(f'relaxed_{k}_steps')}" for k in ("position", "relative",
+               "orientation") if s.get(f"relaxed_{k}_steps")]
+    print(f"  relaxed steps       {s['relaxed_steps']}"
+          + (f" ({', '.join(by_task)})" if by_task else ""), file=file)
     print(f"  budget hits         {s['budget_hits']}", file=file)
     print(f"  median step         {s['median_step_us']:.1f} us", file=file)
 

@@ -132,6 +132,14 @@ SOLVER_OPTIONS: dict[tuple[str, str], dict[str, Any]] = {
 }
 
 
+# The paper's projection solvers iterate in Python: a ball-catch step takes 1-15 ms (LVI) or
+# 3-15 ms (RNN); each solve of the controller's is cut at this wall time [s] (unconverged).
+REFERENCE_TIME_LIMIT = 0.05
+
+
 def solver_options(config: PlannerConfig) -> dict[str, Any]:
     """Keyword options :meth:`Planner.run` passes to ``make_solver`` for ``config``."""
-    return dict(SOLVER_OPTIONS.get((config.solver, config.scheme), {}))
+    opts = dict(SOLVER_OPTIONS.get((config.solver, config.scheme), {}))
+    if config.solver in ("lvi", "rnn"):
+        opts["time_limit"] = REFERENCE_TIME_LIMIT
+    return opts

@@ -360,11 +360,18 @@ class Controller:
                 A_j, b_j = self.A[self._slices[j]], self.b[self._slices[j]]
                 H += w * (A_j.T @ A_j)
                 g -= w * (A_j.T @ b_j)
+            # the same minimiser, scaled so the penalty's 1e6 does not swamp the solver's
+            # absolute tolerance (a warm ProxQP otherwise fails it and relaxes the positions)
+            H *= 1.0 / math.sqrt(1.0 + w)
+            g *= 1.0 / math.sqrt(1.0 + w)
             rows = np.concatenate([np.arange(self.A.shape[0])[self._slices[j]] for j in keep]
                                   ) if keep else np.zeros(0, int)
             problem = StepProblem(H, g, np.ascontiguousarray(self.A[rows]),
                                   np.ascontiguousarray(self.b[rows]), lo, hi)
             res = self._relax_solver.solve(problem)
+            if not res.converged:  # warm, on a stale preconditioner: once more from scratch
+                self._relax_solver.reset()
+                res = self._relax_solver.solve(problem)
             if res.converged and np.isfinite(res.x).all():
                 names = tuple(tasks[j].name for j in relaxed)
                 return res.x, True, res.iterations, names

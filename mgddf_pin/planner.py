@@ -28,21 +28,23 @@ from .bounds import gesture_band, validate_goal_band, validate_safe_margin
 from .config import SOLVER_OPTIONS, PlannerConfig, solver_options
 from .controller import Controller
 from .exceptions import ParameterError
+from .objectives import OrientationPath
 from .robot import DualArm
-from .solvers import StepProblem
+from .solvers import StepProblem, make_solver
 from .tasks import HandPath
-from .trajectory import Trajectory
+from .trajectory import Trajectory, relaxed_task_bits
 
 __all__ = ["SOLVER_OPTIONS", "Planner", "PlannerConfig", "record_bytes", "solver_options"]
 
 CHUNK = 4096  # steps whose targets are sampled at once
+MAX_STEPS = 1e9  # a longer run is refused (about 8 h of planning at 30 us a step)
 BIG_LIMIT = 1e299  # |L| above this is the controller's stand-in for an unbounded limit
 
 
 def record_bytes(steps: int, n: int, record_every: int = 1) -> int:
     """Bytes of the record of a run of ``steps`` steps on ``n`` joints (see ``Trajectory``)."""
     samples = steps // max(1, record_every) + 2
-    per_sample = 8 * (9 * n + 14) + 2  # q, qd, box (2n), limits (2n), band (2n), hands, flags
+    per_sample = 8 * (9 * n + 50) + 3  # q, qd, box, limits, band (2n each), hands, R, flags
     return samples * per_sample
 
 
@@ -85,14 +87,11 @@ class Planner:
         return Controller(self.robot, self.goal_lower, self.goal_upper, self.config,
                           duration=duration)
 
-    def run(self, path: HandPath, q0: np.ndarray, duration: float | None = None,
-            problem_log: list[StepProblem] | None = None, record_every: int = 1) -> Trajectory:
-        """Plan ``path`` from posture ``q0`` [rad] and return the record.
-
-        duration: task time T_d [s] (default: the path's); the sigmoid's tau is T_d / N.
-        problem_log: when a list is given, a copy of every step's QP is appended to it.
-        record_every: keep every k-th sample of the record (default: all).
-        """
+    def check(self, path: HandPath, q0: np.ndarray, duration: float | None = None,
+              record_every: int = 1) -> tuple[float, int]:
+        """Every check of :meth:`run` before it plans: the parameters, the start posture, the
+        solver's name, the number of steps (at most :data:`MAX_STEPS`) and the record's size
+        against the memory available. Returns ``(T_d, steps)``; raises the package's errors."""
         cfg, robot = self.config, self.robot
         T_d = path.duration if duration is None else float(duration)
         cfg.validate(T_d)
@@ -105,18 +104,42 @@ class Planner:
             validate_safe_margin(cfg.bounds, robot.q_min, robot.q_max, self.goal_lower,
                                  self.goal_upper, robot.qd_max, cfg.dt,
                                  names=robot.joint_names, q0=q0, duration=T_d)
-        n, dt = robot.n, cfg.dt
-        K = int(round(T_d / dt))
-        need, have = record_bytes(K, n, record_every), available_memory()
+        make_solver(cfg.solver, **solver_options(cfg))  # an unknown name: a one-line error
+        steps = T_d / cfg.dt
+        if not steps <= MAX_STEPS:
+            raise ParameterError(
+                f"the run would take {steps:.3g} steps (duration {T_d:g} s / dt {cfg.dt:g} s), "
+                f"more than {MAX_STEPS:.0e}; shorten the run or raise dt")
+        K = int(round(steps))
+        need, have = record_bytes(K, robot.n, record_every), available_memory()
         if need > have // 2:
             every = math.ceil(need / max(have // 4, 1) * record_every)
             raise ParameterError(
-                f"the record of {K} steps would take {need / 2**30:.3g} GiB, more than half "
+                f"the record of {K:.3g} steps would take {need / 2**30:.3g} GiB, more than half "
                 f"of the {have / 2**30:.3g} GiB available; shorten the run, raise dt, or keep "
-                f"every k-th sample (--record-every {every})")
+                f"every k-th sample (--record-every {every:.3g})")
+        return T_d, K
+
+    def run(self, path: HandPath, q0: np.ndarray, duration: float | None = None,
+            problem_log: list[StepProblem] | None = None, record_every: int = 1,
+            orientation: OrientationPath | None = None) -> Trajectory:
+        """Plan ``path`` from posture ``q0`` [rad] and return the record.
+
+        duration: task time T_d [s] (default: the path's); the sigmoid's tau is T_d / N.
+        problem_log: when a list is given, a copy of every step's QP is appended to it.
+        record_every: keep every k-th sample of the record (default: all).
+        orientation: the hands' target orientations (default: the start orientations held);
+        followed when ``config.orientation`` is on, recorded (``R_des``) either way.
+        """
+        cfg, robot = self.config, self.robot
+        T_d, K = self.check(path, q0, duration, record_every)
+        q0 = np.array(q0, float)
+        n, dt = robot.n, cfg.dt
         ctrl = self.controller(T_d)
         ctrl.problem_log = problem_log
         ctrl.reset(q0)
+        if orientation is not None and ctrl.orientation is not None:
+            ctrl.orientation.set_target(orientation.sample)
         kept = np.unique(np.append(np.arange(0, K + 1, record_every), K))  # sample indices
         S = kept.size
         t_kept = kept * dt
@@ -124,31 +147,44 @@ class Planner:
         BOX, LIM = np.empty((max(S - 1, 0), 2, n)), np.empty((S, 2, n))
         PDES, PACT = np.empty((S, 2, 3)), np.empty((S, 2, 3))
         relaxed, budget = np.zeros(max(S - 1, 0), bool), np.zeros(max(S - 1, 0), bool)
+        RACT, rtasks = np.empty((S, 2, 3, 3)), np.zeros(max(S - 1, 0), np.uint8)
+        # the hands' rotations at the step's q: views Pinocchio refreshes in every step
+        R_l = robot.data.oMf[robot.left_frame_id].rotation
+        R_r = robot.data.oMf[robot.right_frame_id].rotation
         step_ns = np.empty(K, np.int64)
         info, pos, gesture = ctrl.info, ctrl.position, ctrl.gesture
         step, clock = ctrl.step, time.perf_counter_ns
         q, qd, dq = q0.copy(), np.empty(n), np.empty(n)
         j = 0  # next kept sample
-        for k in range(K):
-            c = k % CHUNK
-            if c == 0:  # the path's targets, sampled a chunk of steps at a time
-                P, V = path.sample(np.arange(k, min(k + CHUNK, K)) * dt)
-            t, p = k * dt, P[c]
-            t0 = clock()
-            step(t, q, p, V[c], out=qd)
-            step_ns[k] = clock() - t0
-            if kept[j] == k:
-                Q[j], QD[j], PDES[j] = q, qd, p
-                PACT[j] = pos.p_act.reshape(2, 3)
-                BOX[j, 0], BOX[j, 1] = info.lo, info.hi
-                gesture.limits_now(LIM[j])
-                relaxed[j], budget[j] = info.relaxed, info.budget_hit
-                j += 1
-            np.multiply(qd, dt, out=dq)
-            q += dq
+        # absurd targets (1e300 m) overflow squares inside the step: inf there is handled
+        # (the hand's velocity is capped, the check falls back to np.isfinite), not an error
+        with np.errstate(over="ignore"):
+            for k in range(K):
+                c = k % CHUNK
+                if c == 0:  # the path's targets, sampled a chunk of steps at a time
+                    P, V = path.sample(np.arange(k, min(k + CHUNK, K)) * dt)
+                t, p = k * dt, P[c]
+                t0 = clock()
+                step(t, q, p, V[c], out=qd)
+                step_ns[k] = clock() - t0
+                if kept[j] == k:
+                    Q[j], QD[j], PDES[j] = q, qd, p
+                    PACT[j] = pos.p_act.reshape(2, 3)
+                    BOX[j, 0], BOX[j, 1] = info.lo, info.hi
+                    gesture.limits_now(LIM[j])
+                    relaxed[j], budget[j] = info.relaxed, info.budget_hit
+                    RACT[j, 0], RACT[j, 1] = R_l, R_r
+                    if info.relaxed:
+                        rtasks[j] = relaxed_task_bits(info.relaxed_tasks)
+                    j += 1
+                np.multiply(qd, dt, out=dq)
+                q += dq
         # the final sample, after the last step
         Q[S - 1], PDES[S - 1] = q, path.sample(K * dt)[0]
         PACT[S - 1] = robot.hand_positions(q)
+        RACT[S - 1, 0], RACT[S - 1, 1] = R_l, R_r
+        RDES = (orientation.sample_many(t_kept) if orientation is not None
+                else np.repeat(RACT[:1], S, axis=0))
         ctrl.gesture.limits_at(K * dt, out=LIM[S - 1])
         LIM[np.abs(LIM) >= BIG_LIMIT] = np.copysign(np.inf, LIM[np.abs(LIM) >= BIG_LIMIT])
         band = gesture_band(t_kept, robot.q_min, robot.q_max, self.goal_lower, self.goal_upper,
@@ -164,7 +200,9 @@ class Planner:
                 "left_frame": robot.left_frame, "right_frame": robot.right_frame,
                 "posture": {k: float(v) for k, v in robot.posture.items()},
                 "package_dirs": list(robot.package_dirs),
-                "duration": T_d, "record_every": record_every, **cfg.to_dict(),
+                "duration": T_d, "record_every": record_every, "steps": K,
+                "relaxed_steps": ctrl.counters.relaxed_steps,
+                "budget_hits": ctrl.counters.budget_hits, **cfg.to_dict(),
             },
-            budget_hit=budget,
+            budget_hit=budget, R_des=RDES, R_act=RACT, relaxed_tasks=rtasks,
         )

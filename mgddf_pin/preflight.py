@@ -122,13 +122,21 @@ def check_reach(robot: DualArm, path: HandPath, q0: np.ndarray, goal_lower: np.n
     t0 = time.perf_counter()
     horizon = float(duration if duration is not None else path.duration)
     times = sample_times(path, horizon, per_segment)
-    targets = path.sample(times)[0]  # (S, 2, 3)
+    with np.errstate(over="ignore", invalid="ignore"):
+        targets = path.sample(times)[0]  # (S, 2, 3)
     lo_t, hi_t = limits_at(robot, goal_lower, goal_upper, bound_params, horizon, dt, times)
     lo_t, hi_t = np.atleast_2d(lo_t), np.atleast_2d(hi_t)
     q = np.asarray(q0, float).copy()
     arms = (np.arange(robot.n_left), np.arange(robot.n_left, robot.n))
     box = BoxLeastSquares()
     missing = np.zeros((times.size, 2))
+    with np.errstate(over="ignore", invalid="ignore"):  # 1e300 m targets: inf distances
+        return _reach_pass(robot, times, targets, lo_t, hi_t, q, arms, box, missing, tolerance,
+                           max_iter, damping, t0)
+
+
+def _reach_pass(robot, times, targets, lo_t, hi_t, q, arms, box, missing, tolerance, max_iter,
+                damping, t0) -> ReachReport:
     for k in range(times.size):
         lo = np.where(np.isfinite(lo_t[k]), lo_t[k], q - math.pi)
         hi = np.where(np.isfinite(hi_t[k]), hi_t[k], q + math.pi)
@@ -141,6 +149,10 @@ def check_reach(robot: DualArm, path: HandPath, q0: np.ndarray, goal_lower: np.n
                        time.perf_counter() - t0)
 
 
+FAR = 1e3  # [m] a target farther than this from the hand is out of reach without a look
+MAX_STEP = 0.5  # [m] the IK aims at most this far along the error in one iteration
+
+
 def _ik_arm(robot: DualArm, q: np.ndarray, a: int, idx: np.ndarray, target: np.ndarray,
             lo: np.ndarray, hi: np.ndarray, box: BoxLeastSquares, tolerance: float,
             max_iter: int, damping: float) -> tuple[np.ndarray, float]:
@@ -148,13 +160,16 @@ def _ik_arm(robot: DualArm, q: np.ndarray, a: int, idx: np.ndarray, target: np.n
     p, J = robot.kinematics(q)
     e = target - p[rows]
     err = float(np.linalg.norm(e))
+    if not err < FAR:  # absurdly far (or not finite): out of reach, no IK needed
+        return q, err
     lam2 = damping * damping
     Ja = J[rows][:, idx].copy()
     for _ in range(max_iter):
         if err <= 0.05 * tolerance:
             break
         H = Ja.T @ Ja + lam2 * np.eye(idx.size)
-        step = box.solve(H, -(Ja.T @ e), lo[idx] - q[idx], hi[idx] - q[idx])
+        e_step = e * min(1.0, MAX_STEP / err)  # the direction, at most MAX_STEP: a scaled QP
+        step = box.solve(H, -(Ja.T @ e_step), lo[idx] - q[idx], hi[idx] - q[idx])
         if float(np.abs(step).max(initial=0.0)) < 1e-10:
             break
         q_new = q.copy()

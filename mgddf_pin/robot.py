@@ -451,10 +451,12 @@ class _captured_stderr:
         if self._saved is not None:
             os.dup2(self._saved, 2)
             os.close(self._saved)
+        self._buf.seek(0)
+        self._text = self._buf.read().decode(errors="replace")
+        self._buf.close()
 
     def text(self) -> str:
-        self._buf.seek(0)
-        return self._buf.read().decode(errors="replace")
+        return self._text
 
 
 def embedded_urdf() -> Path:

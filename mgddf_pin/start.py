@@ -225,6 +225,7 @@ class BoxLeastSquares:
             qp.settings.eps_rel = 0.0
             qp.settings.verbose = False
             qp.settings.max_iter = 200
+            qp.settings.max_iter_in = 100
             qp.init(H, g, None, None, None, None, None, lo, hi)
             self._qps[n] = qp
         else:

@@ -32,6 +32,8 @@ Format (every table and key is optional except the robot's source and frames)::
     # relative = true                   # offsets from the hands' start positions (default)
     #                                   # false: absolute world positions
     # duration = 3.0                    # optional planning horizon >= last time (hold after)
+    # left_rpy_deg = [[0, 0, 30], [0, 0, 0]]   # optional hand orientations per waypoint:
+    # right_quat = [[1, 0, 0, 0], [1, 0, 0, 0]] # roll-pitch-yaw [deg] or quaternion [w,x,y,z]
 
     [planner]                           # method, scheme, rho, N, kappa, nu, dt, gain, solver,
     method = "mgddf"                    # rmp_lambda, relax_weight (see PlannerConfig)
@@ -40,6 +42,19 @@ Format (every table and key is optional except the robot's source and frames)::
     acceleration = 10.0                 # [rad/s^2] every arm joint; or a table per joint:
     # [limits.acceleration]             # L_elbow = 5.0 (joints left out: no limit)
 
+    [task]                              # tasks beside the hands' positions (PlannerConfig)
+    orientation = "soft"                # the hands' orientations: "off" | "soft" | "hard"
+    orientation_weight = 1.0            # cost weight when soft
+    relative = "off"                    # left hand's pose in the right hand's frame, held
+    relative_weight = 1.0               # cost weight when soft
+
+Orientation waypoints (``waypoints`` only; per hand ``<hand>_rpy_deg`` or ``<hand>_quat``, one
+entry per time): roll, pitch, yaw [deg] about the fixed x, y, z axes (``R = Rz Ry Rx``) or a
+quaternion ``[w, x, y, z]``. With ``relative = true`` each is a rotation of the hand's start
+orientation about the world axes (``R_k = R_given R_start``; ``[0, 0, 0]`` keeps the start),
+with ``false`` the hand's world orientation. The targets are slerped between the waypoint
+times with the positions' minimum-jerk timing (:class:`~mgddf_pin.objectives.OrientationPath`);
+a hand without them holds its start orientation, the target whenever none is given.
 The hand path of ``waypoints`` starts at the hands' start positions at t = 0 and moves through
 the waypoints with minimum-jerk segments.
 
@@ -70,7 +85,14 @@ import pinocchio as pin
 
 from . import erd
 from .bounds import BoundParams, validate_goal_band, validate_safe_margin
+from .config import TASK_MODES
 from .exceptions import JointError, ParameterError, TaskError
+from .objectives.orientation import (
+    OrientationPath,
+    hand_rotations,
+    rotation_from_quat,
+    rotation_from_rpy_deg,
+)
 from .planner import Planner, PlannerConfig
 from .preflight import preflight
 from .robot import ROBOTS_DIR, DualArm, _close
@@ -80,11 +102,14 @@ from .trajectory import Trajectory
 
 DEFAULT_TASK = ROBOTS_DIR / "ball_catch.toml"
 
-TOP_KEYS = ("description", "robot", "gesture", "trajectory", "planner", "limits")
+TOP_KEYS = ("description", "robot", "gesture", "trajectory", "planner", "limits", "task")
+TASK_KEYS = ("orientation", "orientation_weight", "relative", "relative_weight")
+ORIENTATION_KEYS = ("left_rpy_deg", "right_rpy_deg", "left_quat", "right_quat")
 LIMITS_KEYS = ("acceleration",)
 ROBOT_KEYS = ("urdf", "name", "left_frame", "right_frame", "package_dirs", "root_joint",
               "posture", "posture_deg", "start")
-TRAJECTORY_KEYS = ("kind", "amplitude", "duration", "times", "left", "right", "relative")
+TRAJECTORY_KEYS = ("kind", "amplitude", "duration", "times", "left", "right", "relative",
+                   *ORIENTATION_KEYS)
 PLANNER_KEYS = ("method", "scheme", "rho", "N", "kappa", "nu", "dt", "gain", "solver",
                 "rmp_lambda", "relax_weight")
 PLANNER_STRINGS = ("method", "scheme", "solver")
@@ -119,6 +144,8 @@ class TrajectorySpec:
     left: list[list[float]] = field(default_factory=list)
     right: list[list[float]] = field(default_factory=list)
     relative: bool = True
+    # per hand: (K, 3, 3) rotations at the waypoints (as given: relative or absolute), or None
+    rotations: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 @dataclass
@@ -127,7 +154,8 @@ class TaskSetup:
 
     robot; q0 (n,) start posture [rad]; goal_lower, goal_upper (n,) goal band [rad]; path: the
     hands' desired path; duration: task time T_d [s]; config: the planner parameters;
-    start_mode: ``"auto"`` or ``"neutral"``.
+    start_mode: ``"auto"`` or ``"neutral"``; orientation: the hands' target orientations
+    (None: the start orientations held).
     """
 
     robot: DualArm
@@ -138,6 +166,7 @@ class TaskSetup:
     duration: float
     config: PlannerConfig
     start_mode: str
+    orientation: OrientationPath | None = None
 
 
 @dataclass
@@ -212,6 +241,24 @@ class Task:
         pts = start[None] + rel if tr.relative else rel
         return HandPath(np.asarray(times), np.concatenate([start[None], pts]))
 
+    def orientation_path(self, robot: DualArm, q0: np.ndarray) -> OrientationPath | None:
+        """The hands' target orientations of the waypoints' ``<hand>_rpy_deg`` /
+        ``<hand>_quat`` from the start posture ``q0`` (module doc); None when none is given."""
+        tr = self.trajectory
+        if tr.kind != "waypoints" or not tr.rotations:
+            return None
+        start = hand_rotations(robot, q0)
+        K = len(tr.times)
+        R = np.empty((K + 1, 2, 3, 3))
+        R[0] = start
+        for h, hand in enumerate(("left", "right")):
+            given = tr.rotations.get(hand)
+            if given is None:
+                R[1:, h] = start[h]
+            else:
+                R[1:, h] = given @ start[h] if tr.relative else given
+        return OrientationPath([0.0] + list(tr.times), R)
+
     def planner_config(self, base: PlannerConfig | None = None) -> PlannerConfig:
         """The :class:`PlannerConfig` of ``[planner]`` over ``base`` (default: defaults)."""
         base = base or PlannerConfig()
@@ -219,7 +266,7 @@ class Task:
         bounds = BoundParams(p.get("method", b.method), p.get("rho", b.rho), p.get("N", b.N),
                              p.get("kappa", b.kappa), p.get("nu", b.nu))
         kw = {k: p[k] for k in ("scheme", "dt", "gain", "solver", "rmp_lambda", "relax_weight",
-                                "accel_max") if k in p}
+                                "accel_max", *TASK_KEYS) if k in p}
         return replace(base, bounds=bounds, **kw)
 
     def start_mode(self, robot: DualArm) -> str:
@@ -260,7 +307,8 @@ class Task:
         cfg = config or self.planner_config()
         q0 = self.start_posture(robot, gl, gu, cfg)
         path = self.hand_path(robot, q0)
-        return TaskSetup(robot, q0, gl, gu, path, self.duration(path), cfg, mode)
+        return TaskSetup(robot, q0, gl, gu, path, self.duration(path), cfg, mode,
+                         self.orientation_path(robot, q0))
 
     def check_reach(self, s: TaskSetup) -> None:
         """The pre-flight reach check of ``s`` (:func:`mgddf_pin.preflight.preflight`): a part
@@ -288,9 +336,11 @@ class Task:
         """
         s = self.setup(config)
         planner = Planner(s.robot, s.goal_lower, s.goal_upper, s.config)
+        planner.check(s.path, s.q0, s.duration, record_every)  # bad input: no warning first
         if check_reach:
             self.check_reach(s)
-        traj = planner.run(s.path, s.q0, duration=s.duration, record_every=record_every)
+        traj = planner.run(s.path, s.q0, duration=s.duration, record_every=record_every,
+                           orientation=s.orientation)
         traj.meta["task"] = self.source
         traj.meta["start"] = s.start_mode
         return s.robot, traj
@@ -386,7 +436,27 @@ def parse_task(data: Mapping[str, Any], base_dir: Path = Path("."),
         task.planner = parse_planner(_table(data["planner"], f"{source}: [planner]"), source)
     if "limits" in data:
         task.planner.update(parse_limits(_table(data["limits"], f"{source}: [limits]"), source))
+    if "task" in data:
+        task.planner.update(parse_task_table(_table(data["task"], f"{source}: [task]"), source))
     return task
+
+
+def parse_task_table(table: Mapping[str, Any], source: str = "<task>") -> dict[str, Any]:
+    """``[task]``: ``orientation`` / ``relative`` (``off`` | ``soft`` | ``hard``) and their
+    ``*_weight`` (> 0), returned as the planner's parameters of the same names."""
+    _keys(table, TASK_KEYS, source, "[task]")
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        if key.endswith("_weight"):
+            out[key] = _number(value, source, f"task.{key}")
+            if out[key] <= 0:
+                raise TaskError(f"{source}: task.{key} = {out[key]:g} must be > 0")
+        else:
+            out[key] = _string(value, source, f"task.{key}")
+            if out[key] not in TASK_MODES:
+                raise TaskError(f"{source}: task.{key} = {out[key]!r}; choose one of: "
+                                f"{', '.join(TASK_MODES)}")
+    return out
 
 
 def parse_limits(table: Mapping[str, Any], source: str = "<task>") -> dict[str, Any]:
@@ -448,7 +518,8 @@ def parse_trajectory(table: Mapping[str, Any], source: str = "<task>") -> Trajec
         raise TaskError(f"{source}: trajectory.kind = {spec.kind!r}; choose one of: "
                         f"{', '.join(KINDS)}")
     allowed = {"ball_catch": ("kind", "amplitude", "duration"),
-               "waypoints": ("kind", "times", "left", "right", "relative", "duration")}[spec.kind]
+               "waypoints": ("kind", "times", "left", "right", "relative", "duration",
+                             *ORIENTATION_KEYS)}[spec.kind]
     for key in table:
         if key not in allowed:
             raise TaskError(f"{source}: trajectory.{key} does not apply to kind = "
@@ -491,6 +562,10 @@ def parse_trajectory(table: Mapping[str, Any], source: str = "<task>") -> Trajec
                 rows.append([_number(v, source, f"trajectory.{hand}[{i}][{k}]")
                              for k, v in enumerate(p)])
             setattr(spec, hand, rows)
+        for hand in ("left", "right"):
+            rotations = _rotations(table, hand, len(spec.times), source)
+            if rotations is not None:
+                spec.rotations[hand] = rotations
         if "relative" in table:
             if not isinstance(table["relative"], bool):
                 raise TaskError(f"{source}: trajectory.relative must be true or false")
@@ -506,6 +581,37 @@ def parse_planner(table: Mapping[str, Any], source: str = "<task>") -> dict[str,
 
 
 # ---------------------------------------------------------------------- helpers
+def _rotations(table: Mapping[str, Any], hand: str, count: int, source: str
+               ) -> np.ndarray | None:
+    """(count, 3, 3) rotations of ``<hand>_rpy_deg`` or ``<hand>_quat``, or None."""
+    keys = [k for k in (f"{hand}_rpy_deg", f"{hand}_quat") if k in table]
+    if not keys:
+        return None
+    if len(keys) == 2:
+        raise TaskError(f"{source}: trajectory has both {keys[0]} and {keys[1]}; give one "
+                        f"orientation per hand")
+    key = keys[0]
+    size, what = (3, "[roll, pitch, yaw] [deg]") if key.endswith("rpy_deg") else (
+        4, "[w, x, y, z]")
+    entries = table[key]
+    if not isinstance(entries, list) or len(entries) != count:
+        raise TaskError(f"{source}: trajectory.{key} must list {count} orientations {what}, "
+                        f"one per time")
+    out = np.empty((count, 3, 3))
+    for i, e in enumerate(entries):
+        if not isinstance(e, list) or len(e) != size:
+            raise TaskError(f"{source}: trajectory.{key}[{i}] = {e!r}; give {what}")
+        v = [_number(x, source, f"trajectory.{key}[{i}][{k}]") for k, x in enumerate(e)]
+        if size == 3:
+            out[i] = rotation_from_rpy_deg(v)
+        else:
+            try:
+                out[i] = rotation_from_quat(v)
+            except TaskError as exc:
+                raise TaskError(f"{source}: trajectory.{key}[{i}]: {exc}") from None
+    return out
+
+
 def _keys(table: Mapping[str, Any], valid: tuple[str, ...], source: str, where: str) -> None:
     for key in table:
         if key not in valid:

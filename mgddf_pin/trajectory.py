@@ -16,6 +16,9 @@ name               shape        meaning
 ``relaxed``        (K,)         True where the tracking equality was relaxed
 ``budget_hit``     (K,)         True where the step returned its fallback command (optional)
 ``step_us``        (K,)         wall time of each step [us]
+``R_des``          (K+1,2,3,3)  the hands' target rotations, world frame (optional)
+``R_act``          (K+1,2,3,3)  the hands' actual rotations, world frame (optional)
+``relaxed_tasks``  (K,)         bits of the relaxed tasks (:data:`RELAXED_TASK_BITS`; optional)
 ``q_min/q_max``    (n,)         URDF position limits [rad]
 ``qd_max``         (n,)         URDF velocity limits [rad/s]
 ``joint_names``    (n,)         joint names, left arm first
@@ -26,14 +29,21 @@ name               shape        meaning
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
 from .exceptions import MGDDFError
+from .objectives.orientation import rotation_angle_deg
+from .objectives.relative import relative_pose
 
-OPTIONAL = ("budget_hit",)  # arrays that records written before they existed do not have
+# arrays that records written before they existed do not have
+OPTIONAL = ("budget_hit", "R_des", "R_act", "relaxed_tasks")
+# bit of each task in ``relaxed_tasks`` (a task of another name: bit 3)
+RELAXED_TASK_BITS = {"position": 1, "relative": 2, "orientation": 4}
+RELAXED_OTHER_BIT = 8
 
 
 @dataclass
@@ -57,6 +67,9 @@ class Trajectory:
     joint_names: list[str]
     meta: dict = field(default_factory=dict)
     budget_hit: np.ndarray | None = None
+    R_des: np.ndarray | None = None
+    R_act: np.ndarray | None = None
+    relaxed_tasks: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -83,7 +96,8 @@ class Trajectory:
                       if f.name not in ("joint_names", "meta") + OPTIONAL or f.name in z.files}
                 kw["joint_names"] = [str(s) for s in z["joint_names"]]
                 kw["meta"] = json.loads(str(z["meta"]))
-        except (KeyError, ValueError, OSError, TypeError, AttributeError) as exc:
+        except (KeyError, ValueError, OSError, TypeError, AttributeError, EOFError,
+                zipfile.BadZipFile) as exc:
             raise MGDDFError(f"{str(path)!r} is not an mgddf trajectory file ({exc}); write one "
                              f"with `mgddf run --out FILE.npz`") from exc
         return cls(**kw)
@@ -105,6 +119,15 @@ class Metrics:
     max_tracking_error_m, rms_tracking_error_m: over time and both hands.
     relaxed_steps: steps whose tracking equality was relaxed to keep the bounds.
     budget_hits: steps that returned the fallback command (time or iteration budget used up).
+    relaxed_position_steps, relaxed_relative_steps, relaxed_orientation_steps: steps in which
+        that task's equality was relaxed (None for a record without ``relaxed_tasks``).
+    max_orientation_error_deg: max over time and both hands of the angle of ``R_des R_act^T``,
+        the hand's rotation away from its target (start orientation or waypoints) [deg];
+        measured whether the orientation task is on or off (off: the drift).
+    max_relative_error_m, max_relative_error_deg: max over time of how far the left hand's
+        pose in the right hand's frame (``p_rel = R_r^T (p_l - p_r)``, ``R_rel = R_r^T R_l``)
+        moved from its start value: ``|p_rel - p_rel(0)|`` [m] and the angle of
+        ``R_rel R_rel(0)^T`` [deg]. The three are None for a record without ``R_act``.
     max_accel: max over steps and joints of the executed command's change ``|qd_k - qd_{k-1}|
         / dt`` [rad/s^2] (``qd_{-1} = 0``: the run starts at rest); None for a record that
         keeps every k-th sample only.
@@ -122,6 +145,12 @@ class Metrics:
     rms_tracking_error_m: float
     relaxed_steps: int
     budget_hits: int
+    relaxed_position_steps: int | None
+    relaxed_relative_steps: int | None
+    relaxed_orientation_steps: int | None
+    max_orientation_error_deg: float | None
+    max_relative_error_m: float | None
+    max_relative_error_deg: float | None
     max_accel: float | None
     max_accel_excess: float | None
     median_step_us: float
@@ -165,6 +194,42 @@ def _accelerations(traj: Trajectory) -> tuple[float | None, float | None]:
     return float(np.abs(acc).max(initial=0.0)), float(over.max(initial=0.0))
 
 
+def _relaxed_by_task(traj: Trajectory) -> dict[str, int | None]:
+    """``relaxed_<task>_steps`` of :class:`Metrics` from the ``relaxed_tasks`` bits."""
+    bits = traj.relaxed_tasks
+    return {f"relaxed_{name}_steps": None if bits is None
+            else int(np.count_nonzero(np.bitwise_and(bits, bit)))
+            for name, bit in RELAXED_TASK_BITS.items()}
+
+
+def _pose_errors(traj: Trajectory) -> dict[str, float | None]:
+    """The orientation and relative-pose errors of :class:`Metrics` (None without R_act)."""
+    keys = ("max_orientation_error_deg", "max_relative_error_m", "max_relative_error_deg")
+    R = traj.R_act
+    if R is None or not len(R):
+        return dict.fromkeys(keys)
+    R_des = traj.R_des if traj.R_des is not None else np.broadcast_to(R[:1], R.shape)
+    orient = rotation_angle_deg(R_des @ np.swapaxes(R, -1, -2))
+    p_rel, R_rel = relative_pose(traj.p_act, R)
+    rel_m = np.linalg.norm(p_rel - p_rel[0], axis=-1)
+    rel_deg = rotation_angle_deg(R_rel @ R_rel[0].T)
+    return dict(zip(keys, (float(orient.max(initial=0.0)), float(rel_m.max(initial=0.0)),
+                           float(rel_deg.max(initial=0.0))), strict=True))
+
+
+def relaxed_task_bits(names: tuple[str, ...]) -> int:
+    """The ``relaxed_tasks`` bits of the task names a step relaxed (``StepInfo``)."""
+    out = 0
+    for name in names:
+        out |= RELAXED_TASK_BITS.get(name, RELAXED_OTHER_BIT)
+    return out
+
+
+def _rms(err: np.ndarray) -> float:
+    with np.errstate(over="ignore", invalid="ignore"):
+        return float(np.sqrt(np.mean(err ** 2))) if err.size else 0.0
+
+
 def compute_metrics(traj: Trajectory) -> Metrics:
     """Metrics of a run (see :class:`Metrics`)."""
     lim = excess(traj.q, traj.q_min, traj.q_max)
@@ -172,17 +237,22 @@ def compute_metrics(traj: Trajectory) -> Metrics:
     band_by_joint = np.degrees(band.max(axis=0)) if band.size else np.zeros(len(traj.joint_names))
     margin = excess(traj.q, traj.limit_lower, traj.limit_upper)
     accel, accel_excess = _accelerations(traj)
-    err = np.linalg.norm(traj.p_des - traj.p_act, axis=-1)
+    with np.errstate(over="ignore", invalid="ignore"):  # absurd targets: inf, not a warning
+        err = np.linalg.norm(traj.p_des - traj.p_act, axis=-1)
+    meta = traj.meta  # a record that keeps every k-th sample counts its steps in meta
     return Metrics(
-        steps=traj.steps,
+        steps=int(meta.get("steps", traj.steps)),
         max_limit_excess_deg=float(np.degrees(lim.max(initial=0.0))),
         max_band_excess_deg=float(band_by_joint.max(initial=0.0)),
         band_excess_deg_by_joint=dict(zip(traj.joint_names, band_by_joint.tolist(), strict=True)),
         max_margin_excess_deg=float(np.degrees(margin.max(initial=0.0))),
         max_tracking_error_m=float(err.max(initial=0.0)),
-        rms_tracking_error_m=float(np.sqrt(np.mean(err ** 2))) if err.size else 0.0,
-        relaxed_steps=int(np.count_nonzero(traj.relaxed)),
-        budget_hits=int(np.count_nonzero(traj.budget_hit)) if traj.budget_hit is not None else 0,
+        rms_tracking_error_m=_rms(err),
+        relaxed_steps=int(meta.get("relaxed_steps", np.count_nonzero(traj.relaxed))),
+        budget_hits=int(meta.get("budget_hits", np.count_nonzero(traj.budget_hit)
+                                 if traj.budget_hit is not None else 0)),
+        **_relaxed_by_task(traj),
+        **_pose_errors(traj),
         max_accel=accel,
         max_accel_excess=accel_excess,
         median_step_us=float(np.median(traj.step_us)) if traj.step_us.size else 0.0,
@@ -194,6 +264,6 @@ def summary(traj: Trajectory) -> dict:
     meta = traj.meta
     out = {k: meta.get(k) for k in ("robot", "urdf", "left_frame", "right_frame", "method",
                                     "scheme", "solver", "rho", "N", "kappa", "nu", "dt",
-                                    "duration")}
+                                    "duration", "orientation", "relative")}
     out.update(traj.metrics().to_dict())
     return out

@@ -24,7 +24,15 @@ The HTML page is built without a Meshcat server: the commands are recorded in me
 packed into meshcat's own viewer page (:func:`write_html`). The page plays when it loads and has
 meshcat's animation controls (play, pause, time scrubber, speed); the URL parameter ``?t=SEC``
 pauses it at ``SEC`` seconds, ``&gui=0`` hides the controls and ``&hide=ball,paths`` hides
-scene parts (``robot``, ``ball``, ``paths``, ``limits``); the tests take screenshots this way.
+scene parts (``robot``, ``ball``, ``paths``, ``limits``, ``axes``); the tests take screenshots
+this way.
+
+Hand frames: each hand's frame axes (x, y, z as red, green, blue bars from the frame's origin,
+:data:`AXIS_FRACTION` of the hands' start distance long, at least :data:`AXIS_LENGTH`) move
+with the animation, at the recorded hand
+placements (``p_act`` and ``R_act``; a record without ``R_act`` gets them from ``q`` by forward
+kinematics), so the hands' orientation, and its drift when no orientation task holds it, is
+visible.
 """
 
 from __future__ import annotations
@@ -59,6 +67,11 @@ MESH_SUFFIXES = (".stl", ".obj", ".dae")
 PATH_SEGMENT_S = 0.2       # [s] the actual path appears in pieces of this duration (HTML)
 PATH_REDRAW = 20           # live viewer: redraw the actual paths every this many samples
 ROOT = "robot"             # meshcat node of the robot
+AXIS_LENGTH = 0.08         # [m] least length of the bars that draw each hand's frame axes
+AXIS_FRACTION = 0.3        # ... else this fraction of the hands' start distance
+AXIS_COLORS = (0xE04848, 0x2EA043, 0x3A5BD9)   # x, y, z (unlit; the x bar is not the
+#                            limits' pure red, which the page's tests count)
+HANDS = ("left", "right")
 
 
 class VizError(MGDDFError):
@@ -137,6 +150,25 @@ def nearness(traj: Trajectory, fraction: float = NEAR_FRACTION) -> np.ndarray:
         s = 1.0 - d / span
     s = np.where(np.isfinite(span) & (span > 0), s, 0.0)
     return np.clip(np.nan_to_num(s, nan=0.0, neginf=0.0), 0.0, 1.0)
+
+
+def hand_frames(robot: DualArm, traj: Trajectory) -> np.ndarray:
+    """The hands' world placements (S, 2, 4, 4) at the record's samples (left hand first):
+    rotation ``R_act`` and position ``p_act`` [m]; ``R_act`` from ``q`` by forward kinematics
+    when the record has none (an older file)."""
+    S = len(traj.t)
+    T = np.zeros((S, 2, 4, 4))
+    T[..., 3, 3] = 1.0
+    T[..., :3, 3] = traj.p_act
+    if traj.R_act is not None:
+        T[..., :3, :3] = traj.R_act
+        return T
+    m, d = robot.model, robot.data
+    for k in range(S):
+        pin.framesForwardKinematics(m, d, robot.configuration(traj.q[k]))
+        T[k, 0, :3, :3] = d.oMf[robot.left_frame_id].rotation
+        T[k, 1, :3, :3] = d.oMf[robot.right_frame_id].rotation
+    return T
 
 
 def ball(p: np.ndarray) -> tuple[np.ndarray, float]:
@@ -267,6 +299,19 @@ class _Scene:
             pts = np.vstack([pdes[:, h], traj.p_des[-1:, h]]).T.astype(np.float32)
             vis[f"paths/desired_{name}"].set_object(_path_object(pts, DESIRED_COLOR))
         self.near = nearness(traj)
+        self.hand_T = hand_frames(robot, traj)
+        length = max(AXIS_LENGTH, AXIS_FRACTION * float(np.linalg.norm(
+            traj.p_act[0, 0] - traj.p_act[0, 1])))
+        for h, name in enumerate(HANDS):
+            for a in range(3):
+                dims = [length / 12] * 3
+                dims[a] = length
+                offset = np.zeros(3)
+                offset[a] = length / 2
+                node = vis[f"axes/{name}/{'xyz'[a]}"]
+                node.set_object(mg.Box(dims), mg.MeshBasicMaterial(color=AXIS_COLORS[a]))
+                node.set_transform(_translation(offset))
+            vis[f"axes/{name}"].set_transform(self.hand_T[0, h])
         self._set_camera()
 
     def _convert_meshes(self, budget: float) -> dict[int, np.ndarray]:
@@ -522,6 +567,8 @@ def write_html(robot: DualArm, traj: Trajectory, path: str | Path, fps: float = 
             c, dia = ball(p_act[f])
             frame["ball"].set_transform(_translation(c))
             frame["ball"].set_property("scale", "vector3", [dia] * 3)
+            for h, name in enumerate(HANDS):
+                frame[f"axes/{name}"].set_transform(scene.hand_T[idx[f], h])
     for name in ("left", "right"):
         for k, a in enumerate(starts):
             b = min(a + seg, n_frames - 1)
@@ -667,6 +714,8 @@ def _show(scene: _Scene, k: int, shown: dict[str, tuple]) -> None:
     T = _translation(c)
     T[:3, :3] *= dia
     vis["ball"].set_transform(T)
+    for h, name in enumerate(HANDS):
+        vis[f"axes/{name}"].set_transform(scene.hand_T[k, h])
 
 
 # --------------------------------------------------------------------------- command line

@@ -80,11 +80,12 @@ class GestureLimit:
     # ------------------------------------------------------------------ time functions
     def _basis(self, t: float) -> float:
         """Write ``phi(t)`` into the buffer; return ``sigma(t)``."""
-        x = (t - self.tau) / (2.0 * self.rho)
+        two_rho = 2.0 * self.rho
+        x = (t - self.tau) / two_rho  # +-inf for a tiny rho: tanh is then +-1, no NaN
         s = 0.5 * (1.0 + math.tanh(x))
         phi = self._phi
         phi[0] = s
-        phi[1] = 0.5 * (1.0 + math.tanh(x + self.dt / (2.0 * self.rho))) - s
+        phi[1] = 0.5 * (1.0 + math.tanh((t + self.dt - self.tau) / two_rho)) - s
         phi[2] = 0.5 * (1.0 - math.tanh(x))
         return s
 

@@ -87,11 +87,14 @@ work arrays are preallocated per problem shape; about 4 us per iteration for n +
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
 from ..exceptions import SolverError
 from .base import SolverResult, StepProblem
+
+TIME_LIMIT = 1.0  # [s] wall-time cap of one solve (the controller sets a tighter one)
 
 __all__ = ["LVISolver", "lvi_system", "projection_residual"]
 
@@ -195,9 +198,12 @@ class _Workspace:
 
 
 def contraction_loop(ws: _Workspace, tol: float, max_iter: int,
-                     fixed_step: float | None = None, refresh: int = 64) -> tuple[int, float]:
+                     fixed_step: float | None = None, refresh: int = 64,
+                     time_limit: float = math.inf) -> tuple[int, float]:
     """Iterate ``d <- d - alpha (I + Gamma^T) eps(d)`` on ``ws.dw`` until ``||eps|| <= tol``.
 
+    Stops early (unconverged) after ``max_iter`` iterations or ``time_limit`` seconds of wall
+    time (checked every ``refresh`` iterations), so one call's cost is bounded.
     ``alpha = ||eps||^2 / ||sigma||^2`` (projection-contraction, eq. (36)) when ``fixed_step``
     is None, else ``alpha = fixed_step`` (explicit Euler of the recurrent network).
     Returns ``(iterations, ||eps||_2)``; on return ``w = d - (Gamma d + q)`` (exactly
@@ -213,6 +219,7 @@ def contraction_loop(ws: _Workspace, tol: float, max_iter: int,
     ws.refresh()
     k = 0
     since = 0
+    deadline = time.perf_counter() + time_limit if math.isfinite(time_limit) else math.inf
     while True:
         mx(w, lo, out=p)
         mn(p, hi, out=p)
@@ -238,6 +245,8 @@ def contraction_loop(ws: _Workspace, tol: float, max_iter: int,
         since += 1
         if since >= refresh:
             ws.refresh()
+            if deadline < math.inf and time.perf_counter() > deadline:
+                max_iter = k  # out of time: finish as at the iteration cap
             since = 0
     return k, math.sqrt(r2)
 
@@ -248,7 +257,7 @@ class WarmStartedLoopSolver:
     name = "base"
 
     def __init__(self, tol: float, max_iter: int, omega: float, warm_start: bool,
-                 equality_scale: float) -> None:
+                 equality_scale: float, time_limit: float = TIME_LIMIT) -> None:
         if not (tol > 0.0 and math.isfinite(tol)):
             raise SolverError(f"{self.name}: tol must be a positive number, got {tol!r}")
         if int(max_iter) < 1:
@@ -258,6 +267,9 @@ class WarmStartedLoopSolver:
         if not (equality_scale > 0.0 and math.isfinite(equality_scale)):
             raise SolverError(f"{self.name}: equality_scale must be a positive number, "
                               f"got {equality_scale!r}")
+        if not time_limit > 0.0:
+            raise SolverError(f"{self.name}: time_limit must be > 0 s, got {time_limit!r}")
+        self.time_limit = float(time_limit)
         self.equality_scale = float(equality_scale)
         self.tol = float(tol)
         self.max_iter = int(max_iter)
@@ -308,17 +320,19 @@ class LVISolver(WarmStartedLoopSolver):
     ``warm_start`` start from the ``d`` of the last converged call with the same ``(n, m)``
     (default True),
     ``equality_scale`` a factor ``s > 0`` on the equality rows (default 1: the paper's form;
-    see the module docstring).
+    see the module docstring), ``time_limit`` a wall-time cap per solve [s] (default
+    :data:`TIME_LIMIT`; reaching it gives ``converged=False``, like the iteration cap).
     """
 
     name = "lvi"
 
     def __init__(self, tol: float = 1e-10, max_iter: int = 200_000, omega: float = 1e10,
-                 warm_start: bool = True, equality_scale: float = 1.0) -> None:
-        super().__init__(tol, max_iter, omega, warm_start, equality_scale)
+                 warm_start: bool = True, equality_scale: float = 1.0,
+                 time_limit: float = TIME_LIMIT) -> None:
+        super().__init__(tol, max_iter, omega, warm_start, equality_scale, time_limit)
 
     def solve(self, problem: StepProblem) -> SolverResult:
         """Solve one step problem; ``x`` [rad/s], ``y``/``z`` in the :mod:`base` convention."""
         ws, warm = self._prepare(problem)
-        k, res = contraction_loop(ws, self.tol, self.max_iter)
+        k, res = contraction_loop(ws, self.tol, self.max_iter, time_limit=self.time_limit)
         return self._result(ws, (problem.n, problem.m), k, res, {"warm_started": warm})

@@ -50,7 +50,7 @@ import math
 
 from ..exceptions import SolverError
 from .base import SolverResult, StepProblem
-from .lvi import WarmStartedLoopSolver, contraction_loop
+from .lvi import TIME_LIMIT, WarmStartedLoopSolver, contraction_loop
 
 __all__ = ["RNNSolver"]
 
@@ -61,20 +61,21 @@ class RNNSolver(WarmStartedLoopSolver):
     Options: ``gain`` the design gain ``H`` [1/s] (1e4), ``beta`` the step factor in
     ``dtau = beta / (H ||I + Gamma^T||^2)`` (1.0, must be in (0, 2)), ``tol`` on
     ``||eps(u)||_2`` (1e-10), ``max_iter`` Euler-step cap (200000), ``omega`` (1e10),
-    ``warm_start`` (True), ``equality_scale`` (1.0, as in :class:`~.lvi.LVISolver`).
+    ``warm_start`` (True), ``equality_scale`` (1.0, as in :class:`~.lvi.LVISolver`),
+    ``time_limit`` wall-time cap per solve [s] (as in :class:`~.lvi.LVISolver`).
     """
 
     name = "rnn"
 
     def __init__(self, gain: float = 1e4, beta: float = 1.0, tol: float = 1e-10,
                  max_iter: int = 200_000, omega: float = 1e10, warm_start: bool = True,
-                 equality_scale: float = 1.0) -> None:
+                 equality_scale: float = 1.0, time_limit: float = TIME_LIMIT) -> None:
         if not (gain > 0.0 and math.isfinite(gain)):
             raise SolverError(f"rnn: gain H must be a positive number, got {gain!r}")
         if not 0.0 < beta < 2.0:
             raise SolverError(f"rnn: beta must be in (0, 2) for a stable Euler step, "
                               f"got {beta!r}")
-        super().__init__(tol, max_iter, omega, warm_start, equality_scale)
+        super().__init__(tol, max_iter, omega, warm_start, equality_scale, time_limit)
         self.gain = float(gain)
         self.beta = float(beta)
 
@@ -84,6 +85,7 @@ class RNNSolver(WarmStartedLoopSolver):
         norm = ws.spectral_norm_top()
         alpha = self.beta / (norm * norm)  # = H * dtau
         dtau = alpha / self.gain
-        k, res = contraction_loop(ws, self.tol, self.max_iter, fixed_step=alpha)
+        k, res = contraction_loop(ws, self.tol, self.max_iter, fixed_step=alpha,
+                                  time_limit=self.time_limit)
         extra = {"warm_started": warm, "dtau": dtau, "inner_time": k * dtau}
         return self._result(ws, (problem.n, problem.m), k, res, extra)

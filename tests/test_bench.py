@@ -1,0 +1,19 @@
+"""``mgddf bench`` machinery on a short task without Pink: the JSON keys and the table (no
+timing is asserted: speed is measured in the bench, not tested)."""
+
+from __future__ import annotations
+
+from mgddf_pin.bench import format_table, run_bench
+
+
+def test_bench_smoke():
+    res = run_bench(duration=0.3, rounds=1, warmup=10, pink=False)
+    assert set(res["ours_median_us"]) == {"mvn", "rmp", "mke"}
+    assert set(res["ours_daqp_median_us"]) == {"mvn", "rmp", "mke"}
+    assert res["pink_median_us"] == {}
+    for key in ("floor_median_us", "task_wall_s"):
+        assert res[key] > 0
+    table = format_table(res)
+    assert "ours MVN" in table and "DAQP" in table
+    for row in res["rows"].values():
+        assert row["limit_excess_deg"] == 0
