@@ -42,6 +42,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     robot, traj = task.plan(config, record_every=args.record_every)
     if args.out:
         traj.save(args.out)
+    if args.export:
+        from .export import export_trajectory  # rosbags only when a bag is written
+
+        export_trajectory(traj, args.export, robot=robot, overwrite=True)  # as --out does
     if args.html:
         from .viz import write_html  # meshcat is imported only when a page is written
 
@@ -53,6 +57,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print_summary(s)
         if args.out:
             print(f"  trajectory          {args.out}")
+        if args.export:
+            print(f"  export              {args.export}")
         if args.html:
             print(f"  animation           {args.html}")
     return 0
@@ -92,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
                      f"the ball path [m] (default {humanoid.BALL_CATCH_AMPLITUDE:g})")
     run.add_argument("--record-every", type=int, default=1, metavar="K",
                      help="keep every K-th sample of the record (long runs; default 1)")
+    run.add_argument("--export", default=None, metavar="PATH",
+                     help="also write the run as PATH.csv, PATH.mcap or a ROS 2 bag folder "
+                          "(mgddf export; .mcap and bags need the [ros] extra)")
     run.add_argument("--out", default=None, help="write the trajectory to this .npz file")
     run.add_argument("--html", default=None, metavar="OUT.html",
                      help="write an animation of the run (mgddf_pin.viz)")

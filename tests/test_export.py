@@ -307,3 +307,12 @@ def test_without_rosbags_ros_formats_name_the_extra(run, tmp_path, capsys, monke
         export.export_trajectory(traj, tmp_path / "y.mcap")
     assert list(tmp_path.iterdir()) == []
     assert export_cli(str(npz), "--out", str(tmp_path / "x.csv")) == 0     # csv needs no extra
+
+
+def test_run_export_writes_what_export_writes(tmp_path):
+    """``mgddf run --export PATH`` is ``mgddf export`` of the run (and replaces, as --out)."""
+    out = tmp_path / "run.csv"
+    for _ in range(2):
+        assert main(["run", "--duration", "0.05", "--export", str(out)]) == 0
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert data.shape == (51, 1 + 2 * 14)
