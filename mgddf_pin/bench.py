@@ -15,7 +15,16 @@ dt = 1 ms, 18 s by default):
   ``updateFramePlacements``, two ``getFrameJacobian``; for MKE also ``crba``, the inertia its
   cost needs) plus one bare, warm-started ProxSuite
   update-and-solve of the very QPs our run produced (recorded with ``problem_log``, replayed
-  with our solver settings), nothing else.
+  with our solver settings), nothing else;
+* **orientation** (issue 12): our step with the hands' orientations as a soft cost
+  (``PlannerConfig(orientation="soft", orientation_weight=1.0)``: the six rows
+  ``J_w qd = K log3(R_0 R^T)`` holding the start orientations, weight 1 against MVN's
+  ``1/2 |qd|^2``; positions hard), with ProxSuite and with DAQP, beside Pink's same two
+  ``FrameTask``s with ``orientation_cost = 1.0`` (its positions are costs too).
+
+Every row but the floors reports the run's URDF-limit excess, tracking error and the hands'
+largest orientation error against their start orientations (``orient.``; with no orientation
+task it is the drift).
 
 The runs are interleaved in rounds (ours MVN, RMP, MKE, floors, Pink backends, again ...) and
 their step times pooled, so that a machine shared with other work loads every row alike; the
@@ -34,12 +43,14 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
 from . import humanoid
 from .exceptions import MGDDFError, ParameterError
+from .objectives.orientation import rotation_angle_deg
 from .planner import Planner, PlannerConfig, solver_options
 from .robot import DualArm, embedded_urdf
 from .solvers import StepProblem
@@ -49,6 +60,9 @@ from .trajectory import excess
 
 SCHEMES = ("mvn", "rmp", "mke")
 PINK_BACKENDS = ("proxqp", "daqp")
+ORIENT_SOLVERS = ("proxsuite", "daqp")   # our soft-orientation rows
+ORIENT_CONFIG = {"orientation": "soft", "orientation_weight": 1.0}
+PINK_ORIENTATION_COST = 1.0              # Pink's FrameTask orientation_cost in its twin rows
 
 
 @dataclass
@@ -61,6 +75,7 @@ class Row:
     tracking_error_m: float = 0.0
     failures: int = 0
     relaxed: int = 0
+    orientation_error_deg: float = 0.0
     wall_s: list[float] = field(default_factory=list)
 
     def stats(self) -> dict[str, float]:
@@ -93,10 +108,11 @@ def make_setup(duration: float = humanoid.BALL_CATCH_DURATION) -> Setup:
 
 # ------------------------------------------------------------------------------------ ours
 def run_ours(setup: Setup, scheme: str, problem_log: list[StepProblem] | None = None,
-             solver: str = "proxsuite"):
-    """One planner run; returns ``(trajectory, wall seconds)``."""
+             solver: str = "proxsuite", **config: Any):
+    """One planner run (``config``: more :class:`PlannerConfig` fields, e.g.
+    ``orientation="soft"``); returns ``(trajectory, wall seconds)``."""
     planner = Planner(setup.robot, setup.goal_lower, setup.goal_upper,
-                      PlannerConfig(scheme=scheme, solver=solver))
+                      PlannerConfig(scheme=scheme, solver=solver, **config))
     t0 = time.perf_counter()
     traj = planner.run(setup.path, setup.q0, problem_log=problem_log)
     return traj, time.perf_counter() - t0
@@ -148,8 +164,10 @@ def pink_version() -> str | None:
         return "?"
 
 
-def run_pink(setup: Setup, backend: str) -> dict:
-    """The task with Pink and QP backend ``backend``; step times, excess, tracking, failures."""
+def run_pink(setup: Setup, backend: str, orientation_cost: float = 0.0) -> dict:
+    """The task with Pink and QP backend ``backend``; step times, excess, tracking, failures,
+    orientation error [deg]. ``orientation_cost``: the FrameTasks' (their targets keep the
+    start orientations)."""
     import pink
     from pink.limits import ConfigurationLimit, VelocityLimit
     from pink.tasks import FrameTask
@@ -161,8 +179,8 @@ def run_pink(setup: Setup, backend: str) -> dict:
     t = np.arange(K + 1) * dt
     pdes, _ = setup.path.sample(t)  # (K+1, 2, 3)
     configuration = pink.Configuration(model, model.createData(), robot.configuration(setup.q0))
-    tasks = [FrameTask(robot.left_frame, position_cost=1.0, orientation_cost=0.0),
-             FrameTask(robot.right_frame, position_cost=1.0, orientation_cost=0.0)]
+    tasks = [FrameTask(robot.left_frame, position_cost=1.0, orientation_cost=orientation_cost),
+             FrameTask(robot.right_frame, position_cost=1.0, orientation_cost=orientation_cost)]
     for task in tasks:
         task.set_target_from_configuration(configuration)
     targets = [task.transform_target_to_world for task in tasks]
@@ -171,8 +189,10 @@ def run_pink(setup: Setup, backend: str) -> dict:
     lid, rid = robot.left_frame_id, robot.right_frame_id
     Q = np.empty((K + 1, model.nq))
     P = np.empty((K + 1, 2, 3))
+    R = np.empty((K + 1, 2, 3, 3))
     Q[0] = configuration.q
     P[0] = configuration.data.oMf[lid].translation, configuration.data.oMf[rid].translation
+    R[0] = configuration.data.oMf[lid].rotation, configuration.data.oMf[rid].rotation
     step_ns = np.empty(K, np.int64)
     failures = 0
     clock = time.perf_counter_ns
@@ -190,14 +210,17 @@ def run_pink(setup: Setup, backend: str) -> dict:
         Q[k + 1] = configuration.q
         data = configuration.data
         P[k + 1] = data.oMf[lid].translation, data.oMf[rid].translation
+        R[k + 1] = data.oMf[lid].rotation, data.oMf[rid].rotation
     if robot._identity:
         q_arm = Q
     else:  # angles of continuous joints are not compared; position limits are what matters
         q_arm = Q[:, robot._idx_q]
     lim = excess(q_arm, robot.q_min, robot.q_max)
     err = np.linalg.norm(P - pdes, axis=-1)
+    orient = rotation_angle_deg(R[:1] @ np.swapaxes(R, -1, -2))
     return {"step_ns": step_ns, "limit_excess_deg": float(np.degrees(lim.max(initial=0.0))),
-            "tracking_error_m": float(err.max(initial=0.0)), "failures": failures}
+            "tracking_error_m": float(err.max(initial=0.0)), "failures": failures,
+            "orientation_error_deg": float(orient.max(initial=0.0))}
 
 
 # ------------------------------------------------------------------------------------ bench
@@ -244,10 +267,14 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         rows[f"ours:{s}"] = Row(f"ours {s.upper()}")
     for s in SCHEMES:
         rows[f"daqp:{s}"] = Row(f"ours {s.upper()} DAQP")
+    for sv in ORIENT_SOLVERS:
+        rows[f"orient:{sv}"] = Row(f"ours MVN soft orientation {sv}")
     for s in SCHEMES:
         rows[f"floor:{s}"] = Row(f"floor {s.upper()}")
     for bk in backends:
         rows[f"pink:{bk}"] = Row(f"Pink {bk}")
+    for bk in backends:
+        rows[f"pinkorient:{bk}"] = Row(f"Pink {bk} orientation_cost 1")
 
     # the QPs our runs produce (deterministic: the same in every round), recorded once
     problems, qs = {}, {}
@@ -260,41 +287,48 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
     for s in SCHEMES:
         run_ours(short, s)
         run_ours(short, s, solver="daqp")
+    for sv in ORIENT_SOLVERS:
+        run_ours(short, "mvn", solver=sv, **ORIENT_CONFIG)
     for bk in backends:
         run_pink(short, bk)
+        run_pink(short, bk, PINK_ORIENTATION_COST)
+
+    def record(row: Row, traj, wall: float) -> None:
+        row.step_us.append(traj.step_us[warmup:])
+        row.wall_s.append(wall)
+        m = traj.metrics()
+        row.limit_excess_deg = max(row.limit_excess_deg, m.max_limit_excess_deg)
+        row.tracking_error_m = max(row.tracking_error_m, m.max_tracking_error_m)
+        row.relaxed = max(row.relaxed, m.relaxed_steps)
+        row.orientation_error_deg = max(row.orientation_error_deg,
+                                        m.max_orientation_error_deg or 0.0)
 
     for r in range(rounds):
         say(f"round {r + 1}/{rounds}")
         for s in SCHEMES:
             traj, wall = run_ours(setup, s)
-            row = rows[f"ours:{s}"]
-            row.step_us.append(traj.step_us[warmup:])
-            row.wall_s.append(wall)
-            m = traj.metrics()
-            row.limit_excess_deg = max(row.limit_excess_deg, m.max_limit_excess_deg)
-            row.tracking_error_m = max(row.tracking_error_m, m.max_tracking_error_m)
-            row.relaxed = max(row.relaxed, m.relaxed_steps)
+            record(rows[f"ours:{s}"], traj, wall)
             ns = run_floor(setup, s, qs[s], problems[s])
             rows[f"floor:{s}"].step_us.append(ns[warmup:] / 1e3)
         for s in SCHEMES:
             traj, wall = run_ours(setup, s, solver="daqp")
-            row = rows[f"daqp:{s}"]
-            row.step_us.append(traj.step_us[warmup:])
-            row.wall_s.append(wall)
-            m = traj.metrics()
-            row.limit_excess_deg = max(row.limit_excess_deg, m.max_limit_excess_deg)
-            row.tracking_error_m = max(row.tracking_error_m, m.max_tracking_error_m)
-            row.relaxed = max(row.relaxed, m.relaxed_steps)
-        for bk in backends:
-            t0 = time.perf_counter()
-            res = run_pink(setup, bk)
-            row = rows[f"pink:{bk}"]
-            row.wall_s.append(time.perf_counter() - t0)
-            row.step_us.append(res["step_ns"][warmup:] / 1e3)
-            row.limit_excess_deg = max(row.limit_excess_deg, res["limit_excess_deg"])
-            row.tracking_error_m = max(row.tracking_error_m, res["tracking_error_m"])
-            row.failures = max(row.failures, res["failures"])
-            say(f"  pink {bk}: {row.stats()['median_us']:.1f} us")
+            record(rows[f"daqp:{s}"], traj, wall)
+        for sv in ORIENT_SOLVERS:
+            traj, wall = run_ours(setup, "mvn", solver=sv, **ORIENT_CONFIG)
+            record(rows[f"orient:{sv}"], traj, wall)
+        for kind, cost in (("pink", 0.0), ("pinkorient", PINK_ORIENTATION_COST)):
+            for bk in backends:
+                t0 = time.perf_counter()
+                res = run_pink(setup, bk, cost)
+                row = rows[f"{kind}:{bk}"]
+                row.wall_s.append(time.perf_counter() - t0)
+                row.step_us.append(res["step_ns"][warmup:] / 1e3)
+                row.limit_excess_deg = max(row.limit_excess_deg, res["limit_excess_deg"])
+                row.tracking_error_m = max(row.tracking_error_m, res["tracking_error_m"])
+                row.failures = max(row.failures, res["failures"])
+                row.orientation_error_deg = max(row.orientation_error_deg,
+                                                res["orientation_error_deg"])
+                say(f"  {row.name}: {row.stats()['median_us']:.1f} us")
 
     stats = {k: row.stats() for k, row in rows.items()}
     ours = {s: stats[f"ours:{s}"]["median_us"] for s in SCHEMES}
@@ -309,9 +343,17 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         "pink_installed": pink_version() is not None,
         "rows": {k: {"name": row.name, **stats[k], "limit_excess_deg": row.limit_excess_deg,
                      "tracking_error_m": row.tracking_error_m, "failures": row.failures,
-                     "relaxed": row.relaxed,
+                     "relaxed": row.relaxed, "orientation_error_deg": row.orientation_error_deg,
                      "wall_s": float(np.median(row.wall_s)) if row.wall_s else None}
                  for k, row in rows.items()},
+        "orientation": {
+            "ours_median_us": {sv: stats[f"orient:{sv}"]["median_us"] for sv in ORIENT_SOLVERS},
+            "pink_median_us": {bk: stats[f"pinkorient:{bk}"]["median_us"] for bk in backends},
+            "pink_over_ours": {bk: stats[f"pinkorient:{bk}"]["median_us"]
+                               / stats["orient:proxsuite"]["median_us"] for bk in backends},
+            "pink_over_ours_daqp": {bk: stats[f"pinkorient:{bk}"]["median_us"]
+                                    / stats["orient:daqp"]["median_us"] for bk in backends},
+        },
         "ours_median_us": ours,
         "ours_daqp_median_us": ours_daqp,
         "pink_over_ours_daqp": {bk: v / ours_daqp["mvn"] for bk, v in pink_med.items()},
@@ -341,20 +383,25 @@ def format_table(res: dict) -> str:
         f"rounds, first {task['warmup']} steps of each run dropped",
         "",
         f"{'step':<34}{'median':>8}{'p90':>8}{'p99':>8}  {'limit exc.':>10}"
-        f"{'track err':>11}{'raised':>8}{'relaxed':>8}",
-        f"{'':<34}{'[us]':>8}{'[us]':>8}{'[us]':>8}  {'[deg]':>10}{'[mm]':>11}",
+        f"{'track err':>11}{'raised':>8}{'relaxed':>8}{'orient.':>9}",
+        f"{'':<34}{'[us]':>8}{'[us]':>8}{'[us]':>8}  {'[deg]':>10}{'[mm]':>11}"
+        f"{'':>16}{'[deg]':>9}",
     ]
     labels = {
         "ours": "ours {s} (Controller.step)",
         "daqp": "ours {s} (step, DAQP)",
         "floor": "floor {s} (pin kin + bare QP)",
         "pink": "Pink + {s}",
+        "orient": "ours MVN, soft orient. ({s})",
+        "pinkorient": "Pink + {s}, orient. cost 1",
     }
     for key, row in res["rows"].items():
         kind, what = key.split(":")
-        label = labels[kind].format(s=what.upper() if kind != "pink" else what)
+        label = labels[kind].format(s=what.upper() if kind in ("ours", "daqp", "floor")
+                                    else what)
         metrics = (f"  {row['limit_excess_deg']:>10.3g}{row['tracking_error_m'] * 1e3:>11.3g}"
-                   f"{row['failures']:>8d}{row['relaxed']:>8d}") if kind != "floor" else ""
+                   f"{row['failures']:>8d}{row['relaxed']:>8d}"
+                   f"{row.get('orientation_error_deg', 0.0):>9.3g}") if kind != "floor" else ""
         lines.append(f"{label:<34}{row['median_us']:>8.1f}{row['p90_us']:>8.1f}"
                      f"{row['p99_us']:>8.1f}{metrics}")
     lines.append("")
@@ -363,7 +410,13 @@ def format_table(res: dict) -> str:
             f"{bk} {r:.1f}x" for bk, r in res["pink_over_ours"].items())
             + "; Pink / ours with DAQP: " + ", ".join(
             f"{bk} {r:.1f}x" for bk, r in res["pink_over_ours_daqp"].items()))
-    elif not res["pink_installed"]:
+    orient = res.get("orientation", {})
+    if orient.get("pink_over_ours"):
+        lines.append("soft orientation, Pink / ours (medians): " + ", ".join(
+            f"{bk} {r:.1f}x" for bk, r in orient["pink_over_ours"].items())
+            + "; Pink / ours with DAQP: " + ", ".join(
+            f"{bk} {r:.1f}x" for bk, r in orient["pink_over_ours_daqp"].items()))
+    if not res["pink_median_us"] and not res["pink_installed"]:
         lines.append("Pink (pin-pink) is not installed: its rows are skipped "
                      "(pip install 'mgddf_pin[bench]')")
     lines.append("ours / floor (medians, ProxSuite): " + ", ".join(

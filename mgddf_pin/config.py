@@ -142,4 +142,9 @@ def solver_options(config: PlannerConfig) -> dict[str, Any]:
     opts = dict(SOLVER_OPTIONS.get((config.solver, config.scheme), {}))
     if config.solver in ("lvi", "rnn"):
         opts["time_limit"] = REFERENCE_TIME_LIMIT
+    if "soft" in (config.orientation, config.relative):
+        # soft rows make the Hessian dense and new every step (M + A^T W A): as for MKE, keep
+        # ProxQP's BCL rule; without it a feasible ball-catch step took up to 33 iterations
+        # (over the cap of 20: relaxed), with it at most 13
+        opts.pop("bcl_update", None)
     return opts

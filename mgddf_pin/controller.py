@@ -96,7 +96,10 @@ class Controller:
     parameters (:class:`~mgddf_pin.config.PlannerConfig`); duration: task time T_d [s], the
     sigmoid's midpoint is ``tau = T_d / N``. tasks, limits: extra task / limit objects, added
     after the default ones (hand positions; velocity limits then the moving-limit box), in
-    priority order.
+    priority order. ``config.relative`` / ``config.orientation`` other than ``"off"`` add the
+    two-hand relative task (``self.relative``, priority 1) and the hands' orientation task
+    (``self.orientation``, priority 2; ``set_target`` for moving targets), hard or soft
+    (:mod:`mgddf_pin.objectives.relative`, :mod:`mgddf_pin.objectives.orientation`).
 
     Use::
 
@@ -196,6 +199,7 @@ class Controller:
         self.problem_log: list[StepProblem] | None = None
         self._t_prev = math.inf  # no step before reset
         self._scheme = None
+        self._scheme_constant = False
         self._fast = None  # the solver's bound in-place solve, after the first step
         self._diagonal = False
         self._qshape = (n,)
@@ -214,6 +218,7 @@ class Controller:
         self.robot.check_posture(q0)
         cfg = self.config
         self._scheme = make_scheme(cfg.scheme, self.robot, q0, cfg.rmp_lambda)
+        self._scheme_constant = bool(getattr(self._scheme, "constant", False))
         for task in self.tasks:
             task.reset(q0)
         for lim in self.limits:
@@ -269,14 +274,16 @@ class Controller:
                 full = self._full
                 full[0, :], full[1, :] = box[0], box[1]
         lo, hi = box[0], box[1]
+        fast = self._fast
         if self._soft:
-            self._scheme.write(q, self._M, self._c, self._fast is None)
+            self._scheme.write(q, self._M, self._c, fast is None)
             self._add_soft_costs()
             H_new = g_new = True
+        elif fast is not None and self._scheme_constant:  # MVN: M and c written once
+            H_new = g_new = False
         else:
-            H_new, g_new = self._scheme.write(q, self.H, self.g, self._fast is None)
+            H_new, g_new = self._scheme.write(q, self.H, self.g, fast is None)
         # ---- solve
-        fast = self._fast
         if fast is not None and not (H_new and self._diagonal):
             x, solved, iterations = fast(H_new, g_new)
             checked = solved  # ProxQP / DAQP report no success on NaN: a solved x is finite
@@ -303,18 +310,21 @@ class Controller:
         self._qd_prev[...] = qd
         self._t_prev = t
         info = self.info
-        info.t, info.iterations, info.budget_hit = t, iterations, budget_hit
-        c = self.counters
-        c.steps += 1
-        if relaxed or info.relaxed:
-            info.relaxed, info.relaxed_tasks = bool(relaxed), relaxed
-            c.relaxed_steps += bool(relaxed)
-        if budget_hit:
-            c.budget_hits += 1
+        info.t, info.iterations = t, iterations
+        self.counters.steps += 1
+        if relaxed or budget_hit or info.relaxed or info.budget_hit:
+            self._count(relaxed, budget_hit)
         if self.problem_log is not None:
             self.problem_log.append(StepProblem(self.H.copy(), self.g.copy(), self.A.copy(),
                                                 self.b.copy(), lo.copy(), hi.copy()))
         return qd if out is not None else qd.copy()
+
+    def _count(self, relaxed: tuple[str, ...], budget_hit: bool) -> None:
+        """The step's relaxation and fallback into ``info`` and the counters."""
+        info, c = self.info, self.counters
+        info.relaxed, info.relaxed_tasks, info.budget_hit = bool(relaxed), relaxed, budget_hit
+        c.relaxed_steps += bool(relaxed)
+        c.budget_hits += budget_hit
 
     # ------------------------------------------------------------------ solving
     def _add_soft_costs(self) -> None:
@@ -348,6 +358,10 @@ class Controller:
         """Relax the equality tasks, lowest priority first, until a QP is solved."""
         w = self.config.relax_weight
         tasks = self._hard
+        for task in tasks:  # absurd targets: a finite, well-scaled relaxed QP
+            shorten = getattr(task, "shorten", None)
+            if shorten is not None:
+                shorten()
         order = sorted(range(len(tasks)), key=lambda i: -tasks[i].priority)
         relaxed: list[int] = []
         lo, hi = self._box[0], self._box[1]

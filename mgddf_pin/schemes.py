@@ -41,6 +41,7 @@ class MVN:
 
     name = "mvn"
     diagonal = True
+    constant = True  # M and c never change: the controller writes them once
 
     def __init__(self, n: int) -> None:
         self.n = n

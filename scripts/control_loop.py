@@ -10,7 +10,8 @@ Each period (``--rate`` Hz, default 1000) the loop
 3. sends the command; the simulated robot applies it ``--delay`` periods later through a
    first-order actuator lag with time constant ``--lag`` [s] (exact discretisation:
    ``qd <- qd + (1 - exp(-dt / lag)) (qd_cmd - qd)``), then ``q <- q + dt qd``;
-4. sleeps until the next tick. A period whose work (measure, step, actuate) ends after the next
+4. sleeps until the next tick (the last 0.2 ms busy-waiting; the garbage collector is off
+   during the loop). A period whose work (measure, step, actuate) ends after the next
    tick is a *deadline miss*; the loop then carries on at the next free tick.
 
 The metrics are computed on the simulated (true) joints, not on what the controller was told:
@@ -24,6 +25,7 @@ package.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import sys
@@ -41,6 +43,8 @@ from mgddf_pin.bounds import gesture_band  # noqa: E402
 from mgddf_pin.cliargs import add_planner_args, config_from_args, number  # noqa: E402
 from mgddf_pin.taskfile import DEFAULT_TASK, load_task, override_trajectory  # noqa: E402
 from mgddf_pin.trajectory import excess  # noqa: E402
+
+SPIN = 2e-4  # [s] the last part of each wait is a busy wait (sleep wakes up late by ~60 us)
 
 
 def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0.0,
@@ -80,6 +84,8 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
     P, V = path.sample(np.arange(K + 1) * dt)
     misses = 0
     clock = time.perf_counter
+    gc.collect()
+    gc.disable()  # no collector pause inside the loop (a real-time loop's habit)
     start = clock()
     Q[0] = q
     for k in range(K):
@@ -101,9 +107,10 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
                 misses += 1
                 start += (math.floor((now - next_tick) / dt) + 1) * dt  # next free tick
             else:
-                time.sleep(max(0.0, next_tick - now - 5e-5))
+                time.sleep(max(0.0, next_tick - now - SPIN))
                 while clock() < next_tick:
                     pass
+    gc.enable()
     ctrl.gesture.limits_at(K * dt, out=LIM[K])
     t_all = np.arange(K + 1) * dt
     band = gesture_band(t_all, robot.q_min, robot.q_max, gl, gu, cfg.bounds.tau(T), cfg.bounds.rho)

@@ -62,6 +62,7 @@ class GestureLimit:
         P[..., 3] = np.clip(P[..., 3], -BIG, BIG)
         self._P = P.reshape(2 * n, 4).copy()      # the band before the margin
         self._margin = params.method == "mgddf"
+        self._safe = params.method == "mgddf-safe"
         shrink, hold_lo, hold_hi = margin_terms(goal_lower, goal_upper, params.kappa)
         self._shrink = shrink.reshape(2 * n)
         self._hold_lo = np.clip(hold_lo, -BIG, BIG).reshape(2 * n)
@@ -85,8 +86,9 @@ class GestureLimit:
         s = 0.5 * (1.0 + math.tanh(x))
         phi = self._phi
         phi[0] = s
-        phi[1] = 0.5 * (1.0 + math.tanh((t + self.dt - self.tau) / two_rho)) - s
-        phi[2] = 0.5 * (1.0 - math.tanh(x))
+        if self._safe:  # the lag term and the cushion: MGDDF-safe's columns only
+            phi[1] = 0.5 * (1.0 + math.tanh((t + self.dt - self.tau) / two_rho)) - s
+            phi[2] = 0.5 * (1.0 - math.tanh(x))
         return s
 
     def _segment(self, s: float) -> None:

@@ -8,11 +8,12 @@ and velocity [m/s] set each step (:meth:`HandPositionTask.set_target`); ``K`` th
 gain [1/s]. With ``K dt <= 1`` the discrete feedback ``e_{k+1} = (1 - K dt) e_k`` of an exactly
 met equality shrinks the error without overshoot (``PlannerConfig.validate``).
 
-Our addition: each hand's right-hand side is shortened to at most ``max_speed`` (default
-:data:`MAX_HAND_SPEED`, 10 m/s) along its own direction. No arm of ours moves a hand that fast,
-so a reachable target is unaffected (the ball catch's ``b`` is a few cm/s); an absurd target
-(1e9 m away) then asks for a fast but finite hand velocity, and the step's QP, relaxed or not,
-stays well scaled (its solve time bounded, issue "Bounded cost").
+Our addition: before a relaxed solve (the equality could not be met) each hand's right-hand side
+is shortened to at most ``max_speed`` (default :data:`MAX_HAND_SPEED`, 10 m/s) along its own
+direction (:meth:`HandPositionTask.shorten`). No arm of ours moves a hand that fast, so a
+reachable target is unaffected (the ball catch's ``b`` is a few cm/s); an absurd target (1e9 m
+away) then gives a relaxed QP with a fast but finite target velocity, well scaled, whose solve
+time is bounded (README, "Bounded cost").
 """
 
 from __future__ import annotations
@@ -55,9 +56,12 @@ class HandPositionTask:
 
     def write(self, t: float, q: np.ndarray) -> None:
         self._kin(q)  # f(q) into p_act, J(q) into A
+        self._Gb.dot(self._y, out=self._b)  # pd_dot + K (p_d - f)
+
+    def shorten(self) -> None:
+        """Shorten each hand's ``b`` to at most ``max_speed`` [m/s] (before a relaxed solve)."""
         b = self._b
-        self._Gb.dot(self._y, out=b)  # pd_dot + K (p_d - f)
-        if b @ b > self._max_speed2:  # an absurd target: each hand's b shortened to max_speed
+        if b @ b > self._max_speed2:
             for hand in (b[:3], b[3:]):
                 norm = float(np.sqrt(hand @ hand))
                 if norm > self.max_speed:

@@ -167,10 +167,14 @@ class HandOrientationTask:
         self._target = target
         self._A: np.ndarray | None = None
         self._b: np.ndarray | None = None
-        m = robot.model
-        self._fids = (robot.left_frame_id, robot.right_frame_id)
+        m, d = robot.model, robot.data
+        fids = (robot.left_frame_id, robot.right_frame_id)
         self._cols = None if robot._identity else robot._idx_v
-        self._args = [(m, robot.data, fid, pin.LOCAL_WORLD_ALIGNED) for fid in self._fids]
+        self._args = [(m, d, fid, pin.LOCAL_WORLD_ALIGNED) for fid in fids]
+        # R^T of each hand: transposed views of Pinocchio's placements, refreshed by every
+        # updateFramePlacements of robot.data
+        self._RT = [d.oMf[fid].rotation.T for fid in fids]
+        self._E = np.zeros((2, 3, 3))  # R_d R^T per hand
 
     def set_target(self, target: Target | None) -> None:
         """Follow ``target(t) -> (R_d (2, 3, 3), omega_d (2, 3) [rad/s])``; None: hold the
@@ -179,6 +183,7 @@ class HandOrientationTask:
 
     def bind(self, A: np.ndarray, b: np.ndarray) -> None:
         self._A, self._b = A, b
+        self._rows = [(A[3 * h:3 * h + 3], b[3 * h:3 * h + 3]) for h in (0, 1)]
 
     def reset(self, q0: np.ndarray) -> None:
         """Store the hands' orientations at ``q0`` [rad] as the held target."""
@@ -193,12 +198,15 @@ class HandOrientationTask:
     def write(self, t: float, q: np.ndarray) -> None:
         """Rows ``J_w qd = omega_d + K log3(R_d R^T)`` (module doc) at ``t`` [s], ``q`` [rad],
         from the kinematics already in ``robot.data``."""
-        R_des, omega = self.target(t)
-        A, b, K = self._A, self._b, self.gain
-        d, gfj, log3, cols = self.robot.data, pin.getFrameJacobian, pin.log3, self._cols
+        held = self._target is None
+        R_des, omega = (self.R_des, None) if held else self._target(t)
+        K, E, cols = self.gain, self._E, self._cols
+        gfj, log3, matmul, multiply = pin.getFrameJacobian, pin.log3, np.matmul, np.multiply
         for h in (0, 1):
-            R = d.oMf[self._fids[h]].rotation
-            rows = slice(3 * h, 3 * h + 3)
-            b[rows] = omega[h] + K * log3(R_des[h] @ R.T)
+            A_h, b_h = self._rows[h]
+            matmul(R_des[h], self._RT[h], out=E[h])
+            multiply(log3(E[h]), K, out=b_h)
+            if not held:
+                b_h += omega[h]
             J = gfj(*self._args[h])
-            A[rows] = J[3:] if cols is None else J[3:, cols]
+            A_h[...] = J[3:] if cols is None else J[3:, cols]
