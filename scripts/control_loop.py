@@ -10,9 +10,11 @@ Each period (``--rate`` Hz, default 1000) the loop
 3. sends the command; the simulated robot applies it ``--delay`` periods later through a
    first-order actuator lag with time constant ``--lag`` [s] (exact discretisation:
    ``qd <- qd + (1 - exp(-dt / lag)) (qd_cmd - qd)``), then ``q <- q + dt qd``;
-4. sleeps until the next tick (the last 0.2 ms busy-waiting; the garbage collector is off
-   during the loop). A period whose work (measure, step, actuate) ends after the next
-   tick is a *deadline miss*; the loop then carries on at the next free tick.
+4. sleeps until the next tick (the last 0.3 ms busy-waiting; the garbage collector is off
+   during the loop; the process asks for SCHED_FIFO priority, as a robot's control loop does,
+   and carries on without it when the OS refuses). A period whose work (measure, step,
+   actuate) ends after the next tick is a *deadline miss*; the loop then carries on at the next
+   free tick. The clock starts after the first step, which builds the solver's workspace.
 
 The metrics are computed on the simulated (true) joints, not on what the controller was told:
 URDF-limit excess, band excess (GDDF band), margin excess (the method's own limits), the
@@ -28,6 +30,7 @@ import argparse
 import gc
 import json
 import math
+import os
 import sys
 import time
 from collections import deque
@@ -44,7 +47,18 @@ from mgddf_pin.cliargs import add_planner_args, config_from_args, number  # noqa
 from mgddf_pin.taskfile import DEFAULT_TASK, load_task, override_trajectory  # noqa: E402
 from mgddf_pin.trajectory import excess  # noqa: E402
 
-SPIN = 2e-4  # [s] the last part of each wait is a busy wait (sleep wakes up late by ~60 us)
+SPIN = 3e-4  # [s] the last part of each wait is a busy wait (sleep wakes up late by ~60 us)
+
+
+def _realtime_priority():
+    """Run under SCHED_FIFO (as a robot's control loop does) when the OS allows it; return the
+    previous ``(policy, param)`` to restore, or None when it is not allowed."""
+    try:
+        old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+        return old
+    except (AttributeError, PermissionError, OSError):
+        return None
 
 
 def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0.0,
@@ -86,6 +100,7 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
     clock = time.perf_counter
     gc.collect()
     gc.disable()  # no collector pause inside the loop (a real-time loop's habit)
+    policy = _realtime_priority() if realtime else None
     start = clock()
     Q[0] = q
     for k in range(K):
@@ -100,6 +115,8 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
         qd_act += alpha * (applied - qd_act)
         q = q + dt * qd_act
         Q[k + 1], QD_ACT[k] = q, qd_act
+        if k == 0:  # the first step builds the solver's workspace: the loop's clock starts
+            start = clock()  # after it, as a robot's loop is armed before it is started
         if realtime:
             next_tick = start + (k + 1) * dt
             now = clock()
@@ -111,6 +128,8 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
                 while clock() < next_tick:
                     pass
     gc.enable()
+    if policy is not None:
+        os.sched_setscheduler(0, *policy)
     ctrl.gesture.limits_at(K * dt, out=LIM[K])
     t_all = np.arange(K + 1) * dt
     band = gesture_band(t_all, robot.q_min, robot.q_max, gl, gu, cfg.bounds.tau(T), cfg.bounds.rho)
