@@ -1,4 +1,4 @@
-"""Command line: ``mgddf run | compare | replay | bench | export | sim``.
+"""Command line: ``mgddf run | compare | replay | bench | export | sim | sweep``.
 
 Every :class:`~mgddf_pin.exceptions.MGDDFError` becomes one line on stderr and exit code 2.
 Subcommands live in their own modules; each exposes ``register(subparsers)`` which adds its
@@ -14,15 +14,11 @@ import json
 import sys
 from collections.abc import Sequence
 
-from . import humanoid
 from .cliargs import (
-    MergePosture,
     OneLineParser,
-    add_planner_args,
+    add_task_args,
     config_from_args,
     json_default,
-    number,
-    posture_arg,
     print_summary,
     task_from_args,
 )
@@ -33,7 +29,7 @@ from .trajectory import summary
 __all__ = ["build_parser", "main", "run_embedded", "summary"]
 
 # modules that add subcommands beside `run`, each with register(subparsers)
-SUBCOMMAND_MODULES = ("compare", "viz", "bench", "export", "sim")
+SUBCOMMAND_MODULES = ("compare", "viz", "bench", "export", "sim", "sweep")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -72,30 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
         "run", help="plan a task (default: the ball catch on the embedded humanoid)",
         description="Plan a task file (default robots/ball_catch.toml), or the ball-catch "
                     "motion on --urdf PATH / --robot NAME. Flags override the task file.")
-    run.add_argument("task", nargs="?", default=None, metavar="TASK.toml",
-                     help="task file (robot, posture, gesture, trajectory, planner)")
-    g = run.add_argument_group("robot")
-    g.add_argument("--urdf", default=None, help="URDF file of the robot")
-    g.add_argument("--robot", default=None, help="example-robot-data robot: talos, baxter, "
-                   "romeo (frames and locked joints preset) or a URDF stem (give the frames)")
-    g.add_argument("--left-frame", default=None, help="left hand frame")
-    g.add_argument("--right-frame", default=None, help="right hand frame")
-    g.add_argument("--posture", type=posture_arg, action=MergePosture, default=None,
-                   metavar="JOINT=VALUE,...", help="locked-joint values and arm start posture "
-                   "[rad or m]; repeatable. Arm joints not given start as --start says")
-    g.add_argument("--start", default=None, metavar="auto|neutral",
-                   help="arm start posture: auto (searched: hands in front of the chest, away "
-                   "from singularity and limits) or neutral (neutral clipped into the middle "
-                   "80%% of each range). Default: auto unless arm start values are given")
-    g.add_argument("--gesture", default=None, metavar="FILE.toml", help="goal bands per joint "
-                   "in degrees ({lower, upper} or {goal}); joints left out keep their limits")
-    g.add_argument("--package-dir", action="append", default=None, metavar="DIR",
-                   help="folder for package:// mesh paths; repeatable")
-    add_planner_args(run)
-    run.add_argument("--duration", type=number, default=None, help="task time T_d [s] "
-                     f"(default {humanoid.BALL_CATCH_DURATION:g})")
-    run.add_argument("--amplitude", type=number, default=None, help="length of each leg of "
-                     f"the ball path [m] (default {humanoid.BALL_CATCH_AMPLITUDE:g})")
+    add_task_args(run)
     run.add_argument("--record-every", type=int, default=1, metavar="K",
                      help="keep every K-th sample of the record (long runs; default 1)")
     run.add_argument("--export", default=None, metavar="PATH",

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import humanoid
 from .bounds import BoundParams
 from .config import PlannerConfig
 from .exceptions import TaskError
@@ -34,6 +35,7 @@ def number(text: str) -> float:
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
 
 def add_planner_args(p: argparse.ArgumentParser) -> None:
     """Planner options shared by every command that plans."""
@@ -69,6 +71,7 @@ def add_planner_args(p: argparse.ArgumentParser) -> None:
                    metavar="W", help=f"cost weight of a soft relative task "
                    f"(default {d.relative_weight:g})")
 
+
 def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
                      ) -> PlannerConfig:
     """A :class:`PlannerConfig` from ``base`` overridden by the options that were given."""
@@ -89,6 +92,7 @@ def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
                    orientation_weight=pick("orientation_weight", base.orientation_weight),
                    relative=pick("relative", base.relative),
                    relative_weight=pick("relative_weight", base.relative_weight))
+
 
 def print_summary(s: dict, file=None) -> None:
     file = file or sys.stdout
@@ -113,6 +117,7 @@ def print_summary(s: dict, file=None) -> None:
           + (f" ({', '.join(by_task)})" if by_task else ""), file=file)
     print(f"  budget hits         {s['budget_hits']}", file=file)
     print(f"  median step         {s['median_step_us']:.1f} us", file=file)
+
 
 def task_from_args(args: argparse.Namespace) -> Task:
     """The task of ``mgddf run``: the TASK file (default ``robots/ball_catch.toml`` unless
@@ -150,6 +155,7 @@ def task_from_args(args: argparse.Namespace) -> Task:
     override_trajectory(task, getattr(args, "duration", None), getattr(args, "amplitude", None))
     return task
 
+
 def posture_arg(text: str) -> dict[str, float]:
     """argparse type of --posture: ``joint=value,joint=value`` [rad or m]."""
     out = {}
@@ -168,13 +174,44 @@ class MergePosture(argparse.Action):
         merged.update(values)
         setattr(namespace, self.dest, merged)
 
+
 def json_default(o):
     if isinstance(o, np.generic):
         return o.item()
     raise TypeError(type(o).__name__)
+
 
 class OneLineParser(argparse.ArgumentParser):
     """An ArgumentParser whose usage errors are one line on stderr and exit code 2."""
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def add_task_args(p: argparse.ArgumentParser) -> None:
+    """The task a command runs: ``TASK.toml``, the robot, its posture and gesture, the planner
+    options, ``--duration`` and ``--amplitude`` (``mgddf run``, ``mgddf sim``)."""
+    p.add_argument("task", nargs="?", default=None, metavar="TASK.toml",
+                     help="task file (robot, posture, gesture, trajectory, planner)")
+    g = p.add_argument_group("robot")
+    g.add_argument("--urdf", default=None, help="URDF file of the robot")
+    g.add_argument("--robot", default=None, help="example-robot-data robot: talos, baxter, "
+                   "romeo (frames and locked joints preset) or a URDF stem (give the frames)")
+    g.add_argument("--left-frame", default=None, help="left hand frame")
+    g.add_argument("--right-frame", default=None, help="right hand frame")
+    g.add_argument("--posture", type=posture_arg, action=MergePosture, default=None,
+                   metavar="JOINT=VALUE,...", help="locked-joint values and arm start posture "
+                   "[rad or m]; repeatable. Arm joints not given start as --start says")
+    g.add_argument("--start", default=None, metavar="auto|neutral",
+                   help="arm start posture: auto (searched: hands in front of the chest, away "
+                   "from singularity and limits) or neutral (neutral clipped into the middle "
+                   "80%% of each range). Default: auto unless arm start values are given")
+    g.add_argument("--gesture", default=None, metavar="FILE.toml", help="goal bands per joint "
+                   "in degrees ({lower, upper} or {goal}); joints left out keep their limits")
+    g.add_argument("--package-dir", action="append", default=None, metavar="DIR",
+                   help="folder for package:// mesh paths; repeatable")
+    add_planner_args(p)
+    p.add_argument("--duration", type=number, default=None, help="task time T_d [s] "
+                     f"(default {humanoid.BALL_CATCH_DURATION:g})")
+    p.add_argument("--amplitude", type=number, default=None, help="length of each leg of "
+                     f"the ball path [m] (default {humanoid.BALL_CATCH_AMPLITUDE:g})")

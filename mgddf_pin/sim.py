@@ -62,12 +62,11 @@ from typing import Any
 
 import numpy as np
 
-from .bounds import gesture_band, validate_safe_margin
+from .bounds import gesture_band
 from .config import PlannerConfig
 from .controller import Controller
 from .exceptions import JointError, MGDDFError, ParameterError, RobotModelError
-from .planner import BIG_LIMIT
-from .preflight import preflight
+from .planner import BIG_LIMIT, Planner
 from .robot import DualArm, _close
 from .taskfile import Task
 from .trajectory import Trajectory
@@ -584,28 +583,17 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
     faults.validate()
     sim.validate(cfg.dt)
     mujoco = require_mujoco()
-    # ---- the task, as Task.plan builds it
-    robot = task.build_robot()
-    mode = task.start_mode(robot)
-    robot.start_posture()
-    gl, gu = task.goal_band(robot)
-    q0 = task.start_posture(robot, gl, gu, cfg)
-    path = task.hand_path(robot, q0)
-    T_d = task.duration(path)
-    cfg.validate(T_d)
-    if cfg.bounds.method == "mgddf-safe":
-        validate_safe_margin(cfg.bounds, robot.q_min, robot.q_max, gl, gu, robot.qd_max, cfg.dt,
-                             names=robot.joint_names, q0=q0, duration=T_d)
+    # ---- the task, as Task.plan builds and checks it
+    setup = task.setup(cfg)
+    robot, q0, gl, gu, path, T_d = (setup.robot, setup.q0, setup.goal_lower, setup.goal_upper,
+                                    setup.path, setup.duration)
+    Planner(robot, gl, gu, cfg).check(path, q0, T_d)  # every check of a planned run
     for p in faults.pushes:
         if p.joint not in robot.joint_names:
             raise JointError(f"push joint {p.joint!r} is not an arm joint; close names: "
                              f"{_close(p.joint, robot.joint_names)}")
     if check_reach:  # as Task.plan: one ReachWarning line if part of the path is out of reach
-        other = "--posture JOINT=VALUE" if mode == "auto" else \
-            "--start auto or --posture JOINT=VALUE"
-        hint = (f"a smaller amplitude or nearer waypoints, another start ({other}) or a "
-                f"later gesture (larger N or rho)")
-        preflight(robot, path, q0, gl, gu, cfg.bounds, T_d, cfg.dt, hint=hint)
+        task.check_reach(setup)
     ctrl = Controller(robot, gl, gu, cfg, duration=T_d)
     sm = build_model(robot, sim, faults.force_scale, q0)
     # ---- the loop
@@ -627,6 +615,9 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
     relaxed, budget = np.zeros(K, bool), np.zeros(K, bool)
     step_ns = np.empty(K, np.int64)
     ctrl.reset(q0)
+    orientation = getattr(setup, "orientation", None)
+    if orientation is not None and ctrl.orientation is not None:  # waypoint orientations
+        ctrl.orientation.set_target(orientation.sample)
     info, gesture, step = ctrl.info, ctrl.gesture, ctrl.step
     q_ref, v_cmd = q0.copy(), np.zeros(n)
     pending: deque[np.ndarray] = deque()
@@ -709,7 +700,7 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
               "left_frame": robot.left_frame, "right_frame": robot.right_frame,
               "posture": {k: float(v) for k, v in robot.posture.items()},
               "package_dirs": list(robot.package_dirs), "duration": T_d, "record_every": 1,
-              **cfg.to_dict(), "task": task.source, "start": mode, "source": "mujoco",
+              **cfg.to_dict(), "task": task.source, "start": setup.start_mode, "source": "mujoco",
               "sim": sim_meta},
         budget_hit=budget)
     return SimRun(robot, traj, QV, APPLIED, max(vmax, 0.0), fmax, saturated, dropped, sim,
@@ -733,27 +724,9 @@ def _push_arg(text: str) -> Push:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``mgddf sim``: those of ``mgddf run`` plus the simulation's."""
-    from .cliargs import MergePosture, add_planner_args, number, posture_arg
+    from .cliargs import add_task_args, number
 
-    p.add_argument("task", nargs="?", default=None, metavar="TASK.toml",
-                   help="task file (default robots/ball_catch.toml)")
-    g = p.add_argument_group("robot (as mgddf run)")
-    g.add_argument("--urdf", default=None, help="URDF file of the robot")
-    g.add_argument("--robot", default=None, help="example-robot-data robot (talos, baxter, "
-                   "romeo or a URDF stem)")
-    g.add_argument("--left-frame", default=None, help="left hand frame")
-    g.add_argument("--right-frame", default=None, help="right hand frame")
-    g.add_argument("--posture", type=posture_arg, action=MergePosture, default=None,
-                   metavar="JOINT=VALUE,...", help="locked-joint values and arm start posture "
-                   "[rad or m]; repeatable")
-    g.add_argument("--start", default=None, metavar="auto|neutral", help="arm start posture")
-    g.add_argument("--gesture", default=None, metavar="FILE.toml", help="goal bands [deg]")
-    g.add_argument("--package-dir", action="append", default=None, metavar="DIR",
-                   help="folder for package:// paths; repeatable")
-    add_planner_args(p)
-    p.add_argument("--duration", type=number, default=None, help="task time T_d [s]")
-    p.add_argument("--amplitude", type=number, default=None,
-                   help="length of each leg of the ball path [m]")
+    add_task_args(p)
     s, d = p.add_argument_group("simulated robot"), SimConfig()
     s.add_argument("--timestep", type=number, default=d.timestep,
                    help=f"physics step [s] (default {d.timestep:g}); dt must be a multiple")

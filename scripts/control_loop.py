@@ -83,6 +83,8 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
     robot, q0, gl, gu, path, T = s.robot, s.q0, s.goal_lower, s.goal_upper, s.path, s.duration
     ctrl = Controller(robot, gl, gu, cfg, duration=T)
     ctrl.reset(q0)
+    if s.orientation is not None and ctrl.orientation is not None:  # waypoint orientations
+        ctrl.orientation.set_target(s.orientation.sample)
     if stop is not None and not (math.isfinite(stop) and 0 < stop):
         raise ParameterError(f"--stop = {stop} must be a time > 0 s")
     K = int(round(min(T, stop if stop is not None else T) / dt))

@@ -6,8 +6,19 @@ import pytest
 
 from mgddf_pin import humanoid
 from mgddf_pin.robot import DualArm, embedded_urdf
+from mgddf_pin.tasks import ball_catch
 
 
 @pytest.fixture(scope="session")
 def humanoid_robot() -> DualArm:
     return DualArm(embedded_urdf(), humanoid.LEFT_FRAME, humanoid.RIGHT_FRAME)
+
+
+@pytest.fixture(scope="session")
+def setup(humanoid_robot):
+    """The paper's ball catch: ``(robot, q0, path, goal_lower, goal_upper)``."""
+    q0 = humanoid.start_posture()
+    path = ball_catch(humanoid_robot.hand_positions(q0), humanoid.BALL_CATCH_AMPLITUDE,
+                      humanoid.BALL_CATCH_DURATION)
+    gl, gu = humanoid.goal_band()
+    return humanoid_robot, q0, path, gl, gu

@@ -15,18 +15,9 @@ from mgddf_pin.config import solver_options
 from mgddf_pin.planner import Planner, PlannerConfig
 from mgddf_pin.robot import DualArm
 from mgddf_pin.schemes import MKE, make_scheme, objective
-from mgddf_pin.tasks import HandPath, ball_catch
+from mgddf_pin.tasks import HandPath
 
 DATA = Path(__file__).parent / "data" / "ball_catch_v1.npz"  # saved by the planner of v0.1
-
-
-@pytest.fixture(scope="module")
-def setup(humanoid_robot):
-    q0 = humanoid.start_posture()
-    path = ball_catch(humanoid_robot.hand_positions(q0), humanoid.BALL_CATCH_AMPLITUDE,
-                      humanoid.BALL_CATCH_DURATION)
-    gl, gu = humanoid.goal_band()
-    return humanoid_robot, q0, path, gl, gu
 
 
 def plain_loop(robot: DualArm, gl, gu, cfg: PlannerConfig, path: HandPath, q0, duration,

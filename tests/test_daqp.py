@@ -6,19 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mgddf_pin import humanoid
 from mgddf_pin.planner import Planner, PlannerConfig
 from mgddf_pin.solvers import StepProblem, make_solver
-from mgddf_pin.tasks import HandPath, ball_catch
-
-
-@pytest.fixture(scope="module")
-def setup(humanoid_robot):
-    q0 = humanoid.start_posture()
-    path = ball_catch(humanoid_robot.hand_positions(q0), humanoid.BALL_CATCH_AMPLITUDE,
-                      humanoid.BALL_CATCH_DURATION)
-    gl, gu = humanoid.goal_band()
-    return humanoid_robot, q0, path, gl, gu
+from mgddf_pin.tasks import HandPath
 
 
 @pytest.mark.parametrize("scheme", ["mvn", "rmp"])
