@@ -21,6 +21,10 @@ dt = 1 ms, 18 s by default):
   ``J_w qd = K log3(R_0 R^T)`` holding the start orientations, weight 1 against MVN's
   ``1/2 |qd|^2``; positions hard), with ProxSuite and with DAQP, beside Pink's same two
   ``FrameTask``s with ``orientation_cost = 1.0`` (its positions are costs too).
+* **collision** (issue 13, ``mgddf bench --collision``, a table of its own): the hands-cross
+  task (``robots/hands_cross.toml``) with our velocity dampers (ProxSuite, DAQP) and without,
+  beside Pink with its ``SelfCollisionBarrier`` on the same collision model and pairs
+  (``d_min = d_s``, gain ``xi / (d_i - d_s)`` [1/s], the same 24 closest pairs).
 
 Every row but the floors reports the run's URDF-limit excess, tracking error and the hands'
 largest orientation error against their start orientations (``orient.``; with no orientation
@@ -221,6 +225,125 @@ def run_pink(setup: Setup, backend: str, orientation_cost: float = 0.0) -> dict:
     return {"step_ns": step_ns, "limit_excess_deg": float(np.degrees(lim.max(initial=0.0))),
             "tracking_error_m": float(err.max(initial=0.0)), "failures": failures,
             "orientation_error_deg": float(orient.max(initial=0.0))}
+
+
+# ------------------------------------------------------------------------------------ collision
+def run_pink_collision(task_path: str, backend: str, rows: int) -> dict:
+    """The hands-cross task with Pink, position ``FrameTask``s, Configuration and Velocity
+    limits and a ``SelfCollisionBarrier`` on the controller's collision model (module doc)."""
+    import pink
+    from pink.barriers import SelfCollisionBarrier
+    from pink.limits import ConfigurationLimit, VelocityLimit
+    from pink.tasks import FrameTask
+
+    from .collision import CollisionModel
+    from .taskfile import load_task
+
+    s = load_task(task_path).setup()
+    cfg, robot = s.config, s.robot
+    cm = CollisionModel(robot, cfg.collision_ignore)
+    cm.start_check(s.q0, warn=False)
+    gm = cm.geom_model.copy()
+    gm.removeAllCollisionPairs()
+    for i, k in cm.pairs:
+        gm.addCollisionPair(pin.CollisionPair(int(i), int(k)))
+    gd = pin.GeometryData(gm)
+    model, dt = robot.model, cfg.dt
+    K = int(round(s.duration / dt))
+    pdes, _ = s.path.sample(np.arange(K + 1) * dt)
+    conf = pink.Configuration(model, model.createData(), robot.configuration(s.q0),
+                              collision_model=gm, collision_data=gd)
+    tasks = [FrameTask(robot.left_frame, position_cost=1.0, orientation_cost=0.0),
+             FrameTask(robot.right_frame, position_cost=1.0, orientation_cost=0.0)]
+    for task in tasks:
+        task.set_target_from_configuration(conf)
+    targets = [task.transform_target_to_world for task in tasks]
+    limits = [ConfigurationLimit(model), VelocityLimit(model, robot.qd_max)]
+    barrier = SelfCollisionBarrier(min(rows, len(cm.pairs)),
+                                   gain=cfg.collision_gain / (cfg.influence_distance
+                                                              - cfg.security_distance),
+                                   d_min=cfg.security_distance)
+    Q = np.empty((K + 1, model.nq))
+    Q[0] = conf.q
+    P = np.empty((K + 1, 2, 3))
+    lid, rid = robot.left_frame_id, robot.right_frame_id
+    P[0] = conf.data.oMf[lid].translation, conf.data.oMf[rid].translation
+    step_ns, failures, clock = np.empty(K, np.int64), 0, time.perf_counter_ns
+    for k in range(K):
+        t0 = clock()
+        targets[0].translation = pdes[k + 1, 0]
+        targets[1].translation = pdes[k + 1, 1]
+        try:
+            v = pink.solve_ik(conf, tasks, dt, solver=backend, limits=limits,
+                              barriers=[barrier])
+        except Exception:  # noqa: BLE001 - Pink's and the backends' errors alike
+            failures += 1
+            v = np.zeros(model.nv)
+        conf.integrate_inplace(v, dt)
+        step_ns[k] = clock() - t0
+        Q[k + 1] = conf.q
+        P[k + 1] = conf.data.oMf[lid].translation, conf.data.oMf[rid].translation
+    q_arm = Q if robot._identity else Q[:, robot._idx_q]
+    return {"step_ns": step_ns, "failures": failures,
+            "limit_excess_deg": float(np.degrees(excess(q_arm, robot.q_min,
+                                                        robot.q_max).max(initial=0.0))),
+            "tracking_error_m": float(np.linalg.norm(P - pdes, axis=-1).max()),
+            "min_distance_m": cm.min_distance(q_arm)}
+
+
+def run_collision_bench(rounds: int = 3, warmup: int = 200, pink: bool = True,
+                        task_path: str | None = None) -> dict:
+    """Step times of the hands-cross task: ours without / with the dampers (ProxSuite, DAQP),
+    Pink with its SelfCollisionBarrier (proxqp, daqp); interleaved rounds, medians [us]."""
+    from dataclasses import replace
+
+    from .collision import MAX_ROWS
+    from .robot import ROBOTS_DIR
+    from .taskfile import load_task
+
+    task_path = task_path or str(ROBOTS_DIR / "hands_cross.toml")
+    s = load_task(task_path).setup()
+    variants = {"ours, no collision": replace(s.config, collision=False),
+                "ours + dampers, proxsuite": replace(s.config, collision=True),
+                "ours + dampers, daqp": replace(s.config, collision=True, solver="daqp")}
+    backends = PINK_BACKENDS if pink and pink_version() is not None else ()
+    times: dict[str, list[np.ndarray]] = {k: [] for k in [*variants,
+                                                         *(f"Pink + {b}" for b in backends)]}
+    info: dict[str, dict] = {}
+    for _ in range(rounds):
+        for name, cfg in variants.items():
+            traj = Planner(s.robot, s.goal_lower, s.goal_upper, cfg).run(
+                s.path, s.q0, duration=s.duration)
+            times[name].append(traj.step_us[warmup:])
+            m = traj.metrics()
+            info[name] = {"tracking_error_m": m.max_tracking_error_m,
+                          "limit_excess_deg": m.max_limit_excess_deg,
+                          "relaxed": m.relaxed_steps, "failures": m.budget_hits,
+                          "min_distance_m": traj.meta["min_collision_distance_m"]}
+        for bk in backends:
+            res = run_pink_collision(task_path, bk, MAX_ROWS)
+            times[f"Pink + {bk}"].append(res.pop("step_ns")[warmup:] / 1e3)
+            info[f"Pink + {bk}"] = {**res, "relaxed": 0}
+    rows = {}
+    for name, ts in times.items():
+        a = np.concatenate(ts)
+        p50, p90 = np.percentile(a, [50, 90])
+        rows[name] = {"median_us": float(p50), "p90_us": float(p90), **info[name]}
+    return {"task": task_path, "rounds": rounds, "rows": rows}
+
+
+def format_collision_table(res: dict) -> str:
+    lines = [f"task: {res['task']} ({res['rounds']} rounds)", "",
+             f"{'step':30s}{'median':>8s}{'p90':>8s}{'min dist':>10s}{'track err':>11s}"
+             f"{'limit exc.':>11s}{'relaxed':>8s}{'failed':>7s}",
+             f"{'':30s}{'[us]':>8s}{'[us]':>8s}{'[mm]':>10s}{'[mm]':>11s}{'[deg]':>11s}"]
+    for name, r in res["rows"].items():
+        d = r["min_distance_m"]
+        lines.append(f"{name:30s}{r['median_us']:8.1f}{r['p90_us']:8.1f}"
+                     f"{(d * 1e3 if d is not None else float('nan')):10.2f}"
+                     f"{r['tracking_error_m'] * 1e3:11.3g}{r['limit_excess_deg']:11.3g}"
+                     f"{r['relaxed']:8d}{r['failures']:7d}")
+    return "\n".join(lines)
 
 
 # ------------------------------------------------------------------------------------ bench
@@ -438,6 +561,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="steps dropped at the start of every run (default 200)")
     p.add_argument("--no-pink", action="store_true", help="skip the Pink rows")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--collision", action="store_true", help="the self-collision table "
+                   "instead: robots/hands_cross.toml with our dampers and Pink's "
+                   "SelfCollisionBarrier")
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -447,6 +573,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                              f"two steps ({2 * dt:g} s)")
     if args.rounds < 1 or args.warmup < 0:
         raise ParameterError("need --rounds >= 1 and --warmup >= 0")
+    if getattr(args, "collision", False):
+        res = run_collision_bench(args.rounds, args.warmup, pink=not args.no_pink)
+        print(json.dumps(res) if args.json else format_collision_table(res))
+        return 0
     steps = int(round(args.duration / dt))
     warmup = min(args.warmup, max(steps - 2, 0))
     res = run_bench(args.duration, args.rounds, warmup, pink=not args.no_pink,

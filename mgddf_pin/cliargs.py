@@ -70,6 +70,18 @@ def add_planner_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--relative-weight", dest="relative_weight", type=number, default=None,
                    metavar="W", help=f"cost weight of a soft relative task "
                    f"(default {d.relative_weight:g})")
+    g.add_argument("--collision", action="store_true", default=None,
+                   help="self-collision avoidance between the arms and the body (velocity "
+                   "dampers on the URDF's collision geometry)")
+    g.add_argument("--security-distance", dest="security_distance", type=number, default=None,
+                   metavar="D", help=f"collision: security distance d_s [m] "
+                   f"(default {d.security_distance:g})")
+    g.add_argument("--influence-distance", dest="influence_distance", type=number,
+                   default=None, metavar="D", help=f"collision: influence distance d_i [m] "
+                   f"(default {d.influence_distance:g})")
+    g.add_argument("--collision-gain", dest="collision_gain", type=number, default=None,
+                   metavar="XI", help=f"collision: damper gain xi [m/s] "
+                   f"(default {d.collision_gain:g})")
 
 
 def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
@@ -91,7 +103,11 @@ def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
                    orientation=pick("orientation", base.orientation),
                    orientation_weight=pick("orientation_weight", base.orientation_weight),
                    relative=pick("relative", base.relative),
-                   relative_weight=pick("relative_weight", base.relative_weight))
+                   relative_weight=pick("relative_weight", base.relative_weight),
+                   collision=pick("collision", base.collision),
+                   security_distance=pick("security_distance", base.security_distance),
+                   influence_distance=pick("influence_distance", base.influence_distance),
+                   collision_gain=pick("collision_gain", base.collision_gain))
 
 
 def print_summary(s: dict, file=None) -> None:
@@ -116,6 +132,10 @@ def print_summary(s: dict, file=None) -> None:
     print(f"  relaxed steps       {s['relaxed_steps']}"
           + (f" ({', '.join(by_task)})" if by_task else ""), file=file)
     print(f"  budget hits         {s['budget_hits']}", file=file)
+    if s.get("min_collision_distance_m") is not None:
+        print(f"  collision distance  min {s['min_collision_distance_m'] * 1e3:.3g} mm over "
+              f"{s['collision_pairs']} pairs (negative: penetration); dampers active in "
+              f"{s['collision_active_steps']} steps", file=file)
     print(f"  median step         {s['median_step_us']:.1f} us", file=file)
 
 

@@ -36,6 +36,10 @@ class PlannerConfig:
         ``soft`` [dimensionless, relative to the scheme's M; rows in rad/s].
     relative: the two-hand relative-pose task, ``off`` | ``soft`` | ``hard``
         (:mod:`mgddf_pin.objectives.relative`); relative_weight: its cost weight when ``soft``.
+    collision: self-collision avoidance between the arms and the body, as velocity-damper
+        inequality rows of the step QP (:mod:`mgddf_pin.collision`); security_distance
+        ``d_s`` [m], influence_distance ``d_i`` [m], collision_gain ``xi`` [m/s] (needs
+        ``xi dt <= (d_i - d_s) / 2``); collision_ignore: pairs of link names left out.
     """
 
     bounds: BoundParams = field(default_factory=BoundParams)
@@ -51,6 +55,11 @@ class PlannerConfig:
     orientation_weight: float = 1.0
     relative: str = "off"
     relative_weight: float = 1.0
+    collision: bool = False
+    security_distance: float = 0.01
+    influence_distance: float = 0.05
+    collision_gain: float = 1.0
+    collision_ignore: tuple[tuple[str, str], ...] = ()
 
     def validate(self, duration: float | None = None) -> None:
         """Raise :class:`ParameterError` naming the first bad parameter."""
@@ -76,6 +85,11 @@ class PlannerConfig:
                             ("relative_weight", self.relative_weight)):
             if not is_finite_number(value) or value <= 0:
                 raise ParameterError(f"{name} = {value!r} must be a finite number > 0")
+        if self.collision:
+            from .collision import validate_collision_params
+
+            validate_collision_params(self.security_distance, self.influence_distance,
+                                      self.collision_gain, self.dt)
         a = self.accel_max
         if a is not None:
             items = a.items() if isinstance(a, dict) else [("accel_max", a)]
@@ -110,6 +124,7 @@ class PlannerConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d.update(d.pop("bounds"))
+        d["collision_ignore"] = [list(p) for p in self.collision_ignore]
         return d
 
 

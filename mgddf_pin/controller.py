@@ -6,6 +6,8 @@ the hands' targets ``p_des`` [m], ``v_des`` [m/s] (each (2, 3), left hand first)
     minimise    1/2 qd^T M qd + c^T qd            the scheme's cost (MVN, RMP, MKE)
     subject to  A qd = b                          the tasks' equality rows (the hands: eq. 32)
                 lo <= qd <= hi                    the limits' boxes, intersected by priority
+                C qd >= l                         the row limits' inequality rows (optional:
+                                                  the collision dampers, config.collision)
 
 and returns ``qd`` (n,) [rad/s] clipped into the box. It does not integrate: the caller does
 (``q <- q + dt qd`` in :class:`~mgddf_pin.planner.Planner`), or the robot does.
@@ -19,7 +21,8 @@ warm-started.
 
 When the equality rows cannot all be met inside the box (the QP is not solved), the step
 *relaxes* them, lowest priority first: the task's rows become the penalty
-``w/2 ||A_i qd - b_i||^2`` of a QP with the remaining rows; the box stays hard, so an
+``w/2 ||A_i qd - b_i||^2`` of a QP with the remaining rows; the box and the inequality rows
+(collision dampers) stay hard, so an
 unreachable target degrades tracking, never a limit. Every solve is capped in iterations and the
 step has a time budget (``PlannerConfig.budget``); when it is used up, or the last solve still
 fails, the step returns the fallback command: the previous command clipped into this step's box
@@ -42,12 +45,14 @@ import numpy as np
 
 from .bounds import validate_goal_band, validate_safe_margin
 from .config import PlannerConfig, solver_options
-from .exceptions import ParameterError, StepInputError
-from .limits import AccelerationLimit, BoxLimit, GestureLimit, VelocityLimit
+from .exceptions import ParameterError, SolverError, StepInputError
+from .limits import AccelerationLimit, BoxLimit, GestureLimit, RowLimit, VelocityLimit
 from .objectives import EqualityTask, HandOrientationTask, HandPositionTask, RelativePoseTask
 from .robot import DualArm
 from .schemes import make_scheme
 from .solvers import StepProblem, make_solver
+
+ROWS_MAX_ITER_IN = 100  # ProxQP's inner-iteration cap with inequality rows (see __init__)
 
 # numpy's clip ufunc without np.clip's Python wrapper: min(max(x, lo), hi)
 _clock = time.perf_counter_ns
@@ -100,6 +105,10 @@ class Controller:
     two-hand relative task (``self.relative``, priority 1) and the hands' orientation task
     (``self.orientation``, priority 2; ``set_target`` for moving targets), hard or soft
     (:mod:`mgddf_pin.objectives.relative`, :mod:`mgddf_pin.objectives.orientation`).
+    row_limits: limits that write inequality rows ``C qd >= l`` (:class:`~mgddf_pin.limits.
+    RowLimit`), after the collision limit that ``config.collision`` adds (``self.collision``,
+    :class:`~mgddf_pin.collision.CollisionLimit`; None when off or the URDF has no collision
+    geometry, which is a one-line warning).
 
     Use::
 
@@ -111,7 +120,8 @@ class Controller:
 
     def __init__(self, robot: DualArm, goal_lower: np.ndarray, goal_upper: np.ndarray,
                  config: PlannerConfig | None = None, *, duration: float,
-                 tasks: Sequence[EqualityTask] = (), limits: Sequence[BoxLimit] = ()) -> None:
+                 tasks: Sequence[EqualityTask] = (), limits: Sequence[BoxLimit] = (),
+                 row_limits: Sequence[RowLimit] = ()) -> None:
         cfg = config or PlannerConfig()
         if not isinstance(duration, int | float) or isinstance(duration, bool):
             raise ParameterError(f"duration = {duration!r} must be a number of seconds > 0")
@@ -149,10 +159,39 @@ class Controller:
                 self.gesture, robot.q_min, robot.q_max, robot.qd_max, a_max, cfg.dt,
                 cfg.bounds.nu, robot.joint_names)
             self.limits = [self.acceleration, *limits]
-        self.solver = make_solver(cfg.solver, **solver_options(cfg))
+        self.collision = None
+        if cfg.collision:
+            from .collision import CollisionLimit, CollisionModel, _warn
+
+            cmodel = CollisionModel(robot, cfg.collision_ignore)
+            if cmodel.empty:
+                _warn(f"collision: {robot.urdf_path.name} has no collision geometry between the "
+                      f"arms and the body; running without collision avoidance")
+            else:
+                self.collision = CollisionLimit(cmodel, cfg.security_distance,
+                                                cfg.influence_distance, cfg.collision_gain,
+                                                cfg.dt)
+        self.row_limits: list[RowLimit] = [
+            lim for lim in (self.collision, *row_limits) if lim is not None]
+        if self.row_limits and cfg.solver in ("lvi", "rnn"):
+            raise SolverError(f"solver {cfg.solver!r} takes no inequality rows (collision "
+                              f"avoidance); use --solver proxsuite or daqp")
+        options = solver_options(cfg)
+        if self.row_limits and cfg.solver == "proxsuite":
+            # an infeasible step with inequality rows (the hands blocked by a damper) ran
+            # ProxQP's inner loop to its cap (1500 per outer iteration, 16 ms): 48 fallback
+            # steps on hands_cross.toml; feasible ones need a few inner iterations
+            options["max_iter_in"] = ROWS_MAX_ITER_IN
+        self.solver = make_solver(cfg.solver, **options)
         # the relaxed QPs (no or fewer equality rows, always solvable): the solver's own cap
         relax_options = {k: v for k, v in solver_options(cfg).items() if k != "max_iter"}
-        self._relax_solver = make_solver(cfg.solver, **relax_options)
+        if self.row_limits and cfg.solver == "proxsuite":
+            # with inequality rows the relaxed QP (Hessian M + 1e6 J^T J, rescaled, dense)
+            # takes DAQP's active set 1-2 iterations: 49 us median on hands_cross.toml
+            # against ProxQP's 88 us, for the same trajectory
+            self._relax_solver = make_solver("daqp")
+        else:
+            self._relax_solver = make_solver(cfg.solver, **relax_options)
         # the QP's buffers
         # hard tasks own rows of A qd = b; soft tasks (``soft = True``, ``weight``) own rows of
         # the cost sum_i weight_i / 2 ||A_i qd - b_i||^2, added to the scheme's (M, c)
@@ -179,6 +218,14 @@ class Controller:
             self._ws[sl] = float(task.weight)
             row += task.rows
         self._M, self._c = (np.zeros((n, n)), np.zeros(n)) if ms else (self.H, self.g)
+        # the row limits' inequality rows C qd >= l (u = +1e30: no upper bound)
+        m_in = sum(lim.rows for lim in self.row_limits)
+        self.C, self.l, self.u = np.zeros((m_in, n)), np.full(m_in, -1e30), np.full(m_in, 1e30)
+        rows_views, row = [], 0
+        for lim in self.row_limits:
+            rows_views.append((lim, self.C[row:row + lim.rows], self.l[row:row + lim.rows]))
+            row += lim.rows
+        self._row_writes = tuple(rows_views)
         self._box = np.zeros((2, n))        # the intersected box, rows lo / hi [rad/s]
         self._raw = np.zeros((2, n))        # one limit's raw box
         self._full = np.zeros((2, 2, n))    # the box so far, each row repeated (for the clip)
@@ -193,7 +240,8 @@ class Controller:
             b0 = np.zeros((2, n))
             v.box(0.0, np.zeros(n), b0)
             self._first_box = np.stack([np.stack([b0[0], b0[0]]), np.stack([b0[1], b0[1]])])
-        self._problem = StepProblem(self.H, self.g, self.A, self.b, self._box[0], self._box[1])
+        self._problem = StepProblem(self.H, self.g, self.A, self.b, self._box[0], self._box[1],
+                                    *((self.C, self.l, self.u) if m_in else ()))
         self.info = StepInfo(lo=self._box[0], hi=self._box[1])
         self.counters = StepCounters()
         self.problem_log: list[StepProblem] | None = None
@@ -206,7 +254,7 @@ class Controller:
         self._targets = self.position._y[:12]  # [p_des | v_des] of the step
         self._later_limits = tuple(self.limits[1:])
         self._last_limit = self.limits[-1]
-        self._stateful_limits = tuple(lim for lim in self.limits
+        self._stateful_limits = tuple(lim for lim in (*self.limits, *self.row_limits)
                                       if not getattr(lim, "stateless", False))
 
     # ------------------------------------------------------------------ run set-up
@@ -221,7 +269,7 @@ class Controller:
         self._scheme_constant = bool(getattr(self._scheme, "constant", False))
         for task in self.tasks:
             task.reset(q0)
-        for lim in self.limits:
+        for lim in (*self.limits, *self.row_limits):
             lim.reset(q0, qd0)
         self.solver.reset()
         self._relax_solver.reset()
@@ -261,6 +309,9 @@ class Controller:
         # ---- the QP's rows
         for task in self.tasks:
             task.write(t, q)
+        if self._row_writes:  # after the tasks: the kinematics are at q
+            for lim, C_rows, l_rows in self._row_writes:
+                lim.write(t, q, C_rows, l_rows)
         box, raw, full = self._box, self._raw, self._first_box
         if full is None:
             full = self._full
@@ -299,6 +350,9 @@ class Controller:
                 budget_hit = True
                 x = self._fallback
                 _clip(self._qd_prev, lo, hi, x)
+                if self._row_writes and (self.C @ x < self.l - 1e-9).any():
+                    x[...] = 0.0  # the rows hold at rest (l <= 0): the box point nearest it
+                    _clip(x, lo, hi, x)
         qd = self._qd if out is None else out
         _clip(x, lo, hi, qd)
         if not checked and not math.isfinite(qd @ qd):  # NaN from a solver: the fallback
@@ -315,8 +369,9 @@ class Controller:
         if relaxed or budget_hit or info.relaxed or info.budget_hit:
             self._count(relaxed, budget_hit)
         if self.problem_log is not None:
+            rows = (self.C.copy(), self.l.copy(), self.u.copy()) if self.C.shape[0] else ()
             self.problem_log.append(StepProblem(self.H.copy(), self.g.copy(), self.A.copy(),
-                                                self.b.copy(), lo.copy(), hi.copy()))
+                                                self.b.copy(), lo.copy(), hi.copy(), *rows))
         return qd if out is not None else qd.copy()
 
     def _count(self, relaxed: tuple[str, ...], budget_hit: bool) -> None:
@@ -351,7 +406,9 @@ class Controller:
             return res.x, res.converged and bool(np.isfinite(res.x).all()), res.iterations
         res = solver.solve(self._problem)
         self._fast = solver.bind(self._problem)
-        self._diagonal = bool(getattr(solver, "_diagonal", {}).get((self.n, self.A.shape[0])))
+        key = getattr(solver, "key", None)
+        key = key(self._problem) if key is not None else (self.n, self.A.shape[0])
+        self._diagonal = bool(getattr(solver, "_diagonal", {}).get(key))
         return res.x, res.converged and bool(np.isfinite(res.x).all()), res.iterations
 
     def _relax(self) -> tuple[np.ndarray, bool, int, tuple[str, ...]]:
@@ -380,8 +437,9 @@ class Controller:
             g *= 1.0 / math.sqrt(1.0 + w)
             rows = np.concatenate([np.arange(self.A.shape[0])[self._slices[j]] for j in keep]
                                   ) if keep else np.zeros(0, int)
+            ineq = (self.C, self.l, self.u) if self.C.shape[0] else ()  # stay hard
             problem = StepProblem(H, g, np.ascontiguousarray(self.A[rows]),
-                                  np.ascontiguousarray(self.b[rows]), lo, hi)
+                                  np.ascontiguousarray(self.b[rows]), lo, hi, *ineq)
             res = self._relax_solver.solve(problem)
             if not res.converged:  # warm, on a stale preconditioner: once more from scratch
                 self._relax_solver.reset()

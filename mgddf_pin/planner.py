@@ -187,6 +187,7 @@ class Planner:
                 else np.repeat(RACT[:1], S, axis=0))
         ctrl.gesture.limits_at(K * dt, out=LIM[S - 1])
         LIM[np.abs(LIM) >= BIG_LIMIT] = np.copysign(np.inf, LIM[np.abs(LIM) >= BIG_LIMIT])
+        collision = collision_metrics(robot, cfg, ctrl, Q, q0)
         band = gesture_band(t_kept, robot.q_min, robot.q_max, self.goal_lower, self.goal_upper,
                             cfg.bounds.tau(T_d), cfg.bounds.rho)
         return Trajectory(
@@ -202,7 +203,37 @@ class Planner:
                 "package_dirs": list(robot.package_dirs),
                 "duration": T_d, "record_every": record_every, "steps": K,
                 "relaxed_steps": ctrl.counters.relaxed_steps,
-                "budget_hits": ctrl.counters.budget_hits, **cfg.to_dict(),
+                "budget_hits": ctrl.counters.budget_hits, **cfg.to_dict(), **collision,
             },
             budget_hit=budget, R_des=RDES, R_act=RACT, relaxed_tasks=rtasks,
         )
+
+
+def collision_metrics(robot: DualArm, cfg: PlannerConfig, ctrl: Controller, Q: np.ndarray,
+                      q0: np.ndarray) -> dict:
+    """The run's collision figures for its record: ``min_collision_distance_m`` (the smallest
+    signed distance [m] over the samples ``Q`` and the checked pairs; negative: penetration;
+    None without collision geometry), ``collision_pairs`` (pairs checked) and
+    ``collision_active_steps`` (steps with a damper row active; 0 without ``collision``).
+
+    Measured whether collision avoidance is on or off, on the same pairs (the structural ones
+    of the start posture left out, :class:`~mgddf_pin.collision.CollisionModel`)."""
+    from .collision import CollisionModel
+
+    lim = ctrl.collision
+    if lim is not None:
+        cm = lim.model
+    else:
+        try:
+            cm = CollisionModel(robot, cfg.collision_ignore)
+        except Exception:  # pragma: no cover - geometry that coal cannot load: no figure
+            return {"min_collision_distance_m": None, "collision_pairs": 0,
+                    "collision_active_steps": 0}
+        cm.start_check(q0, warn=False)
+    pairs = len(cm.index) if not cm.empty else 0
+    d = cm.min_distance(Q) if pairs else math.inf
+    if lim is not None:
+        d = min(d, lim.min_distance)
+    return {"min_collision_distance_m": None if math.isinf(d) else float(d),
+            "collision_pairs": pairs,
+            "collision_active_steps": lim.active_steps if lim is not None else 0}

@@ -48,6 +48,13 @@ Format (every table and key is optional except the robot's source and frames)::
     relative = "off"                    # left hand's pose in the right hand's frame, held
     relative_weight = 1.0               # cost weight when soft
 
+    [collision]                         # self-collision avoidance (mgddf_pin.collision)
+    enabled = true                      # default false
+    security_distance = 0.01            # d_s [m]
+    influence_distance = 0.05           # d_i [m]
+    gain = 1.0                          # xi [m/s]; xi dt <= (d_i - d_s) / 2
+    ignore = [["L_wrist_roll_link", "torso"]]   # link (or geometry) pairs left out
+
 Orientation waypoints (``waypoints`` only; per hand ``<hand>_rpy_deg`` or ``<hand>_quat``, one
 entry per time): roll, pitch, yaw [deg] about the fixed x, y, z axes (``R = Rz Ry Rx``) or a
 quaternion ``[w, x, y, z]``. With ``relative = true`` each is a rotation of the hand's start
@@ -102,7 +109,9 @@ from .trajectory import Trajectory
 
 DEFAULT_TASK = ROBOTS_DIR / "ball_catch.toml"
 
-TOP_KEYS = ("description", "robot", "gesture", "trajectory", "planner", "limits", "task")
+TOP_KEYS = ("description", "robot", "gesture", "trajectory", "planner", "limits", "task",
+            "collision")
+COLLISION_KEYS = ("enabled", "security_distance", "influence_distance", "gain", "ignore")
 TASK_KEYS = ("orientation", "orientation_weight", "relative", "relative_weight")
 ORIENTATION_KEYS = ("left_rpy_deg", "right_rpy_deg", "left_quat", "right_quat")
 LIMITS_KEYS = ("acceleration",)
@@ -266,7 +275,9 @@ class Task:
         bounds = BoundParams(p.get("method", b.method), p.get("rho", b.rho), p.get("N", b.N),
                              p.get("kappa", b.kappa), p.get("nu", b.nu))
         kw = {k: p[k] for k in ("scheme", "dt", "gain", "solver", "rmp_lambda", "relax_weight",
-                                "accel_max", *TASK_KEYS) if k in p}
+                                "accel_max", *TASK_KEYS, "collision", "security_distance",
+                                "influence_distance", "collision_gain", "collision_ignore")
+              if k in p}
         return replace(base, bounds=bounds, **kw)
 
     def start_mode(self, robot: DualArm) -> str:
@@ -438,7 +449,36 @@ def parse_task(data: Mapping[str, Any], base_dir: Path = Path("."),
         task.planner.update(parse_limits(_table(data["limits"], f"{source}: [limits]"), source))
     if "task" in data:
         task.planner.update(parse_task_table(_table(data["task"], f"{source}: [task]"), source))
+    if "collision" in data:
+        task.planner.update(parse_collision(
+            _table(data["collision"], f"{source}: [collision]"), source))
     return task
+
+
+def parse_collision(table: Mapping[str, Any], source: str = "<task>") -> dict[str, Any]:
+    """``[collision]``: ``enabled`` (bool), ``security_distance`` / ``influence_distance``
+    [m], ``gain`` [m/s], ``ignore`` (pairs of link names), as the planner's parameters
+    ``collision``, ``security_distance``, ``influence_distance``, ``collision_gain``,
+    ``collision_ignore``."""
+    _keys(table, COLLISION_KEYS, source, "[collision]")
+    out: dict[str, Any] = {}
+    if "enabled" in table:
+        if not isinstance(table["enabled"], bool):
+            raise TaskError(f"{source}: collision.enabled must be true or false")
+        out["collision"] = table["enabled"]
+    for key, name in (("security_distance", "security_distance"),
+                      ("influence_distance", "influence_distance"), ("gain", "collision_gain")):
+        if key in table:
+            out[name] = _number(table[key], source, f"collision.{key}")
+    if "ignore" in table:
+        pairs = table["ignore"]
+        if not isinstance(pairs, list) or not all(
+                isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p)
+                for p in pairs):
+            raise TaskError(f"{source}: collision.ignore must be a list of pairs of link names, "
+                            f"e.g. [[\"L_wrist_roll_link\", \"torso\"]]")
+        out["collision_ignore"] = tuple((a, b) for a, b in pairs)
+    return out
 
 
 def parse_task_table(table: Mapping[str, Any], source: str = "<task>") -> dict[str, Any]:

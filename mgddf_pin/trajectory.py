@@ -266,4 +266,6 @@ def summary(traj: Trajectory) -> dict:
                                     "scheme", "solver", "rho", "N", "kappa", "nu", "dt",
                                     "duration", "orientation", "relative")}
     out.update(traj.metrics().to_dict())
+    out.update({k: meta.get(k) for k in ("min_collision_distance_m", "collision_pairs",
+                                         "collision_active_steps")})
     return out

@@ -46,7 +46,7 @@
     </visual>
     <collision>
       <origin xyz="0 0 0.25" rpy="0 0 0"/>
-      <geometry><box size="0.2 0.32 0.48"/></geometry>
+      <geometry><box size="0.2 0.26 0.48"/></geometry>
     </collision>
   </link>
 
@@ -118,10 +118,6 @@
       <geometry><sphere radius="0.05"/></geometry>
       <material name="arm_left"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.05"/></geometry>
-    </collision>
   </link>
   <joint name="L_shoulder_yaw" type="revolute">
     <parent link="L_shoulder_pitch_link"/>
@@ -145,6 +141,10 @@
     <collision>
       <origin xyz="0 0 -0.14" rpy="0 0 0"/>
       <geometry><cylinder radius="0.045" length="0.28"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0 0 -0.28" rpy="0 0 0"/>
+      <geometry><sphere radius="0.045"/></geometry>
     </collision>
   </link>
   <joint name="L_elbow" type="revolute">
@@ -194,6 +194,10 @@
       <origin xyz="0 0 -0.075" rpy="0 0 0"/>
       <geometry><cylinder radius="0.035" length="0.15"/></geometry>
     </collision>
+    <collision>
+      <origin xyz="0 0 -0.15" rpy="0 0 0"/>
+      <geometry><sphere radius="0.035"/></geometry>
+    </collision>
   </link>
   <joint name="L_wrist_pitch" type="revolute">
     <parent link="L_wrist_yaw_link"/>
@@ -214,10 +218,6 @@
       <geometry><sphere radius="0.03"/></geometry>
       <material name="arm_left"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.03"/></geometry>
-    </collision>
   </link>
   <joint name="L_wrist_roll" type="revolute">
     <parent link="L_wrist_pitch_link"/>
@@ -239,8 +239,12 @@
       <material name="arm_left"/>
     </visual>
     <collision>
-      <origin xyz="0 0 -0.06" rpy="0 0 0"/>
-      <geometry><box size="0.03 0.08 0.1"/></geometry>
+      <origin xyz="0 0 -0.03" rpy="0 0 0"/>
+      <geometry><sphere radius="0.04"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0 0 -0.07" rpy="0 0 0"/>
+      <geometry><sphere radius="0.04"/></geometry>
     </collision>
   </link>
   <joint name="L_hand_joint" type="fixed">
@@ -292,10 +296,6 @@
       <geometry><sphere radius="0.05"/></geometry>
       <material name="arm_right"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.05"/></geometry>
-    </collision>
   </link>
   <joint name="R_shoulder_yaw" type="revolute">
     <parent link="R_shoulder_pitch_link"/>
@@ -319,6 +319,10 @@
     <collision>
       <origin xyz="0 0 -0.14" rpy="0 0 0"/>
       <geometry><cylinder radius="0.045" length="0.28"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0 0 -0.28" rpy="0 0 0"/>
+      <geometry><sphere radius="0.045"/></geometry>
     </collision>
   </link>
   <joint name="R_elbow" type="revolute">
@@ -368,6 +372,10 @@
       <origin xyz="0 0 -0.075" rpy="0 0 0"/>
       <geometry><cylinder radius="0.035" length="0.15"/></geometry>
     </collision>
+    <collision>
+      <origin xyz="0 0 -0.15" rpy="0 0 0"/>
+      <geometry><sphere radius="0.035"/></geometry>
+    </collision>
   </link>
   <joint name="R_wrist_pitch" type="revolute">
     <parent link="R_wrist_yaw_link"/>
@@ -388,10 +396,6 @@
       <geometry><sphere radius="0.03"/></geometry>
       <material name="arm_right"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.03"/></geometry>
-    </collision>
   </link>
   <joint name="R_wrist_roll" type="revolute">
     <parent link="R_wrist_pitch_link"/>
@@ -413,8 +417,12 @@
       <material name="arm_right"/>
     </visual>
     <collision>
-      <origin xyz="0 0 -0.06" rpy="0 0 0"/>
-      <geometry><box size="0.03 0.08 0.1"/></geometry>
+      <origin xyz="0 0 -0.03" rpy="0 0 0"/>
+      <geometry><sphere radius="0.04"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0 0 -0.07" rpy="0 0 0"/>
+      <geometry><sphere radius="0.04"/></geometry>
     </collision>
   </link>
   <joint name="R_hand_joint" type="fixed">

@@ -7,6 +7,15 @@ angle offset (elbow +90 deg, wrist roll -180 deg) so that the goal bands of the 
 section V.A, which are written in the paper's own joint conventions, are mirror images of each
 other on this robot.  Run it again after editing; the URDF is committed.
 
+Collision geometry (``<collision>``, for the self-collision avoidance of
+``mgddf_pin.collision``; the kinematics, inertias and visuals do not depend on it): each arm is
+a chain of capsules written as cylinders capped by spheres at the joints (shoulder sphere,
+upper arm, elbow sphere, elbow and forearm cylinders, wrist sphere) and two spheres for the
+hand (a box's flat faces make the distance non-smooth when two hands face each other: the
+velocity damper's witness points then miss the corner that approaches); the
+torso is a box 6 cm narrower than its visual (the shoulders sit on its edge: with the full
+width the upper arms would touch it in every posture), the head a sphere, the pelvis a box.
+
     python scripts/make_humanoid_urdf.py            # writes robots/humanoid_upper_body.urdf
 """
 
@@ -77,8 +86,41 @@ LEFT = [
 ]
 HAND_OFFSET = (0.0, 0.0, -0.09)  # palm centre in the last wrist link [m]
 
+# collision geometry per left-arm link: (kind, dims, origin xyz) in the link frame, mirrored for
+# the right arm; capsules are cylinders capped by spheres at the joints; [] = none (a link
+# covered by its neighbour's sphere)
+COLLISION = {
+    "shoulder_roll": [("sphere", 0.055, (0, 0, 0))],
+    "shoulder_pitch": [],
+    "shoulder_yaw": [("cylinder", (0.045, 0.28), (0, 0, -0.14)),
+                     ("sphere", 0.045, (0, 0, -0.28))],
+    "elbow": [("cylinder", (0.04, 0.10), (0, 0, -0.05))],
+    "wrist_yaw": [("cylinder", (0.035, 0.15), (0, 0, -0.075)),
+                  ("sphere", 0.035, (0, 0, -0.15))],
+    "wrist_pitch": [],
+    "wrist_roll": [("sphere", 0.04, (0, 0, -0.03)), ("sphere", 0.04, (0, 0, -0.07))],
+    "torso": [("box", (0.20, 0.26, 0.48), (0, 0, 0.25))],
+}
 
-def link_xml(name: str, spec, colour: str) -> str:
+
+def geometry_xml(kind: str, dims) -> str:
+    if kind == "sphere":
+        return f'<sphere radius="{dims}"/>'
+    if kind == "cylinder":
+        return f'<cylinder radius="{dims[0]}" length="{dims[1]}"/>'
+    return f'<box size="{fmt(dims)}"/>'
+
+
+def collision_xml(collision) -> str:
+    return "".join(f"""    <collision>
+      <origin xyz="{fmt(xyz)}" rpy="0 0 0"/>
+      <geometry>{geometry_xml(kind, dims)}</geometry>
+    </collision>
+""" for kind, dims, xyz in collision)
+
+
+def link_xml(name: str, spec, colour: str, collision=None) -> str:
+    """A link; ``collision``: its (kind, dims, xyz) collision elements (default: the visual)."""
     kind, mass, dims, com = spec
     if kind == "sphere":
         geom, inertia = f'<sphere radius="{dims}"/>', inertia_sphere(mass, dims)
@@ -87,6 +129,7 @@ def link_xml(name: str, spec, colour: str) -> str:
                          inertia_cylinder(mass, *dims))
     else:
         geom, inertia = f'<box size="{fmt(dims)}"/>', inertia_box(mass, *dims)
+    collision = [(kind, dims, com)] if collision is None else collision
     return f"""  <link name="{name}">
     <inertial>
       <origin xyz="{fmt(com)}" rpy="0 0 0"/>
@@ -99,11 +142,7 @@ def link_xml(name: str, spec, colour: str) -> str:
       <geometry>{geom}</geometry>
       <material name="{colour}"/>
     </visual>
-    <collision>
-      <origin xyz="{fmt(com)}" rpy="0 0 0"/>
-      <geometry>{geom}</geometry>
-    </collision>
-  </link>
+{collision_xml(collision)}  </link>
 """
 
 
@@ -141,7 +180,9 @@ def arm_xml(side: str) -> str:
         out.append(joint_xml(jname, parent, child, xyz, r0, axis, (lo, hi), vel, eff))
         colour = "arm_left" if side == "L" else "arm_right"
         com = spec[3] if side == "L" else tuple(S @ np.asarray(spec[3], float))
-        out.append(link_xml(child, (spec[0], spec[1], spec[2], com), colour))
+        coll = [(k, d, xyz if side == "L" else tuple(S @ np.asarray(xyz, float)))
+                for k, d, xyz in COLLISION[name]]
+        out.append(link_xml(child, (spec[0], spec[1], spec[2], com), colour, coll))
         parent = child
     hand = np.asarray(HAND_OFFSET) if side == "L" else S @ np.asarray(HAND_OFFSET)
     out.append(f"""  <joint name="{side}_hand_joint" type="fixed">
@@ -172,7 +213,7 @@ def urdf() -> str:
     <axis xyz="0 0 1"/>
     <limit lower="{-45 * DEG:.9g}" upper="{45 * DEG:.9g}" velocity="1.0" effort="150"/>
   </joint>
-{link_xml("torso", ("box", 20.0, (0.20, 0.32, 0.48), (0, 0, 0.25)), "body")}
+{link_xml("torso", ("box", 20.0, (0.20, 0.32, 0.48), (0, 0, 0.25)), "body", COLLISION["torso"])}
   <joint name="head_yaw" type="revolute">
     <parent link="torso"/>
     <child link="head"/>

@@ -12,6 +12,12 @@ the velocity limits.)
 A limit that keeps state between steps (the acceleration limit keeps the previous command)
 gets ``reset(q0, qd0)`` at the start of a run and ``commit(qd)`` with the command of every step
 that was accepted; a rejected step never reaches ``commit``.
+
+A *row limit* (:class:`RowLimit`) writes general inequality rows ``C qd >= l`` instead of a box:
+a fixed number ``rows`` of them (its maximum, e.g. one per candidate collision pair), into the
+views ``C_rows`` (rows, n) and ``l_rows`` (rows,) it is handed each step; a row that does not
+apply this step is a zero row with ``l = -1e30``. The rows stay hard when the step relaxes its
+equality tasks (the collision dampers of :mod:`mgddf_pin.collision`).
 """
 
 from __future__ import annotations
@@ -32,6 +38,26 @@ class BoxLimit(Protocol):
 
     def box(self, t: float, q: np.ndarray, out: np.ndarray) -> None:
         """Write this limit's raw box for time ``t`` [s] and posture ``q`` into ``out`` (2, n)."""
+        ...
+
+    def commit(self, qd: np.ndarray) -> None:
+        """The command ``qd`` (n,) [rad/s] the step returned."""
+        ...
+
+
+class RowLimit(Protocol):
+    """A limit contributing ``rows`` inequality rows ``C qd >= l`` [m/s for the dampers]."""
+
+    name: str
+    rows: int
+
+    def reset(self, q0: np.ndarray, qd0: np.ndarray) -> None:
+        """Start of a run: posture ``q0`` [rad], velocity ``qd0`` [rad/s]."""
+        ...
+
+    def write(self, t: float, q: np.ndarray, C_rows: np.ndarray, l_rows: np.ndarray) -> None:
+        """Write the rows for time ``t`` [s] and posture ``q`` into ``C_rows``, ``l_rows``
+        (after the tasks' rows of the same step: the robot's kinematics are at ``q``)."""
         ...
 
     def commit(self, qd: np.ndarray) -> None:

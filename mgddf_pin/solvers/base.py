@@ -5,8 +5,13 @@ One control step of the planner is the strictly convex QP (paper eqs. (32)-(34))
     minimise    1/2 x^T M x + c^T x          x = joint velocities qd [rad/s], shape (n,)
     subject to  A x = b                      tracking equality, A = J(q) (m, n), b (m,) [m/s]
                 lb <= x <= ub                velocity bounds zeta-(t), zeta+(t) [rad/s]
+                l <= C x <= u                general inequality rows (e.g. collision dampers)
 
 ``m`` may be 0 (the relaxed problem of a step whose equality cannot be met has no equality).
+``C`` is optional: by default it has no rows (``n_in = 0``), and every solver then solves the
+problem above without them. ProxSuite and DAQP take the rows; LVI and RNN refuse them
+(:class:`~mgddf_pin.exceptions.SolverError`). A row that should constrain nothing has
+``l = -1e30`` (and ``u = +1e30``).
 """
 
 from __future__ import annotations
@@ -27,10 +32,18 @@ class StepProblem:
     b: np.ndarray  # (m,)
     lb: np.ndarray  # (n,)
     ub: np.ndarray  # (n,)
+    C: np.ndarray | None = None  # (n_in, n) general inequality rows, or None (no rows)
+    l: np.ndarray | None = None  # (n_in,) their lower bounds
+    u: np.ndarray | None = None  # (n_in,) their upper bounds
 
     @property
     def n(self) -> int:
         return self.M.shape[0]
+
+    @property
+    def n_in(self) -> int:
+        """Number of general inequality rows (0 when ``C`` is None)."""
+        return 0 if self.C is None else self.C.shape[0]
 
     @property
     def m(self) -> int:
@@ -51,8 +64,12 @@ class StepProblem:
         stat = self.M @ x + self.c + self.A.T @ y + z
         eq = self.A @ x - self.b if self.m else np.zeros(0)
         box = np.maximum(np.maximum(self.lb - x, x - self.ub), 0.0)
+        ineq = np.zeros(0)
+        if self.n_in:
+            Cx = self.C @ x
+            ineq = np.maximum(np.maximum(self.l - Cx, Cx - self.u), 0.0)
         return float(max(np.abs(stat).max(initial=0.0), np.abs(eq).max(initial=0.0),
-                         box.max(initial=0.0)))
+                         box.max(initial=0.0), ineq.max(initial=0.0)))
 
 
 @dataclass

@@ -7,6 +7,10 @@ previous step is the next step's starting point. DAQP takes the box as its first
 
     blower = [lb | b],   bupper = [ub | b],   A = the equality rows,   sense = [0 ... | 5 ...]
 
+General inequality rows ``l <= C x <= u`` (``StepProblem.C``) follow the equality rows with
+sense 0: ``A = [A_eq; C]``, ``blower = [lb | b | l]``, ``bupper = [ub | b | u]`` (DAQP takes
+``|bound| >= 1e30`` as no bound).
+
 ``iter_limit`` and ``time_limit`` [s] are DAQP's own caps (the step budget of the controller);
 a solve that hits one, or finds the problem infeasible (``exitflag <= 0``), is not converged.
 """
@@ -40,15 +44,26 @@ class DAQPSolver:
     def reset(self) -> None:
         self._models.clear()
 
+    @staticmethod
+    def _rows(p: StepProblem) -> np.ndarray:
+        """The general rows DAQP takes: the equality rows, then the inequality rows."""
+        if not p.n_in:
+            return p.A if p.m else np.zeros((0, p.n))
+        return np.ascontiguousarray(np.concatenate([p.A.reshape(p.m, p.n), p.C]))
+
     def _model(self, p: StepProblem):
-        key = (p.n, p.m)
+        key = (p.n, p.m, p.n_in)
         entry = self._models.get(key)
         if entry is None:
             model = daqp.Model()
-            bu, bl = np.concatenate([p.ub, p.b]), np.concatenate([p.lb, p.b])
-            sense = np.zeros(p.n + p.m, dtype=c_int)
-            sense[p.n:] = 5
-            A = p.A if p.m else np.zeros((0, p.n))
+            if p.n_in:
+                bu = np.concatenate([p.ub, p.b, p.u])
+                bl = np.concatenate([p.lb, p.b, p.l])
+            else:
+                bu, bl = np.concatenate([p.ub, p.b]), np.concatenate([p.lb, p.b])
+            sense = np.zeros(p.n + p.m + p.n_in, dtype=c_int)
+            sense[p.n:p.n + p.m] = 5
+            A = self._rows(p)
             flag, _ = model.setup(np.ascontiguousarray(p.M), p.c, A, bu, bl, sense)
             if flag < 0:
                 model = None
@@ -65,19 +80,22 @@ class DAQPSolver:
         p = problem
         (model, bu, bl, last_M), fresh = self._model(p)
         if model is None:  # setup refused (e.g. a singular Hessian)
-            self._models.pop((p.n, p.m), None)
+            self._models.pop((p.n, p.m, p.n_in), None)
             return SolverResult(np.full(p.n, np.nan), np.zeros(p.m), np.zeros(p.n), 0, False,
                                 np.inf)
         if not fresh:
             bu[:p.n], bl[:p.n] = p.ub, p.lb
+            e = p.n + p.m
             if p.m:
-                bu[p.n:], bl[p.n:] = p.b, p.b
+                bu[p.n:e], bl[p.n:e] = p.b, p.b
+            if p.n_in:
+                bu[e:], bl[e:] = p.u, p.l
             model.update(H=None if last_M is p.M else np.ascontiguousarray(p.M), f=p.c,
-                         A=p.A if p.m else None, bupper=bu, blower=bl)
-            self._models[(p.n, p.m)] = (model, bu, bl, p.M)
+                         A=self._rows(p) if p.m + p.n_in else None, bupper=bu, blower=bl)
+            self._models[(p.n, p.m, p.n_in)] = (model, bu, bl, p.M)
         x, _f, flag, info = model.solve()
         lam = np.asarray(info["lam"], float)
-        return SolverResult(x=np.array(x), y=lam[p.n:].copy(), z=lam[:p.n].copy(),
+        return SolverResult(x=np.array(x), y=lam[p.n:p.n + p.m].copy(), z=lam[:p.n].copy(),
                             iterations=int(info["iterations"]), converged=flag > 0,
                             residual=0.0 if flag > 0 else np.inf)
 
@@ -85,10 +103,32 @@ class DAQPSolver:
         """An in-place solve of ``problem``'s buffers (after a first :meth:`solve` of it):
         ``f(H_new, g_new) -> (x, solved, iterations)`` re-sends what changed."""
         p = problem
-        model, bu, bl, _ = self._models[(p.n, p.m)][0], *self._models[(p.n, p.m)][1:]
+        model, bu, bl, _ = self._models[(p.n, p.m, p.n_in)]
         n, H, g, A, b, lb, ub = p.n, p.M, p.c, p.A, p.b, p.lb, p.ub
-        bu_box, bu_eq, bl_box, bl_eq = bu[:n], bu[n:], bl[:n], bl[n:]
+        e = n + p.m
+        bu_box, bu_eq, bl_box, bl_eq = bu[:n], bu[n:e], bl[:n], bl[n:e]
         update, solve = model.update, model.solve
+        if p.n_in:  # [A; C] into one buffer, C's bounds after b's
+            rows = np.zeros((p.m + p.n_in, n))
+            rows_eq, rows_in = rows[:p.m], rows[p.m:]
+            C, l, u = p.C, p.l, p.u
+            bu_in, bl_in = bu[e:], bl[e:]
+
+            def solve_rows_in_place(H_new: bool, g_new: bool):
+                bu_box[...] = ub
+                bl_box[...] = lb
+                bu_eq[...] = b
+                bl_eq[...] = b
+                bu_in[...] = u
+                bl_in[...] = l
+                rows_eq[...] = A
+                rows_in[...] = C
+                update(H=H if H_new else None, f=g if g_new else None, A=rows, bupper=bu,
+                       blower=bl)
+                x, _f, flag, info = solve()
+                return x, flag > 0, info["iterations"]
+
+            return solve_rows_in_place
 
         def solve_in_place(H_new: bool, g_new: bool):
             bu_box[...] = ub

@@ -125,8 +125,13 @@ def projection_residual(gamma: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np
 
 
 def check_problem(problem: StepProblem) -> None:
-    """Raise :class:`SolverError` when the problem's arrays are inconsistent or not finite."""
+    """Raise :class:`SolverError` when the problem's arrays are inconsistent or not finite,
+    or when it has general inequality rows (the projection solvers take a box only)."""
     n, m = problem.n, problem.m
+    if problem.n_in:
+        raise SolverError(f"the LVI/RNN solvers take no inequality rows (this step problem has "
+                          f"{problem.n_in}, e.g. collision dampers); use --solver proxsuite or "
+                          f"daqp")
     shapes = {"M": (problem.M.shape, (n, n)), "c": (problem.c.shape, (n,)),
               "A": (problem.A.shape, (m, n)), "b": (problem.b.shape, (m,)),
               "lb": (problem.lb.shape, (n,)), "ub": (problem.ub.shape, (n,))}

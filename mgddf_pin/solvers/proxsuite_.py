@@ -2,7 +2,9 @@
 
 One ``proxsuite.proxqp.dense.QP`` object per problem shape, built on the first call with box
 constraints for the velocity bounds, then updated in place each step and warm-started from the
-previous solution (``WARM_START_WITH_PREVIOUS_RESULT``).
+previous solution (``WARM_START_WITH_PREVIOUS_RESULT``). General inequality rows
+``l <= C x <= u`` of the problem (``StepProblem.C``, e.g. the collision dampers) are ProxQP's
+``n_in`` rows; a problem without them builds the QP with ``n_in = 0``, as before.
 """
 
 from __future__ import annotations
@@ -52,20 +54,28 @@ class ProxSuiteSolver:
         self.max_iter_in = max_iter_in
         self.bcl_update = bcl_update
         self.diagonal_hessian = diagonal_hessian
-        self._qps: dict[tuple[int, int], object] = {}
-        self._last_M: dict[tuple[int, int], np.ndarray] = {}
-        self._diagonal: dict[tuple[int, int], bool] = {}
+        # keyed by (n, m) for problems without inequality rows, (n, m, n_in) with them
+        self._qps: dict[tuple[int, ...], object] = {}
+        self._last_M: dict[tuple[int, ...], np.ndarray] = {}
+        self._diagonal: dict[tuple[int, ...], bool] = {}
 
     def reset(self) -> None:
         self._qps.clear()
         self._last_M.clear()
         self._diagonal.clear()
 
+    @staticmethod
+    def key(p: StepProblem) -> tuple[int, ...]:
+        """The shape key of ``p``'s QP object: ``(n, m)``, or ``(n, m, n_in)`` with rows."""
+        n_in = p.n_in
+        return (p.n, p.m, n_in) if n_in else (p.n, p.m)
+
     def _new_qp(self, p: StepProblem) -> proxsuite.proxqp.dense.QP:
         diagonal = self.diagonal_hessian and _is_diagonal(p.M)
-        self._diagonal[(p.n, p.m)] = diagonal
+        self._diagonal[self.key(p)] = diagonal
         hessian = _HESSIAN[diagonal]
-        qp = proxsuite.proxqp.dense.QP(p.n, p.m, 0, True, hessian)
+        n_in = p.n_in
+        qp = proxsuite.proxqp.dense.QP(p.n, p.m, n_in, True, hessian)
         qp.settings.eps_abs = self.eps_abs
         qp.settings.eps_rel = 0.0
         qp.settings.max_iter = self.max_iter
@@ -76,7 +86,10 @@ class ProxSuiteSolver:
         qp.settings.bcl_update = self.bcl_update
         A = p.A if p.m else None
         b = p.b if p.m else None
-        qp.init(p.M, p.c, A, b, None, None, None, p.lb, p.ub)
+        if n_in:
+            qp.init(p.M, p.c, A, b, p.C, p.l, p.u, p.lb, p.ub)
+        else:
+            qp.init(p.M, p.c, A, b, None, None, None, p.lb, p.ub)
         return qp
 
     def qp_for(self, problem: StepProblem) -> proxsuite.proxqp.dense.QP:
@@ -85,7 +98,7 @@ class ProxSuiteSolver:
         For a caller that updates and solves it in place (the planner's fast loop); built from
         ``problem`` (``init``, no solve) if :meth:`solve` has not met that shape yet.
         """
-        key = (problem.n, problem.m)
+        key = self.key(problem)
         qp = self._qps.get(key)
         if qp is None:
             qp = self._qps[key] = self._new_qp(problem)
@@ -103,6 +116,16 @@ class ProxSuiteSolver:
         H, g, A, b, lb, ub = (problem.M, problem.c, problem.A, problem.b, problem.lb,
                               problem.ub)
         solved = self.SOLVED
+        if problem.n_in:  # the inequality rows too, every step
+            C, l, u = problem.C, problem.l, problem.u
+
+            def solve_rows_in_place(H_new: bool, g_new: bool):
+                update(H=H if H_new else None, g=g if g_new else None, A=A, b=b, C=C, l=l,
+                       u=u, l_box=lb, u_box=ub, update_preconditioner=False)
+                solve()
+                return x, info.status is solved, info.iter
+
+            return solve_rows_in_place
 
         def solve_in_place(H_new: bool, g_new: bool):
             update(H=H if H_new else None, g=g if g_new else None, A=A, b=b, l_box=lb,
@@ -113,7 +136,7 @@ class ProxSuiteSolver:
         return solve_in_place
 
     def solve(self, problem: StepProblem) -> SolverResult:
-        key = (problem.n, problem.m)
+        key = self.key(problem)
         qp = self._qps.get(key)
         if qp is None:
             qp = self._qps[key] = self._new_qp(problem)
@@ -122,7 +145,12 @@ class ProxSuiteSolver:
             qp = self._qps[key] = self._new_qp(problem)  # M is no longer diagonal: rebuild
         else:
             H = None if self._last_M.get(key) is problem.M else problem.M
-            if problem.m:
+            if problem.n_in:
+                qp.update(H=H, g=problem.c, A=problem.A if problem.m else None,
+                          b=problem.b if problem.m else None, C=problem.C, l=problem.l,
+                          u=problem.u, l_box=problem.lb, u_box=problem.ub,
+                          update_preconditioner=False)
+            elif problem.m:
                 qp.update(H=H, g=problem.c, A=problem.A, b=problem.b,
                           l_box=problem.lb, u_box=problem.ub, update_preconditioner=False)
             else:
@@ -135,8 +163,9 @@ class ProxSuiteSolver:
         converged = info.status == self.SOLVED
         # copies: ProxQP's result arrays are overwritten by its next solve
         z_box = np.array(res.z[-problem.n:]) if len(res.z) else np.zeros(problem.n)
+        extra = {"z_in": np.array(res.z[:problem.n_in])} if problem.n_in else {}
         return SolverResult(
             x=np.array(res.x), y=np.array(res.y), z=z_box,
             iterations=int(info.iter), converged=bool(converged),
-            residual=float(max(info.pri_res, info.dua_res)),
+            residual=float(max(info.pri_res, info.dua_res)), extra=extra,
         )
