@@ -56,6 +56,7 @@ ROWS_MAX_ITER_IN = 100  # ProxQP's inner-iteration cap with inequality rows (see
 
 # numpy's clip ufunc without np.clip's Python wrapper: min(max(x, lo), hi)
 _clock = time.perf_counter_ns
+FAR_TARGETS2 = 1e12  # [m^2 + (m/s)^2] targets this far are shortened before the first solve
 _clip = getattr(getattr(getattr(np, "_core", None) or np.core, "umath", None), "clip", None)
 if _clip is None:  # pragma: no cover - older numpy
     def _clip(x, lo, hi, out):
@@ -304,11 +305,14 @@ class Controller:
         self._p2[...] = p_des
         self._v2[...] = v_des
         y = self._targets
-        if not (math.isfinite(q @ q) and math.isfinite(y @ y)):
+        yy = y @ y
+        if not (math.isfinite(q @ q) and math.isfinite(yy)):
             self._check_finite(q)
         # ---- the QP's rows
         for task in self.tasks:
             task.write(t, q)
+        if not yy < FAR_TARGETS2:  # targets beyond 1000 km (or overflowing): a scaled QP
+            self._shorten()
         if self._row_writes:  # after the tasks: the kinematics are at q
             for lim, C_rows, l_rows in self._row_writes:
                 lim.write(t, q, C_rows, l_rows)
@@ -411,14 +415,18 @@ class Controller:
         self._diagonal = bool(getattr(solver, "_diagonal", {}).get(key))
         return res.x, res.converged and bool(np.isfinite(res.x).all()), res.iterations
 
+    def _shorten(self) -> None:
+        """Cap the tasks' right-hand sides (``HandPositionTask.shorten``: 10 m/s per hand)."""
+        for task in self._hard:
+            shorten = getattr(task, "shorten", None)
+            if shorten is not None:
+                shorten()
+
     def _relax(self) -> tuple[np.ndarray, bool, int, tuple[str, ...]]:
         """Relax the equality tasks, lowest priority first, until a QP is solved."""
         w = self.config.relax_weight
         tasks = self._hard
-        for task in tasks:  # absurd targets: a finite, well-scaled relaxed QP
-            shorten = getattr(task, "shorten", None)
-            if shorten is not None:
-                shorten()
+        self._shorten()  # absurd targets: a finite, well-scaled relaxed QP
         order = sorted(range(len(tasks)), key=lambda i: -tasks[i].priority)
         relaxed: list[int] = []
         lo, hi = self._box[0], self._box[1]
