@@ -758,14 +758,18 @@ def execute(plan: RunPlan) -> dict[str, Any]:
     return row
 
 
+WORST_FLOOR = 1e-10  # [rad] a band excess below this names no worst joint (round-off decides)
+
+
 def flat_summary(traj: Any) -> dict[str, Any]:
     """The keys of ``mgddf run --json`` as flat columns: ``robot`` becomes ``model``, the
-    per-joint band excess becomes ``worst_joint`` and ``worst_time_s`` (None when it is 0)."""
+    per-joint band excess becomes ``worst_joint`` and ``worst_time_s`` (None when it is below
+    :data:`WORST_FLOOR`: which joint is "worst" at 1e-16 rad is round-off)."""
     s = summary(traj)
     out = {k: v for k, v in s.items() if k in RESULT_COLUMNS and not isinstance(v, dict)}
     out["model"] = s.get("robot")
     exc = excess(traj.q, traj.band_lower, traj.band_upper)
-    if exc.size and exc.max() > 0:
+    if exc.size and exc.max() > WORST_FLOOR:  # below it: round-off, no joint to name
         k, j = np.unravel_index(int(exc.argmax()), exc.shape)
         out["worst_joint"], out["worst_time_s"] = traj.joint_names[j], float(traj.t[k])
     return out

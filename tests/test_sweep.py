@@ -194,21 +194,26 @@ goal_width = [0.7, 1.0]
 """
 
 
-def same_tables(a: list[dict], b: list[dict]) -> bool:
-    """Equal rows but for the timing columns; floats to 1e-9 (ProxSuite's results vary in the
-    last bits with the memory alignment of its inputs, so two runs agree to ~1e-12 only)."""
+def table_difference(a: list[dict], b: list[dict]) -> str | None:
+    """The first difference of two tables but for the timing columns (None: the same); floats
+    to 1e-9 (ProxSuite's results vary in the last bits with the memory alignment of its
+    inputs, so two runs agree to ~1e-12 only)."""
     a, b = strip_timing(a), strip_timing(b)
     if [r["run_id"] for r in a] != [r["run_id"] for r in b]:
-        return False
+        return "run ids differ"
     for ra, rb in zip(a, b, strict=True):
         for k, va in ra.items():
             vb = rb[k]
             if isinstance(va, float) and isinstance(vb, float):
                 if not math.isclose(va, vb, rel_tol=1e-9, abs_tol=1e-12):
-                    return False
+                    return f"{ra['run_id']} {k}: {va!r} != {vb!r}"
             elif va != vb:
-                return False
-    return True
+                return f"{ra['run_id']} {k}: {va!r} != {vb!r}"
+    return None
+
+
+def same_tables(a: list[dict], b: list[dict]) -> bool:
+    return table_difference(a, b) is None
 
 
 def test_killed_sweep_resumes_to_the_same_table(tmp_path):
@@ -242,8 +247,9 @@ def test_killed_sweep_resumes_to_the_same_table(tmp_path):
     fresh = sweep.run_sweep(spec, tmp_path / "fresh", workers=2, threads=True, progress=False)
     assert len(fresh.rows) == len(resumed.rows) == total
     assert all(r["relaxed_steps"] == 0 for r in fresh.rows)
-    assert same_tables(resumed.rows, fresh.rows)
-    assert same_tables(sweep.read_results(out), fresh.rows)
+    assert table_difference(resumed.rows, fresh.rows) is None, table_difference(
+        resumed.rows, fresh.rows)
+    assert table_difference(sweep.read_results(out), fresh.rows) is None
 
 
 def test_scheduler_address_csv_and_resume_of_a_finished_sweep(tmp_path, capsys):
