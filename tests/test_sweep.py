@@ -207,6 +207,10 @@ def table_difference(a: list[dict], b: list[dict]) -> str | None:
             if isinstance(va, float) and isinstance(vb, float):
                 if not math.isclose(va, vb, rel_tol=1e-9, abs_tol=1e-12):
                     return f"{ra['run_id']} {k}: {va!r} != {vb!r}"
+            elif k == "urdf" and isinstance(va, str) and isinstance(vb, str):
+                # a subprocess may import the checkout, this process the installed package
+                if Path(va).name != Path(vb).name:
+                    return f"{ra['run_id']} {k}: {va!r} != {vb!r}"
             elif va != vb:
                 return f"{ra['run_id']} {k}: {va!r} != {vb!r}"
     return None
