@@ -157,7 +157,8 @@ def test_unknown_keys_are_named_with_the_valid_ones(table, key):
 
 def test_readme_task_file_runs(tmp_path):
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    block = text.split("```toml\n", 1)[1].split("```", 1)[0]
+    blocks = [b.split("```", 1)[0] for b in text.split("```toml\n")[1:]]
+    block = next(b for b in blocks if "[robot]" in b)  # the task file (not the sweep spec)
     path = tmp_path / "talos_task.toml"
     path.write_text(block)
     robot, traj = load_task(path).plan()
