@@ -69,6 +69,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .cliargs import positive
 from .exceptions import ExportError, MGDDFError
 from .trajectory import Trajectory
 
@@ -525,16 +526,6 @@ def export_trajectory(traj: Trajectory | str | Path, path: str | Path, fmt: str 
 
 
 # --------------------------------------------------------------------------- command line
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
-    return v
-
-
 def _start_time(text: str) -> Decimal:
     try:
         d = Decimal(text.strip())
@@ -578,7 +569,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "folder NAME (no suffix)")
     p.add_argument("--format", choices=FORMATS, default=None,
                    help="csv | mcap | bag (default: from the suffix of --out)")
-    p.add_argument("--rate", type=_positive, default=None, metavar="HZ",
+    p.add_argument("--rate", type=positive, default=None, metavar="HZ",
                    help="sub-sample to about HZ samples per second (default: every step; the "
                    "final sample is always kept)")
     p.add_argument("--start-time", type=_start_time, default=Decimal(0), metavar="SEC",

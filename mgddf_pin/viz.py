@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from .cliargs import positive
 from .exceptions import MGDDFError, ParameterError, RobotModelError
 from .robot import DualArm
 from .trajectory import Trajectory
@@ -749,26 +750,16 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return replay(args)
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
-    return v
-
-
 def add_replay_args(p: argparse.ArgumentParser) -> None:
     """Options of ``mgddf replay`` (shared with ``scripts/replay_ball_catch.py``)."""
     p.add_argument("--package-dir", action="append", default=[], metavar="DIR",
                    help="folder to resolve package:// mesh paths (repeatable)")
-    p.add_argument("--speed", type=_positive, default=1.0, help="playback rate (default 1)")
+    p.add_argument("--speed", type=positive, default=1.0, help="playback rate (default 1)")
     p.add_argument("--loop", action="store_true", help="repeat the motion until interrupted "
                    "(in --html pages: repeat instead of stopping at the end)")
     p.add_argument("--html", default=None, metavar="OUT.html",
                    help="write a self-contained page instead of opening the live viewer")
-    p.add_argument("--fps", type=_positive, default=25.0,
+    p.add_argument("--fps", type=positive, default=25.0,
                    help="frame rate of the --html animation (default 25)")
     p.add_argument("--open", action="store_true",
                    help="open the live viewer in a browser (implies --wait)")
