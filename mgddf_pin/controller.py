@@ -201,7 +201,12 @@ class Controller:
         m = sum(task.rows for task in self._hard)
         ms = sum(task.rows for task in self._soft)
         self.H, self.g = np.zeros((n, n)), np.zeros(n)
-        self.A, self.b = np.zeros((m, n)), np.zeros(m)
+        # the rows [A; C] and the bounds [[lo | b | l], [hi | b | u]] each in one array, the
+        # layout DAQP takes (its bind then sends them without copies; StepProblem.rows/bounds)
+        m_in = sum(lim.rows for lim in self.row_limits)
+        self._rows = np.zeros((m + m_in, n))
+        self._bounds = np.zeros((2, n + m + m_in))
+        self.A, self.b = self._rows[:m], self._bounds[1, n:n + m]
         self._slices: list[slice] = []
         row = 0
         for task in self._hard:
@@ -220,14 +225,14 @@ class Controller:
             row += task.rows
         self._M, self._c = (np.zeros((n, n)), np.zeros(n)) if ms else (self.H, self.g)
         # the row limits' inequality rows C qd >= l (u = +1e30: no upper bound)
-        m_in = sum(lim.rows for lim in self.row_limits)
-        self.C, self.l, self.u = np.zeros((m_in, n)), np.full(m_in, -1e30), np.full(m_in, 1e30)
+        self.C, self.l, self.u = self._rows[m:], self._bounds[0, n + m:], self._bounds[1, n + m:]
+        self.l[...], self.u[...] = -1e30, 1e30
         rows_views, row = [], 0
         for lim in self.row_limits:
             rows_views.append((lim, self.C[row:row + lim.rows], self.l[row:row + lim.rows]))
             row += lim.rows
         self._row_writes = tuple(rows_views)
-        self._box = np.zeros((2, n))        # the intersected box, rows lo / hi [rad/s]
+        self._box = self._bounds[:, :n]     # the intersected box, rows lo / hi [rad/s]
         self._raw = np.zeros((2, n))        # one limit's raw box
         self._full = np.zeros((2, 2, n))    # the box so far, each row repeated (for the clip)
         self._qd_prev = np.zeros(n)         # the last command [rad/s] (fallback)
@@ -242,8 +247,10 @@ class Controller:
             v.box(0.0, np.zeros(n), b0)
             self._first_box = np.stack([np.stack([b0[0], b0[0]]), np.stack([b0[1], b0[1]])])
         self._problem = StepProblem(self.H, self.g, self.A, self.b, self._box[0], self._box[1],
-                                    *((self.C, self.l, self.u) if m_in else ()))
+                                    *((self.C, self.l, self.u) if m_in else ()),
+                                    rows=self._rows, bounds=self._bounds)
         self.info = StepInfo(lo=self._box[0], hi=self._box[1])
+        self.info_box = self._box  # (2, n) view: rows info.lo, info.hi [rad/s]
         self.counters = StepCounters()
         self.problem_log: list[StepProblem] | None = None
         self._t_prev = math.inf  # no step before reset
@@ -253,6 +260,7 @@ class Controller:
         self._diagonal = False
         self._qshape = (n,)
         self._targets = self.position._y[:12]  # [p_des | v_des] of the step
+        self._targets_dot = self._targets.dot
         self._later_limits = tuple(self.limits[1:])
         self._last_limit = self.limits[-1]
         self._stateful_limits = tuple(lim for lim in (*self.limits, *self.row_limits)
@@ -304,9 +312,8 @@ class Controller:
             v_des = self._target(v_des, "v_des")
         self._p2[...] = p_des
         self._v2[...] = v_des
-        y = self._targets
-        yy = y @ y
-        if not (math.isfinite(q @ q) and math.isfinite(yy)):
+        yy = self._targets_dot(self._targets)  # ndarray.dot: a third of ``@``'s call cost
+        if not (math.isfinite(q.dot(q)) and math.isfinite(yy)):
             self._check_finite(q)
         # ---- the QP's rows
         for task in self.tasks:
@@ -359,7 +366,7 @@ class Controller:
                     _clip(x, lo, hi, x)
         qd = self._qd if out is None else out
         _clip(x, lo, hi, qd)
-        if not checked and not math.isfinite(qd @ qd):  # NaN from a solver: the fallback
+        if not checked and not math.isfinite(qd.dot(qd)):  # NaN from a solver: the fallback
             budget_hit = True
             _clip(self._qd_prev, lo, hi, qd)
         # ---- commit

@@ -152,7 +152,8 @@ class Planner:
         R_l = robot.data.oMf[robot.left_frame_id].rotation
         R_r = robot.data.oMf[robot.right_frame_id].rotation
         step_ns = np.empty(K, np.int64)
-        info, pos, gesture = ctrl.info, ctrl.position, ctrl.gesture
+        info, gesture = ctrl.info, ctrl.gesture
+        p_act, box = ctrl.position.p_act.reshape(2, 3), ctrl.info_box  # views, set by step
         step, clock = ctrl.step, time.perf_counter_ns
         q, qd, dq = q0.copy(), np.empty(n), np.empty(n)
         j = 0  # next kept sample
@@ -163,19 +164,20 @@ class Planner:
                 c = k % CHUNK
                 if c == 0:  # the path's targets, sampled a chunk of steps at a time
                     P, V = path.sample(np.arange(k, min(k + CHUNK, K)) * dt)
-                t, p = k * dt, P[c]
+                    j1 = int(np.searchsorted(kept, k + len(P)))
+                    PDES[j:j1] = P[kept[j:j1] - k]  # the kept samples' targets, at once
+                t = k * dt
                 t0 = clock()
-                step(t, q, p, V[c], out=qd)
+                step(t, q, P[c], V[c], out=qd)
                 step_ns[k] = clock() - t0
                 if kept[j] == k:
-                    Q[j], QD[j], PDES[j] = q, qd, p
-                    PACT[j] = pos.p_act.reshape(2, 3)
-                    BOX[j, 0], BOX[j, 1] = info.lo, info.hi
+                    Q[j], QD[j], PACT[j], BOX[j] = q, qd, p_act, box
                     gesture.limits_now(LIM[j])
-                    relaxed[j], budget[j] = info.relaxed, info.budget_hit
                     RACT[j, 0], RACT[j, 1] = R_l, R_r
-                    if info.relaxed:
-                        rtasks[j] = relaxed_task_bits(info.relaxed_tasks)
+                    if info.relaxed or info.budget_hit:  # both arrays start all False
+                        relaxed[j], budget[j] = info.relaxed, info.budget_hit
+                        if info.relaxed:
+                            rtasks[j] = relaxed_task_bits(info.relaxed_tasks)
                     j += 1
                 np.multiply(qd, dt, out=dq)
                 q += dq

@@ -71,6 +71,8 @@ class GestureLimit:
         self._x = np.zeros(4 + n)
         self._x[3] = 1.0
         self._phi, self._q = self._x[:4], self._x[4:]
+        self._out: np.ndarray | None = None  # the last box buffer and its flat view
+        self._out_flat = self._x
         self._G = np.zeros((2 * n, 4 + n))
         self._G[:n, 4:] = self._G[n:, 4:] = -self.nu * np.eye(n)
         self._Gl = np.zeros((2 * n, 4))           # [P_segment] alone, for limits_at
@@ -132,7 +134,11 @@ class GestureLimit:
         if s >= self._next:
             self._segment(s)
         self._q[...] = q
-        self._G.dot(self._x, out=out.reshape(-1))
+        if out is not self._out:  # the flat view of the caller's buffer, made once
+            self._out, self._out_flat = out, out.reshape(-1)
+            if not out.flags.c_contiguous:
+                raise ValueError("GestureLimit.box: out must be C-contiguous (2, n)")
+        self._G.dot(self._x, out=self._out_flat)
 
     def limits_into(self, t: float, out: np.ndarray) -> np.ndarray:
         """``L(t)`` (2, n) [rad] into ``out`` the way :meth:`box` evaluates it (its segment),

@@ -35,6 +35,11 @@ class StepProblem:
     C: np.ndarray | None = None  # (n_in, n) general inequality rows, or None (no rows)
     l: np.ndarray | None = None  # (n_in,) their lower bounds
     u: np.ndarray | None = None  # (n_in,) their upper bounds
+    # optional: when given, A and C are the rows of ``rows`` (m + n_in, n) and lb, b, l / ub,
+    # b, u the two rows of ``bounds`` (2, n + m + n_in) (``bounds[0, n:n + m]`` is the solver's
+    # to fill): the layout a solver may send as it is (DAQP)
+    rows: np.ndarray | None = None
+    bounds: np.ndarray | None = None
 
     @property
     def n(self) -> int:

@@ -101,13 +101,31 @@ class DAQPSolver:
 
     def bind(self, problem: StepProblem):
         """An in-place solve of ``problem``'s buffers (after a first :meth:`solve` of it):
-        ``f(H_new, g_new) -> (x, solved, iterations)`` re-sends what changed."""
+        ``f(H_new, g_new) -> (x, solved, iterations)`` re-sends what changed.
+
+        When the problem carries DAQP's layout (``problem.rows`` = [A; C], ``problem.bounds`` =
+        [[lb | b | l], [ub | b | u]], as :class:`~mgddf_pin.controller.Controller` allocates
+        them) they are sent as they are and only ``b`` is copied (into the lower row);
+        otherwise every array is copied into the model's own buffers first.
+        """
         p = problem
         model, bu, bl, _ = self._models[(p.n, p.m, p.n_in)]
         n, H, g, A, b, lb, ub = p.n, p.M, p.c, p.A, p.b, p.lb, p.ub
         e = n + p.m
-        bu_box, bu_eq, bl_box, bl_eq = bu[:n], bu[n:e], bl[:n], bl[n:e]
         update, solve = model.update, model.solve
+        if p.rows is not None and p.bounds is not None:
+            rows, lower, upper = (p.rows if p.m + p.n_in else None), p.bounds[0], p.bounds[1]
+            lower_eq = lower[n:e]
+
+            def solve_shared(H_new: bool, g_new: bool):
+                lower_eq[...] = b
+                update(H=H if H_new else None, f=g if g_new else None, A=rows, bupper=upper,
+                       blower=lower)
+                x, _f, flag, info = solve()
+                return x, flag > 0, info["iterations"]
+
+            return solve_shared
+        bu_box, bu_eq, bl_box, bl_eq = bu[:n], bu[n:e], bl[:n], bl[n:e]
         if p.n_in:  # [A; C] into one buffer, C's bounds after b's
             rows = np.zeros((p.m + p.n_in, n))
             rows_eq, rows_in = rows[:p.m], rows[p.m:]
