@@ -10,11 +10,19 @@ Each period (``--rate`` Hz, default 1000) the loop
 3. sends the command; the simulated robot applies it ``--delay`` periods later through a
    first-order actuator lag with time constant ``--lag`` [s] (exact discretisation:
    ``qd <- qd + (1 - exp(-dt / lag)) (qd_cmd - qd)``), then ``q <- q + dt qd``;
-4. sleeps until the next tick (the last 0.3 ms busy-waiting; the garbage collector is off
-   during the loop; the process asks for SCHED_FIFO priority, as a robot's control loop does,
-   and carries on without it when the OS refuses). A period whose work (measure, step,
-   actuate) ends after the next tick is a *deadline miss*; the loop then carries on at the next
-   free tick. The clock starts after the first step, which builds the solver's workspace.
+4. waits for the next tick. The loop sets itself up the way a robot's control loop is set up,
+   as far as the OS lets it (``realtime`` in the output says what it got): the garbage
+   collector off, SCHED_FIFO priority, pinned to one CPU (the last). How it waits depends on
+   the kernel: with real-time throttling off (``kernel.sched_rt_runtime_us = -1``, as on a
+   real-time robot computer) it busy-waits the whole period, so the CPU never idles and the
+   next step starts on a warm core at once; with throttling on (the default: a SCHED_FIFO
+   task that never sleeps is stopped for 50 ms every second) or without SCHED_FIFO it sleeps
+   and busy-waits the last 0.3 ms. A period whose work (measure, step, actuate) ends after the
+   next tick is a *deadline miss*; the loop then carries on at the next free tick. The clock
+   starts after the first step, which builds the solver's workspace. Each miss is also
+   classified: ``deadline_misses_preempted`` counts the misses whose period's work used less
+   than one period of the thread's CPU time (``time.thread_time``): the step was fast enough
+   and the thread was not running (another task, or the machine, had the CPU).
 
 The metrics are computed on the simulated (true) joints, not on what the controller was told:
 URDF-limit excess, band excess (GDDF band), margin excess (the method's own limits), the
@@ -50,15 +58,42 @@ from mgddf_pin.trajectory import excess  # noqa: E402
 SPIN = 3e-4  # [s] the last part of each wait is a busy wait (sleep wakes up late by ~60 us)
 
 
-def _realtime_priority():
-    """Run under SCHED_FIFO (as a robot's control loop does) when the OS allows it; return the
-    previous ``(policy, param)`` to restore, or None when it is not allowed."""
+RT_RUNTIME = Path("/proc/sys/kernel/sched_rt_runtime_us")
+
+
+def _realtime_setup() -> tuple[dict, tuple]:
+    """Ask for SCHED_FIFO and one CPU (the last), as a robot's control loop does, carrying on
+    with whatever the OS refuses. Returns ``(what we got, what to restore)``."""
+    got = {"sched_fifo": False, "cpu": None, "rt_throttling": True, "wait": "sleep"}
+    old_policy = old_cpus = None
     try:
-        old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        old_policy = (os.sched_getscheduler(0), os.sched_getparam(0))
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
-        return old
+        got["sched_fifo"] = True
     except (AttributeError, PermissionError, OSError):
-        return None
+        old_policy = None
+    try:
+        old_cpus = os.sched_getaffinity(0)
+        cpu = max(old_cpus)
+        os.sched_setaffinity(0, {cpu})
+        got["cpu"] = cpu
+    except (AttributeError, PermissionError, OSError, ValueError):
+        old_cpus = None
+    try:
+        got["rt_throttling"] = int(RT_RUNTIME.read_text().split()[0]) >= 0
+    except (OSError, ValueError, IndexError):
+        pass
+    if got["sched_fifo"] and not got["rt_throttling"]:
+        got["wait"] = "spin"  # never sleeps: allowed only without the kernel's RT throttling
+    return got, (old_policy, old_cpus)
+
+
+def _restore(old: tuple) -> None:
+    policy, cpus = old
+    if policy is not None:
+        os.sched_setscheduler(0, *policy)
+    if cpus is not None:
+        os.sched_setaffinity(0, cpus)
 
 
 def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0.0,
@@ -98,12 +133,14 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
     LIM = np.empty((K + 1, 2, n))
     step_ns = np.empty(K, np.int64)
     P, V = path.sample(np.arange(K + 1) * dt)
-    misses = 0
-    clock = time.perf_counter
+    misses = preempted = 0
+    clock, cpu_clock = time.perf_counter, time.thread_time
     gc.collect()
     gc.disable()  # no collector pause inside the loop (a real-time loop's habit)
-    policy = _realtime_priority() if realtime else None
+    got, old = _realtime_setup() if realtime else ({"wait": "none"}, (None, None))
+    spin_all = got["wait"] == "spin"
     start = clock()
+    cpu_start = cpu_clock()
     Q[0] = q
     for k in range(K):
         t = k * dt
@@ -124,14 +161,16 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
             now = clock()
             if now > next_tick:
                 misses += 1
+                preempted += cpu_clock() - cpu_start < dt  # the work fitted; the CPU did not
                 start += (math.floor((now - next_tick) / dt) + 1) * dt  # next free tick
             else:
-                time.sleep(max(0.0, next_tick - now - SPIN))
+                if not spin_all:
+                    time.sleep(max(0.0, next_tick - now - SPIN))
                 while clock() < next_tick:
                     pass
+            cpu_start = cpu_clock()
     gc.enable()
-    if policy is not None:
-        os.sched_setscheduler(0, *policy)
+    _restore(old)
     ctrl.gesture.limits_at(K * dt, out=LIM[K])
     t_all = np.arange(K + 1) * dt
     band = gesture_band(t_all, robot.q_min, robot.q_max, gl, gu, cfg.bounds.tau(T), cfg.bounds.rho)
@@ -140,7 +179,8 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
     vel = np.maximum(np.abs(QD_ACT) - robot.qd_max, 0.0)
     return {
         "steps": K, "rate_hz": rate, "lag_s": lag, "noise_rad": noise, "delay_steps": delay,
-        "deadline_misses": misses,
+        "deadline_misses": misses, "deadline_misses_preempted": preempted,
+        "realtime": got,
         "max_limit_excess_deg": float(np.degrees(excess(Q, robot.q_min, robot.q_max).max())),
         "max_band_excess_deg": float(np.degrees(excess(Q, band[0], band[1]).max())),
         "max_margin_excess_deg": float(np.degrees(excess(Q, LIM[:, 0], LIM[:, 1]).max())),
