@@ -352,7 +352,8 @@ class CollisionLimit:
         self._joints = [(int(a), int(b)) for a, b in cm.joints]
         self._slot: dict[int, int] = {}  # kept pair -> its row
         self._free = list(range(self.rows))[::-1]
-        self._w = np.zeros(6)
+        self._w = np.zeros(12)          # [n_a | r_a x n_a | n_b | r_b x n_b], signed
+        self._J2 = np.zeros((12, self.robot.model.nv))  # [J_a; J_b] at the pair's joints
         self._started_inside: set[int] = set()  # kept pairs closer than d_s at the start
         data = self.robot.data
         self._jt = [data.oMi[j].translation for j in range(self.robot.model.njoints)]  # views
@@ -380,7 +381,7 @@ class CollisionLimit:
         else:
             np.subtract(q, self._q_prev, out=dq)
             np.abs(dq, out=dq)
-            np.matmul(self._Rp, dq, out=self._move)
+            self._Rp.dot(dq, out=self._move)
             slack -= self._move
         self._q_prev[...] = q
         np.less(slack, 0.0, out=self._due)
@@ -388,6 +389,7 @@ class CollisionLimit:
         slot, free = self._slot, self._free
         d_i = self.d_i
         inside = []
+        d_min = math.inf
         if due.size:
             dist = pin.computeDistance
             row_of = self._row_of
@@ -397,6 +399,8 @@ class CollisionLimit:
                 if -1.0 < d < d_i:  # (coal reports -1.8e308 when its EPA fails: no row)
                     inside.append((d, k, res))
                     slack[k] = -1.0
+                    if d < d_min:
+                        d_min = d
                 else:
                     slack[k] = d - d_i if d > -1.0 else -1.0
         # the nearest `rows` pairs get rows: free the rows of the others (pairs that left, or
@@ -418,45 +422,39 @@ class CollisionLimit:
         if not inside:
             self._steps_active = False
             return
-        d_min = min(e[0] for e in inside)
         if d_min < self.min_distance:
             self.min_distance = d_min
         jac, lwa, jt = pin.getJointJacobian, pin.LOCAL_WORLD_ALIGNED, self._jt
-        d_s, xi, w, idx_v, joints = self.d_s, self.xi, self._w, self._idx_v, self._joints
-        scale = xi / (d_i - d_s)
-        jcache: dict[int, np.ndarray] = {}
+        d_s, w, J2, idx_v, joints = self.d_s, self._w, self._J2, self._idx_v, self._joints
+        scale = self.xi / (d_i - d_s)
         for d, k, res in inside:
             r = slot.get(k)
             if r is None:
                 r = slot[k] = free.pop()
-            n0, n1, n2 = res.normal
-            w[0], w[1], w[2] = n0, n1, n2
-            row = C[r]
-            first = True
+            # witness points; the normal (from body a to b) is (p_b - p_a) / d away from contact
+            pa, pb = res.getNearestPoint1(), res.getNearestPoint2()
+            if d > 1e-6 or d < -1e-6:
+                n0, n1, n2 = (pb[0] - pa[0]) / d, (pb[1] - pa[1]) / d, (pb[2] - pa[2]) / d
+            else:
+                n0, n1, n2 = res.normal
             ja, jb = joints[k]
-            for j, sign in ((ja, -1.0), (jb, 1.0)):
-                if j == 0:
+            # row = n^T (J_b(p_b) - J_a(p_a)), each J(p) = J_v + [r]_x^T J_w at the joint's
+            # Jacobian: n^T J(p) = [n | r x n]^T [J_v; J_w], as one (12,) @ (12, nv) product
+            for j, p, off, sign in ((ja, pa, 0, -1.0), (jb, pb, 6, 1.0)):
+                if j == 0:  # the world: fixed, contributes nothing
+                    w[off:off + 6] = 0.0
                     continue
-                J = jcache.get(j)
-                if J is None:
-                    J = jcache[j] = jac(m, data, j, lwa)
-                p = jt[j]
-                point = res.getNearestPoint1() if sign < 0 else res.getNearestPoint2()
-                r0, r1, r2 = point[0] - p[0], point[1] - p[1], point[2] - p[2]
-                # sign n^T (J_v + [r]_x^T J_w) = sign (n^T J_v + (r x n)^T J_w)
-                w[3], w[4], w[5] = r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0
-                g = w @ J
-                if idx_v is not None:
-                    g = g[idx_v]
-                if first:
-                    np.multiply(g, sign, out=row)
-                    first = False
-                elif sign > 0:
-                    row += g
-                else:
-                    row -= g
-            if first:  # both bodies fixed (cannot happen for arm pairs): constrains nothing
-                row[...] = 0.0
+                J2[off:off + 6] = jac(m, data, j, lwa)
+                o = jt[j]
+                r0, r1, r2 = p[0] - o[0], p[1] - o[1], p[2] - o[2]
+                w[off], w[off + 1], w[off + 2] = sign * n0, sign * n1, sign * n2
+                w[off + 3] = sign * (r1 * n2 - r2 * n1)
+                w[off + 4] = sign * (r2 * n0 - r0 * n2)
+                w[off + 5] = sign * (r0 * n1 - r1 * n0)
+            if idx_v is None:
+                w.dot(J2, out=C[r])
+            else:
+                C[r] = w.dot(J2)[idx_v]
             if d < d_s and k in self._started_inside:
                 l[r] = 0.0
             else:
