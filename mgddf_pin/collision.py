@@ -263,15 +263,17 @@ class CollisionModel:
         self.set_active(~bad)
 
     def min_distance(self, Q: np.ndarray, coarse: int = 1000,
-                     window: float = 0.02) -> float:
+                     window: float = 0.02, refine: int = 20) -> float:
         """Minimum signed distance [m] over the samples ``Q`` (S, n) and the kept pairs.
 
         At most ``coarse`` samples are checked first (evenly spaced); then every sample next to
         a coarse one whose distance is within ``window`` [m] of the coarse minimum (a hand moves
-        well under ``window`` between two coarse samples at the usual speeds)."""
+        well under ``window`` between two coarse samples at the usual speeds), around at most
+        the ``refine`` lowest coarse samples (a distance that stays near its minimum for long,
+        like the ball catch's shoulder against the torso, does not refine everywhere)."""
         if self.empty or not len(self.index) or not len(Q):
             return math.inf
-        S = len(Q)
+        S, refine_max = len(Q), refine
         stride = max(1, math.ceil(S / coarse))
         robot, gm, gd = self.robot, self.geom_model, self.geom_data
         data = robot.model.createData()
@@ -288,10 +290,10 @@ class CollisionModel:
         d = np.array([nearest(Q[s]) for s in at])
         best = float(d.min())
         if stride > 1:
-            refine = at[d <= best + window]
-            if refine.size > coarse // 10:  # near everywhere: around the coarsest minima
-                refine = at[np.argsort(d)[:coarse // 10]]
-            for s in refine:
+            around = at[d <= best + window]
+            if around.size > refine_max:  # near everywhere: around the lowest coarse samples
+                around = at[np.argsort(d, kind="stable")[:refine_max]]
+            for s in around:
                 for r in range(max(0, s - stride + 1), min(S, s + stride)):
                     if r != s:
                         best = min(best, nearest(Q[r]))

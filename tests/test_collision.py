@@ -262,3 +262,20 @@ def test_collision_bench_smoke():
     assert rows["ours, no collision"]["min_distance_m"] < 0
     assert rows["ours + dampers, daqp"]["min_distance_m"] >= D_S - 1e-4
     assert "median" in format_collision_table(res)
+
+
+@pytest.mark.parametrize("path", [HANDS_CROSS, str(ROBOTS_DIR / "ball_catch.toml")])
+def test_min_distance_metric_equals_every_sample(path):
+    """The run's ``min_collision_distance_m`` search (coarse samples, then around the lowest)
+    against the distance at every sample: a sharp dip (the hands crossing) and a long flat
+    minimum (the ball catch's shoulder beside the torso)."""
+    from mgddf_pin.planner import Planner
+
+    task = load_task(path)
+    cfg = task.planner_config()
+    s = task.setup(cfg)
+    q = Planner(s.robot, s.goal_lower, s.goal_upper, cfg).run(s.path, s.q0, s.duration).q
+    cm = CollisionModel(s.robot, cfg.collision_ignore)
+    cm.start_check(s.q0, warn=False)
+    every = min(cm.min_distance(q[i:i + 1]) for i in range(len(q)))
+    assert len(q) > 1000 and cm.min_distance(q) == pytest.approx(every, abs=1e-9)
