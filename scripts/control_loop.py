@@ -10,19 +10,20 @@ Each period (``--rate`` Hz, default 1000) the loop
 3. sends the command; the simulated robot applies it ``--delay`` periods later through a
    first-order actuator lag with time constant ``--lag`` [s] (exact discretisation:
    ``qd <- qd + (1 - exp(-dt / lag)) (qd_cmd - qd)``), then ``q <- q + dt qd``;
-4. waits for the next tick. The loop sets itself up the way a robot's control loop is set up,
-   as far as the OS lets it (``realtime`` in the output says what it got): the garbage
-   collector off, SCHED_FIFO priority, pinned to one CPU (the last). How it waits depends on
-   the kernel: with real-time throttling off (``kernel.sched_rt_runtime_us = -1``, as on a
-   real-time robot computer) it busy-waits the whole period, so the CPU never idles and the
-   next step starts on a warm core at once; with throttling on (the default: a SCHED_FIFO
-   task that never sleeps is stopped for 50 ms every second) or without SCHED_FIFO it sleeps
-   and busy-waits the last 0.3 ms. A period whose work (measure, step, actuate) ends after the
-   next tick is a *deadline miss*; the loop then carries on at the next free tick. The clock
-   starts after the first step, which builds the solver's workspace. Each miss is also
-   classified: ``deadline_misses_preempted`` counts the misses whose period's work used less
-   than one period of the thread's CPU time (``time.thread_time``): the step was fast enough
-   and the thread was not running (another task, or the machine, had the CPU).
+4. busy-waits for the next tick. The loop sets itself up the way a robot's control loop is set
+   up, as far as the OS lets it (``realtime`` in the output says what it got): the garbage
+   collector off, pinned to one CPU (the one that has served the fewest device interrupts),
+   and SCHED_FIFO priority when the kernel's real-time throttling is off
+   (``sysctl kernel.sched_rt_runtime_us=-1``, as on a real-time robot computer; with it on, a
+   SCHED_FIFO task that never sleeps is stopped for 50 ms every second, so the loop stays
+   SCHED_OTHER). It never sleeps: on this virtual machine a sleeping CPU halts and wakes up
+   late (sleeping the period and busy-waiting its last 0.3 ms missed 6-20 deadlines in 18 000
+   where busy-waiting it all misses 0-4). A period whose work (measure, step, actuate) ends
+   after the next tick is a *deadline miss*; the loop then carries on at the next free tick.
+   The clock starts after the first step, which builds the solver's workspace. Each miss is
+   also classified: ``deadline_misses_preempted`` counts the misses whose period's work used
+   less than one period of the thread's CPU time (``time.thread_time``): the step was fast
+   enough and the thread was not running (another task, or the machine, had the CPU).
 
 The metrics are computed on the simulated (true) joints, not on what the controller was told:
 URDF-limit excess, band excess (GDDF band), margin excess (the method's own limits), the
@@ -55,36 +56,57 @@ from mgddf_pin.cliargs import add_planner_args, config_from_args, number  # noqa
 from mgddf_pin.taskfile import DEFAULT_TASK, load_task, override_trajectory  # noqa: E402
 from mgddf_pin.trajectory import excess  # noqa: E402
 
-SPIN = 3e-4  # [s] the last part of each wait is a busy wait (sleep wakes up late by ~60 us)
-
-
 RT_RUNTIME = Path("/proc/sys/kernel/sched_rt_runtime_us")
 
 
+def _quietest_cpu(cpus: set[int]) -> int:
+    """The CPU of ``cpus`` that has served the fewest device interrupts so far
+    (``/proc/interrupts``, numbered lines: disk, network; not the timer), the last on a tie
+    or when the file cannot be read. On this machine the disk's interrupts all go to CPU 1:
+    pinned there the loop missed 3-9 deadlines in 18 000, pinned to CPU 0 0-1."""
+    counts = dict.fromkeys(cpus, 0)
+    try:
+        lines = Path("/proc/interrupts").read_text().splitlines()
+        names = lines[0].split()  # CPU0 CPU1 ...
+        for line in lines[1:]:
+            f = line.split()
+            if not f or not f[0].rstrip(":").isdigit():
+                continue
+            for i, name in enumerate(names):
+                c = int(name[3:])
+                if c in counts and i + 1 < len(f) and f[i + 1].isdigit():
+                    counts[c] += int(f[i + 1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return min(sorted(counts, reverse=True), key=lambda c: counts[c])
+
+
 def _realtime_setup() -> tuple[dict, tuple]:
-    """Ask for SCHED_FIFO and one CPU (the last), as a robot's control loop does, carrying on
-    with whatever the OS refuses. Returns ``(what we got, what to restore)``."""
-    got = {"sched_fifo": False, "cpu": None, "rt_throttling": True, "wait": "sleep"}
+    """Set the loop up as a robot's control loop is, as far as the OS allows: one CPU (the
+    quietest), and SCHED_FIFO priority when the kernel's real-time throttling is off
+    (``kernel.sched_rt_runtime_us = -1``; with it on, a SCHED_FIFO task that never sleeps is
+    stopped for 50 ms every second, so the loop stays SCHED_OTHER). Returns ``(what we got,
+    what to restore)``."""
+    got = {"sched_fifo": False, "cpu": None, "rt_throttling": True}
     old_policy = old_cpus = None
-    try:
-        old_policy = (os.sched_getscheduler(0), os.sched_getparam(0))
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
-        got["sched_fifo"] = True
-    except (AttributeError, PermissionError, OSError):
-        old_policy = None
-    try:
-        old_cpus = os.sched_getaffinity(0)
-        cpu = max(old_cpus)
-        os.sched_setaffinity(0, {cpu})
-        got["cpu"] = cpu
-    except (AttributeError, PermissionError, OSError, ValueError):
-        old_cpus = None
     try:
         got["rt_throttling"] = int(RT_RUNTIME.read_text().split()[0]) >= 0
     except (OSError, ValueError, IndexError):
         pass
-    if got["sched_fifo"] and not got["rt_throttling"]:
-        got["wait"] = "spin"  # never sleeps: allowed only without the kernel's RT throttling
+    if not got["rt_throttling"]:
+        try:
+            old_policy = (os.sched_getscheduler(0), os.sched_getparam(0))
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+            got["sched_fifo"] = True
+        except (AttributeError, PermissionError, OSError):
+            old_policy = None
+    try:
+        old_cpus = os.sched_getaffinity(0)
+        cpu = _quietest_cpu(old_cpus)
+        os.sched_setaffinity(0, {cpu})
+        got["cpu"] = cpu
+    except (AttributeError, PermissionError, OSError, ValueError):
+        old_cpus = None
     return got, (old_policy, old_cpus)
 
 
@@ -137,8 +159,7 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
     clock, cpu_clock = time.perf_counter, time.thread_time
     gc.collect()
     gc.disable()  # no collector pause inside the loop (a real-time loop's habit)
-    got, old = _realtime_setup() if realtime else ({"wait": "none"}, (None, None))
-    spin_all = got["wait"] == "spin"
+    got, old = _realtime_setup() if realtime else ({}, (None, None))
     start = clock()
     cpu_start = cpu_clock()
     Q[0] = q
@@ -163,9 +184,7 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
                 misses += 1
                 preempted += cpu_clock() - cpu_start < dt  # the work fitted; the CPU did not
                 start += (math.floor((now - next_tick) / dt) + 1) * dt  # next free tick
-            else:
-                if not spin_all:
-                    time.sleep(max(0.0, next_tick - now - SPIN))
+            else:  # busy-wait: a sleeping virtual CPU halts and wakes up late (up to ms here)
                 while clock() < next_tick:
                     pass
             cpu_start = cpu_clock()
