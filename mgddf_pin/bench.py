@@ -11,6 +11,15 @@ dt = 1 ms, 18 s by default):
   cost 0) whose targets move along the same path, ``ConfigurationLimit`` and ``VelocityLimit``,
   ``solve_ik(configuration, tasks, dt, solver=...)`` then ``integrate_inplace``; once with
   ``proxqp`` and once with ``daqp``. A step where Pink raises is counted and gets zero velocity;
+* **PlaCo** 0.10.2 (issue 17, optional, in its own environment: it pins ``pin==3.8.0``): the
+  same task the way a PlaCo user writes it: ``KinematicsSolver`` with two hard position tasks
+  whose targets move along the path, joint and velocity limits enabled (``dt`` and our
+  ``qd_max``), floating base, torso and head masked, ``solve(True)`` then
+  ``update_kinematics()`` per step. :mod:`mgddf_pin.placo_worker` runs it in a child process
+  (one per round, between our rows) and returns the joint trajectory; its metrics are computed
+  here with our code (:mod:`mgddf_pin.placo_row`). ``mgddf bench --placo-setup`` makes the
+  environment; with no PlaCo python (``--placo-python``, ``MGDDF_PLACO_PYTHON``, that cached
+  venv) the row is skipped. A step where PlaCo raises (infeasible QP) is counted, its state kept;
 * **floor**: Pinocchio's Jacobians and frame placements (``computeJointJacobians``,
   ``updateFramePlacements``, two ``getFrameJacobian``; for MKE also ``crba``, the inertia its
   cost needs) plus one bare, warm-started ProxSuite
@@ -30,9 +39,10 @@ Every row but the floors reports the run's URDF-limit excess, tracking error and
 largest orientation error against their start orientations (``orient.``; with no orientation
 task it is the drift).
 
-The runs are interleaved in rounds (ours MVN, RMP, MKE, floors, Pink backends, again ...) and
-their step times pooled, so that a machine shared with other work loads every row alike; the
-first ``warmup`` steps of every run are dropped. The ratios are what to read on a busy machine.
+The runs are interleaved in rounds (ours MVN, RMP, MKE, floors, PlaCo, ours with DAQP, Pink
+backends, again ...) and their step times pooled, so that a machine shared with other work
+loads every row alike; the first ``warmup`` steps of every run are dropped. The ratios are what
+to read on a busy machine.
 """
 
 from __future__ import annotations
@@ -52,12 +62,13 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from . import humanoid
+from . import humanoid, placo_row
 from .exceptions import MGDDFError, ParameterError
 from .objectives.orientation import rotation_angle_deg
 from .planner import Planner, PlannerConfig, solver_options
 from .robot import DualArm, embedded_urdf
 from .solvers import StepProblem
+from .solvers.daqp_ import DAQPSolver
 from .solvers.proxsuite_ import ProxSuiteSolver
 from .tasks import HandPath, ball_catch
 from .trajectory import excess
@@ -150,6 +161,55 @@ def run_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProbl
         if send_H:  # MKE's inertia is Pinocchio work the scheme needs (its upper triangle)
             crba(m, d, qk)
         upd(H=H, g=g, A=p.A, b=p.b, l_box=p.lb, u_box=p.ub, update_preconditioner=False)
+        slv()
+        out[i] = clock() - t0
+    return out
+
+
+def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProblem]
+                   ) -> np.ndarray:
+    """Per-step ns of: the same Pinocchio kinematics at ``q[k]`` + a bare warm-started DAQP
+    ``update`` + ``solve`` of ``problems[k]`` (one ``daqp.Model`` set up on ``problems[0]``; its
+    bounds ``[lb | b]``, ``[ub | b]`` concatenated before the clock starts): the floor of our
+    DAQP step."""
+    from ctypes import c_int
+
+    import daqp
+
+    robot = setup.robot
+    m, d = robot.model, pin.Data(robot.model)
+    lid, rid, lwa = robot.left_frame_id, robot.right_frame_id, pin.LOCAL_WORLD_ALIGNED
+    cjj, ufp, gfj, crba = (pin.computeJointJacobians, pin.updateFramePlacements,
+                           pin.getFrameJacobian, pin.crba)
+    p0 = problems[0]
+    n, me = p0.n, p0.m
+    sense = np.zeros(n + me, dtype=c_int)
+    sense[n:] = 5
+    model = daqp.Model()
+    model.setup(np.ascontiguousarray(p0.M), p0.c, np.ascontiguousarray(p0.A),
+                np.concatenate([p0.ub, p0.b]), np.concatenate([p0.lb, p0.b]), sense)
+    ours = DAQPSolver(**solver_options(PlannerConfig(scheme=scheme, solver="daqp")))
+    s = model.settings
+    s["primal_tol"], s["iter_limit"] = ours.primal_tol, ours.iter_limit  # our settings
+    model.settings = s
+    model.solve()
+    upd, slv = model.update, model.solve
+    send_H, send_g = scheme == "mke", scheme == "rmp"
+    clock = time.perf_counter_ns
+    out = np.empty(len(problems) - 1, np.int64)
+    for i, (qk, p) in enumerate(zip(q[1:len(problems)], problems[1:], strict=True)):
+        H = np.ascontiguousarray(p.M) if send_H else None
+        g = p.c if send_g else None
+        A = np.ascontiguousarray(p.A)
+        bu, bl = np.concatenate([p.ub, p.b]), np.concatenate([p.lb, p.b])
+        t0 = clock()
+        cjj(m, d, qk)
+        ufp(m, d)
+        gfj(m, d, lid, lwa)
+        gfj(m, d, rid, lwa)
+        if send_H:
+            crba(m, d, qk)
+        upd(H=H, f=g, A=A, bupper=bu, blower=bl)
         slv()
         out[i] = clock() - t0
     return out
@@ -373,13 +433,31 @@ def versions() -> dict[str, str]:
 
 
 def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
-              warmup: int = 200, pink: bool = True, log=None) -> dict:
-    """Run every row ``rounds`` times, interleaved; return the result dictionary."""
+              warmup: int = 200, pink: bool = True, log=None, placo: bool = True,
+              placo_python: str | None = None) -> dict:
+    """Run every row ``rounds`` times, interleaved; return the result dictionary.
+
+    duration [s]; warmup: steps dropped at the start of every run; pink / placo: False skips
+    those rows; placo_python: PlaCo's interpreter (default:
+    :func:`~mgddf_pin.placo_row.find_placo_python`; the row is skipped when there is none).
+    """
     def say(msg: str) -> None:
         if log is not None:
             print(msg, file=log, flush=True)
 
+    python = placo_row.find_placo_python(placo_python) if placo else None
+    placo_info: dict[str, Any] = {"python": python, "skipped": None}
+    if not placo:
+        placo_info["skipped"] = "--no-placo"
+    elif python is None:
+        placo_info["skipped"] = f"no PlaCo python found: {placo_row.SETUP_HINT}"
+        say(f"PlaCo row skipped ({placo_info['skipped']})")
     setup = make_setup(duration)
+    short = make_setup(min(1.0, duration))
+    if python is not None:  # warm-up first: a python without PlaCo fails before the long runs
+        warm = placo_row.run_placo(short, python, 1)
+        placo_info.update(version=warm["version"], pin_version=warm["pin_version"],
+                          world_frame_error_m=warm["world_frame_error_m"])
     have_pink = pink and pink_version() is not None
     backends = PINK_BACKENDS if have_pink else ()
     if have_pink:
@@ -394,8 +472,12 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         rows[f"orient:{sv}"] = Row(f"ours MVN soft orientation {sv}")
     for s in SCHEMES:
         rows[f"floor:{s}"] = Row(f"floor {s.upper()}")
+    for s in SCHEMES:
+        rows[f"floordaqp:{s}"] = Row(f"floor {s.upper()} DAQP")
     for bk in backends:
         rows[f"pink:{bk}"] = Row(f"Pink {bk}")
+    if python is not None:
+        rows["placo:placo"] = Row(f"PlaCo {placo_info['version']}")
     for bk in backends:
         rows[f"pinkorient:{bk}"] = Row(f"Pink {bk} orientation_cost 1")
 
@@ -405,8 +487,12 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         log_s: list[StepProblem] = []
         traj, _ = run_ours(setup, s, problem_log=log_s)
         problems[s], qs[s] = log_s, traj.q
-    # warm-up: one short run of every row
-    short = make_setup(min(1.0, duration))
+    problems_daqp, qs_daqp = {}, {}
+    for s in SCHEMES:
+        log_s = []
+        traj, _ = run_ours(setup, s, problem_log=log_s, solver="daqp")
+        problems_daqp[s], qs_daqp[s] = log_s, traj.q
+    # warm-up: one short run of every row (PlaCo's: above)
     for s in SCHEMES:
         run_ours(short, s)
         run_ours(short, s, solver="daqp")
@@ -433,6 +519,23 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
             record(rows[f"ours:{s}"], traj, wall)
             ns = run_floor(setup, s, qs[s], problems[s])
             rows[f"floor:{s}"].step_us.append(ns[warmup:] / 1e3)
+            ns = run_floor_daqp(setup, s, qs_daqp[s], problems_daqp[s])
+            rows[f"floordaqp:{s}"].step_us.append(ns[warmup:] / 1e3)
+        if python is not None:  # one worker process per round, between our rows
+            res = placo_row.run_placo(setup, python, 1)
+            row = rows["placo:placo"]
+            row.wall_s.append(res["wall_s"])
+            row.step_us.append(res["step_ns"][0, warmup:] / 1e3)
+            row.limit_excess_deg = max(row.limit_excess_deg, res["limit_excess_deg"])
+            row.tracking_error_m = max(row.tracking_error_m, res["tracking_error_m"])
+            row.failures = max(row.failures, res["failures"])
+            row.orientation_error_deg = max(row.orientation_error_deg,
+                                            res["orientation_error_deg"])
+            placo_info["max_speed_ratio"] = max(placo_info.get("max_speed_ratio", 0.0),
+                                                res["max_speed_ratio"])
+            placo_info["base_moved_m"] = max(placo_info.get("base_moved_m", 0.0),
+                                             res["base_moved_m"])
+            say(f"  {row.name}: {row.stats()['median_us']:.1f} us")
         for s in SCHEMES:
             traj, wall = run_ours(setup, s, solver="daqp")
             record(rows[f"daqp:{s}"], traj, wall)
@@ -457,10 +560,17 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
     ours = {s: stats[f"ours:{s}"]["median_us"] for s in SCHEMES}
     ours_daqp = {s: stats[f"daqp:{s}"]["median_us"] for s in SCHEMES}
     floors = {s: stats[f"floor:{s}"]["median_us"] for s in SCHEMES}
+    floors_daqp = {s: stats[f"floordaqp:{s}"]["median_us"] for s in SCHEMES}
     pink_med = {bk: stats[f"pink:{bk}"]["median_us"] for bk in backends}
+    ours_solver = {"proxsuite": ours["mvn"], "daqp": ours_daqp["mvn"]}
+    placo_med = stats["placo:placo"]["median_us"] if "placo:placo" in stats else None
     steps = int(round(duration / setup.dt))
+    vers = versions()
+    if placo_med is not None:
+        vers["placo"] = placo_info["version"]
+        vers["placo_pin"] = placo_info["pin_version"]
     return {
-        "machine": machine(), "versions": versions(),
+        "machine": machine(), "versions": vers,
         "task": {"name": "ball-catch", "dof": setup.robot.n, "dt_s": setup.dt,
                  "duration_s": duration, "steps": steps, "rounds": rounds, "warmup": warmup},
         "pink_installed": pink_version() is not None,
@@ -479,6 +589,11 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         },
         "ours_median_us": ours,
         "ours_daqp_median_us": ours_daqp,
+        "ours_solver_median_us": ours_solver,
+        "placo_median_us": placo_med,
+        "placo_over_ours": ({sv: placo_med / v for sv, v in ours_solver.items()}
+                            if placo_med is not None else {}),
+        "placo": placo_info,
         "pink_over_ours_daqp": {bk: v / ours_daqp["mvn"] for bk, v in pink_med.items()},
         "proxsuite_over_daqp": {s: ours[s] / ours_daqp[s] for s in SCHEMES},
         "pink_median_us": pink_med,
@@ -486,6 +601,12 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         "floor_median_us_by_scheme": floors,
         "pink_over_ours": {bk: v / ours["mvn"] for bk, v in pink_med.items()},
         "ours_over_floor": {s: ours[s] / floors[s] for s in SCHEMES},
+        "floor_daqp_median_us_by_scheme": floors_daqp,
+        "ours_daqp_over_floor": {s: ours_daqp[s] / floors_daqp[s] for s in SCHEMES},
+        "pink_over_ours_by_scheme": {bk: {s: v / ours[s] for s in SCHEMES}
+                                     for bk, v in pink_med.items()},
+        "pink_over_ours_daqp_by_scheme": {bk: {s: v / ours_daqp[s] for s in SCHEMES}
+                                          for bk, v in pink_med.items()},
         "task_wall_s": float(np.median(rows["ours:mvn"].wall_s)),
         "task_wall_s_by_scheme": {s: float(np.median(rows[f"ours:{s}"].wall_s))
                                   for s in SCHEMES},
@@ -500,7 +621,9 @@ def format_table(res: dict) -> str:
     lines = [
         f"machine: {mach['cpu']}, {mach['cores']} cores; python {v['python']}, numpy "
         f"{v['numpy']}, pinocchio {v['pinocchio']}, proxsuite {v.get('proxsuite', '?')}"
-        + (f", pin-pink {v['pin-pink']}, daqp {v.get('daqp', '?')}" if "pin-pink" in v else ""),
+        + (f", pin-pink {v['pin-pink']}, daqp {v.get('daqp', '?')}" if "pin-pink" in v else "")
+        + (f"; placo {v['placo']} (own venv, pin {v.get('placo_pin', '?')})"
+           if "placo" in v else ""),
         f"task: ball-catch, {task['dof']} DOF, dt = {task['dt_s'] * 1e3:g} ms, "
         f"{task['duration_s']:g} s ({task['steps']} steps); {task['rounds']} interleaved "
         f"rounds, first {task['warmup']} steps of each run dropped",
@@ -514,17 +637,20 @@ def format_table(res: dict) -> str:
         "ours": "ours {s} (Controller.step)",
         "daqp": "ours {s} (step, DAQP)",
         "floor": "floor {s} (pin kin + bare QP)",
+        "floordaqp": "floor {s} (pin kin + bare DAQP)",
         "pink": "Pink + {s}",
         "orient": "ours MVN, soft orient. ({s})",
         "pinkorient": "Pink + {s}, orient. cost 1",
+        "placo": "{name} (hard tasks)",
     }
     for key, row in res["rows"].items():
         kind, what = key.split(":")
-        label = labels[kind].format(s=what.upper() if kind in ("ours", "daqp", "floor")
-                                    else what)
-        metrics = (f"  {row['limit_excess_deg']:>10.3g}{row['tracking_error_m'] * 1e3:>11.3g}"
-                   f"{row['failures']:>8d}{row['relaxed']:>8d}"
-                   f"{row.get('orientation_error_deg', 0.0):>9.3g}") if kind != "floor" else ""
+        label = labels[kind].format(s=what.upper() if kind in ("ours", "daqp", "floor", "floordaqp")
+                                    else what, name=row["name"])
+        metrics = "" if kind.startswith("floor") else (
+            f"  {row['limit_excess_deg']:>10.3g}{row['tracking_error_m'] * 1e3:>11.3g}"
+            f"{row['failures']:>8d}{row['relaxed']:>8d}"
+            f"{row.get('orientation_error_deg', 0.0):>9.3g}")
         lines.append(f"{label:<34}{row['median_us']:>8.1f}{row['p90_us']:>8.1f}"
                      f"{row['p99_us']:>8.1f}{metrics}")
     lines.append("")
@@ -542,8 +668,15 @@ def format_table(res: dict) -> str:
     if not res["pink_median_us"] and not res["pink_installed"]:
         lines.append("Pink (pin-pink) is not installed: its rows are skipped "
                      "(pip install 'mgddf_pin[bench]')")
+    if res.get("placo_median_us") is not None:
+        lines.append("PlaCo / ours (MVN, medians): " + ", ".join(
+            f"{sv} {r:.2f}x" for sv, r in res["placo_over_ours"].items()))
+    elif res.get("placo", {}).get("skipped") not in (None, "--no-placo"):
+        lines.append(f"PlaCo row skipped: {res['placo']['skipped']}")
     lines.append("ours / floor (medians, ProxSuite): " + ", ".join(
         f"{s.upper()} {r:.2f}x" for s, r in res["ours_over_floor"].items()))
+    lines.append("ours / floor (medians, DAQP): " + ", ".join(
+        f"{s.upper()} {r:.2f}x" for s, r in res["ours_daqp_over_floor"].items()))
     lines.append("ProxSuite / DAQP step (medians): " + ", ".join(
         f"{s.upper()} {r:.2f}x" for s, r in res["proxsuite_over_daqp"].items()))
     walls = res["task_wall_s_by_scheme"]
@@ -560,6 +693,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--warmup", type=int, default=200,
                    help="steps dropped at the start of every run (default 200)")
     p.add_argument("--no-pink", action="store_true", help="skip the Pink rows")
+    p.add_argument("--placo-python", default=None, metavar="PATH",
+                   help="python of PlaCo's own environment (placo==0.10.2; default: "
+                        f"${placo_row.ENV_VAR}, else the venv --placo-setup makes)")
+    p.add_argument("--no-placo", action="store_true", help="skip the PlaCo row")
+    p.add_argument("--placo-setup", action="store_true",
+                   help="create PlaCo's environment (python -m venv + pip install "
+                        f"placo=={placo_row.PLACO_VERSION} numpy) in "
+                        "~/.cache/mgddf_pin, print its python and exit")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--collision", action="store_true", help="the self-collision table "
                    "instead: robots/hands_cross.toml with our dampers and Pink's "
@@ -567,6 +708,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if getattr(args, "placo_setup", False):
+        print(placo_row.setup_placo())
+        return 0
+    placo_python = getattr(args, "placo_python", None)
+    if placo_python is not None:  # a bad path is an error before anything runs
+        placo_python = placo_row.find_placo_python(placo_python)
     dt = PlannerConfig().dt
     if not math.isfinite(args.duration) or args.duration < 2 * dt:
         raise ParameterError(f"--duration {args.duration} must be a finite time of at least "
@@ -580,7 +727,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     steps = int(round(args.duration / dt))
     warmup = min(args.warmup, max(steps - 2, 0))
     res = run_bench(args.duration, args.rounds, warmup, pink=not args.no_pink,
-                    log=None if args.json else sys.stderr)
+                    log=None if args.json else sys.stderr,
+                    placo=not getattr(args, "no_placo", False), placo_python=placo_python)
     if args.json:
         print(json.dumps(res))
     else:

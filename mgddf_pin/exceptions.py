@@ -55,3 +55,7 @@ class StepInputError(MGDDFError, ValueError):
     The controller that raised it is unchanged: the next valid call works as if the bad one
     never happened.
     """
+
+
+class PlacoError(MGDDFError):
+    """PlaCo's environment (the bench's PlaCo row) is missing or broken, or its worker failed."""

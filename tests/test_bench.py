@@ -13,6 +13,9 @@ def test_bench_smoke():
     assert res["pink_median_us"] == {}
     for key in ("floor_median_us", "task_wall_s"):
         assert res[key] > 0
+    for key in ("floor_median_us_by_scheme", "floor_daqp_median_us_by_scheme",
+                "ours_over_floor", "ours_daqp_over_floor"):
+        assert set(res[key]) == {"mvn", "rmp", "mke"} and min(res[key].values()) > 0
     table = format_table(res)
     assert "ours MVN" in table and "DAQP" in table
     for row in res["rows"].values():
