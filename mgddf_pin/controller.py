@@ -240,12 +240,8 @@ class Controller:
         self._qd = np.zeros(n)
         self._p2 = self.position.p_des.reshape(2, 3)
         self._v2 = self.position.v_des.reshape(2, 3)
-        v = self.limits[0]
-        self._first_box = None
-        if getattr(v, "constant", False):
-            b0 = np.zeros((2, n))
-            v.box(0.0, np.zeros(n), b0)
-            self._first_box = np.stack([np.stack([b0[0], b0[0]]), np.stack([b0[1], b0[1]])])
+        self._lo, self._hi = self._box[0], self._box[1]
+        self._full_lo_hi = (self._full[0], self._full[1])
         self._problem = StepProblem(self.H, self.g, self.A, self.b, self._box[0], self._box[1],
                                     *((self.C, self.l, self.u) if m_in else ()),
                                     rows=self._rows, bounds=self._bounds)
@@ -261,6 +257,19 @@ class Controller:
         self._qshape = (n,)
         self._targets = self.position._y[:12]  # [p_des | v_des] of the step
         self._targets_dot = self._targets.dot
+        self._set_limits(self.limits)
+
+    def _set_limits(self, limits: Sequence[BoxLimit]) -> None:
+        """Use ``limits`` (box limits, in priority order) and cache what the step reads of
+        them: the first box when it is constant (each row repeated, for the projection clip),
+        the later limits, the ones with a ``commit``."""
+        self.limits = list(limits)
+        first = self.limits[0]
+        self._first_lo_hi: tuple = (None, None)
+        if getattr(first, "constant", False):
+            b0 = np.zeros((2, self.n))
+            first.box(0.0, np.zeros(self.n), b0)
+            self._first_lo_hi = (np.stack([b0[0], b0[0]]), np.stack([b0[1], b0[1]]))
         self._later_limits = tuple(self.limits[1:])
         self._last_limit = self.limits[-1]
         self._stateful_limits = tuple(lim for lim in (*self.limits, *self.row_limits)
@@ -323,19 +332,20 @@ class Controller:
         if self._row_writes:  # after the tasks: the kinematics are at q
             for lim, C_rows, l_rows in self._row_writes:
                 lim.write(t, q, C_rows, l_rows)
-        box, raw, full = self._box, self._raw, self._first_box
-        if full is None:
-            full = self._full
+        box, raw = self._box, self._raw
+        full_lo, full_hi = self._first_lo_hi  # the first box, each row repeated (for the clip)
+        if full_lo is None:
+            full, (full_lo, full_hi) = self._full, self._full_lo_hi
             self.limits[0].box(t, q, box)
             full[0, :], full[1, :] = box[0], box[1]
         last = self._last_limit
         for lim in self._later_limits:
             lim.box(t, q, raw)
-            _clip(raw, full[0], full[1], box)  # projected onto the boxes before it
+            _clip(raw, full_lo, full_hi, box)  # projected onto the boxes before it
             if lim is not last:
-                full = self._full
+                full, (full_lo, full_hi) = self._full, self._full_lo_hi
                 full[0, :], full[1, :] = box[0], box[1]
-        lo, hi = box[0], box[1]
+        lo, hi = self._lo, self._hi
         fast = self._fast
         if self._soft:
             self._scheme.write(q, self._M, self._c, fast is None)

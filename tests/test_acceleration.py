@@ -129,9 +129,7 @@ def test_the_braking_term_keeps_a_racing_joint_inside(humanoid_robot):
                        limits=[AccelBoxOnly(a_max, qd0)])
     # the acceleration box is projected onto eq. (34): eq. (34) wins, the joint obeys a_max
     # only where they agree; run it with the acceleration box first instead:
-    naive.limits = [naive.limits[2], naive.limits[0], naive.limits[1]]
-    naive._later_limits, naive._last_limit = tuple(naive.limits[1:]), naive.limits[-1]
-    naive._first_box = None
+    naive._set_limits([naive.limits[2], naive.limits[0], naive.limits[1]])
     assert run(naive) > 1e-3  # crosses its URDF limit
     braking = Controller(robot, robot.q_min, robot.q_max, PlannerConfig(accel_max=a),
                          duration=1.0)
