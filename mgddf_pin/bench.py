@@ -30,6 +30,11 @@ dt = 1 ms, 18 s by default):
   ``J_w qd = K log3(R_0 R^T)`` holding the start orientations, weight 1 against MVN's
   ``1/2 |qd|^2``; positions hard), with ProxSuite and with DAQP, beside Pink's same two
   ``FrameTask``s with ``orientation_cost = 1.0`` (its positions are costs too).
+* **collision rows** (issue 13): our MVN step on the same ball catch with the self-collision
+  dampers on (``PlannerConfig(collision=True)``: two shoulder-torso pairs stay inside ``d_i``
+  all along, so every step has rows), with ProxSuite and DAQP: what the limit costs a step;
+* **floor DAQP**: the same kinematics plus a bare warm-started DAQP ``update`` + ``solve`` of
+  the QPs our DAQP run produced;
 * **collision** (issue 13, ``mgddf bench --collision``, a table of its own): the hands-cross
   task (``robots/hands_cross.toml``) with our velocity dampers (ProxSuite, DAQP) and without,
   beside Pink with its ``SelfCollisionBarrier`` on the same collision model and pairs
@@ -470,6 +475,8 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         rows[f"daqp:{s}"] = Row(f"ours {s.upper()} DAQP")
     for sv in ORIENT_SOLVERS:
         rows[f"orient:{sv}"] = Row(f"ours MVN soft orientation {sv}")
+    for sv in ORIENT_SOLVERS:
+        rows[f"collision:{sv}"] = Row(f"ours MVN collision rows {sv}")
     for s in SCHEMES:
         rows[f"floor:{s}"] = Row(f"floor {s.upper()}")
     for s in SCHEMES:
@@ -498,6 +505,7 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         run_ours(short, s, solver="daqp")
     for sv in ORIENT_SOLVERS:
         run_ours(short, "mvn", solver=sv, **ORIENT_CONFIG)
+        run_ours(short, "mvn", solver=sv, collision=True)
     for bk in backends:
         run_pink(short, bk)
         run_pink(short, bk, PINK_ORIENTATION_COST)
@@ -542,6 +550,8 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         for sv in ORIENT_SOLVERS:
             traj, wall = run_ours(setup, "mvn", solver=sv, **ORIENT_CONFIG)
             record(rows[f"orient:{sv}"], traj, wall)
+            traj, wall = run_ours(setup, "mvn", solver=sv, collision=True)
+            record(rows[f"collision:{sv}"], traj, wall)
         for kind, cost in (("pink", 0.0), ("pinkorient", PINK_ORIENTATION_COST)):
             for bk in backends:
                 t0 = time.perf_counter()
@@ -586,6 +596,12 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
                                / stats["orient:proxsuite"]["median_us"] for bk in backends},
             "pink_over_ours_daqp": {bk: stats[f"pinkorient:{bk}"]["median_us"]
                                     / stats["orient:daqp"]["median_us"] for bk in backends},
+        },
+        "collision": {  # the ball catch with the self-collision rows on, MVN
+            "ours_median_us": {sv: stats[f"collision:{sv}"]["median_us"] for sv in ORIENT_SOLVERS},
+            "over_without": {sv: stats[f"collision:{sv}"]["median_us"]
+                             / (ours["mvn"] if sv == "proxsuite" else ours_daqp["mvn"])
+                             for sv in ORIENT_SOLVERS},
         },
         "ours_median_us": ours,
         "ours_daqp_median_us": ours_daqp,
@@ -640,13 +656,14 @@ def format_table(res: dict) -> str:
         "floordaqp": "floor {s} (pin kin + bare DAQP)",
         "pink": "Pink + {s}",
         "orient": "ours MVN, soft orient. ({s})",
+        "collision": "ours MVN, collision ({s})",
         "pinkorient": "Pink + {s}, orient. cost 1",
         "placo": "{name} (hard tasks)",
     }
     for key, row in res["rows"].items():
         kind, what = key.split(":")
-        label = labels[kind].format(s=what.upper() if kind in ("ours", "daqp", "floor", "floordaqp")
-                                    else what, name=row["name"])
+        upper = kind in ("ours", "daqp", "floor", "floordaqp")
+        label = labels[kind].format(s=what.upper() if upper else what, name=row["name"])
         metrics = "" if kind.startswith("floor") else (
             f"  {row['limit_excess_deg']:>10.3g}{row['tracking_error_m'] * 1e3:>11.3g}"
             f"{row['failures']:>8d}{row['relaxed']:>8d}"
@@ -673,6 +690,8 @@ def format_table(res: dict) -> str:
             f"{sv} {r:.2f}x" for sv, r in res["placo_over_ours"].items()))
     elif res.get("placo", {}).get("skipped") not in (None, "--no-placo"):
         lines.append(f"PlaCo row skipped: {res['placo']['skipped']}")
+    lines.append("collision rows on / off (MVN, medians): " + ", ".join(
+        f"{sv} {r:.2f}x" for sv, r in res["collision"]["over_without"].items()))
     lines.append("ours / floor (medians, ProxSuite): " + ", ".join(
         f"{s.upper()} {r:.2f}x" for s, r in res["ours_over_floor"].items()))
     lines.append("ours / floor (medians, DAQP): " + ", ".join(
