@@ -36,6 +36,7 @@ package.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import gc
 import json
 import math
@@ -81,14 +82,38 @@ def _quietest_cpu(cpus: set[int]) -> int:
     return min(sorted(counts, reverse=True), key=lambda c: counts[c])
 
 
+MCL_CURRENT, MCL_FUTURE = 1, 2  # <sys/mman.h>
+
+
+def _lock_memory() -> bool:
+    """``mlockall(MCL_CURRENT | MCL_FUTURE)``: every page the process has (the record arrays
+    included, allocated before) is faulted in and locked, and so is every later one, so that no
+    step waits on a page fault. Without it the 18 s loop took ~2000 minor page faults and
+    missed 1-3 deadlines; with it none. False when the OS refuses (no CAP_IPC_LOCK, a small
+    RLIMIT_MEMLOCK) or there is no libc."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _unlock_memory() -> None:
+    try:
+        ctypes.CDLL(None).munlockall()
+    except (OSError, AttributeError):
+        pass
+
+
 def _realtime_setup() -> tuple[dict, tuple]:
     """Set the loop up as a robot's control loop is, as far as the OS allows: one CPU (the
     quietest), and SCHED_FIFO priority when the kernel's real-time throttling is off
     (``kernel.sched_rt_runtime_us = -1``; with it on, a SCHED_FIFO task that never sleeps is
     stopped for 50 ms every second, so the loop stays SCHED_OTHER). Returns ``(what we got,
     what to restore)``."""
-    got = {"sched_fifo": False, "cpu": None, "rt_throttling": True}
+    got = {"sched_fifo": False, "cpu": None, "rt_throttling": True, "memory_locked": False}
     old_policy = old_cpus = None
+    got["memory_locked"] = _lock_memory()
     try:
         got["rt_throttling"] = int(RT_RUNTIME.read_text().split()[0]) >= 0
     except (OSError, ValueError, IndexError):
@@ -111,6 +136,7 @@ def _realtime_setup() -> tuple[dict, tuple]:
 
 
 def _restore(old: tuple) -> None:
+    _unlock_memory()
     policy, cpus = old
     if policy is not None:
         os.sched_setscheduler(0, *policy)
