@@ -700,7 +700,8 @@ def format_table(res: dict) -> str:
         f"{s.upper()} {r:.2f}x" for s, r in res["proxsuite_over_daqp"].items()))
     walls = res["task_wall_s_by_scheme"]
     lines.append(f"whole {task['duration_s']:g} s task, planner.run wall time: " + ", ".join(
-        f"{s.upper()} {w:.2f} s" for s, w in walls.items()))
+        f"{s.upper()} {w:.2f} s" for s, w in walls.items()) + "; with DAQP: " + ", ".join(
+        f"{s.upper()} {res['rows'][f'daqp:{s}']['wall_s']:.2f} s" for s in walls))
     return "\n".join(lines)
 
 
