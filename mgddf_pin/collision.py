@@ -262,6 +262,32 @@ class CollisionModel:
                   f"silence this)")
         self.set_active(~bad)
 
+    def closest(self, q: np.ndarray, data: pin.Data | None = None
+                ) -> tuple[float, np.ndarray, np.ndarray, str]:
+        """The kept pair nearest at posture ``q`` (n,) [rad]: its signed distance [m]
+        (negative: penetration), the witness points on its two bodies (3,), (3,) [m, world
+        frame] and its name ``"link_a|link_b"``; ``(inf, nan, nan, "")`` without pairs."""
+        nan = np.full(3, np.nan)
+        if self.empty or not len(self.index):
+            return math.inf, nan, nan, ""
+        robot, gm, gd = self.robot, self.geom_model, self.geom_data
+        data = data or robot.model.createData()
+        k = int(pin.computeDistances(robot.model, data, gm, gd, robot.configuration(q)))
+        res = gd.distanceResults[k]
+        if not res.min_distance > -1.0:  # coal's EPA failed on it: the nearest sane pair
+            best = None
+            for p in self.index.tolist():
+                r = pin.computeDistance(gm, gd, p)
+                if r.min_distance > -1.0 and (best is None or r.min_distance < best[1]):
+                    best = (p, r.min_distance)
+            if best is None:
+                return math.inf, nan, nan, ""
+            k = best[0]
+            res = pin.computeDistance(gm, gd, k)
+        name = self.names[int(np.searchsorted(self.index, k))]
+        return (float(res.min_distance), np.array(res.getNearestPoint1()),
+                np.array(res.getNearestPoint2()), name)
+
     def min_distance(self, Q: np.ndarray, coarse: int = 1000,
                      window: float = 0.02, refine: int = 20) -> float:
         """Minimum signed distance [m] over the samples ``Q`` (S, n) and the kept pairs.

@@ -24,8 +24,15 @@ The HTML page is built without a Meshcat server: the commands are recorded in me
 packed into meshcat's own viewer page (:func:`write_html`). The page plays when it loads and has
 meshcat's animation controls (play, pause, time scrubber, speed); the URL parameter ``?t=SEC``
 pauses it at ``SEC`` seconds, ``&gui=0`` hides the controls and ``&hide=ball,paths`` hides
-scene parts (``robot``, ``ball``, ``paths``, ``limits``, ``axes``); the tests take screenshots
-this way.
+scene parts (``robot``, ``ball``, ``paths``, ``limits``, ``axes``, ``closest``); the tests
+take screenshots this way.
+
+The nearest collision pair: when the robot has collision geometry (the pairs
+:class:`~mgddf_pin.collision.CollisionModel` checks, the ones ``min_collision_distance_m``
+is measured on), each frame shows the witness points of the pair nearest at that posture as
+two magenta spheres joined by a magenta segment of length ``|d|`` (its distance; the points
+coincide at contact and cross over when the bodies penetrate), under ``closest``, drawn over
+the robot (no depth test) so that links in front do not hide it.
 
 Hand frames: each hand's frame axes (x, y, z as red, green, blue bars from the frame's origin,
 :data:`AXIS_FRACTION` of the hands' start distance long, at least :data:`AXIS_LENGTH`) move
@@ -73,6 +80,9 @@ AXIS_FRACTION = 0.3        # ... else this fraction of the hands' start distance
 AXIS_COLORS = (0xE04848, 0x2EA043, 0x3A5BD9)   # x, y, z (unlit; the x bar is not the
 #                            limits' pure red, which the page's tests count)
 HANDS = ("left", "right")
+CLOSEST_COLOR = 0xD020D0   # the nearest collision pair: its witness points and the segment
+CLOSEST_DOT = 0.014        # [m] diameter of the witness-point spheres
+CLOSEST_LINE = 0.005       # [m] diameter of the segment between them
 
 
 class VizError(MGDDFError):
@@ -151,6 +161,52 @@ def nearness(traj: Trajectory, fraction: float = NEAR_FRACTION) -> np.ndarray:
         s = 1.0 - d / span
     s = np.where(np.isfinite(span) & (span > 0), s, 0.0)
     return np.clip(np.nan_to_num(s, nan=0.0, neginf=0.0), 0.0, 1.0)
+
+
+def collision_model(robot: DualArm, traj: Trajectory):
+    """The :class:`~mgddf_pin.collision.CollisionModel` whose pairs the run's
+    ``min_collision_distance_m`` was measured on (the record's ``collision_ignore`` and the
+    start posture's structural pairs left out), or None when the robot has no collision
+    geometry between its arms and body."""
+    from .collision import CollisionModel
+
+    try:
+        cm = CollisionModel(robot, [tuple(p) for p in traj.meta.get("collision_ignore") or ()])
+    except Exception:  # noqa: BLE001 - geometry coal cannot load: no closest pair shown
+        return None
+    if cm.empty:
+        return None
+    cm.start_check(traj.q[0], warn=False)
+    return cm if len(cm.index) else None
+
+
+def closest_pairs(cm, robot: DualArm, traj: Trajectory, idx: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """For the samples ``idx``: the nearest pair's signed distance (F,) [m] and witness points
+    (F, 2, 3) [m] (:meth:`~mgddf_pin.collision.CollisionModel.closest` of ``cm``)."""
+    data = robot.model.createData()
+    d = np.empty(len(idx))
+    P = np.empty((len(idx), 2, 3))
+    for f, k in enumerate(np.asarray(idx).tolist()):
+        d[f], P[f, 0], P[f, 1], _ = cm.closest(traj.q[k], data)
+    return d, P
+
+
+def _segment(pa: np.ndarray, pb: np.ndarray) -> tuple[np.ndarray, float]:
+    """The placement (4, 4) of a unit-height y-axis cylinder centred between ``pa`` and ``pb``
+    and pointing from one to the other, and its length [m] (the y scale to give it)."""
+    u = pb - pa
+    length = float(np.linalg.norm(u))
+    T = _translation(0.5 * (pa + pb))
+    if length > 1e-12:
+        v = u / length
+        axis = np.cross([0.0, 1.0, 0.0], v)
+        s, c = float(np.linalg.norm(axis)), float(v[1])
+        if s > 1e-12:
+            T[:3, :3] = pin.AngleAxis(math.atan2(s, c), axis / s).matrix()
+        elif c < 0:
+            T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    return T, max(length, 1e-6)
 
 
 def hand_frames(robot: DualArm, traj: Trajectory) -> np.ndarray:
@@ -313,6 +369,15 @@ class _Scene:
                 node.set_object(mg.Box(dims), mg.MeshBasicMaterial(color=AXIS_COLORS[a]))
                 node.set_transform(_translation(offset))
             vis[f"axes/{name}"].set_transform(self.hand_T[0, h])
+        self.collision = collision_model(robot, traj)
+        if self.collision is not None:
+            # drawn over the robot (no depth test; transparent objects are drawn last): the
+            # witness points lie on the bodies' surfaces, often inside another link's view
+            material = mg.MeshBasicMaterial(color=CLOSEST_COLOR, transparent=True,
+                                            opacity=0.95, depthTest=False)
+            for side in ("a", "b"):
+                vis[f"closest/{side}"].set_object(mg.Sphere(CLOSEST_DOT / 2), material)
+            vis["closest/segment"].set_object(mg.Cylinder(1.0, CLOSEST_LINE / 2), material)
         self._set_camera()
 
     def _convert_meshes(self, budget: float) -> dict[int, np.ndarray]:
@@ -546,6 +611,8 @@ def write_html(robot: DualArm, traj: Trajectory, path: str | Path, fps: float = 
 
     anim = Animation(default_framerate=fps)
     near = scene.near[idx]
+    closest = (closest_pairs(scene.collision, robot, traj, idx) if scene.collision is not None
+               else None)
     for f in range(n_frames):
         fr = float(frames[f])
         with anim.at_frame(vis, 0) as frame:
@@ -570,6 +637,13 @@ def write_html(robot: DualArm, traj: Trajectory, path: str | Path, fps: float = 
             frame["ball"].set_property("scale", "vector3", [dia] * 3)
             for h, name in enumerate(HANDS):
                 frame[f"axes/{name}"].set_transform(scene.hand_T[idx[f], h])
+            if closest is not None and np.isfinite(closest[0][f]):
+                pa, pb = closest[1][f]
+                frame["closest/a"].set_transform(_translation(pa))
+                frame["closest/b"].set_transform(_translation(pb))
+                T, length = _segment(pa, pb)
+                frame["closest/segment"].set_transform(T)
+                frame["closest/segment"].set_property("scale", "vector3", [1.0, length, 1.0])
     for name in ("left", "right"):
         for k, a in enumerate(starts):
             b = min(a + seg, n_frames - 1)
@@ -717,6 +791,14 @@ def _show(scene: _Scene, k: int, shown: dict[str, tuple]) -> None:
     vis["ball"].set_transform(T)
     for h, name in enumerate(HANDS):
         vis[f"axes/{name}"].set_transform(scene.hand_T[k, h])
+    if scene.collision is not None:
+        d, P = closest_pairs(scene.collision, scene.robot, traj, np.array([k]))
+        if np.isfinite(d[0]):
+            vis["closest/a"].set_transform(_translation(P[0, 0]))
+            vis["closest/b"].set_transform(_translation(P[0, 1]))
+            T, length = _segment(P[0, 0], P[0, 1])
+            T[:3, 1] *= length
+            vis["closest/segment"].set_transform(T)
 
 
 # --------------------------------------------------------------------------- command line

@@ -2,7 +2,7 @@
 embedded humanoid and for Talos (meshes), the live viewer and ``mgddf replay``.
 
 Screenshots: the page takes ``?t=SEC`` (pause at SEC s), ``gui=0`` (no controls) and
-``hide=robot,ball,paths,limits``; a page with everything hidden is the empty scene. The
+``hide=robot,ball,paths,limits,closest``; a page with everything hidden is the empty scene. The
 Chromium tests are skipped when ``chromium`` is not on PATH (CI installs it).
 """
 
@@ -32,7 +32,7 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 needs_chromium = pytest.mark.skipif(
     CHROMIUM is None and not os.environ.get("CI"),
     reason="chromium is not on PATH (apt-get install -y chromium)")
-ALL_PARTS = "robot,ball,paths,limits"
+ALL_PARTS = "robot,ball,paths,limits,closest"
 
 
 @pytest.fixture(scope="module")
@@ -270,3 +270,57 @@ def test_live_viewer_plays_and_stops_its_server():
     except viz.VizError as exc:  # no zmq server in this sandbox
         pytest.skip(f"the Meshcat server cannot start here ({exc})")
     assert _meshcat_servers() - before == set()
+
+
+# --------------------------------------------------------------------------- the closest pair
+@pytest.fixture(scope="module")
+def crossing_run(tmp_path_factory) -> tuple[DualArm, Trajectory, Path]:
+    """``robots/hands_cross.toml --collision`` (5.5 s) and its page."""
+    from mgddf_pin.robot import ROBOTS_DIR
+
+    out = tmp_path_factory.mktemp("cross") / "cross.npz"
+    assert main(["run", str(ROBOTS_DIR / "hands_cross.toml"), "--collision",
+                 "--out", str(out)]) == 0
+    traj = Trajectory.load(out)
+    robot = viz.robot_from_trajectory(traj)
+    return robot, traj, viz.write_html(robot, traj, out.with_suffix(".html"))
+
+
+def test_closest_pair_is_the_nearest_pair_and_its_witness_points(crossing_run):
+    robot, traj, _ = crossing_run
+    cm = viz.collision_model(robot, traj)
+    assert cm is not None and len(cm.index) > 50
+    idx = np.linspace(0, len(traj.t) - 1, 12).astype(int)
+    d, P = viz.closest_pairs(cm, robot, traj, idx)
+    for f, k in enumerate(idx):
+        assert d[f] == pytest.approx(cm.distances(traj.q[k]).min(), abs=1e-9)
+        assert np.linalg.norm(P[f, 1] - P[f, 0]) == pytest.approx(abs(d[f]), abs=1e-9)
+    assert d.min() >= traj.meta["min_collision_distance_m"] - 1e-9  # the run's minimum
+
+
+def test_segment_joins_the_two_points():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        pa, pb = rng.normal(size=3), rng.normal(size=3)
+        T, length = viz._segment(pa, pb)
+        assert length == pytest.approx(np.linalg.norm(pb - pa))
+        ends = [T[:3, 3] + s * 0.5 * length * T[:3, 1] for s in (-1.0, 1.0)]
+        np.testing.assert_allclose(ends, [pa, pb], atol=1e-12)
+        np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
+    T, _ = viz._segment(np.zeros(3), np.array([0.0, -2.0, 0.0]))  # pointing down y
+    np.testing.assert_allclose(T[:3, 1], [0.0, -1.0, 0.0], atol=1e-12)
+
+
+def magenta(a: np.ndarray) -> int:
+    return int(np.count_nonzero((a[..., 0] > 150) & (a[..., 1] < 80) & (a[..., 2] > 150)))
+
+
+@needs_chromium
+def test_page_shows_the_closest_pair(crossing_run, tmp_path):
+    _, _, page = crossing_run
+    others = "robot,ball,paths,limits,axes"
+    shown = screenshot(page, tmp_path / "c.png", f"t=1.0&gui=0&hide={others}")
+    hidden = screenshot(page, tmp_path / "h.png", f"t=1.0&gui=0&hide={others},closest")
+    assert magenta(shown) > 20 and magenta(hidden) == 0
+    with_robot = screenshot(page, tmp_path / "r.png", "t=1.0&gui=0&hide=ball,paths")
+    assert magenta(with_robot) > 10  # drawn over the links
