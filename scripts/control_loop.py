@@ -89,8 +89,8 @@ def _lock_memory() -> bool:
     """``mlockall(MCL_CURRENT | MCL_FUTURE)``: every page the process has (the record arrays
     included, allocated before) is faulted in and locked, and so is every later one, so that no
     step waits on a page fault. Without it the 18 s loop took ~2000 minor page faults and
-    missed 1-5 deadlines a run; with it none in most runs. False when the OS refuses (no CAP_IPC_LOCK, a small
-    RLIMIT_MEMLOCK) or there is no libc."""
+    missed 1-5 deadlines a run; with it none in most runs. False when the OS refuses (no
+    CAP_IPC_LOCK, a small RLIMIT_MEMLOCK) or there is no libc."""
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         return libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0
