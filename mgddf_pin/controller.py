@@ -321,7 +321,7 @@ class Controller:
             v_des = self._target(v_des, "v_des")
         self._p2[...] = p_des
         self._v2[...] = v_des
-        yy = self._targets_dot(self._targets)  # ndarray.dot: a third of ``@``'s call cost
+        yy = self._targets_dot(self._targets)  # ndarray.dot: half of ``@``'s call cost
         if not (math.isfinite(q.dot(q)) and math.isfinite(yy)):
             self._check_finite(q)
         # ---- the QP's rows
