@@ -354,6 +354,7 @@ class Task:
                            orientation=s.orientation)
         traj.meta["task"] = self.source
         traj.meta["start"] = s.start_mode
+        traj.meta["path_kind"] = self.trajectory.kind  # the replay draws a ball for ball_catch
         return s.robot, traj
 
     def duration(self, path: HandPath) -> float:

@@ -2,7 +2,8 @@
 
 The scene: the robot's visual geometry (Pinocchio's ``MeshcatVisualizer``; URDF primitives and
 ``.dae``/``.stl``/``.obj`` meshes), the ball between the hands (a sphere at the midpoint of the
-two hands, diameter = hand distance minus :data:`BALL_MARGIN`), the desired hand paths
+two hands, diameter = hand distance minus :data:`BALL_MARGIN`; ball-catch runs only: a record
+whose ``path_kind`` is ``waypoints`` has none), the desired hand paths
 ``p_des`` as green dots and the actual paths ``p_act`` as larger blue dots that appear as the
 hands draw them (dots, because WebGL draws lines 1 pixel wide).
 
@@ -349,8 +350,11 @@ class _Scene:
         for i in self.markers:
             vis[f"limits/{robot.joint_names[i]}"].set_object(
                 mg.Sphere(self.marker_size / 2), mg.MeshLambertMaterial(color=0xFF0000))
-        vis["ball"].set_object(mg.Sphere(0.5), mg.MeshLambertMaterial(
-            color=BALL_COLOR, transparent=True, opacity=0.4))
+        # the ball of the ball catch (a record without a task kind is one: run_embedded's)
+        self.ball = traj.meta.get("path_kind", "ball_catch") == "ball_catch"
+        if self.ball:
+            vis["ball"].set_object(mg.Sphere(0.5), mg.MeshLambertMaterial(
+                color=BALL_COLOR, transparent=True, opacity=0.4))
         pdes = traj.p_des[:: max(1, len(traj.t) // 600)]
         for h, name in enumerate(("left", "right")):
             pts = np.vstack([pdes[:, h], traj.p_des[-1:, h]]).T.astype(np.float32)
@@ -632,9 +636,10 @@ def write_html(robot: DualArm, traj: Trajectory, path: str | Path, fps: float = 
                     frame[f"limits/{robot.joint_names[i]}"].set_transform(_translation(jp[i]))
                     frame[f"limits/{robot.joint_names[i]}"].set_property(
                         "scale", "vector3", [max(s, 1e-3)] * 3)
-            c, dia = ball(p_act[f])
-            frame["ball"].set_transform(_translation(c))
-            frame["ball"].set_property("scale", "vector3", [dia] * 3)
+            if scene.ball:
+                c, dia = ball(p_act[f])
+                frame["ball"].set_transform(_translation(c))
+                frame["ball"].set_property("scale", "vector3", [dia] * 3)
             for h, name in enumerate(HANDS):
                 frame[f"axes/{name}"].set_transform(scene.hand_T[idx[f], h])
             if closest is not None and np.isfinite(closest[0][f]):
@@ -785,10 +790,11 @@ def _show(scene: _Scene, k: int, shown: dict[str, tuple]) -> None:
             T = _translation(jp[i])
             T[:3, :3] *= s
             vis[f"limits/{scene.robot.joint_names[i]}"].set_transform(T)
-    c, dia = ball(traj.p_act[k])
-    T = _translation(c)
-    T[:3, :3] *= dia
-    vis["ball"].set_transform(T)
+    if scene.ball:
+        c, dia = ball(traj.p_act[k])
+        T = _translation(c)
+        T[:3, :3] *= dia
+        vis["ball"].set_transform(T)
     for h, name in enumerate(HANDS):
         vis[f"axes/{name}"].set_transform(scene.hand_T[k, h])
     if scene.collision is not None:

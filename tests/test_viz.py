@@ -324,3 +324,8 @@ def test_page_shows_the_closest_pair(crossing_run, tmp_path):
     assert magenta(shown) > 20 and magenta(hidden) == 0
     with_robot = screenshot(page, tmp_path / "r.png", "t=1.0&gui=0&hide=ball,paths")
     assert magenta(with_robot) > 10  # drawn over the links
+    # a waypoint task has no ball between the hands: hiding it changes nothing
+    assert crossing_run[1].meta["path_kind"] == "waypoints"
+    full = screenshot(page, tmp_path / "f.png", "t=1.0&gui=0")
+    no_ball = screenshot(page, tmp_path / "nb.png", "t=1.0&gui=0&hide=ball")
+    assert changed(full, no_ball) == 0 and changed(full, with_robot) > 100
