@@ -37,6 +37,36 @@ def test_daqp_solves_the_mke_step_qps_exactly(setup):
     assert worst < 1e-7
 
 
+@pytest.mark.parametrize("layout", [True, False])
+def test_daqp_bind_solves_what_solve_solves(setup, layout):
+    """``bind``'s in-place solve, on the recorded ball-catch QPs written into one problem's
+    buffers, against a fresh ``solve`` of each: with the controller's shared layout (rows,
+    bounds) and without it (each step copied into DAQP's own buffers)."""
+    robot, q0, path, gl, gu = setup
+    log: list[StepProblem] = []
+    Planner(robot, gl, gu, PlannerConfig(solver="daqp")).run(path, q0, duration=1.0,
+                                                             problem_log=log)
+    p0 = log[0]
+    n, m = p0.n, p0.m
+    rows, bounds = np.zeros((m, n)), np.zeros((2, n + m))
+    if layout:
+        A, b, lb, ub = rows, bounds[1, n:], bounds[0, :n], bounds[1, :n]
+        buf = StepProblem(p0.M.copy(), p0.c.copy(), A, b, lb, ub, rows=rows, bounds=bounds)
+    else:
+        buf = StepProblem(p0.M.copy(), p0.c.copy(), np.zeros((m, n)), np.zeros(m),
+                          np.zeros(n), np.zeros(n))
+    buf.A[...], buf.b[...], buf.lb[...], buf.ub[...] = p0.A, p0.b, p0.lb, p0.ub
+    solver, fresh = make_solver("daqp"), make_solver("daqp")
+    solver.solve(buf)
+    fast = solver.bind(buf)
+    for p in log[1::25]:
+        buf.A[...], buf.b[...], buf.lb[...], buf.ub[...] = p.A, p.b, p.lb, p.ub
+        x, solved, _ = fast(False, False)
+        assert solved
+        fresh.reset()
+        np.testing.assert_allclose(x, fresh.solve(p).x, rtol=0, atol=1e-9)
+
+
 def test_daqp_relaxes_an_unreachable_target(setup):
     robot, q0, _path, gl, gu = setup
     start = robot.hand_positions(q0)

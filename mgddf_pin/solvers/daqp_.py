@@ -106,54 +106,28 @@ class DAQPSolver:
         When the problem carries DAQP's layout (``problem.rows`` = [A; C], ``problem.bounds`` =
         [[lb | b | l], [ub | b | u]], as :class:`~mgddf_pin.controller.Controller` allocates
         them) they are sent as they are and only ``b`` is copied (into the lower row);
-        otherwise every array is copied into the model's own buffers first.
+        otherwise each step copies the problem's arrays into the model's own buffers first.
         """
         p = problem
         model, bu, bl, _ = self._models[(p.n, p.m, p.n_in)]
-        n, H, g, A, b, lb, ub = p.n, p.M, p.c, p.A, p.b, p.lb, p.ub
+        n, H, g, b = p.n, p.M, p.c, p.b
         e = n + p.m
         update, solve = model.update, model.solve
         if p.rows is not None and p.bounds is not None:
             rows, lower, upper = (p.rows if p.m + p.n_in else None), p.bounds[0], p.bounds[1]
-            lower_eq = lower[n:e]
-
-            def solve_shared(H_new: bool, g_new: bool):
-                lower_eq[...] = b
-                update(H=H if H_new else None, f=g if g_new else None, A=rows, bupper=upper,
-                       blower=lower)
-                x, _f, flag, info = solve()
-                return x, flag > 0, info["iterations"]
-
-            return solve_shared
-        bu_box, bu_eq, bl_box, bl_eq = bu[:n], bu[n:e], bl[:n], bl[n:e]
-        if p.n_in:  # [A; C] into one buffer, C's bounds after b's
-            rows = np.zeros((p.m + p.n_in, n))
-            rows_eq, rows_in = rows[:p.m], rows[p.m:]
-            C, l, u = p.C, p.l, p.u
-            bu_in, bl_in = bu[e:], bl[e:]
-
-            def solve_rows_in_place(H_new: bool, g_new: bool):
-                bu_box[...] = ub
-                bl_box[...] = lb
-                bu_eq[...] = b
-                bl_eq[...] = b
-                bu_in[...] = u
-                bl_in[...] = l
-                rows_eq[...] = A
-                rows_in[...] = C
-                update(H=H if H_new else None, f=g if g_new else None, A=rows, bupper=bu,
-                       blower=bl)
-                x, _f, flag, info = solve()
-                return x, flag > 0, info["iterations"]
-
-            return solve_rows_in_place
+            copies: tuple = ((lower[n:e], b),)
+        else:
+            lower, upper, rows = bl, bu, p.A
+            copies = ((bu[:n], p.ub), (bl[:n], p.lb), (bu[n:e], b), (bl[n:e], b))
+            if p.n_in:  # [A; C] into one buffer, C's bounds after b's
+                rows = np.zeros((p.m + p.n_in, n))
+                copies += ((bu[e:], p.u), (bl[e:], p.l), (rows[:p.m], p.A), (rows[p.m:], p.C))
 
         def solve_in_place(H_new: bool, g_new: bool):
-            bu_box[...] = ub
-            bl_box[...] = lb
-            bu_eq[...] = b
-            bl_eq[...] = b
-            update(H=H if H_new else None, f=g if g_new else None, A=A, bupper=bu, blower=bl)
+            for dst, src in copies:
+                dst[...] = src
+            update(H=H if H_new else None, f=g if g_new else None, A=rows, bupper=upper,
+                   blower=lower)
             x, _f, flag, info = solve()
             return x, flag > 0, info["iterations"]
 
