@@ -301,16 +301,10 @@ class CollisionModel:
             return math.inf
         S, refine_max = len(Q), refine
         stride = max(1, math.ceil(S / coarse))
-        robot, gm, gd = self.robot, self.geom_model, self.geom_data
-        data = robot.model.createData()
-        results = gd.distanceResults
+        data = self.robot.model.createData()
 
         def nearest(q: np.ndarray) -> float:  # all active pairs in one C++ call
-            k = pin.computeDistances(robot.model, data, gm, gd, robot.configuration(q))
-            d = results[k].min_distance
-            if not d > -1.0:  # coal's EPA failed on the nearest pair: one by one, the sane
-                d = float(min(x for x in self.distances(q, data) if x > -1.0))
-            return d
+            return self.closest(q, data)[0]
 
         at = np.arange(0, S, stride)
         d = np.array([nearest(Q[s]) for s in at])

@@ -181,11 +181,12 @@ def collision_model(robot: DualArm, traj: Trajectory):
     return cm if len(cm.index) else None
 
 
-def closest_pairs(cm, robot: DualArm, traj: Trajectory, idx: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def closest_pairs(cm, robot: DualArm, traj: Trajectory, idx: np.ndarray,
+                  data: pin.Data | None = None) -> tuple[np.ndarray, np.ndarray]:
     """For the samples ``idx``: the nearest pair's signed distance (F,) [m] and witness points
-    (F, 2, 3) [m] (:meth:`~mgddf_pin.collision.CollisionModel.closest` of ``cm``)."""
-    data = robot.model.createData()
+    (F, 2, 3) [m] (:meth:`~mgddf_pin.collision.CollisionModel.closest` of ``cm``; ``data``:
+    the Pinocchio data to compute in, a new one by default)."""
+    data = data or robot.model.createData()
     d = np.empty(len(idx))
     P = np.empty((len(idx), 2, 3))
     for f, k in enumerate(np.asarray(idx).tolist()):
@@ -374,6 +375,7 @@ class _Scene:
                 node.set_transform(_translation(offset))
             vis[f"axes/{name}"].set_transform(self.hand_T[0, h])
         self.collision = collision_model(robot, traj)
+        self.collision_data = robot.model.createData()  # the live viewer's, for every frame
         if self.collision is not None:
             # drawn over the robot (no depth test; transparent objects are drawn last): the
             # witness points lie on the bodies' surfaces, often inside another link's view
@@ -798,7 +800,8 @@ def _show(scene: _Scene, k: int, shown: dict[str, tuple]) -> None:
     for h, name in enumerate(HANDS):
         vis[f"axes/{name}"].set_transform(scene.hand_T[k, h])
     if scene.collision is not None:
-        d, P = closest_pairs(scene.collision, scene.robot, traj, np.array([k]))
+        d, P = closest_pairs(scene.collision, scene.robot, traj, np.array([k]),
+                             scene.collision_data)
         if np.isfinite(d[0]):
             vis["closest/a"].set_transform(_translation(P[0, 0]))
             vis["closest/b"].set_transform(_translation(P[0, 1]))
