@@ -233,6 +233,21 @@ def pink_version() -> str | None:
         return "?"
 
 
+def peer_scores(robot: DualArm, q_arm: np.ndarray, P: np.ndarray, p_des: np.ndarray,
+                R: np.ndarray | None = None) -> dict[str, float]:
+    """A peer's run scored the way every row is: URDF-limit excess of the arm joints ``q_arm``
+    (K+1, n) [deg], the hands' tracking error ``max |P - p_des|`` over (K+1, 2, 3) [m] and,
+    with the hands' rotations ``R`` (K+1, 2, 3, 3), their largest rotation from the start
+    [deg]."""
+    out = {"limit_excess_deg": float(np.degrees(
+               excess(q_arm, robot.q_min, robot.q_max).max(initial=0.0))),
+           "tracking_error_m": float(np.linalg.norm(P - p_des, axis=-1).max(initial=0.0))}
+    if R is not None:
+        out["orientation_error_deg"] = float(
+            rotation_angle_deg(R[:1] @ np.swapaxes(R, -1, -2)).max(initial=0.0))
+    return out
+
+
 def run_pink(setup: Setup, backend: str, orientation_cost: float = 0.0) -> dict:
     """The task with Pink and QP backend ``backend``; step times, excess, tracking, failures,
     orientation error [deg]. ``orientation_cost``: the FrameTasks' (their targets keep the
@@ -280,16 +295,9 @@ def run_pink(setup: Setup, backend: str, orientation_cost: float = 0.0) -> dict:
         data = configuration.data
         P[k + 1] = data.oMf[lid].translation, data.oMf[rid].translation
         R[k + 1] = data.oMf[lid].rotation, data.oMf[rid].rotation
-    if robot._identity:
-        q_arm = Q
-    else:  # angles of continuous joints are not compared; position limits are what matters
-        q_arm = Q[:, robot._idx_q]
-    lim = excess(q_arm, robot.q_min, robot.q_max)
-    err = np.linalg.norm(P - pdes, axis=-1)
-    orient = rotation_angle_deg(R[:1] @ np.swapaxes(R, -1, -2))
-    return {"step_ns": step_ns, "limit_excess_deg": float(np.degrees(lim.max(initial=0.0))),
-            "tracking_error_m": float(err.max(initial=0.0)), "failures": failures,
-            "orientation_error_deg": float(orient.max(initial=0.0))}
+    # angles of continuous joints are not compared; position limits are what matters
+    q_arm = Q if robot._identity else Q[:, robot._idx_q]
+    return {"step_ns": step_ns, "failures": failures, **peer_scores(robot, q_arm, P, pdes, R)}
 
 
 # ------------------------------------------------------------------------------------ collision
@@ -349,10 +357,7 @@ def run_pink_collision(task_path: str, backend: str, rows: int) -> dict:
         Q[k + 1] = conf.q
         P[k + 1] = conf.data.oMf[lid].translation, conf.data.oMf[rid].translation
     q_arm = Q if robot._identity else Q[:, robot._idx_q]
-    return {"step_ns": step_ns, "failures": failures,
-            "limit_excess_deg": float(np.degrees(excess(q_arm, robot.q_min,
-                                                        robot.q_max).max(initial=0.0))),
-            "tracking_error_m": float(np.linalg.norm(P - pdes, axis=-1).max()),
+    return {"step_ns": step_ns, "failures": failures, **peer_scores(robot, q_arm, P, pdes),
             "min_distance_m": cm.min_distance(q_arm)}
 
 

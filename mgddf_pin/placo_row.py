@@ -28,8 +28,6 @@ from typing import TYPE_CHECKING, Any, TextIO
 import numpy as np
 
 from .exceptions import PlacoError
-from .objectives.orientation import rotation_angle_deg
-from .trajectory import excess
 
 if TYPE_CHECKING:
     from .bench import Setup
@@ -220,16 +218,12 @@ def run_placo(setup: Setup, python: str, rounds: int = 1,
     finite = np.isfinite(robot.q_min) & np.isfinite(robot.q_max)
     lim_diff = float(max(np.abs(out["q_min_used"] - robot.q_min)[finite].max(initial=0.0),
                          np.abs(out["q_max_used"] - robot.q_max)[finite].max(initial=0.0)))
-    p_des = inp["p_des"]
+    from .bench import peer_scores  # the bench imports this module
+
     P, R = hand_poses(robot, q)
-    err = np.linalg.norm(P - p_des, axis=-1)
-    lim = excess(q, robot.q_min, robot.q_max)
     speed = np.abs(np.diff(q, axis=0)) / (setup.dt * robot.qd_max)
-    orient = rotation_angle_deg(R[:1] @ np.swapaxes(R, -1, -2))
     return {"step_ns": np.asarray(out["step_ns"], np.int64), "q": q,
-            "limit_excess_deg": float(np.degrees(lim.max(initial=0.0))),
-            "tracking_error_m": float(err.max(initial=0.0)),
-            "orientation_error_deg": float(orient.max(initial=0.0)),
+            **peer_scores(robot, q, P, inp["p_des"], R),
             "failures": int(out["failures"].max(initial=0)),
             "max_speed_ratio": float(speed.max(initial=0.0)),
             "hand_moved_m": float(np.linalg.norm(P - P[:1], axis=-1).max()),
