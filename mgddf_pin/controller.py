@@ -70,9 +70,9 @@ class StepInfo:
 
     t: the step's time [s]. relaxed: True when an equality was relaxed; relaxed_tasks: the
     names of the relaxed tasks. budget_hit: the fallback command was returned. iterations: the
-    solver's iterations of the final solve. lo, hi: the box (n,) [rad/s] the command lies in
-    (views). solve_us: wall time of the QP solves [us]. The moving limits ``L(t)`` of the step:
-    ``Controller.gesture.limits_now(out)``.
+    solver's iterations of the final solve. box (2, n) [rad/s]: the box the command lies in,
+    rows lo, hi (views; ``lo``, ``hi`` are its rows). The moving limits ``L(t)`` of the
+    step: ``Controller.gesture.limits_now(out)``.
     """
 
     t: float = math.nan
@@ -80,9 +80,12 @@ class StepInfo:
     relaxed_tasks: tuple[str, ...] = ()
     budget_hit: bool = False
     iterations: int = 0
-    lo: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    hi: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    solve_us: float = 0.0
+    box: np.ndarray = field(default_factory=lambda: np.zeros((2, 0)))
+    lo: np.ndarray = field(init=False)
+    hi: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.lo, self.hi = self.box[0], self.box[1]
 
 
 @dataclass
@@ -245,8 +248,7 @@ class Controller:
         self._problem = StepProblem(self.H, self.g, self.A, self.b, self._box[0], self._box[1],
                                     *((self.C, self.l, self.u) if m_in else ()),
                                     rows=self._rows, bounds=self._bounds)
-        self.info = StepInfo(lo=self._box[0], hi=self._box[1])
-        self.info_box = self._box  # (2, n) view: rows info.lo, info.hi [rad/s]
+        self.info = StepInfo(box=self._box)
         self.counters = StepCounters()
         self.problem_log: list[StepProblem] | None = None
         self._t_prev = math.inf  # no step before reset

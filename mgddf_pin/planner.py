@@ -153,7 +153,7 @@ class Planner:
         R_r = robot.data.oMf[robot.right_frame_id].rotation
         step_ns = np.empty(K, np.int64)
         info, gesture = ctrl.info, ctrl.gesture
-        p_act, box = ctrl.position.p_act.reshape(2, 3), ctrl.info_box  # views, set by step
+        p_act, box = ctrl.position.p_act.reshape(2, 3), ctrl.info.box  # views, set by step
         step, clock = ctrl.step, time.perf_counter_ns
         q, qd, dq = q0.copy(), np.empty(n), np.empty(n)
         j = 0  # next kept sample

@@ -642,7 +642,7 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
         step_ns[k] = clock() - t0
         QD[k], PDES[k] = qd, P[c]
         PACT[k] = robot.hand_positions(Q[k])
-        BOX[k, 0], BOX[k, 1] = info.lo, info.hi
+        BOX[k] = info.box
         gesture.limits_now(LIM[k])
         relaxed[k], budget[k] = info.relaxed, info.budget_hit
         # ---- the command on its way to the actuators
