@@ -40,6 +40,7 @@ import pinocchio as pin
 
 from ..exceptions import TaskError
 from ..robot import DualArm
+from .base import is_soft
 
 ORIENTATION_MODES = ("off", "soft", "hard")  # PlannerConfig.orientation / .relative values
 
@@ -156,11 +157,9 @@ class HandOrientationTask:
 
     def __init__(self, robot: DualArm, gain: float, mode: str = "hard", weight: float = 1.0,
                  target: Target | None = None) -> None:
-        if mode not in ("soft", "hard"):
-            raise TaskError(f"orientation task mode = {mode!r}; choose soft or hard")
         self.robot = robot
         self.gain = float(gain)
-        self.soft = mode == "soft"
+        self.soft = is_soft(mode, "orientation")
         self.weight = float(weight)
         self.R_des = np.tile(np.eye(3), (2, 1, 1))  # the held target [rotation matrices]
         self._zero = np.zeros((2, 3))

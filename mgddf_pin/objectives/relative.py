@@ -34,8 +34,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..exceptions import TaskError
 from ..robot import DualArm
+from .base import is_soft
 
 
 def relative_pose(p: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -59,11 +59,9 @@ class RelativePoseTask:
 
     def __init__(self, robot: DualArm, gain: float, mode: str = "hard", weight: float = 1.0
                  ) -> None:
-        if mode not in ("soft", "hard"):
-            raise TaskError(f"relative task mode = {mode!r}; choose soft or hard")
         self.robot = robot
         self.gain = float(gain)
-        self.soft = mode == "soft"
+        self.soft = is_soft(mode, "relative")
         self.weight = float(weight)
         self.p_rel0 = np.zeros(3)       # [m]
         self.R_rel0 = np.eye(3)
