@@ -38,6 +38,14 @@ def number(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
 
 
+def whole(text: str) -> int:
+    """argparse type: an integer (ranges are checked later with a named error)."""
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+
+
 def positive(text: str) -> float:
     """argparse type: a finite number > 0 (one-line usage error otherwise)."""
     try:

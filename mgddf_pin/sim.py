@@ -708,13 +708,6 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
 
 
 # ---------------------------------------------------------------------- command line
-def _int_arg(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-
-
 def _push_arg(text: str) -> Push:
     try:
         return Push.parse(text)
@@ -724,7 +717,7 @@ def _push_arg(text: str) -> Push:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``mgddf sim``: those of ``mgddf run`` plus the simulation's."""
-    from .cliargs import add_task_args, number
+    from .cliargs import add_task_args, number, whole
 
     add_task_args(p)
     s, d = p.add_argument_group("simulated robot"), SimConfig()
@@ -747,7 +740,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     f = p.add_argument_group("faults")
     f.add_argument("--noise", type=number, default=0.0,
                    help="std of Gaussian noise on the measured positions [rad]")
-    f.add_argument("--delay", type=_int_arg, default=0,
+    f.add_argument("--delay", type=whole, default=0,
                    help="control periods between measurement and actuation")
     f.add_argument("--drop", type=number, default=0.0,
                    help="probability that a command is lost (the actuators keep the last one)")
@@ -756,7 +749,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(default 0.05)] on an arm joint; repeatable")
     f.add_argument("--force-scale", type=number, default=1.0,
                    help="factor on the actuator force limits (< 1: weaker actuators)")
-    f.add_argument("--seed", type=_int_arg, default=0, help="random seed of noise and drops")
+    f.add_argument("--seed", type=whole, default=0, help="random seed of noise and drops")
     p.add_argument("--kinematic", action="store_true", help="also plan the task kinematically "
                    "(mgddf run) and report each figure's difference")
     p.add_argument("--out", default=None, help="write the simulated trajectory (.npz)")

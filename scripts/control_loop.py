@@ -35,7 +35,6 @@ package.
 
 from __future__ import annotations
 
-import argparse
 import ctypes
 import gc
 import json
@@ -53,7 +52,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from mgddf_pin import Controller, MGDDFError, ParameterError  # noqa: E402
 from mgddf_pin.bounds import gesture_band  # noqa: E402
-from mgddf_pin.cliargs import add_planner_args, config_from_args, number  # noqa: E402
+from mgddf_pin.cliargs import (  # noqa: E402
+    OneLineParser,
+    add_planner_args,
+    config_from_args,
+    number,
+    whole,
+)
 from mgddf_pin.taskfile import DEFAULT_TASK, load_task, override_trajectory  # noqa: E402
 from mgddf_pin.trajectory import excess  # noqa: E402
 
@@ -240,7 +245,7 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="control_loop.py", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="control_loop.py", description=__doc__.splitlines()[0])
     add_planner_args(p)
     p.add_argument("--rate", type=number, default=1000.0, help="loop rate [Hz] (default 1000)")
     p.add_argument("--duration", type=number, default=None,
@@ -251,9 +256,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="actuator time constant [s] (default 0: none)")
     p.add_argument("--noise", type=number, default=0.0,
                    help="measurement noise, standard deviation [rad] (default 0)")
-    p.add_argument("--delay", type=int, default=0,
+    p.add_argument("--delay", type=whole, default=0,
                    help="periods between measurement and actuation (default 0)")
-    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--seed", type=whole, default=0, help="noise seed (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
     if args.dt is not None:

@@ -42,3 +42,6 @@ def test_bad_flag_is_one_line_exit_2():
     res = run("--lag", "-1", "--duration", "0.1")
     assert res.returncode == 2
     assert len(res.stderr.strip().splitlines()) == 1 and "lag" in res.stderr
+    res = run("--delay", "1.5", "--duration", "0.1")  # argparse's own type error: one line too
+    assert res.returncode == 2 and res.stdout == ""
+    assert len(res.stderr.strip().splitlines()) == 1 and "--delay" in res.stderr
