@@ -259,6 +259,8 @@ class Controller:
         self._qshape = (n,)
         self._targets = self.position._y[:12]  # [p_des | v_des] of the step
         self._targets_dot = self._targets.dot
+        self._writes = tuple(task.write for task in self.tasks)  # bound once: the step's loop
+        self._flagged = False  # the last step was relaxed or a budget hit (info to clear)
         self._set_limits(self.limits)
 
     def _set_limits(self, limits: Sequence[BoxLimit]) -> None:
@@ -299,6 +301,7 @@ class Controller:
         self.counters = StepCounters()
         self.info.t, self.info.relaxed, self.info.relaxed_tasks = math.nan, False, ()
         self.info.budget_hit, self.info.iterations = False, 0
+        self._flagged = False
 
     # ------------------------------------------------------------------ the step
     def step(self, t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
@@ -327,8 +330,8 @@ class Controller:
         if not (math.isfinite(q.dot(q)) and math.isfinite(yy)):
             self._check_finite(q)
         # ---- the QP's rows
-        for task in self.tasks:
-            task.write(t, q)
+        for write in self._writes:
+            write(t, q)
         if not yy < FAR_TARGETS2:  # targets beyond 1000 km (or overflowing): a scaled QP
             self._shorten()
         if self._row_writes:  # after the tasks: the kinematics are at q
@@ -389,7 +392,7 @@ class Controller:
         info = self.info
         info.t, info.iterations = t, iterations
         self.counters.steps += 1
-        if relaxed or budget_hit or info.relaxed or info.budget_hit:
+        if relaxed or budget_hit or self._flagged:
             self._count(relaxed, budget_hit)
         if self.problem_log is not None:
             rows = (self.C.copy(), self.l.copy(), self.u.copy()) if self.C.shape[0] else ()
@@ -401,6 +404,7 @@ class Controller:
         """The step's relaxation and fallback into ``info`` and the counters."""
         info, c = self.info, self.counters
         info.relaxed, info.relaxed_tasks, info.budget_hit = bool(relaxed), relaxed, budget_hit
+        self._flagged = bool(relaxed) or budget_hit
         c.relaxed_steps += bool(relaxed)
         c.budget_hits += budget_hit
 

@@ -64,7 +64,19 @@ def test_daqp_bind_solves_what_solve_solves(setup, layout):
         x, solved, _ = fast(False, False)
         assert solved
         fresh.reset()
-        np.testing.assert_allclose(x, fresh.solve(p).x, rtol=0, atol=1e-9)
+        x_ref = fresh.solve(p).x
+        np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-9)
+        # a lower bound alone raised onto the solution's free side (``bind`` sends the upper
+        # bounds each step and reads the lower ones through DAQP's pointer): obeyed
+        j = int(np.argmax(p.ub - x_ref))
+        raised = p.lb.copy()
+        raised[j] = x_ref[j] + 0.5 * (p.ub[j] - x_ref[j])
+        buf.lb[...] = raised
+        x, solved, _ = fast(False, False)
+        fresh.reset()
+        ref = fresh.solve(StepProblem(p.M, p.c, p.A, p.b, raised, p.ub))
+        assert solved and ref.converged and x[j] >= raised[j] - 1e-9
+        np.testing.assert_allclose(x, ref.x, rtol=0, atol=1e-9)
 
 
 def test_daqp_relaxes_an_unreachable_target(setup):

@@ -50,13 +50,14 @@ class HandPositionTask:
     def bind(self, A: np.ndarray, b: np.ndarray) -> None:
         self._A, self._b = A, b
         self._kin = self.robot.kinematics_into(self.p_act, A)
+        self._rhs = self._Gb.dot
 
     def reset(self, q0: np.ndarray) -> None:
         pass
 
     def write(self, t: float, q: np.ndarray) -> None:
         self._kin(q)  # f(q) into p_act, J(q) into A
-        self._Gb.dot(self._y, out=self._b)  # pd_dot + K (p_d - f)
+        self._rhs(self._y, out=self._b)  # pd_dot + K (p_d - f)
 
     def shorten(self) -> None:
         """Shorten each hand's ``b`` to at most ``max_speed`` [m/s] (before a relaxed solve)."""

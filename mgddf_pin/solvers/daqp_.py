@@ -123,11 +123,15 @@ class DAQPSolver:
                 rows = np.zeros((p.m + p.n_in, n))
                 copies += ((bu[e:], p.u), (bl[e:], p.l), (rows[:p.m], p.A), (rows[p.m:], p.C))
 
+        # the model reads both bounds through the pointers of the last update that sent
+        # them, and refreshes both when either is sent (DAQP_UPDATE_d): point it at
+        # ``lower`` once here, then each step sends ``upper`` alone (one conversion less)
+        update(A=rows, bupper=upper, blower=lower)
+
         def solve_in_place(H_new: bool, g_new: bool):
             for dst, src in copies:
                 dst[...] = src
-            update(H=H if H_new else None, f=g if g_new else None, A=rows, bupper=upper,
-                   blower=lower)
+            update(H if H_new else None, g if g_new else None, rows, upper)
             x, _f, flag, info = solve()
             return x, flag > 0, info["iterations"]
 
