@@ -152,11 +152,13 @@ class Planner:
         R_l = robot.data.oMf[robot.left_frame_id].rotation
         R_r = robot.data.oMf[robot.right_frame_id].rotation
         step_ns = np.empty(K, np.int64)
-        info, gesture = ctrl.info, ctrl.gesture
+        info = ctrl.info
         p_act, box = ctrl.position.p_act.reshape(2, 3), ctrl.info.box  # views, set by step
         step, clock = ctrl.step, time.perf_counter_ns
-        q, qd, dq = q0.copy(), np.empty(n), np.empty(n)
-        j = 0  # next kept sample
+        q, qd, dq, dts = q0.copy(), np.empty(n), np.empty(n), np.full(n, dt)
+        multiply, add = np.multiply, np.add  # positional out: the ufuncs' cheapest call
+        kept_at = kept.tolist()  # Python ints: the loop compares k with them
+        j, at = 0, kept_at[0]  # the next kept sample and its step
         # absurd targets (1e300 m) overflow squares inside the step: inf there is handled
         # (the hand's velocity is capped, the check falls back to np.isfinite), not an error
         with np.errstate(over="ignore"):
@@ -170,24 +172,24 @@ class Planner:
                 t0 = clock()
                 step(t, q, P[c], V[c], out=qd)
                 step_ns[k] = clock() - t0
-                if kept[j] == k:
+                if k == at:
                     Q[j], QD[j], PACT[j], BOX[j] = q, qd, p_act, box
-                    gesture.limits_now(LIM[j])
                     RACT[j, 0], RACT[j, 1] = R_l, R_r
                     if info.relaxed or info.budget_hit:  # both arrays start all False
                         relaxed[j], budget[j] = info.relaxed, info.budget_hit
                         if info.relaxed:
                             rtasks[j] = relaxed_task_bits(info.relaxed_tasks)
                     j += 1
-                np.multiply(qd, dt, out=dq)
-                q += dq
+                    at = kept_at[j]  # the last kept sample is K, after the loop
+                multiply(qd, dts, dq)
+                add(q, dq, q)
         # the final sample, after the last step
         Q[S - 1], PDES[S - 1] = q, path.sample(K * dt)[0]
         PACT[S - 1] = robot.hand_positions(q)
         RACT[S - 1, 0], RACT[S - 1, 1] = R_l, R_r
         RDES = (orientation.sample_many(t_kept) if orientation is not None
                 else np.repeat(RACT[:1], S, axis=0))
-        ctrl.gesture.limits_at(K * dt, out=LIM[S - 1])
+        LIM[...] = ctrl.gesture.limits_over(t_kept)  # L(t) of every kept sample, at once
         LIM[np.abs(LIM) >= BIG_LIMIT] = np.copysign(np.inf, LIM[np.abs(LIM) >= BIG_LIMIT])
         collision = collision_metrics(robot, cfg, ctrl, Q, q0)
         band = gesture_band(t_kept, robot.q_min, robot.q_max, self.goal_lower, self.goal_upper,

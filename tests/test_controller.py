@@ -97,6 +97,15 @@ def test_step_limits_equal_the_definition(setup, method):
                                  cfg.bounds.nu)
         np.testing.assert_allclose(traj.qd_lower[k], lo, rtol=0, atol=1e-12)
         np.testing.assert_allclose(traj.qd_upper[k], hi, rtol=0, atol=1e-12)
+    # the segment each step steered towards (limits_now), itself, at every step
+    ctrl = Controller(robot, gl, gu, cfg, duration=T)
+    ctrl.reset(q0)
+    now = np.empty((2, robot.n))
+    for k in range(traj.steps):
+        p, v = path.sample(traj.t[k])
+        ctrl.step(float(traj.t[k]), traj.q[k], p, v)
+        ctrl.gesture.limits_now(now)
+        np.testing.assert_allclose(now, [L[0][k], L[1][k]], rtol=0, atol=1e-12)
 
 
 def _run(ctrl: Controller, path: HandPath, q0, steps, dt, bad_at=None, bad=None):

@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from ..bounds import BoundParams, apply_margin, band_coefficients, margin_terms
+from ..bounds import BoundParams, apply_margin, band_coefficients, margin_terms, sigmoid_basis
 
 BIG = 1e300  # [rad] finite stand-in for an unbounded limit
 
@@ -75,9 +75,8 @@ class GestureLimit:
         self._out_flat = self._x
         self._G = np.zeros((2 * n, 4 + n))
         self._G[:n, 4:] = self._G[n:, 4:] = -self.nu * np.eye(n)
-        self._Gl = np.zeros((2 * n, 4))           # [P_segment] alone, for limits_at
+        self._Gl = np.zeros((2 * n, 4))           # [P_segment] alone (limits_now, limits_into)
         self._next = -math.inf                    # sigma where the segment must be recomputed
-        self._L = np.empty((2, n))                # L(t) of the last step [rad]
         self._box = np.empty(2 * n)
 
     # ------------------------------------------------------------------ time functions
@@ -155,11 +154,24 @@ class GestureLimit:
     def limits_at(self, t: float, out: np.ndarray | None = None) -> np.ndarray:
         """``L(t)`` (2, n) [rad] (row 0 lower, row 1 upper), unbounded limits as +-BIG.
 
-        Evaluated from the definition (:func:`~mgddf_pin.bounds.apply_margin`), for any ``t``.
+        Evaluated from the definition (:meth:`limits_over` at the one time ``t``), for any
+        ``t``; into ``out`` (2, n) when given.
         """
-        self._basis(t)
-        L = self._L if out is None else out
-        np.matmul(self._P, self._phi, out=L.reshape(-1))
+        L = self.limits_over(np.array([float(t)]))[0]
+        if out is None:
+            return L
+        out[...] = L
+        return out
+
+    def limits_over(self, t: np.ndarray) -> np.ndarray:
+        """``L(t_i)`` (S, 2, n) [rad] at the times ``t`` (S,) [s], from the definition:
+        ``P @ phi(t_i)`` (:func:`~mgddf_pin.bounds.sigmoid_basis`), then MGDDF's margin and
+        hold (:func:`~mgddf_pin.bounds.apply_margin`). What :meth:`box` steers towards at
+        ``t_i`` (its piecewise-affine segment) to round-off (``tests/test_controller.py``)."""
+        phi = sigmoid_basis(np.asarray(t, float), self.tau, self.rho, self.dt)  # (S, 4)
+        if not self._safe:  # the columns only MGDDF-safe's coefficients use (box: zeros)
+            phi[:, 1:3] = 0.0
+        L = (phi @ self._P.T).reshape(-1, 2, self.n)
         if self._margin:
             apply_margin(L, self._shrink.reshape(2, self.n), self._hold_lo.reshape(2, self.n),
                          self._hold_hi.reshape(2, self.n), np.empty_like(L))
