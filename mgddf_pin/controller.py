@@ -346,7 +346,11 @@ class Controller:
         last = self._last_limit
         for lim in self._later_limits:
             lim.box(t, q, raw)
-            _clip(raw, full_lo, full_hi, box)  # projected onto the boxes before it
+            # projected onto the boxes before it; clipped in place and then copied, because
+            # the box is a strided view of the bounds (DAQP's layout) and the ufunc is 2.5x
+            # slower into it than into the contiguous raw (700 -> 290 + 100 ns)
+            _clip(raw, full_lo, full_hi, raw)
+            box[...] = raw
             if lim is not last:
                 full, (full_lo, full_hi) = self._full, self._full_lo_hi
                 full[0, :], full[1, :] = box[0], box[1]
