@@ -139,10 +139,35 @@ def run_ours(setup: Setup, scheme: str, problem_log: list[StepProblem] | None = 
 
 
 # ------------------------------------------------------------------------------------ floor
+def _hot_buffers(p0: StepProblem, q0: np.ndarray) -> dict[str, np.ndarray]:
+    """One set of arrays each recorded step is copied into before a floor's clock starts, so
+    the floor reads its data from the cache as the step does (the recorded problems, 18 000
+    separate allocations, do not fit in it: read in place they cost the floor ~0.7 us)."""
+    n, m = p0.n, p0.m
+    bounds = np.zeros((2, n + m))
+    return {"H": np.array(p0.M, float, order="C"), "g": p0.c.copy(), "A": p0.A.copy(),
+            "b": p0.b.copy(), "bounds": bounds, "lb": bounds[0, :n], "ub": bounds[1, :n],
+            "q": q0.copy()}
+
+
+def _load(buf: dict[str, np.ndarray], p: StepProblem, qk: np.ndarray, send_H: bool,
+          send_g: bool) -> None:
+    """Step ``p`` at posture ``qk`` into ``buf`` (:func:`_hot_buffers`), DAQP's bounds too."""
+    n = p.n
+    buf["q"][...], buf["A"][...], buf["b"][...] = qk, p.A, p.b
+    buf["lb"][...], buf["ub"][...] = p.lb, p.ub
+    buf["bounds"][:, n:] = p.b
+    if send_H:
+        buf["H"][...] = p.M
+    if send_g:
+        buf["g"][...] = p.c
+
+
 def run_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProblem]
               ) -> np.ndarray:
     """Per-step ns of: Pinocchio kinematics at ``q[k]`` + bare warm-started ProxSuite update
-    and solve of ``problems[k]`` (ProxQP built on ``problems[0]`` with our settings)."""
+    and solve of ``problems[k]`` (ProxQP built on ``problems[0]`` with our settings; each step's
+    data copied into one set of buffers before the clock starts)."""
     robot = setup.robot
     m, d = robot.model, pin.Data(robot.model)
     lid, rid, lwa = robot.left_frame_id, robot.right_frame_id, pin.LOCAL_WORLD_ALIGNED
@@ -153,11 +178,14 @@ def run_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProbl
     qp.solve()
     upd, slv = qp.update, qp.solve
     send_H, send_g = scheme == "mke", scheme == "rmp"
+    buf = _hot_buffers(problems[0], q[0])
+    qk, A, b, lb, ub = buf["q"], buf["A"], buf["b"], buf["lb"], buf["ub"]
+    H, g = (buf["H"] if send_H else None), (buf["g"] if send_g else None)
     crba = pin.crba
     clock = time.perf_counter_ns
     out = np.empty(len(problems) - 1, np.int64)
-    for i, (qk, p) in enumerate(zip(q[1:len(problems)], problems[1:], strict=True)):
-        H, g = (p.M if send_H else None), (p.c if send_g else None)
+    for i, (qi, p) in enumerate(zip(q[1:len(problems)], problems[1:], strict=True)):
+        _load(buf, p, qi, send_H, send_g)
         t0 = clock()
         cjj(m, d, qk)
         ufp(m, d)
@@ -165,7 +193,7 @@ def run_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProbl
         gfj(m, d, rid, lwa)
         if send_H:  # MKE's inertia is Pinocchio work the scheme needs (its upper triangle)
             crba(m, d, qk)
-        upd(H=H, g=g, A=p.A, b=p.b, l_box=p.lb, u_box=p.ub, update_preconditioner=False)
+        upd(H=H, g=g, A=A, b=b, l_box=lb, u_box=ub, update_preconditioner=False)
         slv()
         out[i] = clock() - t0
     return out
@@ -174,9 +202,10 @@ def run_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProbl
 def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProblem]
                    ) -> np.ndarray:
     """Per-step ns of: the same Pinocchio kinematics at ``q[k]`` + a bare warm-started DAQP
-    ``update`` + ``solve`` of ``problems[k]`` (one ``daqp.Model`` set up on ``problems[0]``; its
-    bounds ``[lb | b]``, ``[ub | b]`` concatenated before the clock starts): the floor of our
-    DAQP step."""
+    ``update`` + ``solve`` of ``problems[k]``: the floor of our DAQP step. One ``daqp.Model``
+    set up on ``problems[0]``'s buffers ``A``, ``[lb | b]``, ``[ub | b]`` (each step's data
+    copied into them before the clock starts); each update sends what our step's sends (A, the
+    upper bounds, which refresh both through the model's pointers; H for MKE, g for RMP)."""
     from ctypes import c_int
 
     import daqp
@@ -188,25 +217,25 @@ def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[Step
                            pin.getFrameJacobian, pin.crba)
     p0 = problems[0]
     n, me = p0.n, p0.m
+    send_H, send_g = scheme == "mke", scheme == "rmp"
+    buf = _hot_buffers(p0, q[0])
+    _load(buf, p0, q[0], True, True)
+    qk, A, lower, upper = buf["q"], buf["A"], buf["bounds"][0], buf["bounds"][1]
+    H, g = (buf["H"] if send_H else None), (buf["g"] if send_g else None)
     sense = np.zeros(n + me, dtype=c_int)
     sense[n:] = 5
     model = daqp.Model()
-    model.setup(np.ascontiguousarray(p0.M), p0.c, np.ascontiguousarray(p0.A),
-                np.concatenate([p0.ub, p0.b]), np.concatenate([p0.lb, p0.b]), sense)
+    model.setup(buf["H"], buf["g"], A, upper, lower, sense)
     ours = DAQPSolver(**solver_options(PlannerConfig(scheme=scheme, solver="daqp")))
     s = model.settings
     s["primal_tol"], s["iter_limit"] = ours.primal_tol, ours.iter_limit  # our settings
     model.settings = s
     model.solve()
     upd, slv = model.update, model.solve
-    send_H, send_g = scheme == "mke", scheme == "rmp"
     clock = time.perf_counter_ns
     out = np.empty(len(problems) - 1, np.int64)
-    for i, (qk, p) in enumerate(zip(q[1:len(problems)], problems[1:], strict=True)):
-        H = np.ascontiguousarray(p.M) if send_H else None
-        g = p.c if send_g else None
-        A = np.ascontiguousarray(p.A)
-        bu, bl = np.concatenate([p.ub, p.b]), np.concatenate([p.lb, p.b])
+    for i, (qi, p) in enumerate(zip(q[1:len(problems)], problems[1:], strict=True)):
+        _load(buf, p, qi, send_H, send_g)
         t0 = clock()
         cjj(m, d, qk)
         ufp(m, d)
@@ -214,7 +243,7 @@ def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[Step
         gfj(m, d, rid, lwa)
         if send_H:
             crba(m, d, qk)
-        upd(H=H, f=g, A=A, bupper=bu, blower=bl)
+        upd(H, g, A, upper)
         slv()
         out[i] = clock() - t0
     return out
