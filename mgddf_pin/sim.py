@@ -610,7 +610,7 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
                            for s in np.random.SeedSequence(int(faults.seed)).spawn(2))
     Q, QV = np.empty((K + 1, n)), np.empty((K + 1, n))
     QD, APPLIED = np.empty((K, n)), np.empty((K, n))
-    BOX, LIM = np.empty((K, 2, n)), np.empty((K + 1, 2, n))
+    BOX = np.empty((K, 2, n))
     PDES, PACT = np.empty((K + 1, 2, 3)), np.empty((K + 1, 2, 3))
     relaxed, budget = np.zeros(K, bool), np.zeros(K, bool)
     step_ns = np.empty(K, np.int64)
@@ -618,7 +618,7 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
     orientation = getattr(setup, "orientation", None)
     if orientation is not None and ctrl.orientation is not None:  # waypoint orientations
         ctrl.orientation.set_target(orientation.sample)
-    info, gesture, step = ctrl.info, ctrl.gesture, ctrl.step
+    info, step = ctrl.info, ctrl.step
     q_ref, v_cmd = q0.copy(), np.zeros(n)
     pending: deque[np.ndarray] = deque()
     qd, noise = np.empty(n), np.zeros(n)
@@ -643,7 +643,6 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
         QD[k], PDES[k] = qd, P[c]
         PACT[k] = robot.hand_positions(Q[k])
         BOX[k] = info.box
-        gesture.limits_now(LIM[k])
         relaxed[k], budget[k] = info.relaxed, info.budget_hit
         # ---- the command on its way to the actuators
         pending.append(qd.copy())
@@ -681,10 +680,10 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
     Q[K], QV[K] = data.qpos[qadr], data.qvel[dadr]
     PDES[K] = path.sample(K * dt)[0]
     PACT[K] = robot.hand_positions(Q[K])
-    ctrl.gesture.limits_at(K * dt, out=LIM[K])
+    t_all = np.arange(K + 1) * dt
+    LIM = ctrl.gesture.limits_over(t_all)  # L(t) of every period, at once (as the planner)
     big = np.abs(LIM) >= BIG_LIMIT
     LIM[big] = np.copysign(np.inf, LIM[big])
-    t_all = np.arange(K + 1) * dt
     band = gesture_band(t_all, robot.q_min, robot.q_max, gl, gu, cfg.bounds.tau(T_d),
                         cfg.bounds.rho)
     sim_meta = {**asdict(sim), **asdict(faults), "substeps": sub,

@@ -183,7 +183,6 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
     pending: deque[np.ndarray] = deque(np.zeros(n) for _ in range(delay))
     Q = np.empty((K + 1, n))
     QD_ACT = np.empty((K, n))
-    LIM = np.empty((K + 1, 2, n))
     step_ns = np.empty(K, np.int64)
     P, V = path.sample(np.arange(K + 1) * dt)
     misses = preempted = 0
@@ -200,7 +199,6 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
         t0 = time.perf_counter_ns()
         cmd = ctrl.step(t, q_meas, P[k], V[k])
         step_ns[k] = time.perf_counter_ns() - t0
-        ctrl.gesture.limits_now(LIM[k])
         pending.append(cmd)
         applied = pending.popleft()
         qd_act += alpha * (applied - qd_act)
@@ -221,8 +219,8 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
             cpu_start = cpu_clock()
     gc.enable()
     _restore(old)
-    ctrl.gesture.limits_at(K * dt, out=LIM[K])
     t_all = np.arange(K + 1) * dt
+    LIM = ctrl.gesture.limits_over(t_all)  # L(t) of every period, after the loop
     band = gesture_band(t_all, robot.q_min, robot.q_max, gl, gu, cfg.bounds.tau(T), cfg.bounds.rho)
     hands = np.array([robot.hand_positions(qk) for qk in Q])
     err = np.linalg.norm(hands - P, axis=-1)
