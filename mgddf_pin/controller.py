@@ -437,9 +437,8 @@ class Controller:
             return res.x, res.converged and bool(np.isfinite(res.x).all()), res.iterations
         res = solver.solve(self._problem)
         self._fast = solver.bind(self._problem)
-        key = getattr(solver, "key", None)
-        key = key(self._problem) if key is not None else (self.n, self.A.shape[0])
-        self._diagonal = bool(getattr(solver, "_diagonal", {}).get(key))
+        built_diagonal = getattr(solver, "built_diagonal", None)  # ProxSuite's mode
+        self._diagonal = built_diagonal is not None and built_diagonal(self._problem)
         return res.x, res.converged and bool(np.isfinite(res.x).all()), res.iterations
 
     def _shorten(self) -> None:

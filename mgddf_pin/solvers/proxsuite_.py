@@ -70,6 +70,11 @@ class ProxSuiteSolver:
         n_in = p.n_in
         return (p.n, p.m, n_in) if n_in else (p.n, p.m)
 
+    def built_diagonal(self, p: StepProblem) -> bool:
+        """Whether the QP object for ``p``'s shape was built in ProxQP's diagonal-Hessian mode
+        (a Hessian that stops being diagonal then needs :meth:`solve` to rebuild it)."""
+        return bool(self._diagonal.get(self.key(p)))
+
     def _new_qp(self, p: StepProblem) -> proxsuite.proxqp.dense.QP:
         diagonal = self.diagonal_hessian and _is_diagonal(p.M)
         self._diagonal[self.key(p)] = diagonal
