@@ -98,6 +98,17 @@ class Row:
     orientation_error_deg: float = 0.0
     wall_s: list[float] = field(default_factory=list)
 
+    def add_peer_run(self, res: dict, step_us: np.ndarray, wall_s: float) -> None:
+        """One run of a peer (Pink, PlaCo): its step times [us], wall time [s], and its scores
+        (``peer_scores`` plus ``failures``) kept as the worst over the rounds."""
+        self.step_us.append(step_us)
+        self.wall_s.append(wall_s)
+        self.limit_excess_deg = max(self.limit_excess_deg, res["limit_excess_deg"])
+        self.tracking_error_m = max(self.tracking_error_m, res["tracking_error_m"])
+        self.failures = max(self.failures, res["failures"])
+        self.orientation_error_deg = max(self.orientation_error_deg,
+                                         res["orientation_error_deg"])
+
     def stats(self) -> dict[str, float]:
         a = np.concatenate(self.step_us) if self.step_us else np.zeros(0)
         if not a.size:
@@ -566,13 +577,7 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         if python is not None:  # one worker process per round, between our rows
             res = placo_row.run_placo(setup, python, 1)
             row = rows["placo:placo"]
-            row.wall_s.append(res["wall_s"])
-            row.step_us.append(res["step_ns"][0, warmup:] / 1e3)
-            row.limit_excess_deg = max(row.limit_excess_deg, res["limit_excess_deg"])
-            row.tracking_error_m = max(row.tracking_error_m, res["tracking_error_m"])
-            row.failures = max(row.failures, res["failures"])
-            row.orientation_error_deg = max(row.orientation_error_deg,
-                                            res["orientation_error_deg"])
+            row.add_peer_run(res, res["step_ns"][0, warmup:] / 1e3, res["wall_s"])
             placo_info["max_speed_ratio"] = max(placo_info.get("max_speed_ratio", 0.0),
                                                 res["max_speed_ratio"])
             placo_info["base_moved_m"] = max(placo_info.get("base_moved_m", 0.0),
@@ -591,13 +596,7 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
                 t0 = time.perf_counter()
                 res = run_pink(setup, bk, cost)
                 row = rows[f"{kind}:{bk}"]
-                row.wall_s.append(time.perf_counter() - t0)
-                row.step_us.append(res["step_ns"][warmup:] / 1e3)
-                row.limit_excess_deg = max(row.limit_excess_deg, res["limit_excess_deg"])
-                row.tracking_error_m = max(row.tracking_error_m, res["tracking_error_m"])
-                row.failures = max(row.failures, res["failures"])
-                row.orientation_error_deg = max(row.orientation_error_deg,
-                                                res["orientation_error_deg"])
+                row.add_peer_run(res, res["step_ns"][warmup:] / 1e3, time.perf_counter() - t0)
                 say(f"  {row.name}: {row.stats()['median_us']:.1f} us")
 
     stats = {k: row.stats() for k, row in rows.items()}
