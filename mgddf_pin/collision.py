@@ -240,12 +240,12 @@ class CollisionModel:
         gm, gd, dist = self.geom_model, self.geom_data, pin.computeDistance
         return np.array([dist(gm, gd, int(p)).min_distance for p in idx])
 
-    def start_check(self, q0: np.ndarray, warn: bool = True) -> None:
+    def start_check(self, q0: np.ndarray, warn: bool = True) -> np.ndarray:
         """Leave out the pairs that penetrate at ``q0`` (structural), with one warning line
-        (when ``warn``)."""
+        (when ``warn``). Returns the kept pairs' signed distances at ``q0`` [m]."""
         self.set_active(np.ones(len(self.all_pairs), bool))
         if self.empty:
-            return
+            return np.zeros(0)
         d = self.distances(q0)
         bad = d < 0
         self.structural = [self.names[i] for i in np.flatnonzero(bad)]
@@ -261,6 +261,7 @@ class CollisionModel:
                   f"{', ...' if bad.sum() > 6 else ''} (list them in [collision] ignore to "
                   f"silence this)")
         self.set_active(~bad)
+        return d[~bad]
 
     def closest(self, q: np.ndarray, data: pin.Data | None = None
                 ) -> tuple[float, np.ndarray, np.ndarray, str]:
@@ -381,10 +382,9 @@ class CollisionLimit:
         self._jt = [data.oMi[j].translation for j in range(self.robot.model.njoints)]  # views
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> None:
-        self.model.start_check(q0)
+        d0 = self.model.start_check(q0)  # the kept pairs' distances at q0
         self._prepare()
         if len(self.model.index):
-            d0 = self.model.distances(q0)
             self._started_inside = set(np.flatnonzero(d0 < self.d_s).tolist())
         self.active_steps = self.dropped_steps = self.max_active = 0
         self.min_distance = math.inf
