@@ -69,14 +69,13 @@ import pinocchio as pin
 
 from . import humanoid, placo_row
 from .exceptions import MGDDFError, ParameterError
-from .objectives.orientation import rotation_angle_deg
 from .planner import Planner, PlannerConfig, solver_options
 from .robot import DualArm, embedded_urdf
 from .solvers import StepProblem
 from .solvers.daqp_ import DAQPSolver
 from .solvers.proxsuite_ import ProxSuiteSolver
 from .tasks import HandPath, ball_catch
-from .trajectory import excess
+from .trajectory import peer_scores
 
 SCHEMES = ("mvn", "rmp", "mke")
 PINK_BACKENDS = ("proxqp", "daqp")
@@ -271,21 +270,6 @@ def pink_version() -> str | None:
         return importlib.metadata.version("pin-pink")
     except importlib.metadata.PackageNotFoundError:
         return "?"
-
-
-def peer_scores(robot: DualArm, q_arm: np.ndarray, P: np.ndarray, p_des: np.ndarray,
-                R: np.ndarray | None = None) -> dict[str, float]:
-    """A peer's run scored the way every row is: URDF-limit excess of the arm joints ``q_arm``
-    (K+1, n) [deg], the hands' tracking error ``max |P - p_des|`` over (K+1, 2, 3) [m] and,
-    with the hands' rotations ``R`` (K+1, 2, 3, 3), their largest rotation from the start
-    [deg]."""
-    out = {"limit_excess_deg": float(np.degrees(
-               excess(q_arm, robot.q_min, robot.q_max).max(initial=0.0))),
-           "tracking_error_m": float(np.linalg.norm(P - p_des, axis=-1).max(initial=0.0))}
-    if R is not None:
-        out["orientation_error_deg"] = float(
-            rotation_angle_deg(R[:1] @ np.swapaxes(R, -1, -2)).max(initial=0.0))
-    return out
 
 
 def run_pink(setup: Setup, backend: str, orientation_cost: float = 0.0) -> dict:

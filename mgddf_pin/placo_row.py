@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 import numpy as np
 
 from .exceptions import PlacoError
+from .trajectory import peer_scores
 
 if TYPE_CHECKING:
     from .bench import Setup
@@ -218,8 +219,6 @@ def run_placo(setup: Setup, python: str, rounds: int = 1,
     finite = np.isfinite(robot.q_min) & np.isfinite(robot.q_max)
     lim_diff = float(max(np.abs(out["q_min_used"] - robot.q_min)[finite].max(initial=0.0),
                          np.abs(out["q_max_used"] - robot.q_max)[finite].max(initial=0.0)))
-    from .bench import peer_scores  # the bench imports this module
-
     P, R = hand_poses(robot, q)
     speed = np.abs(np.diff(q, axis=0)) / (setup.dt * robot.qd_max)
     return {"step_ns": np.asarray(out["step_ns"], np.int64), "q": q,

@@ -32,12 +32,16 @@ import json
 import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .exceptions import MGDDFError
 from .objectives.orientation import rotation_angle_deg
 from .objectives.relative import relative_pose
+
+if TYPE_CHECKING:
+    from .robot import DualArm
 
 # arrays that records written before they existed do not have
 OPTIONAL = ("budget_hit", "R_des", "R_act", "relaxed_tasks")
@@ -164,6 +168,21 @@ def excess(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         out = np.maximum(np.maximum(lower - q, q - upper), 0.0)
     return np.nan_to_num(out, nan=0.0)
+
+
+def peer_scores(robot: DualArm, q_arm: np.ndarray, P: np.ndarray, p_des: np.ndarray,
+                R: np.ndarray | None = None) -> dict[str, float]:
+    """A peer's run scored the way every row is: URDF-limit excess of the arm joints ``q_arm``
+    (K+1, n) [deg], the hands' tracking error ``max |P - p_des|`` over (K+1, 2, 3) [m] and,
+    with the hands' rotations ``R`` (K+1, 2, 3, 3), their largest rotation from the start
+    [deg]."""
+    out = {"limit_excess_deg": float(np.degrees(
+               excess(q_arm, robot.q_min, robot.q_max).max(initial=0.0))),
+           "tracking_error_m": float(np.linalg.norm(P - p_des, axis=-1).max(initial=0.0))}
+    if R is not None:
+        out["orientation_error_deg"] = float(
+            rotation_angle_deg(R[:1] @ np.swapaxes(R, -1, -2)).max(initial=0.0))
+    return out
 
 
 def accelerations(traj: Trajectory) -> np.ndarray | None:
