@@ -75,15 +75,15 @@ class BoundParams:
         if dt is not None:
             if not is_finite_number(dt) or dt <= 0:
                 raise ParameterError(f"dt = {dt} must be a finite time step > 0 s (e.g. 0.001)")
-            if self.nu * dt > 1:
-                raise ParameterError(
-                    f"nu * dt = {self.nu} * {dt} = {self.nu * dt:g} > 1: the velocity bound "
-                    f"nu (L - q) would overshoot the limit in one step; lower nu or dt so that "
-                    f"nu * dt <= 1")
+            s0 = _step_overshoot(self.nu, dt)
+            if s0:
+                raise ParameterError(s0)
         if duration is not None and (not is_finite_number(duration) or duration <= 0):
             raise ParameterError(f"duration = {duration} must be a finite time > 0 s")
         if self.method == "mgddf-safe":
-            _check_safe_order(self)
+            s2 = _safe_disorder(self)
+            if s2:
+                raise ParameterError(s2)
 
     def tau(self, duration: float) -> float:
         """Midpoint of the sigmoid, ``tau = T_d / N`` [s]."""
@@ -432,25 +432,90 @@ def safe_band(
     B_k - dt v_k = B_{k+1}``, using ``v_k <= |Delta| / (4 rho) <= qd_max`` (S1).  QED
 
     The proof is in discrete time, so the lag term is exactly one step's band travel over
-    ``nu dt``; no extra ``dt * speed`` is needed. (S0) and (S2) are checked by
-    :meth:`BoundParams.validate`, (S1) by :func:`validate_safe_margin` (called by
-    :func:`moving_limits`), (S3) by :func:`validate_safe_margin` when given ``q0``.
+    ``nu dt``; no extra ``dt * speed`` is needed. The conditions are written once, in
+    :func:`safe_margin_failures`; (S0) and (S2) are raised by :meth:`BoundParams.validate`,
+    (S1) by :func:`validate_safe_margin` (called by :func:`moving_limits`), (S3) by
+    :func:`validate_safe_margin` when given ``q0``.
     """
     P = band_coefficients("mgddf-safe", lower, upper, goal_lower, goal_upper, kappa, nu, dt)
     return evaluate_band(P, sigmoid_basis(t, tau, rho, dt))
 
 
-def _check_safe_order(params: BoundParams) -> None:
-    """Condition (S2) of :func:`safe_band`: ``kappa rho nu >= 1``."""
+def _step_overshoot(nu: float, dt: float) -> str | None:
+    """Condition (S0) ``nu dt <= 1`` (the bound ``nu (L - q)`` does not overshoot in one step):
+    None when it holds, else the message naming the fix."""
+    if nu * dt > 1:
+        return (f"nu * dt = {nu} * {dt} = {nu * dt:g} > 1: the velocity bound nu (L - q) would "
+                f"overshoot the limit in one step; lower nu or dt so that nu * dt <= 1")
+    return None
+
+
+def _safe_disorder(params: BoundParams) -> str | None:
+    """Condition (S2) of :func:`safe_band`, ``kappa rho nu >= 1``: None when it holds, else
+    the message naming the fix."""
     value = params.kappa * params.rho * params.nu
-    if not value >= 1.0 - 1e-12:
-        need_nu = 1.0 / (params.kappa * params.rho)
-        need_rho = 1.0 / (params.kappa * params.nu)
-        raise ParameterError(
-            f"mgddf-safe needs kappa * rho * nu >= 1 so that its margined band stays ordered "
+    if value >= 1.0 - 1e-12:
+        return None
+    need_nu = 1.0 / (params.kappa * params.rho)
+    need_rho = 1.0 / (params.kappa * params.nu)
+    return (f"mgddf-safe needs kappa * rho * nu >= 1 so that its margined band stays ordered "
             f"(condition S2), got {params.kappa:g} * {params.rho:g} * {params.nu:g} = "
             f"{value:.4g}; raise nu to >= {need_nu:.4g} 1/s or rho to >= {need_rho:.4g} s "
             f"(or kappa)")
+
+
+def safe_margin_failures(
+    params: BoundParams,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    goal_lower: np.ndarray,
+    goal_upper: np.ndarray,
+    qd_max: np.ndarray,
+    dt: float,
+    names: list[str] | None = None,
+    q0: np.ndarray | None = None,
+    duration: float | None = None,
+) -> list[tuple[str, str]]:
+    """The conditions (S0)-(S3) of :func:`safe_band` that fail, as ``(name, message)`` in that
+    order (``"S1"``'s and ``"S3"``'s message name their first joint; (S3) only when ``q0``
+    [rad] and ``duration`` [s] are given). qd_max (n,) [rad/s], dt [s]; the one place the
+    conditions are written (:func:`validate_safe_margin` raises the first one)."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    qd_max = np.broadcast_to(np.asarray(qd_max, float), lower.shape)
+    names = names or [f"joint {i + 1}" for i in range(lower.size)]
+    failed: list[tuple[str, str]] = []
+    s0 = _step_overshoot(params.nu, dt)
+    if s0:
+        failed.append(("S0", s0))
+    for lim, goal, side in ((lower, goal_lower, "lower"), (upper, goal_upper, "upper")):
+        delta = np.abs(goal_minus_limit(lim, goal))
+        speed = delta / (4.0 * params.rho)
+        bad = np.flatnonzero(speed > qd_max * (1 + 1e-12))
+        if bad.size:
+            i = bad[0]
+            failed.append(("S1", (
+                f"mgddf-safe: the {side} bound of {names[i]} moves at up to |Theta_g - Theta| / "
+                f"(4 rho) = {speed[i]:.4g} rad/s, faster than its velocity limit "
+                f"{qd_max[i]:.4g} rad/s, so the joint cannot follow (condition S1); raise rho "
+                f"to >= {delta[i] / (4.0 * qd_max[i]):.4g} s or move the goal closer to the "
+                f"limit")))
+            break
+    s2 = _safe_disorder(params)
+    if s2:
+        failed.append(("S2", s2))
+    if q0 is not None and duration is not None:
+        bl, bu = gesture_band(0.0, lower, upper, goal_lower, goal_upper,
+                              params.tau(duration), params.rho)
+        q0 = np.asarray(q0, float)
+        bad = np.flatnonzero((q0 < bl - 1e-12) | (q0 > bu + 1e-12))
+        if bad.size:
+            i = bad[0]
+            failed.append(("S3", (
+                f"mgddf-safe: {names[i]} starts at {math.degrees(q0[i]):.4g} deg, outside the "
+                f"GDDF band [{math.degrees(bl[i]):.4g}, {math.degrees(bu[i]):.4g}] deg at t = 0 "
+                f"(condition S3); start it inside, or delay the band (smaller N or rho, longer "
+                f"task)")))
+    return failed
 
 
 def validate_safe_margin(
@@ -475,31 +540,11 @@ def validate_safe_margin(
     if qd_max is None or dt is None:
         raise ParameterError("mgddf-safe needs the joint velocity limits qd_max and the control "
                              "period dt (the margin depends on them); pass both")
-    params.validate(dt)  # (S0) nu dt <= 1 and (S2) kappa rho nu >= 1
-    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-    qd_max = np.broadcast_to(np.asarray(qd_max, float), lower.shape)
-    names = names or [f"joint {i + 1}" for i in range(lower.size)]
-    for lim, goal, side in ((lower, goal_lower, "lower"), (upper, goal_upper, "upper")):
-        delta = np.abs(goal_minus_limit(lim, goal))
-        speed = delta / (4.0 * params.rho)
-        for i in np.flatnonzero(speed > qd_max * (1 + 1e-12)):
-            raise ParameterError(
-                f"mgddf-safe: the {side} bound of {names[i]} moves at up to |Theta_g - Theta| / "
-                f"(4 rho) = {speed[i]:.4g} rad/s, faster than its velocity limit "
-                f"{qd_max[i]:.4g} rad/s, so the joint cannot follow (condition S1); raise rho "
-                f"to >= {delta[i] / (4.0 * qd_max[i]):.4g} s or move the goal closer to the "
-                f"limit")
-    if q0 is not None and duration is not None:
-        bl, bu = gesture_band(0.0, lower, upper, goal_lower, goal_upper,
-                              params.tau(duration), params.rho)
-        q0 = np.asarray(q0, float)
-        bad = np.flatnonzero((q0 < bl - 1e-12) | (q0 > bu + 1e-12))
-        for i in bad:
-            raise ParameterError(
-                f"mgddf-safe: {names[i]} starts at {math.degrees(q0[i]):.4g} deg, outside the "
-                f"GDDF band [{math.degrees(bl[i]):.4g}, {math.degrees(bu[i]):.4g}] deg at t = 0 "
-                f"(condition S3); start it inside, or delay the band (smaller N or rho, longer "
-                f"task)")
+    params.validate(dt)  # (S0) nu dt <= 1 and (S2) kappa rho nu >= 1, with the other checks
+    failed = safe_margin_failures(params, lower, upper, goal_lower, goal_upper, qd_max, dt,
+                                  names, q0, duration)
+    if failed:
+        raise ParameterError(failed[0][1])
 
 
 def velocity_bounds(

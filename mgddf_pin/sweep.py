@@ -101,7 +101,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from .bounds import METHODS, BoundParams, gesture_band, goal_minus_limit, validate_safe_margin
+from .bounds import METHODS, BoundParams, safe_margin_failures, validate_safe_margin
 from .config import PlannerConfig
 from .exceptions import MGDDFError, ParameterError, TaskError
 from .schemes import SCHEMES
@@ -644,24 +644,13 @@ def safe_conditions(params: BoundParams, q_min: np.ndarray, q_max: np.ndarray,
                     goal_lower: np.ndarray, goal_upper: np.ndarray, qd_max: np.ndarray,
                     q0: np.ndarray, dt: float, duration: float) -> list[str]:
     """The conditions (S0)-(S3) of MGDDF-safe (:func:`mgddf_pin.bounds.safe_band`) that fail,
-    e.g. ``["S2", "S3"]``; the tolerances of :func:`validate_safe_margin`.
+    e.g. ``["S2", "S3"]`` (:func:`~mgddf_pin.bounds.safe_margin_failures`).
 
     Units: angles [rad], qd_max [rad/s], dt and duration [s].
     """
-    failed = []
-    if params.nu * dt > 1:
-        failed.append("S0")
-    speed = np.maximum(np.abs(goal_minus_limit(q_min, goal_lower)),
-                       np.abs(goal_minus_limit(q_max, goal_upper))) / (4.0 * params.rho)
-    if np.any(speed > qd_max * (1 + 1e-12)):
-        failed.append("S1")
-    if not params.kappa * params.rho * params.nu >= 1.0 - 1e-12:
-        failed.append("S2")
-    bl, bu = gesture_band(0.0, q_min, q_max, goal_lower, goal_upper, params.tau(duration),
-                          params.rho)
-    if np.any((q0 < bl - 1e-12) | (q0 > bu + 1e-12)):
-        failed.append("S3")
-    return failed
+    return [name for name, _ in safe_margin_failures(params, q_min, q_max, goal_lower,
+                                                     goal_upper, qd_max, dt, q0=q0,
+                                                     duration=duration)]
 
 
 @dataclass
