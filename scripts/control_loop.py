@@ -29,7 +29,7 @@ The metrics are computed on the simulated (true) joints, not on what the control
 URDF-limit excess, band excess (GDDF band), margin excess (the method's own limits), the
 executed velocity's excess over the velocity limits (the actuator lags the command, so this one
 can fail), the hands' tracking error, and the step's wall time. ``--json`` prints them as one
-object. The rate limiter is our own (``time.perf_counter`` and ``time.sleep``), no extra
+object. The rate limiter is our own (``time.perf_counter``, busy-waiting: step 4), no extra
 package.
 """
 
