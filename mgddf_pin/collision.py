@@ -321,6 +321,22 @@ class CollisionModel:
         return best
 
 
+def checked_pairs_model(robot: DualArm, ignore: Iterable[Sequence[str]], q0: np.ndarray
+                        ) -> CollisionModel | None:
+    """The :class:`CollisionModel` of ``robot`` whose pairs a run's collision figures are
+    measured on: ``ignore`` left out, then the pairs penetrating at the start posture ``q0``
+    [rad] (structural, no warning); None when the geometry cannot be loaded or no pair is
+    left. For the planner's ``min_collision_distance_m`` and the replay's nearest pair."""
+    try:
+        cm = CollisionModel(robot, ignore)
+    except Exception:  # noqa: BLE001 - geometry that coal cannot load: no figure
+        return None
+    if cm.empty:
+        return None
+    cm.start_check(q0, warn=False)
+    return cm if len(cm.index) else None
+
+
 class CollisionLimit:
     """Inequality rows ``C qd >= l``: one velocity damper per pair inside ``d_i`` (module doc).
 

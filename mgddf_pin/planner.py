@@ -222,19 +222,11 @@ def collision_metrics(robot: DualArm, cfg: PlannerConfig, ctrl: Controller, Q: n
 
     Measured whether collision avoidance is on or off, on the same pairs (the structural ones
     of the start posture left out, :class:`~mgddf_pin.collision.CollisionModel`)."""
-    from .collision import CollisionModel
+    from .collision import checked_pairs_model
 
     lim = ctrl.collision
-    if lim is not None:
-        cm = lim.model
-    else:
-        try:
-            cm = CollisionModel(robot, cfg.collision_ignore)
-        except Exception:  # pragma: no cover - geometry that coal cannot load: no figure
-            return {"min_collision_distance_m": None, "collision_pairs": 0,
-                    "collision_active_steps": 0}
-        cm.start_check(q0, warn=False)
-    pairs = len(cm.index) if not cm.empty else 0
+    cm = lim.model if lim is not None else checked_pairs_model(robot, cfg.collision_ignore, q0)
+    pairs = len(cm.index) if cm is not None else 0
     d = cm.min_distance(Q) if pairs else math.inf
     if lim is not None:
         d = min(d, lim.min_distance)

@@ -168,17 +168,11 @@ def collision_model(robot: DualArm, traj: Trajectory):
     """The :class:`~mgddf_pin.collision.CollisionModel` whose pairs the run's
     ``min_collision_distance_m`` was measured on (the record's ``collision_ignore`` and the
     start posture's structural pairs left out), or None when the robot has no collision
-    geometry between its arms and body."""
-    from .collision import CollisionModel
+    geometry between its arms and body (:func:`~mgddf_pin.collision.checked_pairs_model`)."""
+    from .collision import checked_pairs_model
 
-    try:
-        cm = CollisionModel(robot, [tuple(p) for p in traj.meta.get("collision_ignore") or ()])
-    except Exception:  # noqa: BLE001 - geometry coal cannot load: no closest pair shown
-        return None
-    if cm.empty:
-        return None
-    cm.start_check(traj.q[0], warn=False)
-    return cm if len(cm.index) else None
+    ignore = [tuple(p) for p in traj.meta.get("collision_ignore") or ()]
+    return checked_pairs_model(robot, ignore, traj.q[0])
 
 
 def closest_pairs(cm, robot: DualArm, traj: Trajectory, idx: np.ndarray,
