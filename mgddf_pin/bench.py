@@ -212,13 +212,19 @@ def run_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProbl
 def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProblem]
                    ) -> np.ndarray:
     """Per-step ns of: the same Pinocchio kinematics at ``q[k]`` + a bare warm-started DAQP
-    ``update`` + ``solve`` of ``problems[k]``: the floor of our DAQP step. One ``daqp.Model``
-    set up on ``problems[0]``'s buffers ``A``, ``[lb | b]``, ``[ub | b]`` (each step's data
-    copied into them before the clock starts); each update sends what our step's sends (A, the
-    upper bounds, which refresh both through the model's pointers; H for MKE, g for RMP)."""
-    from ctypes import c_int
-
-    import daqp
+    update + solve of ``problems[k]``: the floor of our DAQP step. One DAQP workspace
+    (:class:`~mgddf_pin.solvers.daqp_workspace.DAQPWorkspace`, our settings) reads
+    ``problems[0]``'s buffers ``A``, ``[lb | b]``, ``[ub | b]`` (each step's data copied into
+    them before the clock starts); each step makes the two C calls our step makes, with its
+    mask (the rows and bounds; H for MKE, g for RMP)."""
+    from .solvers.daqp_workspace import (
+        EQUALITY,
+        UPDATE_D,
+        UPDATE_M,
+        UPDATE_RINV,
+        UPDATE_V,
+        DAQPWorkspace,
+    )
 
     robot = setup.robot
     m, d = robot.model, pin.Data(robot.model)
@@ -230,18 +236,16 @@ def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[Step
     send_H, send_g = scheme == "mke", scheme == "rmp"
     buf = _hot_buffers(p0, q[0])
     _load(buf, p0, q[0], True, True)
-    qk, A, lower, upper = buf["q"], buf["A"], buf["bounds"][0], buf["bounds"][1]
-    H, g = (buf["H"] if send_H else None), (buf["g"] if send_g else None)
-    sense = np.zeros(n + me, dtype=c_int)
-    sense[n:] = 5
-    model = daqp.Model()
-    model.setup(buf["H"], buf["g"], A, upper, lower, sense)
+    qk = buf["q"]
+    sense = np.zeros(n + me, dtype=np.intc)
+    sense[n:] = EQUALITY
     ours = DAQPSolver(**solver_options(PlannerConfig(scheme=scheme, solver="daqp")))
-    s = model.settings
-    s["primal_tol"], s["iter_limit"] = ours.primal_tol, ours.iter_limit  # our settings
-    model.settings = s
-    model.solve()
-    upd, slv = model.update, model.solve
+    ws = DAQPWorkspace(buf["H"], buf["g"], buf["A"], buf["bounds"][1], buf["bounds"][0],
+                       sense, primal_tol=ours.primal_tol, iter_limit=ours.iter_limit)
+    ws.solve()
+    update, work, qp, solve, res, result = ws.calls()
+    mask = (UPDATE_D | UPDATE_M | (UPDATE_RINV if send_H else 0)
+            | (UPDATE_V if send_g else 0))
     clock = time.perf_counter_ns
     out = np.empty(len(problems) - 1, np.int64)
     for i, (qi, p) in enumerate(zip(q[1:len(problems)], problems[1:], strict=True)):
@@ -253,8 +257,9 @@ def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[Step
         gfj(m, d, rid, lwa)
         if send_H:
             crba(m, d, qk)
-        upd(H, g, A, upper)
-        slv()
+        update(mask, work, qp)
+        solve(res, work)
+        result.exitflag, result.iter  # noqa: B018 - read as our step reads them
         out[i] = clock() - t0
     return out
 

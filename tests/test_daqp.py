@@ -87,3 +87,136 @@ def test_daqp_relaxes_an_unreachable_target(setup):
     traj = Planner(robot, gl, gu, PlannerConfig(solver="daqp")).run(path, q0, duration=0.06)
     m = traj.metrics()
     assert m.relaxed_steps > 0 and m.max_limit_excess_deg == 0 and m.budget_hits == 0
+
+
+def _qp(rng, n=14, me=6):
+    """A random strictly convex QP with ``me`` equality rows and a box around 0."""
+    R = rng.standard_normal((n, n))
+    H = R @ R.T + n * np.eye(n)
+    f = 30.0 * rng.standard_normal(n)  # pushes the optimum onto the box
+    A = rng.standard_normal((me, n))
+    b = 0.1 * rng.standard_normal(me)
+    lower, upper = np.concatenate([-np.ones(n), b]), np.concatenate([np.ones(n), b])
+    sense = np.zeros(n + me, dtype=np.intc)
+    sense[n:] = 5
+    return H, f, A, upper, lower, sense
+
+
+def test_daqp_workspace_solves_what_daqp_model_solves():
+    """The C workspace against DAQP's own Cython interface on 40 updates of one QP (new rows,
+    bounds, linear term; a new Hessian every 10th), warm-started on both sides: the same x,
+    multipliers and iteration counts."""
+    import daqp
+
+    from mgddf_pin.solvers.daqp_workspace import (
+        UPDATE_D,
+        UPDATE_M,
+        UPDATE_RINV,
+        UPDATE_V,
+        DAQPWorkspace,
+    )
+
+    rng = np.random.default_rng(3)
+    H, f, A, upper, lower, sense = _qp(rng)
+    ws = DAQPWorkspace(H, f, A, upper, lower, sense, primal_tol=1e-9)
+    model = daqp.Model()
+    model.setup(H, f, A, upper, lower, sense)
+    s = model.settings
+    s["primal_tol"] = 1e-9
+    model.settings = s
+    assert ws.setup_flag >= 0 and ws.settings.primal_tol == 1e-9
+    active = 0
+    for k in range(40):
+        if k:
+            A += 0.05 * rng.standard_normal(A.shape)
+            f[...] = 30.0 * rng.standard_normal(f.size)
+            lower[:14] = -0.2 - 0.1 * rng.random(14)  # tight: some bounds active
+            upper[:14] = 0.2 + 0.1 * rng.random(14)
+            lower[14:] = upper[14:] = 0.1 * rng.standard_normal(6)
+            mask = UPDATE_D | UPDATE_M | UPDATE_V
+            if k % 10 == 0:
+                H += 0.1 * np.eye(14)
+                mask |= UPDATE_RINV
+            assert ws.update(mask) >= 0
+            model.update(H if k % 10 == 0 else None, f, A, upper, lower)
+        flag, iterations = ws.solve()
+        x, _fval, flag_ref, info = model.solve()
+        assert flag == flag_ref == 1 and iterations == info["iterations"]
+        np.testing.assert_allclose(ws.x, x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ws.lam, info["lam"], rtol=0, atol=1e-12)
+        active += int(np.sum(np.abs(ws.lam[:14]) > 0))
+    assert active > 0  # the box was met, not only the equality rows
+
+
+def test_daqp_workspace_refuses_arrays_it_cannot_read():
+    from mgddf_pin.exceptions import SolverError
+    from mgddf_pin.solvers.daqp_workspace import DAQPWorkspace
+
+    H, f, A, upper, lower, sense = _qp(np.random.default_rng(0))
+    for bad, needle in ((dict(A=np.asfortranarray(A)), "A must be a C-contiguous"),
+                        (dict(f=f.astype(np.float32)), "f must be a C-contiguous float64"),
+                        (dict(upper=upper[:-1]), "bupper must be"),
+                        (dict(sense=sense.astype(np.int64)), "sense must be a C-contiguous int")):
+        args = dict(H=H, f=f, A=A, upper=upper, lower=lower, sense=sense) | bad
+        with pytest.raises(SolverError, match=needle):
+            DAQPWorkspace(args["H"], args["f"], args["A"], args["upper"], args["lower"],
+                          args["sense"])
+    ws = DAQPWorkspace(H, f, A, upper, lower, sense)
+    with pytest.raises(SolverError, match="A must be"):
+        ws.point(A=A[:, :5])
+
+
+def test_daqp_bound_solve_reports_inconsistent_bounds(setup):
+    """A box with lo > hi makes DAQP's update fail: the bound solve reports it unsolved (the
+    controller then relaxes or falls back), and solves again once the box is consistent."""
+    robot, q0, path, gl, gu = setup
+    log: list[StepProblem] = []
+    Planner(robot, gl, gu, PlannerConfig(solver="daqp")).run(path, q0, duration=0.01,
+                                                             problem_log=log)
+    p0 = log[-1]
+    n, m = p0.n, p0.m
+    rows, bounds = p0.A.copy(), np.zeros((2, n + m))
+    buf = StepProblem(p0.M.copy(), p0.c.copy(), rows, bounds[1, n:], bounds[0, :n],
+                      bounds[1, :n], rows=rows, bounds=bounds)
+    buf.b[...], buf.lb[...], buf.ub[...] = p0.b, p0.lb, p0.ub
+    solver = make_solver("daqp")
+    x_ref = solver.solve(buf).x.copy()
+    fast = solver.bind(buf)
+    buf.lb[3] = buf.ub[3] + 0.1
+    _x, solved, _ = fast(False, False)
+    assert not solved
+    buf.lb[3] = p0.lb[3]
+    x, solved, _ = fast(False, False)
+    assert solved
+    np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-9)
+
+
+def test_daqp_refused_setup_is_not_converged():
+    """A negative-definite Hessian: DAQP's setup refuses it, the solve reports not converged."""
+    n = 4
+    p = StepProblem(-np.eye(n), np.zeros(n), np.zeros((0, n)), np.zeros(0), -np.ones(n),
+                    np.ones(n))
+    res = make_solver("daqp").solve(p)
+    assert not res.converged and np.isnan(res.x).all()
+
+
+def test_daqp_workspace_settings_reach_the_solver():
+    """The settings written through the located pointer are the ones DAQP uses: an iteration
+    cap of 1 stops a solve that needs more, with DAQP's own flag for it (as daqp.Model's)."""
+    import daqp
+
+    from mgddf_pin.solvers.daqp_workspace import DAQPWorkspace
+
+    H, f, A, upper, lower, sense = _qp(np.random.default_rng(5))
+    lower[:14], upper[:14] = -0.05, 0.05  # many active bounds: several iterations
+    full = DAQPWorkspace(H, f, A, upper, lower, sense)
+    flag, iterations = full.solve()
+    assert flag == 1 and iterations > 1
+    capped = DAQPWorkspace(H, f, A, upper, lower, sense, iter_limit=1)
+    model = daqp.Model()
+    model.setup(H, f, A, upper, lower, sense)
+    s = model.settings
+    s["iter_limit"] = 1
+    model.settings = s
+    flag, _ = capped.solve()
+    assert flag < 0 and flag == model.solve()[2]
