@@ -164,6 +164,13 @@ def test_daqp_workspace_refuses_arrays_it_cannot_read():
     ws = DAQPWorkspace(H, f, A, upper, lower, sense)
     with pytest.raises(SolverError, match="A must be"):
         ws.point(A=A[:, :5])
+    import copy
+    import pickle
+
+    with pytest.raises(SolverError, match="cannot be copied or pickled"):
+        copy.deepcopy(ws)
+    with pytest.raises(SolverError, match="cannot be copied or pickled"):
+        pickle.dumps(ws)
 
 
 def test_daqp_bound_solve_reports_inconsistent_bounds(setup):

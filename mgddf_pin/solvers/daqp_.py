@@ -22,7 +22,15 @@ from __future__ import annotations
 import numpy as np
 
 from .base import SolverResult, StepProblem
-from .daqp_workspace import EQUALITY, UPDATE_D, UPDATE_M, UPDATE_RINV, UPDATE_V, DAQPWorkspace
+from .daqp_workspace import (
+    EQUALITY,
+    UPDATE_D,
+    UPDATE_M,
+    UPDATE_RINV,
+    UPDATE_V,
+    DAQPWorkspace,
+    library,
+)
 
 
 class _Own:
@@ -67,6 +75,7 @@ class DAQPSolver:
         self.primal_tol = float(primal_tol)
         self.iter_limit = int(iter_limit)
         self.time_limit = float(time_limit)
+        library()  # DAQP's C API, checked here: a wrong daqp is a one-line error up front
         self._models: dict[tuple[int, int, int], _Own] = {}
 
     def reset(self) -> None:

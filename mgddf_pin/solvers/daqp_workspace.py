@@ -62,11 +62,12 @@ class _Settings(ctypes.Structure):
 
 
 _lib: ctypes.CDLL | None = None
+_libc_free = None  # the C library's free (for the settings of a refused set-up)
 
 
-def _library() -> ctypes.CDLL:
+def library() -> ctypes.CDLL:
     """DAQP's compiled extension as a C library (its C symbols are exported), checked once."""
-    global _lib
+    global _lib, _libc_free
     if _lib is None:
         import daqp
 
@@ -75,17 +76,26 @@ def _library() -> ctypes.CDLL:
             raise SolverError(f"daqp {version} is installed; the DAQP backend drives DAQP "
                               f"{DAQP_SERIES}'s C structs: pip install 'daqp>={DAQP_SERIES},"
                               f"<0.12'")
-        lib = ctypes.CDLL(daqp.__file__)
-        for name, args, res in (
-                ("allocate_daqp_settings", [c_void_p], None),
-                ("setup_daqp", [c_void_p, c_void_p, POINTER(c_double)], c_int),
-                ("free_daqp_workspace", [c_void_p], None),
-                ("free_daqp_ldp", [c_void_p], None)):
-            fn = getattr(lib, name)
-            fn.argtypes, fn.restype = args, res
-        # the per-step calls take c_void_p objects made once: no argtypes conversion
-        lib.daqp_update_ldp.restype = c_int
-        lib.daqp_solve.restype = None
+        try:
+            lib = ctypes.CDLL(daqp.__file__)
+            for name, args, res in (
+                    ("allocate_daqp_settings", [c_void_p], None),
+                    ("setup_daqp", [c_void_p, c_void_p, POINTER(c_double)], c_int),
+                    ("free_daqp_workspace", [c_void_p], None),
+                    ("free_daqp_ldp", [c_void_p], None),
+                    ("daqp_update_ldp", None, c_int), ("daqp_solve", None, None)):
+                fn = getattr(lib, name)
+                fn.restype = res
+                if args is not None:  # the per-step calls take c_void_p objects made once
+                    fn.argtypes = args
+        except (OSError, AttributeError) as exc:
+            raise SolverError(f"the installed daqp ({daqp.__file__}) does not export DAQP's C "
+                              f"API ({exc}); use --solver proxsuite") from None
+        try:
+            _libc_free = ctypes.CDLL(None).free
+            _libc_free.argtypes, _libc_free.restype = [c_void_p], None
+        except (OSError, TypeError, AttributeError):  # no C library by that name: a leak
+            _libc_free = None                          # of ~150 bytes per refused set-up
         _lib = lib
     return _lib
 
@@ -116,17 +126,18 @@ class DAQPWorkspace:
     def __init__(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, bupper: np.ndarray,
                  blower: np.ndarray, sense: np.ndarray, *, primal_tol: float = 1e-6,
                  iter_limit: int = 1000, time_limit: float = 0.0) -> None:
-        lib = _library()
+        lib = library()
+        self._free = (lib.free_daqp_workspace, lib.free_daqp_ldp)  # for __del__ at exit too
+        self._freed = True  # nothing allocated yet
         n = int(np.shape(H)[0])
         m = n + int(np.shape(A)[0])  # the simple bounds, then one bound pair per row
         self.n, self.m = n, m
         self.x, self.lam = np.zeros(n), np.zeros(m)
         self._work = ctypes.create_string_buffer(WORK_BYTES)
         self._work_p = c_void_p(ctypes.addressof(self._work))
-        self._freed = True
         lib.allocate_daqp_settings(self._work_p)
-        self._freed = False
-        self.settings = self._settings()
+        self._freed = False  # from here on __del__ frees what DAQP allocated
+        self.settings: _Settings | None = self._settings()
         self.settings.primal_tol, self.settings.iter_limit = float(primal_tol), int(iter_limit)
         self.settings.time_limit = float(time_limit)
         self._arrays: dict[str, np.ndarray | None] = {}
@@ -139,8 +150,12 @@ class DAQPWorkspace:
         self._res_p = c_void_p(ctypes.addressof(self._res))
         setup_time = c_double(0.0)
         self.setup_flag = int(lib.setup_daqp(self._qp_p, self._work_p, byref(setup_time)))
-        if self.setup_flag < 0:  # setup_daqp freed the workspace's parts, settings too
-            self._freed = True
+        if self.setup_flag < 0:
+            # setup_daqp freed its parts and let go of the settings it did not allocate
+            # (work->settings = NULL, as daqp.Model meets it): they are ours to free
+            if _libc_free is not None:
+                _libc_free(ctypes.addressof(self.settings))
+            self.settings = None
         self._update, self._solve = lib.daqp_update_ldp, lib.daqp_solve
 
     def _settings(self) -> _Settings:
@@ -194,9 +209,13 @@ class DAQPWorkspace:
         flag) then ``solve(res, work)``, reading ``result.exitflag``, ``result.iter``."""
         return self._update, self._work_p, self._qp_p, self._solve, self._res_p, self._res
 
+    def __reduce__(self):
+        raise SolverError("a DAQP workspace holds DAQP's C memory and pointers into its arrays: "
+                          "it cannot be copied or pickled; make a new solver where it is needed")
+
     def __del__(self) -> None:
         if not getattr(self, "_freed", True):
             self._freed = True
-            lib = _library()
-            lib.free_daqp_workspace(self._work_p)  # its settings too
-            lib.free_daqp_ldp(self._work_p)
+            free_workspace, free_ldp = self._free
+            free_workspace(self._work_p)  # its settings too
+            free_ldp(self._work_p)
