@@ -227,3 +227,29 @@ def test_daqp_workspace_settings_reach_the_solver():
     model.settings = s
     flag, _ = capped.solve()
     assert flag < 0 and flag == model.solve()[2]
+
+
+def test_daqp_bound_solve_outlives_a_reset(setup):
+    """``reset`` drops the solver's workspaces; a solve bound before it keeps its own alive
+    (it calls DAQP on the workspace's addresses): still the same answers, no freed memory."""
+    import gc
+
+    robot, q0, path, gl, gu = setup
+    log: list[StepProblem] = []
+    Planner(robot, gl, gu, PlannerConfig(solver="daqp")).run(path, q0, duration=0.02,
+                                                             problem_log=log)
+    p0 = log[-1]
+    n, m = p0.n, p0.m
+    rows, bounds = p0.A.copy(), np.zeros((2, n + m))
+    buf = StepProblem(p0.M.copy(), p0.c.copy(), rows, bounds[1, n:], bounds[0, :n],
+                      bounds[1, :n], rows=rows, bounds=bounds)
+    buf.b[...], buf.lb[...], buf.ub[...] = p0.b, p0.lb, p0.ub
+    solver = make_solver("daqp")
+    x_ref = solver.solve(buf).x.copy()
+    fast = solver.bind(buf)
+    solver.reset()
+    gc.collect()
+    np.zeros((64, 1024))  # reuse of freed memory would show here
+    x, solved, _ = fast(False, False)
+    assert solved
+    np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-9)

@@ -139,7 +139,9 @@ class DAQPSolver:
             own.own = False
             own.ws.update(mask0 | UPDATE_RINV | UPDATE_V)  # the problem's own arrays from now
             b_lower, b = lower[n:e], p.b
-        update, work, qp, solve, res, result = own.ws.calls()
+        update, work, qp, solve, res, result = own.ws.calls()  # work, qp, res: addresses
+        # ``load`` (a bound method of ``own``) keeps the workspace alive while the closure
+        # lives, whatever ``reset`` does to ``_models``: the addresses stay valid
         x, load, H_own, f_own = own.ws.x, own.load, own.H, own.f
         H, g = p.M, p.c
 
