@@ -388,11 +388,16 @@ class CollisionLimit:
         self._fresh = True
         self._idx_v = None if self.robot._identity else self.robot._idx_v
         self._row_of = cm.index.copy()  # kept pair -> its index in the geometry model
-        self._joints = [(int(a), int(b)) for a, b in cm.joints]
+        # per kept pair, its bodies that move: (parent joint, sign, 0 for a / 1 for b); the
+        # world (joint 0) contributes nothing to a row
+        self._movers = [tuple((int(j), sign, side) for j, sign, side in
+                              ((a, -1.0, 0), (b, 1.0, 1)) if int(j) != 0)
+                        for a, b in cm.joints]
         self._slot: dict[int, int] = {}  # kept pair -> its row
         self._free = list(range(self.rows))[::-1]
-        self._w = np.zeros(12)          # [n_a | r_a x n_a | n_b | r_b x n_b], signed
-        self._J2 = np.zeros((12, self.robot.model.nv))  # [J_a; J_b] at the pair's joints
+        self._w = np.zeros(6)             # [n | r x n] of one body, signed
+        self._wJ = np.zeros(self.robot.model.nv)  # its product with the body's Jacobian
+        self._row = np.zeros(self.robot.model.nv)  # the pair's row, all joints of the model
         self._started_inside: set[int] = set()  # kept pairs closer than d_s at the start
         data = self.robot.data
         self._jt = [data.oMi[j].translation for j in range(self.robot.model.njoints)]  # views
@@ -463,36 +468,40 @@ class CollisionLimit:
         if d_min < self.min_distance:
             self.min_distance = d_min
         jac, lwa, jt = pin.getJointJacobian, pin.LOCAL_WORLD_ALIGNED, self._jt
-        d_s, w, J2, idx_v, joints = self.d_s, self._w, self._J2, self._idx_v, self._joints
+        d_s, w, wJ, idx_v, movers = self.d_s, self._w, self._wJ, self._idx_v, self._movers
         scale = self.xi / (d_i - d_s)
         for d, k, res in inside:
             r = slot.get(k)
             if r is None:
                 r = slot[k] = free.pop()
             # witness points; the normal (from body a to b) is (p_b - p_a) / d away from contact
-            pa, pb = res.getNearestPoint1(), res.getNearestPoint2()
+            points = (res.getNearestPoint1().tolist(), res.getNearestPoint2().tolist())
+            (ax, ay, az), (bx, by, bz) = points
             if d > 1e-6 or d < -1e-6:
-                n0, n1, n2 = (pb[0] - pa[0]) / d, (pb[1] - pa[1]) / d, (pb[2] - pa[2]) / d
+                n0, n1, n2 = (bx - ax) / d, (by - ay) / d, (bz - az) / d
             else:
-                n0, n1, n2 = res.normal
-            ja, jb = joints[k]
+                n0, n1, n2 = res.normal.tolist()
             # row = n^T (J_b(p_b) - J_a(p_a)), each J(p) = J_v + [r]_x^T J_w at the joint's
-            # Jacobian: n^T J(p) = [n | r x n]^T [J_v; J_w], as one (12,) @ (12, nv) product
-            for j, p, off, sign in ((ja, pa, 0, -1.0), (jb, pb, 6, 1.0)):
-                if j == 0:  # the world: fixed, contributes nothing
-                    w[off:off + 6] = 0.0
-                    continue
-                J2[off:off + 6] = jac(m, data, j, lwa)
-                o = jt[j]
-                r0, r1, r2 = p[0] - o[0], p[1] - o[1], p[2] - o[2]
-                w[off], w[off + 1], w[off + 2] = sign * n0, sign * n1, sign * n2
-                w[off + 3] = sign * (r1 * n2 - r2 * n1)
-                w[off + 4] = sign * (r2 * n0 - r0 * n2)
-                w[off + 5] = sign * (r0 * n1 - r1 * n0)
-            if idx_v is None:
-                w.dot(J2, out=C[r])
-            else:
-                C[r] = w.dot(J2)[idx_v]
+            # Jacobian: n^T J(p) = [n | r x n]^T [J_v; J_w], one (6,) @ (6, nv) product per
+            # body that moves
+            row = C[r] if idx_v is None else self._row
+            first = True
+            for j, sign, side in movers[k]:
+                p0, p1, p2 = points[side]
+                o0, o1, o2 = jt[j].tolist()
+                r0, r1, r2 = p0 - o0, p1 - o1, p2 - o2
+                w[:] = (sign * n0, sign * n1, sign * n2, sign * (r1 * n2 - r2 * n1),
+                        sign * (r2 * n0 - r0 * n2), sign * (r0 * n1 - r1 * n0))
+                if first:
+                    w.dot(jac(m, data, j, lwa), out=row)
+                    first = False
+                else:
+                    w.dot(jac(m, data, j, lwa), out=wJ)
+                    row += wJ
+            if first:  # both bodies fixed (kept pairs move, but do not rely on it)
+                row[...] = 0.0
+            if idx_v is not None:
+                C[r] = row[idx_v]
             if d < d_s and k in self._started_inside:
                 l[r] = 0.0
             else:
