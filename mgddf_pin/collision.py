@@ -455,8 +455,8 @@ class CollisionLimit:
         if dropped:
             inside.sort(key=lambda e: e[0])
             del inside[self.rows:]
-        if slot:
-            keep = {e[1] for e in inside}
+        keep = {e[1] for e in inside}
+        if slot and keep != slot.keys():  # some pairs left (most steps: the same pairs stay)
             for k in [k for k in slot if k not in keep]:
                 r = slot.pop(k)
                 C[r] = 0.0
