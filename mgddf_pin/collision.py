@@ -271,8 +271,17 @@ class CollisionModel:
         nan = np.full(3, np.nan)
         if self.empty or not len(self.index):
             return math.inf, nan, nan, ""
+        k, res = self._nearest(q, data or self.robot.model.createData())
+        if res is None:
+            return math.inf, nan, nan, ""
+        name = self.names[int(np.searchsorted(self.index, k))]
+        return (float(res.min_distance), np.array(res.getNearestPoint1()),
+                np.array(res.getNearestPoint2()), name)
+
+    def _nearest(self, q: np.ndarray, data: pin.Data):
+        """``(pair index, coal result)`` of the kept pair nearest at ``q`` (all active pairs
+        in one C++ call); ``(-1, None)`` when coal's EPA failed on every pair."""
         robot, gm, gd = self.robot, self.geom_model, self.geom_data
-        data = data or robot.model.createData()
         k = int(pin.computeDistances(robot.model, data, gm, gd, robot.configuration(q)))
         res = gd.distanceResults[k]
         if not res.min_distance > -1.0:  # coal's EPA failed on it: the nearest sane pair
@@ -282,12 +291,10 @@ class CollisionModel:
                 if r.min_distance > -1.0 and (best is None or r.min_distance < best[1]):
                     best = (p, r.min_distance)
             if best is None:
-                return math.inf, nan, nan, ""
+                return -1, None
             k = best[0]
             res = pin.computeDistance(gm, gd, k)
-        name = self.names[int(np.searchsorted(self.index, k))]
-        return (float(res.min_distance), np.array(res.getNearestPoint1()),
-                np.array(res.getNearestPoint2()), name)
+        return k, res
 
     def min_distance(self, Q: np.ndarray, coarse: int = 1000,
                      window: float = 0.02, refine: int = 20) -> float:
@@ -304,8 +311,9 @@ class CollisionModel:
         stride = max(1, math.ceil(S / coarse))
         data = self.robot.model.createData()
 
-        def nearest(q: np.ndarray) -> float:  # all active pairs in one C++ call
-            return self.closest(q, data)[0]
+        def nearest(q: np.ndarray) -> float:  # the distance alone (no witness points, name)
+            res = self._nearest(q, data)[1]
+            return math.inf if res is None else res.min_distance
 
         at = np.arange(0, S, stride)
         d = np.array([nearest(Q[s]) for s in at])
