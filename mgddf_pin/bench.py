@@ -109,11 +109,17 @@ class Row:
                                          res["orientation_error_deg"])
 
     def stats(self) -> dict[str, float]:
+        """Percentiles of the pooled step times [us], and ``best_us``: the lowest of the
+        rounds' medians (this machine runs in fast and slow phases, ~1.5x apart, that last
+        seconds to minutes; a round's median is in one phase or the other)."""
         a = np.concatenate(self.step_us) if self.step_us else np.zeros(0)
         if not a.size:
-            return {"median_us": float("nan"), "p90_us": float("nan"), "p99_us": float("nan")}
+            nan = float("nan")
+            return {"median_us": nan, "p90_us": nan, "p99_us": nan, "best_us": nan}
         p50, p90, p99 = np.percentile(a, [50, 90, 99])
-        return {"median_us": float(p50), "p90_us": float(p90), "p99_us": float(p99)}
+        best = min(float(np.median(r)) for r in self.step_us if r.size)
+        return {"median_us": float(p50), "p90_us": float(p90), "p99_us": float(p99),
+                "best_us": best}
 
 
 @dataclass
@@ -596,6 +602,7 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
     pink_med = {bk: stats[f"pink:{bk}"]["median_us"] for bk in backends}
     ours_solver = {"proxsuite": ours["mvn"], "daqp": ours_daqp["mvn"]}
     placo_med = stats["placo:placo"]["median_us"] if "placo:placo" in stats else None
+    best = {k: st["best_us"] for k, st in stats.items()}
     steps = int(round(duration / setup.dt))
     vers = versions()
     if placo_med is not None:
@@ -649,6 +656,16 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         "task_wall_s_by_scheme": {s: float(np.median(rows[f"ours:{s}"].wall_s))
                                   for s in SCHEMES},
         "solver_options": {s: solver_options(PlannerConfig(scheme=s)) for s in SCHEMES},
+        # the headline ratios again from each row's best round (Row.stats)
+        "best_round": {
+            "ours_daqp_mvn_us": best["daqp:mvn"],
+            "pink_over_ours_daqp": {bk: best[f"pink:{bk}"] / best["daqp:mvn"]
+                                    for bk in backends},
+            "placo_over_ours_daqp": (best["placo:placo"] / best["daqp:mvn"]
+                                     if "placo:placo" in best else None),
+            "ours_over_floor": {s: best[f"ours:{s}"] / best[f"floor:{s}"] for s in SCHEMES},
+            "task_wall_s_daqp": min(rows["daqp:mvn"].wall_s),
+        },
     }
 
 
@@ -666,9 +683,9 @@ def format_table(res: dict) -> str:
         f"{task['duration_s']:g} s ({task['steps']} steps); {task['rounds']} interleaved "
         f"rounds, first {task['warmup']} steps of each run dropped",
         "",
-        f"{'step':<34}{'median':>8}{'p90':>8}{'p99':>8}  {'limit exc.':>10}"
+        f"{'step':<34}{'median':>8}{'best':>8}{'p90':>8}{'p99':>8}  {'limit exc.':>10}"
         f"{'track err':>11}{'raised':>8}{'relaxed':>8}{'orient.':>9}",
-        f"{'':<34}{'[us]':>8}{'[us]':>8}{'[us]':>8}  {'[deg]':>10}{'[mm]':>11}"
+        f"{'':<34}{'[us]':>8}{'rnd':>8}{'[us]':>8}{'[us]':>8}  {'[deg]':>10}{'[mm]':>11}"
         f"{'':>16}{'[deg]':>9}",
     ]
     labels = {
@@ -690,8 +707,8 @@ def format_table(res: dict) -> str:
             f"  {row['limit_excess_deg']:>10.3g}{row['tracking_error_m'] * 1e3:>11.3g}"
             f"{row['failures']:>8d}{row['relaxed']:>8d}"
             f"{row.get('orientation_error_deg', 0.0):>9.3g}")
-        lines.append(f"{label:<34}{row['median_us']:>8.1f}{row['p90_us']:>8.1f}"
-                     f"{row['p99_us']:>8.1f}{metrics}")
+        lines.append(f"{label:<34}{row['median_us']:>8.1f}{row['best_us']:>8.1f}"
+                     f"{row['p90_us']:>8.1f}{row['p99_us']:>8.1f}{metrics}")
     lines.append("")
     if res["pink_median_us"]:
         lines.append("Pink / ours (MVN, medians): " + ", ".join(
@@ -724,6 +741,16 @@ def format_table(res: dict) -> str:
     lines.append(f"whole {task['duration_s']:g} s task, planner.run wall time: " + ", ".join(
         f"{s.upper()} {w:.2f} s" for s, w in walls.items()) + "; with DAQP: " + ", ".join(
         f"{s.upper()} {res['rows'][f'daqp:{s}']['wall_s']:.2f} s" for s in walls))
+    b = res["best_round"]
+    lines.append(
+        f"best round (each row's fastest round median): ours DAQP MVN {b['ours_daqp_mvn_us']:.1f}"
+        f" us; Pink / ours with DAQP: " + (", ".join(
+            f"{bk} {r:.1f}x" for bk, r in b["pink_over_ours_daqp"].items()) or "-")
+        + (f"; PlaCo / ours with DAQP {b['placo_over_ours_daqp']:.2f}x"
+           if b["placo_over_ours_daqp"] is not None else "")
+        + "; ours / floor (ProxSuite): " + ", ".join(
+            f"{s.upper()} {r:.2f}x" for s, r in b["ours_over_floor"].items())
+        + f"; DAQP MVN wall {b['task_wall_s_daqp']:.2f} s")
     return "\n".join(lines)
 
 

@@ -17,6 +17,21 @@ def test_bench_smoke():
                 "ours_over_floor", "ours_daqp_over_floor"):
         assert set(res[key]) == {"mvn", "rmp", "mke"} and min(res[key].values()) > 0
     table = format_table(res)
-    assert "ours MVN" in table and "DAQP" in table
+    assert "ours MVN" in table and "DAQP" in table and "best round" in table
+    for row in res["rows"].values():  # one round: its median is the best round's
+        assert row["best_us"] == row["median_us"]
+    b = res["best_round"]
+    assert b["ours_daqp_mvn_us"] == res["ours_daqp_median_us"]["mvn"]
+    assert b["task_wall_s_daqp"] == res["rows"]["daqp:mvn"]["wall_s"]
     for row in res["rows"].values():
         assert row["limit_excess_deg"] == 0
+
+
+def test_row_best_round_is_the_fastest_rounds_median():
+    import numpy as np
+
+    from mgddf_pin.bench import Row
+
+    row = Row("r", step_us=[np.array([10.0, 20.0, 30.0]), np.array([1.0, 2.0, 3.0, 4.0])])
+    st = row.stats()
+    assert st["best_us"] == 2.5 and st["median_us"] == 4.0
