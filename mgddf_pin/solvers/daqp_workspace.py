@@ -1,9 +1,9 @@
 """One DAQP workspace driven through DAQP's C API (ctypes), on arrays the caller owns.
 
 ``daqp.Model`` (DAQP's Cython interface) converts every array it is given into a memoryview on
-each ``update`` and returns a copy of ``x`` and a new dict from each ``solve``: 3.0 us of a
-3.0 us warm-started step QP of ours, against 1.3 us for the two C calls below (``mgddf
-bench``). Here the problem struct points at the caller's arrays once, and a step is::
+each ``update`` and returns a copy of ``x`` and a new dict from each ``solve``: its ``update`` +
+``solve`` of our warm-started step QP take 3.0 us, the two C calls below 1.3 us (the ball-catch
+QPs). Here the problem struct points at the caller's arrays once, and a step is::
 
     daqp_update_ldp(mask, work, qp)    re-form what ``mask`` names from the arrays
     daqp_solve(res, work)              warm-started from the last active set; x into ``x``
