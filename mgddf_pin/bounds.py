@@ -33,6 +33,15 @@ import numpy as np
 
 from .exceptions import GestureError, ParameterError
 
+# numpy's clip ufunc, ``min(max(x, lo), hi)`` into ``out`` (4th positional), without np.clip's
+# Python wrapper (~1 us a call on the step's small arrays); for ``lo <= hi`` it is the
+# projection of x onto ``[lo, hi]``
+clip = getattr(getattr(getattr(np, "_core", None) or np.core, "umath", None), "clip", None)
+if clip is None:  # pragma: no cover - older numpy
+    def clip(x, lo, hi, out):
+        np.maximum(x, lo, out=out)
+        return np.minimum(out, hi, out=out)
+
 METHODS = ("gddf", "mgddf", "mgddf-safe")
 
 
@@ -573,10 +582,8 @@ def velocity_bounds(
     lo, hi = out
     np.subtract(limit_lower, q, out=lo)
     lo *= nu
-    np.maximum(lo, qd_min, out=lo)
-    np.minimum(lo, qd_max, out=lo)
+    clip(lo, qd_min, qd_max, lo)  # max, then min: the crossed pair's replacement above
     np.subtract(limit_upper, q, out=hi)
     hi *= nu
-    np.minimum(hi, qd_max, out=hi)
-    np.maximum(hi, qd_min, out=hi)
+    clip(hi, qd_min, qd_max, hi)  # = max(min(hi, qd_max), qd_min), as qd_min <= qd_max
     return lo, hi

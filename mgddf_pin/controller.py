@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bounds import validate_goal_band, validate_safe_margin
+from .bounds import clip, validate_goal_band, validate_safe_margin
 from .config import PlannerConfig, solver_options
 from .exceptions import ParameterError, SolverError, StepInputError
 from .limits import AccelerationLimit, BoxLimit, GestureLimit, RowLimit, VelocityLimit
@@ -54,14 +54,9 @@ from .solvers import StepProblem, make_solver
 
 ROWS_MAX_ITER_IN = 100  # ProxQP's inner-iteration cap with inequality rows (see __init__)
 
-# numpy's clip ufunc without np.clip's Python wrapper: min(max(x, lo), hi)
 _clock = time.perf_counter_ns
 FAR_TARGETS2 = 1e12  # [m^2 + (m/s)^2] targets this far are shortened before the first solve
-_clip = getattr(getattr(getattr(np, "_core", None) or np.core, "umath", None), "clip", None)
-if _clip is None:  # pragma: no cover - older numpy
-    def _clip(x, lo, hi, out):
-        np.maximum(x, lo, out=out)
-        return np.minimum(out, hi, out=out)
+_clip = clip  # numpy's clip ufunc without np.clip's Python wrapper: min(max(x, lo), hi)
 
 
 @dataclass

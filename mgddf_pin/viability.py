@@ -72,7 +72,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .bounds import velocity_bounds
+from .bounds import clip, velocity_bounds
 from .exceptions import ParameterError
 
 FloatArray = np.ndarray | float
@@ -374,6 +374,10 @@ class ViableBox:
          self.hard_lo, self.hard_hi, self._z_lo, self._z_hi, self.soft_lo, self.soft_hi,
          self._t, self._lo, self._hi) = (r[i] for i in range(15))
         self.band_conceded = self._mask[2]
+        # the views each call works on, made once (a view costs ~0.1 us, the call makes ~20)
+        d, g, tmp, tmp2, delta4 = self._g
+        self._views = (d, g, tmp, tmp2, delta4, (d[0], d[1], d[2], d[3]), d[2:],
+                       (g[0], g[1], g[2], g[3]), self._mask[0], self._mask[1])
 
     def __call__(
         self,
@@ -398,26 +402,28 @@ class ViableBox:
         overwritten by the next call. ``band_conceded`` etc. are updated. Nothing is validated
         here (see :func:`validate_viability_params`, :func:`check_viable`)."""
         lo, hi = (self._lo, self._hi) if out is None else (out[0], out[1])
-        delta, neg, t, m0, m1 = self._delta, self._neg_qdmax, self._t, self._mask[0], self._mask[1]
+        delta, neg, t = self._delta, self._neg_qdmax, self._t
+        d, g, tmp, tmp2, delta4, (d0, d1, d2, d3), d23, (v_hi, v_lo, b_hi, b_lo), m0, m1 = (
+            self._views)
         np.multiply(a_max, dt, out=delta)
         np.negative(qd_max, out=neg)
+        # every clip below is onto an ordered interval (proof, (i)), where the clip ufunc
+        # min(max(x, lo), hi) is the projection max(min(x, hi), lo) exactly
 
         # (A) velocity box projected onto the acceleration box
         np.subtract(qd_prev, delta, out=self._acc_lo)
         np.add(qd_prev, delta, out=self._acc_hi)
-        _clip(neg, self._acc_lo, self._acc_hi, self._a_lo)
-        _clip(qd_max, self._acc_lo, self._acc_hi, self._a_hi)
+        clip(neg, self._acc_lo, self._acc_hi, self._a_lo)
+        clip(qd_max, self._acc_lo, self._acc_hi, self._a_hi)
 
         # G of the four distances at once: q_max - q, q - q_min, (L+ - q)+, (q - L-)+
-        d, g, tmp, tmp2, delta4 = self._g
-        np.subtract(q_max, q, out=d[0])
-        np.subtract(q, q_min, out=d[1])
-        np.subtract(limit_upper, q, out=d[2])
-        np.subtract(q, limit_lower, out=d[3])
-        np.maximum(d[2:], 0.0, out=d[2:])
+        np.subtract(q_max, q, out=d0)
+        np.subtract(q, q_min, out=d1)
+        np.subtract(limit_upper, q, out=d2)
+        np.subtract(q, limit_lower, out=d3)
+        np.maximum(d23, 0.0, out=d23)
         np.copyto(delta4, delta)  # same shapes below: a broadcasting ufunc would buffer
         _stoppable_inplace(d, delta4, dt, g, tmp, tmp2)
-        v_hi, v_lo, b_hi, b_lo = g[0], g[1], g[2], g[3]
         np.negative(v_lo, out=v_lo)
         np.negative(b_lo, out=b_lo)
 
@@ -429,13 +435,13 @@ class ViableBox:
         np.greater(v_lo, v_hi, out=m0)
         np.copyto(v_lo, v_hi, where=m0)
         # H = clip(V, A)
-        _clip(v_lo, self._a_lo, self._a_hi, self.hard_lo)
-        _clip(v_hi, self._a_lo, self._a_hi, self.hard_hi)
+        clip(v_lo, self._a_lo, self._a_hi, self.hard_lo)
+        clip(v_hi, self._a_lo, self._a_hi, self.hard_hi)
 
         # S = clip(Z, B), Z = eq. (34)
         velocity_bounds(q, limit_lower, limit_upper, neg, qd_max, nu, out=(self._z_lo, self._z_hi))
-        _clip(self._z_lo, b_lo, b_hi, self.soft_lo)
-        _clip(self._z_hi, b_lo, b_hi, self.soft_hi)
+        clip(self._z_lo, b_lo, b_hi, self.soft_lo)
+        clip(self._z_hi, b_lo, b_hi, self.soft_hi)
         np.greater(self.soft_lo, self.soft_hi, out=m0)  # crossed band L- > L+: midpoint
         np.add(self.soft_lo, self.soft_hi, out=t)
         t *= 0.5
@@ -450,17 +456,10 @@ class ViableBox:
         np.logical_or(m0, m1, out=self.band_conceded)
 
         # box = clip(S, H)
-        _clip(self.soft_lo, self.hard_lo, self.hard_hi, t)
-        _clip(self.soft_hi, self.hard_lo, self.hard_hi, hi)
+        clip(self.soft_lo, self.hard_lo, self.hard_hi, t)
+        clip(self.soft_hi, self.hard_lo, self.hard_hi, hi)
         np.copyto(lo, t)
         return lo, hi
-
-
-def _clip(x: FloatArray, lo: np.ndarray, hi: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``max(min(x, hi), lo)`` into ``out``: x projected onto ``[lo, hi]`` (``lo <= hi``)."""
-    np.minimum(x, hi, out=out)
-    np.maximum(out, lo, out=out)
-    return out
 
 
 def viable_velocity_box(
