@@ -205,6 +205,15 @@ def test_daqp_refused_setup_is_not_converged():
                     np.ones(n))
     res = make_solver("daqp").solve(p)
     assert not res.converged and np.isnan(res.x).all()
+    from mgddf_pin.exceptions import SolverError
+    from mgddf_pin.solvers.daqp_workspace import DAQPWorkspace
+
+    ws = DAQPWorkspace(-np.eye(n), np.zeros(n), np.zeros((0, n)), np.ones(n), -np.ones(n),
+                       np.zeros(n, np.intc))
+    assert ws.setup_flag < 0 and ws.settings is None
+    for call in (ws.solve, ws.calls, lambda: ws.update(8)):
+        with pytest.raises(SolverError, match="set-up was refused"):
+            call()
 
 
 def test_daqp_workspace_settings_reach_the_solver():

@@ -193,20 +193,29 @@ class DAQPWorkspace:
             setattr(qp, name, _pointer(a, shape, np.float64, name))
             self._arrays[name] = a
 
+    def _usable(self) -> None:
+        if self.setup_flag < 0:  # DAQP freed the parts a solve would read
+            raise SolverError(f"DAQP workspace: its set-up was refused (flag {self.setup_flag}, "
+                              f"e.g. a Hessian that is not positive definite); it cannot solve")
+
     def update(self, mask: int) -> int:
         """``daqp_update_ldp``: re-form what ``mask`` names; its flag (< 0: failed)."""
+        self._usable()
         return self._update(mask, self._work_p, self._qp_p)
 
     def solve(self) -> tuple[int, int]:
         """``daqp_solve`` into :attr:`x`, :attr:`lam`: ``(exitflag, iterations)``, exitflag
         > 0 solved."""
+        self._usable()
         self._solve(self._res_p, self._work_p)
         return self._res.exitflag, self._res.iter
 
     def calls(self) -> tuple:
         """The per-step calls bound to this workspace, for a caller's hot loop:
         ``(update, work, qp, solve, res, result)``; a step is ``update(mask, work, qp)`` (its
-        flag) then ``solve(res, work)``, reading ``result.exitflag``, ``result.iter``."""
+        flag) then ``solve(res, work)``, reading ``result.exitflag``, ``result.iter``. The
+        caller keeps this workspace referenced while it uses them (they hold addresses)."""
+        self._usable()
         return self._update, self._work_p, self._qp_p, self._solve, self._res_p, self._res
 
     def __reduce__(self):
