@@ -173,19 +173,31 @@ def test_daqp_workspace_refuses_arrays_it_cannot_read():
         pickle.dumps(ws)
 
 
+def _last_step_qp(setup, duration: float) -> StepProblem:
+    """The last step QP of a DAQP ball catch of ``duration`` [s]."""
+    robot, q0, path, gl, gu = setup
+    log: list[StepProblem] = []
+    Planner(robot, gl, gu, PlannerConfig(solver="daqp")).run(path, q0, duration=duration,
+                                                             problem_log=log)
+    return log[-1]
+
+
+def _in_controller_layout(p: StepProblem) -> StepProblem:
+    """A copy of ``p`` in the controller's layout (``rows``; ``bounds`` = [[lb | b], [ub | b]]
+    with b in the upper row), the one ``DAQPSolver.bind`` reads in place."""
+    n, m = p.n, p.m
+    rows, bounds = p.A.copy(), np.zeros((2, n + m))
+    buf = StepProblem(p.M.copy(), p.c.copy(), rows, bounds[1, n:], bounds[0, :n],
+                      bounds[1, :n], rows=rows, bounds=bounds)
+    buf.b[...], buf.lb[...], buf.ub[...] = p.b, p.lb, p.ub
+    return buf
+
+
 def test_daqp_bound_solve_reports_inconsistent_bounds(setup):
     """A box with lo > hi makes DAQP's update fail: the bound solve reports it unsolved (the
     controller then relaxes or falls back), and solves again once the box is consistent."""
-    robot, q0, path, gl, gu = setup
-    log: list[StepProblem] = []
-    Planner(robot, gl, gu, PlannerConfig(solver="daqp")).run(path, q0, duration=0.01,
-                                                             problem_log=log)
-    p0 = log[-1]
-    n, m = p0.n, p0.m
-    rows, bounds = p0.A.copy(), np.zeros((2, n + m))
-    buf = StepProblem(p0.M.copy(), p0.c.copy(), rows, bounds[1, n:], bounds[0, :n],
-                      bounds[1, :n], rows=rows, bounds=bounds)
-    buf.b[...], buf.lb[...], buf.ub[...] = p0.b, p0.lb, p0.ub
+    p0 = _last_step_qp(setup, 0.01)
+    buf = _in_controller_layout(p0)
     solver = make_solver("daqp")
     x_ref = solver.solve(buf).x.copy()
     fast = solver.bind(buf)
@@ -243,16 +255,8 @@ def test_daqp_bound_solve_outlives_a_reset(setup):
     (it calls DAQP on the workspace's addresses): still the same answers, no freed memory."""
     import gc
 
-    robot, q0, path, gl, gu = setup
-    log: list[StepProblem] = []
-    Planner(robot, gl, gu, PlannerConfig(solver="daqp")).run(path, q0, duration=0.02,
-                                                             problem_log=log)
-    p0 = log[-1]
-    n, m = p0.n, p0.m
-    rows, bounds = p0.A.copy(), np.zeros((2, n + m))
-    buf = StepProblem(p0.M.copy(), p0.c.copy(), rows, bounds[1, n:], bounds[0, :n],
-                      bounds[1, :n], rows=rows, bounds=bounds)
-    buf.b[...], buf.lb[...], buf.ub[...] = p0.b, p0.lb, p0.ub
+    p0 = _last_step_qp(setup, 0.02)
+    buf = _in_controller_layout(p0)
     solver = make_solver("daqp")
     x_ref = solver.solve(buf).x.copy()
     fast = solver.bind(buf)
