@@ -43,7 +43,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bounds import clip, validate_goal_band, validate_safe_margin
+from .bounds import clip as _clip  # numpy's clip ufunc: min(max(x, lo), hi)
+from .bounds import validate_goal_band, validate_safe_margin
 from .config import PlannerConfig, solver_options
 from .exceptions import ParameterError, SolverError, StepInputError
 from .limits import AccelerationLimit, BoxLimit, GestureLimit, RowLimit, VelocityLimit
@@ -56,7 +57,6 @@ ROWS_MAX_ITER_IN = 100  # ProxQP's inner-iteration cap with inequality rows (see
 
 _clock = time.perf_counter_ns
 FAR_TARGETS2 = 1e12  # [m^2 + (m/s)^2] targets this far are shortened before the first solve
-_clip = clip  # numpy's clip ufunc without np.clip's Python wrapper: min(max(x, lo), hi)
 
 
 @dataclass
