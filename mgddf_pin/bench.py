@@ -224,12 +224,12 @@ def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[Step
     them before the clock starts); each step makes the two C calls our step makes, with its
     mask (the rows and bounds; H for MKE, g for RMP)."""
     from .solvers.daqp_workspace import (
-        EQUALITY,
         UPDATE_D,
         UPDATE_M,
         UPDATE_RINV,
         UPDATE_V,
         DAQPWorkspace,
+        equality_sense,
     )
 
     robot = setup.robot
@@ -243,11 +243,9 @@ def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[Step
     buf = _hot_buffers(p0, q[0])
     _load(buf, p0, q[0], True, True)
     qk = buf["q"]
-    sense = np.zeros(n + me, dtype=np.intc)
-    sense[n:] = EQUALITY
     ours = DAQPSolver(**solver_options(PlannerConfig(scheme=scheme, solver="daqp")))
     ws = DAQPWorkspace(buf["H"], buf["g"], buf["A"], buf["bounds"][1], buf["bounds"][0],
-                       sense, primal_tol=ours.primal_tol, iter_limit=ours.iter_limit)
+                       equality_sense(n, me), **ours.settings())  # our step's settings
     ws.solve()
     update, work, qp, solve, res, result = ws.calls()
     mask = (UPDATE_D | UPDATE_M | (UPDATE_RINV if send_H else 0)

@@ -23,12 +23,12 @@ import numpy as np
 
 from .base import SolverResult, StepProblem
 from .daqp_workspace import (
-    EQUALITY,
     UPDATE_D,
     UPDATE_M,
     UPDATE_RINV,
     UPDATE_V,
     DAQPWorkspace,
+    equality_sense,
     library,
 )
 
@@ -44,9 +44,8 @@ class _Own:
         self.rows = np.zeros((m + k, n))
         self.bu, self.bl = np.zeros(n + m + k), np.zeros(n + m + k)
         self.load(p)
-        sense = np.zeros(n + m + k, dtype=np.intc)
-        sense[n:n + m] = EQUALITY
-        self.ws = DAQPWorkspace(self.H, self.f, self.rows, self.bu, self.bl, sense, **settings)
+        self.ws = DAQPWorkspace(self.H, self.f, self.rows, self.bu, self.bl,
+                                equality_sense(n, m, k), **settings)
         self.last_M = p.M
         self.own = True  # the workspace reads these arrays (not a bound problem's)
 
@@ -81,7 +80,8 @@ class DAQPSolver:
     def reset(self) -> None:
         self._models.clear()
 
-    def _settings(self) -> dict:
+    def settings(self) -> dict:
+        """The :class:`DAQPWorkspace` settings of this solver's workspaces."""
         return {"primal_tol": self.primal_tol, "iter_limit": self.iter_limit,
                 "time_limit": self.time_limit}
 
@@ -90,7 +90,7 @@ class DAQPSolver:
         key = (p.n, p.m, p.n_in)
         own = self._models.get(key)
         if own is None:
-            own = _Own(p, self._settings())
+            own = _Own(p, self.settings())
             if own.ws.setup_flag < 0:  # setup refused (e.g. a singular Hessian)
                 return SolverResult(np.full(p.n, np.nan), np.zeros(p.m), np.zeros(p.n), 0,
                                     False, np.inf)
@@ -108,7 +108,6 @@ class DAQPSolver:
             if not own.own:  # a bind pointed the workspace at its problem: back to ours
                 own.ws.point(H=own.H, f=own.f, A=own.rows, bupper=own.bu, blower=own.bl)
                 own.own = True
-                mask |= UPDATE_M
             own.last_M = p.M
             flag = own.ws.update(mask)
         exitflag, iterations = own.ws.solve() if flag >= 0 else (flag, 0)

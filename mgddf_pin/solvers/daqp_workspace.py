@@ -38,6 +38,14 @@ EQUALITY = 5  # sense of an equality row (DAQP_ACTIVE + DAQP_IMMUTABLE)
 WORK_BYTES = 8192  # the opaque workspace block: sizeof(DAQPWorkspace) is ~0.6 KB in 0.11
 
 
+def equality_sense(n: int, m_eq: int, m_in: int = 0) -> np.ndarray:
+    """DAQP's ``sense`` (n + m_eq + m_in,) int for ``n`` simple bounds, then ``m_eq`` equality
+    rows (:data:`EQUALITY`), then ``m_in`` inequality rows."""
+    sense = np.zeros(n + m_eq + m_in, dtype=np.intc)
+    sense[n:n + m_eq] = EQUALITY
+    return sense
+
+
 class _Problem(ctypes.Structure):
     _fields_ = [("n", c_int), ("m", c_int), ("ms", c_int), ("H", c_void_p), ("f", c_void_p),
                 ("A", c_void_p), ("bupper", c_void_p), ("blower", c_void_p),
