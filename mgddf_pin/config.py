@@ -40,6 +40,9 @@ class PlannerConfig:
         inequality rows of the step QP (:mod:`mgddf_pin.collision`); security_distance
         ``d_s`` [m], influence_distance ``d_i`` [m], collision_gain ``xi`` [m/s] (needs
         ``xi dt <= (d_i - d_s) / 2``); collision_ignore: pairs of link names left out.
+    compiled: run the fused step (:mod:`mgddf_pin.compiled.fused`: the step after Pinocchio
+        in one compiled call) where the step's objects are the default ones; False: always the
+        interpreted step (the same commands, for comparison).
     """
 
     bounds: BoundParams = field(default_factory=BoundParams)
@@ -60,6 +63,7 @@ class PlannerConfig:
     influence_distance: float = 0.05
     collision_gain: float = 1.0
     collision_ignore: tuple[tuple[str, str], ...] = ()
+    compiled: bool = True
 
     def validate(self, duration: float | None = None) -> None:
         """Raise :class:`ParameterError` naming the first bad parameter."""

@@ -45,6 +45,7 @@ import numpy as np
 
 from .bounds import clip as _clip  # numpy's clip ufunc: min(max(x, lo), hi)
 from .bounds import validate_goal_band, validate_safe_margin
+from .compiled.fused import PREPARED, REDO, UPDATE_FAILED, FusedStep, fuse
 from .config import PlannerConfig, solver_options
 from .exceptions import ParameterError, SolverError, StepInputError
 from .limits import AccelerationLimit, BoxLimit, GestureLimit, RowLimit, VelocityLimit
@@ -250,6 +251,8 @@ class Controller:
         self._scheme = None
         self._scheme_constant = False
         self._fast = None  # the solver's bound in-place solve, after the first step
+        self._fused_step: FusedStep | None = None  # compiled.fused, after the first step
+        self._fused = self._fused_x = None  # its call, its solver's x
         self._diagonal = False
         self._qshape = (n,)
         self._targets = self.position._y[:12]  # [p_des | v_des] of the step
@@ -263,6 +266,7 @@ class Controller:
         them: the first box when it is constant (each row repeated, for the projection clip),
         the later limits, the ones with a ``commit``."""
         self.limits = list(limits)
+        self._fused_step = self._fused = self._fused_x = None  # built for the old limits
         first = self.limits[0]
         self._first_lo_hi: tuple = (None, None)
         if getattr(first, "constant", False):
@@ -291,6 +295,7 @@ class Controller:
         self.solver.reset()
         self._relax_solver.reset()
         self._fast = None
+        self._fused_step = self._fused = self._fused_x = None
         self._qd_prev[...] = qd0
         self._t_prev = 0.0
         self.counters = StepCounters()
@@ -315,10 +320,67 @@ class Controller:
             self._reject_time(t)
         if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype != np.float64:
             q = self._measured(q)
-        if type(p_des) is not np.ndarray or p_des.shape != (2, 3):
+        if (type(p_des) is not np.ndarray or p_des.shape != (2, 3)
+                or p_des.dtype != np.float64):
             p_des = self._target(p_des, "p_des")
-        if type(v_des) is not np.ndarray or v_des.shape != (2, 3):
+        if (type(v_des) is not np.ndarray or v_des.shape != (2, 3)
+                or v_des.dtype != np.float64):
             v_des = self._target(v_des, "v_des")
+        qd = self._qd if out is None else out
+        lo, hi = self._lo, self._hi
+        # ---- the fused step (compiled.fused): what follows up to the solve, in one call;
+        # REDO (bad or far targets, a new stretch of the moving limits) runs it here instead
+        fused = self._fused
+        code = REDO if fused is None or not math.isfinite(q.dot(q)) else fused(
+            t, q, p_des, v_des, qd)
+        if code >= 0:  # solved by DAQP and clipped into qd
+            x, solved, iterations, checked = qd, True, code, True
+        elif code == PREPARED:  # rows and box written: ProxSuite's in-place solve
+            x, solved, iterations = self._fast(False, False)
+            checked = solved
+        elif code != REDO:  # DAQP did not solve it: relaxation, as below
+            x, solved, checked = self._fused_x, False, False
+            iterations = 0 if code == UPDATE_FAILED else self._fused_step.iterations()
+        else:
+            x, solved, iterations, checked = self._assemble_and_solve(t, q, p_des, v_des)
+        relaxed: tuple[str, ...] = ()
+        budget_hit = False
+        if not solved:
+            if (_clock() - t0) * 1e-9 < self.config.budget:
+                x, solved, iterations, relaxed = self._relax()
+            if not solved:
+                budget_hit = True
+                x = self._fallback
+                _clip(self._qd_prev, lo, hi, x)
+                if self._row_writes and (self.C @ x < self.l - 1e-9).any():
+                    x[...] = 0.0  # the rows hold at rest (l <= 0): the box point nearest it
+                    _clip(x, lo, hi, x)
+        if x is not qd:  # (the fused step clipped a solved x into qd itself)
+            _clip(x, lo, hi, qd)
+        if not checked and not math.isfinite(qd.dot(qd)):  # NaN from a solver: the fallback
+            budget_hit = True
+            _clip(self._qd_prev, lo, hi, qd)
+        # ---- commit
+        for lim in self._stateful_limits:
+            lim.commit(qd)
+        self._qd_prev[...] = qd
+        self._t_prev = t
+        info = self.info
+        info.t, info.iterations = t, iterations
+        self.counters.steps += 1
+        if relaxed or budget_hit or self._flagged:
+            self._count(relaxed, budget_hit)
+        if self.problem_log is not None:
+            rows = (self.C.copy(), self.l.copy(), self.u.copy()) if self.C.shape[0] else ()
+            self.problem_log.append(StepProblem(self.H.copy(), self.g.copy(), self.A.copy(),
+                                                self.b.copy(), lo.copy(), hi.copy(), *rows))
+        return qd if out is not None else qd.copy()
+
+    def _assemble_and_solve(self, t: float, q: np.ndarray, p_des: np.ndarray,
+                            v_des: np.ndarray) -> tuple[np.ndarray, bool, int, bool]:
+        """The interpreted step up to the solve: the targets' check, the tasks' rows, the row
+        limits, the box, the scheme, the solve; ``(x, solved, iterations, checked)``
+        (``checked``: a solved ``x`` that needs no finiteness check)."""
         self._p2[...] = p_des
         self._v2[...] = v_des
         yy = self._targets_dot(self._targets)  # ndarray.dot: half of ``@``'s call cost
@@ -349,7 +411,6 @@ class Controller:
             if lim is not last:
                 full, (full_lo, full_hi) = self._full, self._full_lo_hi
                 full[0, :], full[1, :] = box[0], box[1]
-        lo, hi = self._lo, self._hi
         fast = self._fast
         if self._soft:
             self._scheme.write(q, self._M, self._c, fast is None)
@@ -366,38 +427,9 @@ class Controller:
         else:
             x, solved, iterations = self._solve()
             checked = False
-        relaxed: tuple[str, ...] = ()
-        budget_hit = False
-        if not solved:
-            if (_clock() - t0) * 1e-9 < self.config.budget:
-                x, solved, iterations, relaxed = self._relax()
-            if not solved:
-                budget_hit = True
-                x = self._fallback
-                _clip(self._qd_prev, lo, hi, x)
-                if self._row_writes and (self.C @ x < self.l - 1e-9).any():
-                    x[...] = 0.0  # the rows hold at rest (l <= 0): the box point nearest it
-                    _clip(x, lo, hi, x)
-        qd = self._qd if out is None else out
-        _clip(x, lo, hi, qd)
-        if not checked and not math.isfinite(qd.dot(qd)):  # NaN from a solver: the fallback
-            budget_hit = True
-            _clip(self._qd_prev, lo, hi, qd)
-        # ---- commit
-        for lim in self._stateful_limits:
-            lim.commit(qd)
-        self._qd_prev[...] = qd
-        self._t_prev = t
-        info = self.info
-        info.t, info.iterations = t, iterations
-        self.counters.steps += 1
-        if relaxed or budget_hit or self._flagged:
-            self._count(relaxed, budget_hit)
-        if self.problem_log is not None:
-            rows = (self.C.copy(), self.l.copy(), self.u.copy()) if self.C.shape[0] else ()
-            self.problem_log.append(StepProblem(self.H.copy(), self.g.copy(), self.A.copy(),
-                                                self.b.copy(), lo.copy(), hi.copy(), *rows))
-        return qd if out is not None else qd.copy()
+        if self._fused_step is not None:  # the moving limits may have a new stretch
+            self._fused_step.sync()
+        return x, solved, iterations, checked
 
     def _count(self, relaxed: tuple[str, ...], budget_hit: bool) -> None:
         """The step's relaxation and fallback into ``info`` and the counters."""
@@ -434,6 +466,9 @@ class Controller:
         self._fast = solver.bind(self._problem)
         built_diagonal = getattr(solver, "built_diagonal", None)  # ProxSuite's mode
         self._diagonal = built_diagonal is not None and built_diagonal(self._problem)
+        self._fused_step = fuse(self)  # None unless the step's objects are the default ones
+        if self._fused_step is not None:
+            self._fused, self._fused_x = self._fused_step.call, self._fused_step.x
         return res.x, res.converged and bool(np.isfinite(res.x).all()), res.iterations
 
     def _shorten(self) -> None:

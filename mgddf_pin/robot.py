@@ -131,6 +131,9 @@ class DualArm:
         self._nq = np.array([m.joints[j].nq for j in jids])
         self._identity = (m.nq == m.nv == self.n
                           and np.array_equal(self._idx_v, np.arange(self.n)))
+        # ... and data.J has one column per arm joint (no mimic joint's extra columns): the
+        # hands' Jacobians can be read from it (kinematics_into, compiled.fused)
+        self.plain_jacobian = self._identity and self.data.J.shape == (6, self.n)
         self.continuous = self._nq == 2
         self.q_min = np.where(self.continuous, -np.inf, m.lowerPositionLimit[self._idx_q])
         self.q_max = np.where(self.continuous, np.inf, m.upperPositionLimit[self._idx_q])
@@ -378,30 +381,42 @@ class DualArm:
             J[3:] = Jr[:3, self._idx_v]
         return p, J
 
+    def hand_support(self) -> np.ndarray:
+        """(2, n) float: 1 where arm joint k moves the left (row 0) / right (row 1) hand frame,
+        i.e. is one of the frame's supporting joints, else 0 (identity models)."""
+        m, support = self.model, np.zeros((2, self.n))
+        for h, fid in enumerate((self.left_frame_id, self.right_frame_id)):
+            for j in m.supports[m.frames[fid].parentJoint]:
+                if j > 0:  # joint 0 is the universe
+                    jm = m.joints[j]
+                    support[h, jm.idx_v:jm.idx_v + jm.nv] = 1.0
+        return support
+
     def kinematics_into(self, p_out: np.ndarray, J_out: np.ndarray):
         """A function ``f(q)`` that writes :meth:`kinematics` of ``q`` into ``p_out`` (6,) [m]
         and ``J_out`` (6, n) [m/rad], with Pinocchio's calls and the output views bound once.
 
-        For the control step: the same quantities as :meth:`kinematics`, fewer Python calls.
+        For the control step: the same quantities as :meth:`kinematics`, fewer Python calls:
+        Pinocchio's joint Jacobians and frame placements, then the hands' point Jacobians
+        from them in one compiled call (:func:`~mgddf_pin.compiled.kernels.hand_kinematics`).
         After it, ``data`` holds the joint Jacobians and frame placements at ``q`` (other tasks
         read further frames from it).
         """
-        if not self._identity:
+        if not self.plain_jacobian:
             return lambda q: self.kinematics(q, p_out, J_out)
+        from .compiled.kernels import hand_kinematics
+
         m, d = self.model, self.data
-        cjj, ufp, gfj = pin.computeJointJacobians, pin.updateFramePlacements, pin.getFrameJacobian
-        lid, rid, lwa = self.left_frame_id, self.right_frame_id, pin.LOCAL_WORLD_ALIGNED
-        pl, pr, Jl, Jr = p_out[:3], p_out[3:], J_out[:3], J_out[3:]
-        tl = d.oMf[lid].translation  # views, refreshed by updateFramePlacements
-        tr = d.oMf[rid].translation
+        cjj, ufp = pin.computeJointJacobians, pin.updateFramePlacements
+        Jt = d.J.T  # (n, 6) C-contiguous views, refreshed in place by Pinocchio's calls
+        tl = d.oMf[self.left_frame_id].translation
+        tr = d.oMf[self.right_frame_id].translation
+        support = self.hand_support()
 
         def kinematics(q: np.ndarray) -> None:
             cjj(m, d, q)
             ufp(m, d)
-            pl[...] = tl
-            pr[...] = tr
-            Jl[...] = gfj(m, d, lid, lwa)[:3]
-            Jr[...] = gfj(m, d, rid, lwa)[:3]
+            hand_kinematics(Jt, tl, tr, support, p_out, J_out)
 
         return kinematics
 

@@ -34,6 +34,7 @@ import math
 import numpy as np
 
 from ..bounds import BoundParams, apply_margin, band_coefficients, margin_terms, sigmoid_basis
+from ..compiled.kernels import affine_into, sigmoid_phi
 
 BIG = 1e300  # [rad] finite stand-in for an unbounded limit
 
@@ -81,16 +82,9 @@ class GestureLimit:
 
     # ------------------------------------------------------------------ time functions
     def _basis(self, t: float) -> float:
-        """Write ``phi(t)`` into the buffer; return ``sigma(t)``."""
-        two_rho = 2.0 * self.rho
-        x = (t - self.tau) / two_rho  # +-inf for a tiny rho: tanh is then +-1, no NaN
-        s = 0.5 * (1.0 + math.tanh(x))
-        phi = self._phi
-        phi[0] = s
-        if self._safe:  # the lag term and the cushion: MGDDF-safe's columns only
-            phi[1] = 0.5 * (1.0 + math.tanh((t + self.dt - self.tau) / two_rho)) - s
-            phi[2] = 0.5 * (1.0 - math.tanh(x))
-        return s
+        """Write ``phi(t)`` into the buffer; return ``sigma(t)``
+        (:func:`~mgddf_pin.compiled.kernels.sigmoid_phi`)."""
+        return sigmoid_phi(t, self.tau, 2.0 * self.rho, self.dt, self._safe, self._phi)
 
     def _segment(self, s: float) -> None:
         """Affine coefficients of ``L(sigma)`` on the stretch containing ``s``, and its end."""
@@ -137,7 +131,7 @@ class GestureLimit:
             self._out, self._out_flat = out, out.reshape(-1)
             if not out.flags.c_contiguous:
                 raise ValueError("GestureLimit.box: out must be C-contiguous (2, n)")
-        self._G.dot(self._x, out=self._out_flat)
+        affine_into(self._G, self._x, self._out_flat)
 
     def limits_into(self, t: float, out: np.ndarray) -> np.ndarray:
         """``L(t)`` (2, n) [rad] into ``out`` the way :meth:`box` evaluates it (its segment),

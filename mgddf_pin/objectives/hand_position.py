@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..compiled.kernels import hand_rhs
 from ..robot import DualArm
 
 MAX_HAND_SPEED = 10.0  # [m/s] cap on each hand's b: faster than any arm; keeps the QP scaled
@@ -37,27 +38,24 @@ class HandPositionTask:
         self.gain = float(gain)
         self.max_speed = float(max_speed)
         self._max_speed2 = self.max_speed ** 2
-        # [p_d | pd_dot | f(q)] (18,) and b = [K I | I | -K I] @ it, one product per step
+        # [p_d | pd_dot | f(q)] (18,): b = pd_dot + K (p_d - f) from it (compiled.kernels)
         self._y = np.zeros(18)
         self.p_des = self._y[:6]      # target positions [m], left xyz then right xyz
         self.v_des = self._y[6:12]    # target velocities [m/s]
         self.p_act = self._y[12:]     # hand positions at the last step's q [m]
-        eye = np.eye(6)
-        self._Gb = np.hstack([self.gain * eye, eye, -self.gain * eye])
         self._A: np.ndarray | None = None
         self._b: np.ndarray | None = None
 
     def bind(self, A: np.ndarray, b: np.ndarray) -> None:
         self._A, self._b = A, b
         self._kin = self.robot.kinematics_into(self.p_act, A)
-        self._rhs = self._Gb.dot
 
     def reset(self, q0: np.ndarray) -> None:
         pass
 
     def write(self, t: float, q: np.ndarray) -> None:
         self._kin(q)  # f(q) into p_act, J(q) into A
-        self._rhs(self._y, out=self._b)  # pd_dot + K (p_d - f)
+        hand_rhs(self._y, self.gain, self._b)  # pd_dot + K (p_d - f)
 
     def shorten(self) -> None:
         """Shorten each hand's ``b`` to at most ``max_speed`` [m/s] (before a relaxed solve)."""

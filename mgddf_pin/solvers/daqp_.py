@@ -116,6 +116,12 @@ class DAQPSolver:
                             z=lam[:p.n].copy(), iterations=int(iterations),
                             converged=exitflag > 0, residual=0.0 if exitflag > 0 else np.inf)
 
+    def bound_workspace(self, problem: StepProblem) -> DAQPWorkspace | None:
+        """The workspace :meth:`bind` pointed at ``problem``'s own buffers (DAQP's layout),
+        or None (not bound, or bound through copies)."""
+        own = self._models.get((problem.n, problem.m, problem.n_in))
+        return None if own is None or own.own else own.ws
+
     def bind(self, problem: StepProblem):
         """An in-place solve of ``problem``'s buffers (after a first :meth:`solve` of it):
         ``f(H_new, g_new) -> (x, solved, iterations)`` re-forms what changed (the bounds and

@@ -226,6 +226,26 @@ class DAQPWorkspace:
         self._usable()
         return self._update, self._work_p, self._qp_p, self._solve, self._res_p, self._res
 
+    @property
+    def result(self) -> _Result:
+        """The result struct of the last solve (``exitflag``, ``iter``, ...)."""
+        return self._res
+
+    def addresses(self) -> tuple[int, int, int, int, int]:
+        """``(update, solve, work, qp, res)``: the addresses of ``daqp_update_ldp`` and
+        ``daqp_solve`` and of this workspace's structs, for compiled code that makes the
+        calls of :meth:`calls` itself (:mod:`mgddf_pin.compiled.fused`; it keeps this
+        workspace referenced)."""
+        self._usable()
+        return (ctypes.cast(self._update, c_void_p).value, ctypes.cast(self._solve, c_void_p).value,
+                ctypes.addressof(self._work), ctypes.addressof(self._qp),
+                ctypes.addressof(self._res))
+
+    @staticmethod
+    def result_offset(field: str) -> int:
+        """The byte offset of ``field`` in DAQP's result struct."""
+        return getattr(_Result, field).offset
+
     def __reduce__(self):
         raise SolverError("a DAQP workspace holds DAQP's C memory and pointers into its arrays: "
                           "it cannot be copied or pickled; make a new solver where it is needed")

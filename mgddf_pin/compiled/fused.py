@@ -1,0 +1,196 @@
+"""The fused step: the whole control step after Pinocchio in one compiled call.
+
+For the step's default objects — the hands' position task (:class:`~mgddf_pin.objectives.
+HandPositionTask`), the velocity limits then the moving-limit box (:class:`~mgddf_pin.limits.
+VelocityLimit`, :class:`~mgddf_pin.limits.GestureLimit`), a constant scheme (MVN), no row
+limits, no soft task — on a model whose joints are the arm joints (``DualArm.plain_jacobian``),
+:class:`FusedStep` runs what :meth:`Controller.step <mgddf_pin.controller.Controller.step>` would
+run after its input checks, in the same order, with the same compiled functions
+(:mod:`mgddf_pin.compiled.kernels`)::
+
+    targets finite and nearer than 1000 km?    else REDO (the interpreted step: its error)
+    sigma(t) still on the moving limits' stretch?  else REDO (the interpreted step re-cuts it)
+    [p_d | pd_dot] -> y;  f, J from Pinocchio's joint Jacobians;  b = pd_dot + K (p_d - f)
+    box = clip(nu (L(t) - q), -qd_max, qd_max)       (eq. 34)
+    DAQP: daqp_update_ldp + daqp_solve, warm       (ProxSuite: return PREPARED, Python solves)
+    qd = clip(x, box)                               solved: its iteration count (>= 0)
+
+What it does not cover it hands back (REDO before anything is written, NOT_SOLVED after the
+solve): the controller then runs its interpreted code for that step — the error of bad input,
+the scaled QP of a far target, the relaxation, the fallback — so there is one definition of
+each. Only the Python of the step is removed, not a case: ``tests/test_fused.py`` runs both on
+the same inputs and compares every command.
+
+The kernel reads the controller's buffers through a table of addresses (``ip``, int64) and its
+scalars from ``fp`` (float64); :class:`FusedStep` keeps every addressed array referenced, and
+is dropped by the controller's ``reset`` (rebuilt on the first step of the run).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from numba import int32, njit
+
+from ..solvers.daqp_workspace import UPDATE_D, UPDATE_M
+from .ffi import call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view
+from .kernels import affine_into, hand_kinematics, hand_rhs, sigmoid_phi
+
+REDO, NOT_SOLVED, PREPARED, UPDATE_FAILED = -2, -1, -3, -4
+FAR_TARGETS2 = 1e12  # [m^2 + (m/s)^2] as controller.FAR_TARGETS2: farther is the scaled QP
+
+# the address table ip (int64): sizes, then addresses
+(I_N, I_NB, I_Y, I_ROWS, I_BOUNDS, I_JT, I_TL, I_TR, I_SUPPORT, I_G, I_GX, I_VBOX, I_RAW, I_X,
+ I_DAQP, I_UPDATE, I_SOLVE, I_WORK, I_QP, I_RES, I_FLAGS, I_MASK, I_SIZE) = range(23)
+# the scalars fp (float64)
+F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_SIZE = range(7)
+
+
+@njit(cache=True)
+def fused_step(t, q, p_des, v_des, out, ip, fp):
+    """One step (module docstring) for time ``t`` [s], posture ``q`` (n,) [rad] (finite:
+    checked by the caller), targets ``p_des`` [m], ``v_des`` [m/s] (2, 3); the command into
+    ``out`` (n,) [rad/s]. Returns the iteration count (solved), or REDO, NOT_SOLVED,
+    UPDATE_FAILED or PREPARED."""
+    n, nb = ip[I_N], ip[I_NB]
+    acc = 0.0
+    for i in range(2):
+        for j in range(3):
+            acc += p_des[i, j] * p_des[i, j] + v_des[i, j] * v_des[i, j]
+    if not acc < FAR_TARGETS2:  # NaN, inf or far: nothing written
+        return REDO
+    gx = f64_view(ip[I_GX], 4 + n)  # [phi | q] of the moving-limit box
+    s = sigmoid_phi(t, fp[F_TAU], fp[F_TWO_RHO], fp[F_DT], fp[F_SAFE] != 0.0, gx)
+    if s >= fp[F_NEXT]:  # past the stretch's end: GestureLimit._segment, in Python
+        return REDO
+    # the hands' rows: A = J(q), b = pd_dot + K (p_d - f) (twice: DAQP's lower and upper)
+    y = f64_view(ip[I_Y], 18)
+    for j in range(3):
+        y[j], y[3 + j] = p_des[0, j], p_des[1, j]
+        y[6 + j], y[9 + j] = v_des[0, j], v_des[1, j]
+    rows = f64_view2(ip[I_ROWS], 6, n)
+    hand_kinematics(f64_view2(ip[I_JT], n, 6), f64_view(ip[I_TL], 3), f64_view(ip[I_TR], 3),
+                    f64_view2(ip[I_SUPPORT], 2, n), y[12:], rows)
+    bounds = f64_view2(ip[I_BOUNDS], 2, nb)
+    hand_rhs(y, fp[F_GAIN], bounds[1, n:n + 6])
+    for i in range(6):
+        bounds[0, n + i] = bounds[1, n + i]
+    # the box: nu (L(t) - q) projected onto the velocity limits
+    for i in range(n):
+        gx[4 + i] = q[i]
+    raw = f64_view2(ip[I_RAW], 2, n)
+    affine_into(f64_view2(ip[I_G], 2 * n, 4 + n), gx, raw.reshape(2 * n))
+    vbox = f64_view2(ip[I_VBOX], 2, n)
+    for r in range(2):
+        for i in range(n):
+            bounds[r, i] = min(max(raw[r, i], vbox[0, i]), vbox[1, i])
+    if ip[I_DAQP] == 0:
+        return PREPARED
+    if call_i_ipp(ip[I_UPDATE], int32(ip[I_MASK]), ip[I_WORK], ip[I_QP]) < 0:
+        return UPDATE_FAILED  # inconsistent bounds (lo > hi)
+    call_v_pp(ip[I_SOLVE], ip[I_RES], ip[I_WORK])
+    flags = i32_view(ip[I_FLAGS], 2)  # DAQPResult's exitflag, iter
+    if flags[0] <= 0:
+        return NOT_SOLVED
+    x = f64_view(ip[I_X], n)
+    for i in range(n):
+        out[i] = min(max(x[i], bounds[0, i]), bounds[1, i])
+    return flags[1]
+
+
+def _address(a: np.ndarray, shape: tuple[int, ...]) -> int:
+    if a.shape != shape or a.dtype != np.float64 or not a.flags.c_contiguous:
+        raise ValueError(f"fused step: buffer {a.shape} {a.dtype} is not a C-contiguous "
+                         f"float64 array of shape {shape}")
+    return a.ctypes.data
+
+
+class FusedStep:
+    """The fused step of controller ``ctrl`` (:func:`fuse` checks it applies): ``call(t, q,
+    p_des, v_des, out) -> code`` runs Pinocchio's two calls and :func:`fused_step`.
+
+    ``workspace``: the DAQP workspace the solver bound to the controller's buffers, or None
+    (ProxSuite: the kernel stops at PREPARED). Holds every array whose address it passes.
+    """
+
+    def __init__(self, ctrl, workspace=None) -> None:
+        robot, n = ctrl.robot, ctrl.n
+        gesture, position = ctrl.gesture, ctrl.position
+        m, d = robot.model, robot.data
+        Jt = d.J.T
+        tl = d.oMf[robot.left_frame_id].translation
+        tr = d.oMf[robot.right_frame_id].translation
+        self._gesture = gesture
+        self._vbox = np.stack([ctrl._first_lo_hi[0][0], ctrl._first_lo_hi[1][0]])
+        self._support = robot.hand_support()
+        nb = ctrl._bounds.shape[1]
+        self._keep = [ctrl._rows, ctrl._bounds, ctrl._raw, position._y, gesture._G, gesture._x,
+                      Jt, tl, tr, self._vbox, self._support, workspace]
+        ip = np.zeros(I_SIZE, np.int64)
+        ip[I_N], ip[I_NB] = n, nb
+        ip[I_Y] = _address(position._y, (18,))
+        ip[I_ROWS] = _address(ctrl._rows, ctrl._rows.shape)
+        ip[I_BOUNDS] = _address(ctrl._bounds, (2, nb))
+        ip[I_JT] = _address(Jt, (n, 6))
+        ip[I_TL], ip[I_TR] = _address(tl, (3,)), _address(tr, (3,))
+        ip[I_SUPPORT] = _address(self._support, (2, n))
+        ip[I_G] = _address(gesture._G, (2 * n, 4 + n))
+        ip[I_GX] = _address(gesture._x, (4 + n,))
+        ip[I_VBOX] = _address(self._vbox, (2, n))
+        ip[I_RAW] = _address(ctrl._raw, (2, n))
+        self.result = self.x = None
+        if workspace is not None:
+            update, solve, work, qp, res = workspace.addresses()
+            ip[I_DAQP], ip[I_UPDATE], ip[I_SOLVE] = 1, update, solve
+            ip[I_WORK], ip[I_QP], ip[I_RES] = work, qp, res
+            ip[I_FLAGS] = res + workspace.result_offset("exitflag")
+            ip[I_MASK] = UPDATE_D | UPDATE_M  # the bounds and the rows, as DAQPSolver.bind
+            ip[I_X] = _address(workspace.x, (n,))
+            self.x, self.result = workspace.x, workspace.result
+        fp = np.zeros(F_SIZE)
+        fp[F_TAU], fp[F_TWO_RHO], fp[F_DT] = gesture.tau, 2.0 * gesture.rho, gesture.dt
+        fp[F_SAFE], fp[F_GAIN] = float(gesture._safe), position.gain
+        self.ip, self.fp = ip, fp
+        self.sync()
+        cjj, ufp, kernel = pin.computeJointJacobians, pin.updateFramePlacements, fused_step
+
+        def call(t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
+                 out: np.ndarray) -> int:
+            cjj(m, d, q)
+            ufp(m, d)
+            return kernel(t, q, p_des, v_des, out, ip, fp)
+
+        self.call = call
+
+    def sync(self) -> None:
+        """Read the moving limits' stretch end after the interpreted step re-cut it."""
+        self.fp[F_NEXT] = self._gesture._next
+
+    def iterations(self) -> int:
+        """The last DAQP solve's iteration count (after NOT_SOLVED)."""
+        return int(self.result.iter) if self.result is not None else 0
+
+
+def fuse(ctrl) -> FusedStep | None:
+    """The fused step of ``ctrl`` if its objects are the default ones (module docstring) and
+    its solver is bound to its buffers (after the run's first step), else None."""
+    from ..limits import GestureLimit, VelocityLimit
+    from ..objectives import HandPositionTask
+
+    if not (ctrl.config.compiled and ctrl.robot.plain_jacobian and ctrl._fast is not None
+            and ctrl._scheme_constant and not ctrl._soft and not ctrl._row_writes
+            and ctrl.tasks == [ctrl.position] and type(ctrl.position) is HandPositionTask
+            and len(ctrl.limits) == 2 and type(ctrl.limits[0]) is VelocityLimit
+            and ctrl.limits[1] is ctrl.gesture and type(ctrl.gesture) is GestureLimit
+            and ctrl._first_lo_hi[0] is not None):
+        return None
+    name = getattr(ctrl.solver, "name", "")
+    if name == "daqp":
+        workspace = ctrl.solver.bound_workspace(ctrl._problem)
+        return None if workspace is None else FusedStep(ctrl, workspace)
+    if name == "proxsuite":
+        return FusedStep(ctrl)
+    return None
+
+
+__all__ = ["FusedStep", "fuse", "fused_step", "REDO", "NOT_SOLVED", "PREPARED", "UPDATE_FAILED"]

@@ -1,0 +1,242 @@
+"""The fused step (``mgddf_pin.compiled.fused``) gives the interpreted step's commands bit for bit,
+on the ball catch and under faults, and hands back every case it does not cover; the compiled
+kinematics equal Pinocchio's frame Jacobians."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mgddf_pin import Controller, StepInputError
+from mgddf_pin.bounds import BoundParams
+from mgddf_pin.compiled.fused import NOT_SOLVED, PREPARED, REDO, UPDATE_FAILED
+from mgddf_pin.planner import PlannerConfig
+from mgddf_pin.tasks import HandPath
+
+
+def _pair(setup, **config) -> tuple[Controller, Controller]:
+    """The same controller twice: fused (compiled) and interpreted. Their time budget is 1 s:
+    the budget is wall time, and a step that hits it in one and not the other (ProxQP's long
+    solves after the absurd targets) would differ by the clock, not by the step."""
+    robot, q0, _path, gl, gu = setup
+    made = []
+    config.setdefault("budget", 1.0)
+    for compiled in (True, False):
+        cfg = PlannerConfig(compiled=compiled, **config)
+        ctrl = Controller(robot, gl, gu, cfg, duration=18.0)
+        ctrl.reset(q0)
+        made.append(ctrl)
+    return made[0], made[1]
+
+
+def _record_codes(ctrl: Controller, codes: list[int]) -> None:
+    """Wrap the fused call (once built) so each step's code is kept."""
+    call = ctrl._fused
+
+    def recorded(*args):
+        code = call(*args)
+        codes.append(code)
+        return code
+
+    ctrl._fused = recorded
+
+
+def _steps(fused: Controller, plain: Controller, inputs) -> tuple[np.ndarray, list[int]]:
+    """Run both controllers on the same ``(t, q, p_des, v_des)`` inputs; every command, error,
+    info and counter must agree. The commands and the fused codes."""
+    codes: list[int] = []
+    commands = []
+    for k, (t, q, p, v) in enumerate(inputs):
+        outs = []
+        for ctrl in (fused, plain):
+            try:
+                outs.append(ctrl.step(t, q, p, v))
+            except StepInputError as exc:
+                outs.append(str(exc))
+            if k == 0 and ctrl is fused:
+                assert fused._fused_step is not None  # built by the first step
+                _record_codes(fused, codes)
+        a, b = outs
+        if isinstance(a, str):
+            assert a == b
+            continue
+        # to round-off: the relaxed QPs' products (numpy, ProxQP) differ in the last bit
+        # with the buffers' memory alignment, fused or not (two interpreted controllers too)
+        assert np.abs(a - b).max() <= 1e-12, (k, np.abs(a - b).max())
+        for field in ("relaxed", "relaxed_tasks", "budget_hit"):
+            assert getattr(fused.info, field) == getattr(plain.info, field), (k, field)
+        assert np.abs(fused.info.box - plain.info.box).max() <= 1e-12
+        commands.append(a)
+    assert fused.counters == plain.counters
+    return np.array(commands), codes
+
+
+def _ball_catch_inputs(setup, steps: int, every: int = 1):
+    robot, q0, path, _gl, _gu = setup
+    dt = 1e-3
+    t = np.arange(steps) * dt * every
+    P, V = path.sample(t)
+    return t, P, V
+
+
+@pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
+@pytest.mark.parametrize("method", ["gddf", "mgddf", "mgddf-safe"])
+def test_fused_step_gives_the_interpreted_commands_on_the_ball_catch(setup, solver, method):
+    robot, q0, _path, _gl, _gu = setup
+    fused, plain = _pair(setup, solver=solver, bounds=BoundParams(method=method))
+    t, P, V = _ball_catch_inputs(setup, 18000)
+    q = q0.copy()
+    codes: list[int] = []
+    for k in range(len(t)):
+        qd = fused.step(float(t[k]), q, P[k], V[k])
+        assert np.array_equal(qd, plain.step(float(t[k]), q, P[k], V[k])), k
+        assert fused.info.iterations == plain.info.iterations
+        if k == 0:
+            _record_codes(fused, codes)
+        q = q + 1e-3 * qd
+    fast = [c for c in codes if (c >= 0 if solver == "daqp" else c == PREPARED)]
+    assert len(fast) > 0.99 * len(codes)  # the fused kernel ran the steps
+    redo = codes.count(REDO)
+    # MGDDF's margined limits are cut into stretches: each new one is an interpreted step
+    assert (redo > 0) if method == "mgddf" else (redo == 0)
+    assert fused.counters == plain.counters and fused.counters.relaxed_steps == 0
+
+
+@pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
+def test_fused_step_hands_faults_to_the_interpreted_step(setup, solver):
+    """Bad inputs, absurd and unreachable targets, other array types: both controllers give
+    the same error or command at every step, and the fused one returns to its kernel."""
+    robot, q0, path, _gl, _gu = setup
+    fused, plain = _pair(setup, solver=solver)
+    t, P, V = _ball_catch_inputs(setup, 400)
+    q = q0.copy()
+    far = P[0] + 1e9
+    unreachable = P[0] + np.array([[1.5, 1.5, 1.5], [1.5, -1.5, 1.5]])
+    inputs = []
+    for k in range(400):
+        p, v, qk = P[k], V[k], q
+        if k == 50:
+            qk = q.copy()
+            qk[3] = math.nan
+        elif k == 60:
+            p = P[k].copy()
+            p[1, 2] = math.inf
+        elif k == 70:
+            v = V[k].copy()
+            v[0, 0] = math.nan
+        elif 100 <= k < 140:
+            p = far
+        elif 200 <= k < 260:
+            p = unreachable
+        elif k == 300:
+            p = P[k].astype(np.float32)
+        elif k == 301:
+            p, v, qk = P[k].tolist(), V[k].tolist(), q.tolist()
+        elif k == 302:
+            p = np.asfortranarray(P[k])
+        elif k == 303:
+            qk = np.stack([q, q], axis=1)[:, 0]  # a strided view
+        inputs.append((float(t[k]), qk, p, v))
+    commands, codes = _steps(fused, plain, inputs)
+    assert len(commands) == 397  # three rejected inputs
+    assert plain.counters.rejected == 3 and plain.counters.relaxed_steps > 0
+    assert REDO in codes
+    if solver == "daqp":  # the unreachable targets: DAQP's infeasible QP, then relaxation
+        assert NOT_SOLVED in codes or UPDATE_FAILED in codes
+    assert codes[-1] != REDO and codes[-1] != NOT_SOLVED  # back in the kernel
+
+
+def test_a_rejected_input_leaves_the_fused_controller_as_it_was(setup):
+    robot, q0, path, _gl, _gu = setup
+    t, P, V = _ball_catch_inputs(setup, 20)
+    a, _ = _pair(setup, solver="daqp")
+    b, _ = _pair(setup, solver="daqp")
+    q = q0.copy()
+    for k in range(10):
+        a.step(float(t[k]), q, P[k], V[k])
+        b.step(float(t[k]), q, P[k], V[k])
+    bad = P[10].copy()
+    bad[0, 0] = math.nan
+    with pytest.raises(StepInputError, match="p_des"):
+        a.step(float(t[10]), q, bad, V[10])
+    for k in range(10, 20):
+        assert np.array_equal(a.step(float(t[k]), q, P[k], V[k]), b.step(float(t[k]), q, P[k],
+                                                                           V[k]))
+
+
+def test_reset_rebuilds_the_fused_step_and_repeats_the_run(setup):
+    robot, q0, _path, _gl, _gu = setup
+    fused, _ = _pair(setup, solver="daqp")
+    t, P, V = _ball_catch_inputs(setup, 300)
+    runs = []
+    for _ in range(2):
+        fused.reset(q0)
+        assert fused._fused_step is None
+        q, out = q0.copy(), []
+        for k in range(300):
+            out.append(fused.step(float(t[k]), q, P[k], V[k]))
+            q = q + 1e-3 * out[-1]
+        assert fused._fused_step is not None
+        runs.append(np.array(out))
+    assert np.array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("config", [
+    {"solver": "lvi"}, {"scheme": "rmp"}, {"scheme": "mke"}, {"orientation": "soft"},
+    {"orientation": "hard"}, {"relative": "hard"}, {"accel_max": 50.0}, {"collision": True},
+    {"compiled": False}])
+def test_other_compositions_run_the_interpreted_step(setup, config):
+    robot, q0, path, gl, gu = setup
+    ctrl = Controller(robot, gl, gu, PlannerConfig(**config), duration=18.0)
+    ctrl.reset(q0)
+    t, P, V = _ball_catch_inputs(setup, 3)
+    for k in range(3):
+        ctrl.step(float(t[k]), q0, P[k], V[k])
+    assert ctrl._fused_step is None
+
+
+def test_the_default_composition_is_fused(setup):
+    robot, q0, path, gl, gu = setup
+    for solver in ("daqp", "proxsuite"):
+        ctrl = Controller(robot, gl, gu, PlannerConfig(solver=solver), duration=18.0)
+        ctrl.reset(q0)
+        assert ctrl._fused_step is None  # built by the first step
+        t, P, V = _ball_catch_inputs(setup, 2)
+        ctrl.step(0.0, q0, P[0], V[0])
+        assert ctrl._fused_step is not None
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(0.0, 1.0), min_size=14, max_size=14))
+def test_compiled_hand_kinematics_equal_pinocchios_frame_jacobians(humanoid_robot, u):
+    """``kinematics_into`` (the compiled point Jacobians from ``data.J``) against
+    :meth:`DualArm.kinematics` (Pinocchio's ``getFrameJacobian``), anywhere in the limits."""
+    r = humanoid_robot
+    q = r.q_min + (r.q_max - r.q_min) * np.array(u)
+    p, J = np.zeros(6), np.zeros((6, r.n))
+    r.kinematics_into(p, J)(q)
+    p_ref, J_ref = r.kinematics(q)
+    assert np.abs(p - p_ref).max() <= 1e-15
+    assert np.abs(J - J_ref).max() <= 1e-14
+    assert np.abs(J).max() > 0.1  # not a zero Jacobian
+
+
+def test_an_unreachable_hand_path_is_relaxed_alike(setup):
+    """A whole run towards unreachable targets: relaxed steps, the same commands."""
+    robot, q0, _path, _gl, _gu = setup
+    start = robot.hand_positions(q0)
+    far = start + np.array([[1.5, 1.5, 1.5], [1.5, -1.5, 1.5]])
+    path = HandPath(np.array([0.0, 0.05]), np.stack([start, far]))
+    for solver in ("daqp", "proxsuite"):
+        fused, plain = _pair(setup, solver=solver)
+        t = np.arange(200) * 1e-3
+        P, V = path.sample(t)
+        q, inputs = q0.copy(), []
+        for k in range(200):
+            inputs.append((float(t[k]), q, P[k], V[k]))
+        _steps(fused, plain, inputs)
+        assert plain.counters.relaxed_steps > 0
