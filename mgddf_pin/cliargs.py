@@ -102,6 +102,9 @@ def add_planner_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--collision-gain", dest="collision_gain", type=number, default=None,
                    metavar="XI", help=f"collision: damper gain xi [m/s] "
                    f"(default {d.collision_gain:g})")
+    g.add_argument("--interpreted", dest="compiled", action="store_false", default=None,
+                   help="always run the interpreted step, never the fused compiled one (the "
+                   "same commands; for comparison)")
 
 
 def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
@@ -127,7 +130,8 @@ def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
                    collision=pick("collision", base.collision),
                    security_distance=pick("security_distance", base.security_distance),
                    influence_distance=pick("influence_distance", base.influence_distance),
-                   collision_gain=pick("collision_gain", base.collision_gain))
+                   collision_gain=pick("collision_gain", base.collision_gain),
+                   compiled=pick("compiled", base.compiled))
 
 
 def print_summary(s: dict, file=None) -> None:

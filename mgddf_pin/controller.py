@@ -28,6 +28,13 @@ step has a time budget (``PlannerConfig.budget``); when it is used up, or the la
 fails, the step returns the fallback command: the previous command clipped into this step's box
 (inside every limit by construction), counted as a *budget hit*.
 
+Where the objects are the default ones (hand positions, velocity limits then the moving-limit
+box, MVN; ProxSuite or DAQP), the step after its input checks runs *fused*: Pinocchio's two
+calls, then one compiled call on the same buffers with the same kernels
+(:mod:`mgddf_pin.compiled.fused`); what that call does not cover (bad or far targets, a new
+stretch of the moving limits, an unsolved QP) it hands back to the interpreted code here.
+``config.compiled = False`` always runs the interpreted code (the same commands).
+
 Bad input (NaN or inf, a wrong shape, ``t`` going backwards) raises
 :class:`~mgddf_pin.exceptions.StepInputError` before anything is changed: the next valid call
 works as if the bad one never happened. A measured ``q`` outside its band or a little outside a
@@ -45,7 +52,7 @@ import numpy as np
 
 from .bounds import clip as _clip  # numpy's clip ufunc: min(max(x, lo), hi)
 from .bounds import validate_goal_band, validate_safe_margin
-from .compiled.fused import PREPARED, REDO, UPDATE_FAILED, FusedStep, fuse
+from .compiled.fused import PREPARED, REDO, UPDATE_FAILED, FusedStep
 from .config import PlannerConfig, solver_options
 from .exceptions import ParameterError, SolverError, StepInputError
 from .limits import AccelerationLimit, BoxLimit, GestureLimit, RowLimit, VelocityLimit
@@ -466,10 +473,28 @@ class Controller:
         self._fast = solver.bind(self._problem)
         built_diagonal = getattr(solver, "built_diagonal", None)  # ProxSuite's mode
         self._diagonal = built_diagonal is not None and built_diagonal(self._problem)
-        self._fused_step = fuse(self)  # None unless the step's objects are the default ones
+        self._fused_step = self._fuse()  # None unless the step's objects are the default ones
         if self._fused_step is not None:
             self._fused, self._fused_x = self._fused_step.call, self._fused_step.x
         return res.x, res.converged and bool(np.isfinite(res.x).all()), res.iterations
+
+    def _fuse(self) -> FusedStep | None:
+        """The fused step (:mod:`mgddf_pin.compiled.fused`) if the step's objects are the
+        default ones (hand positions; velocity limits, then the moving-limit box; a constant
+        scheme; no row limits or soft tasks; ``DualArm.plain_jacobian``) and the solver is
+        bound to the buffers (after the run's first step), else None."""
+        if not (self.config.compiled and self.robot.plain_jacobian and self._fast is not None
+                and self._scheme_constant and not self._soft and not self._row_writes
+                and self.tasks == [self.position] and type(self.position) is HandPositionTask
+                and len(self.limits) == 2 and type(self.limits[0]) is VelocityLimit
+                and self.limits[1] is self.gesture and type(self.gesture) is GestureLimit
+                and self._first_lo_hi[0] is not None):
+            return None
+        name = getattr(self.solver, "name", "")
+        if name == "daqp":
+            workspace = self.solver.bound_workspace(self._problem)
+            return None if workspace is None else FusedStep(self, workspace)
+        return FusedStep(self) if name == "proxsuite" else None
 
     def _shorten(self) -> None:
         """Cap the tasks' right-hand sides (``HandPositionTask.shorten``: 10 m/s per hand)."""

@@ -94,3 +94,19 @@ def test_more_bad_input_exits_2_with_one_line(capsys, tmp_path, monkeypatch, arg
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1, err
     assert word in err
+
+
+def test_run_interpreted_gives_the_fused_runs_trajectory(capsys, tmp_path):
+    """``--interpreted`` switches the fused step off; the trajectory is the same."""
+    import numpy as np
+
+    trajs = []
+    for extra in ([], ["--interpreted"]):
+        out = tmp_path / f"t{len(extra)}.npz"
+        assert main(["run", "--duration", "0.5", "--solver", "daqp", "--out", str(out),
+                     *extra]) == 0
+        with np.load(out) as z:
+            trajs.append(z["qd"].copy())
+    capsys.readouterr()
+    assert trajs[0].shape == (500, 14) and np.abs(trajs[0]).max() > 0
+    assert np.array_equal(trajs[0], trajs[1])

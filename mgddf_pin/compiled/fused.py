@@ -106,7 +106,7 @@ def _address(a: np.ndarray, shape: tuple[int, ...]) -> int:
 
 
 class FusedStep:
-    """The fused step of controller ``ctrl`` (:func:`fuse` checks it applies): ``call(t, q,
+    """The fused step of controller ``ctrl`` (``Controller._fuse`` checks it applies): ``call(t, q,
     p_des, v_des, out) -> code`` runs Pinocchio's two calls and :func:`fused_step`.
 
     ``workspace``: the DAQP workspace the solver bound to the controller's buffers, or None
@@ -171,26 +171,4 @@ class FusedStep:
         return int(self.result.iter) if self.result is not None else 0
 
 
-def fuse(ctrl) -> FusedStep | None:
-    """The fused step of ``ctrl`` if its objects are the default ones (module docstring) and
-    its solver is bound to its buffers (after the run's first step), else None."""
-    from ..limits import GestureLimit, VelocityLimit
-    from ..objectives import HandPositionTask
-
-    if not (ctrl.config.compiled and ctrl.robot.plain_jacobian and ctrl._fast is not None
-            and ctrl._scheme_constant and not ctrl._soft and not ctrl._row_writes
-            and ctrl.tasks == [ctrl.position] and type(ctrl.position) is HandPositionTask
-            and len(ctrl.limits) == 2 and type(ctrl.limits[0]) is VelocityLimit
-            and ctrl.limits[1] is ctrl.gesture and type(ctrl.gesture) is GestureLimit
-            and ctrl._first_lo_hi[0] is not None):
-        return None
-    name = getattr(ctrl.solver, "name", "")
-    if name == "daqp":
-        workspace = ctrl.solver.bound_workspace(ctrl._problem)
-        return None if workspace is None else FusedStep(ctrl, workspace)
-    if name == "proxsuite":
-        return FusedStep(ctrl)
-    return None
-
-
-__all__ = ["FusedStep", "fuse", "fused_step", "REDO", "NOT_SOLVED", "PREPARED", "UPDATE_FAILED"]
+__all__ = ["FusedStep", "fused_step", "REDO", "NOT_SOLVED", "PREPARED", "UPDATE_FAILED"]
