@@ -17,6 +17,12 @@ from mgddf_pin.compiled.fused import NOT_SOLVED, PREPARED, REDO, UPDATE_FAILED
 from mgddf_pin.planner import PlannerConfig
 from mgddf_pin.tasks import HandPath
 
+# [rad/s] fused against interpreted on runs with relaxed steps. The relaxed QPs' products
+# (numpy, ProxQP) differ in the last bit with the buffers' memory alignment, fused or not, and
+# ProxQP's warm-started answers after a stretch of relaxed steps then differ within its loose
+# tolerance: two *interpreted* controllers on the fault run below differ by 2.8e-6 rad/s
+ATOL = {"daqp": 1e-12, "proxsuite": 1e-5}
+
 
 def _pair(setup, **config) -> tuple[Controller, Controller]:
     """The same controller twice: fused (compiled) and interpreted. Their time budget is 1 s:
@@ -45,7 +51,8 @@ def _record_codes(ctrl: Controller, codes: list[int]) -> None:
     ctrl._fused = recorded
 
 
-def _steps(fused: Controller, plain: Controller, inputs) -> tuple[np.ndarray, list[int]]:
+def _steps(fused: Controller, plain: Controller, inputs, atol: float
+           ) -> tuple[np.ndarray, list[int]]:
     """Run both controllers on the same ``(t, q, p_des, v_des)`` inputs; every command, error,
     info and counter must agree. The commands and the fused codes."""
     codes: list[int] = []
@@ -64,12 +71,10 @@ def _steps(fused: Controller, plain: Controller, inputs) -> tuple[np.ndarray, li
         if isinstance(a, str):
             assert a == b
             continue
-        # to round-off: the relaxed QPs' products (numpy, ProxQP) differ in the last bit
-        # with the buffers' memory alignment, fused or not (two interpreted controllers too)
-        assert np.abs(a - b).max() <= 1e-12, (k, np.abs(a - b).max())
+        assert np.abs(a - b).max() <= atol, (k, np.abs(a - b).max())
         for field in ("relaxed", "relaxed_tasks", "budget_hit"):
             assert getattr(fused.info, field) == getattr(plain.info, field), (k, field)
-        assert np.abs(fused.info.box - plain.info.box).max() <= 1e-12
+        assert np.abs(fused.info.box - plain.info.box).max() <= atol
         commands.append(a)
     assert fused.counters == plain.counters
     return np.array(commands), codes
@@ -93,8 +98,12 @@ def test_fused_step_gives_the_interpreted_commands_on_the_ball_catch(setup, solv
     codes: list[int] = []
     for k in range(len(t)):
         qd = fused.step(float(t[k]), q, P[k], V[k])
-        assert np.array_equal(qd, plain.step(float(t[k]), q, P[k], V[k])), k
-        assert fused.info.iterations == plain.info.iterations
+        ref = plain.step(float(t[k]), q, P[k], V[k])
+        if solver == "daqp":  # the same floats in the same order: the same bits
+            assert np.array_equal(qd, ref), k
+            assert fused.info.iterations == plain.info.iterations
+        else:  # bitwise here too, but ProxQP's last bits may follow memory alignment (ATOL)
+            assert np.abs(qd - ref).max() <= 1e-9, k
         if k == 0:
             _record_codes(fused, codes)
         q = q + 1e-3 * qd
@@ -106,12 +115,10 @@ def test_fused_step_gives_the_interpreted_commands_on_the_ball_catch(setup, solv
     assert fused.counters == plain.counters and fused.counters.relaxed_steps == 0
 
 
-@pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
-def test_fused_step_hands_faults_to_the_interpreted_step(setup, solver):
-    """Bad inputs, absurd and unreachable targets, other array types: both controllers give
-    the same error or command at every step, and the fused one returns to its kernel."""
+def _fault_inputs(setup, stretches: bool):
+    """400 steps of the ball catch's targets at the start posture, with bad inputs (NaN, inf),
+    other array types, and (``stretches``) 40 steps of 1e9 m targets and 60 unreachable."""
     robot, q0, path, _gl, _gu = setup
-    fused, plain = _pair(setup, solver=solver)
     t, P, V = _ball_catch_inputs(setup, 400)
     q = q0.copy()
     far = P[0] + 1e9
@@ -128,9 +135,9 @@ def test_fused_step_hands_faults_to_the_interpreted_step(setup, solver):
         elif k == 70:
             v = V[k].copy()
             v[0, 0] = math.nan
-        elif 100 <= k < 140:
+        elif stretches and 100 <= k < 140:
             p = far
-        elif 200 <= k < 260:
+        elif stretches and 200 <= k < 260:
             p = unreachable
         elif k == 300:
             p = P[k].astype(np.float32)
@@ -141,13 +148,47 @@ def test_fused_step_hands_faults_to_the_interpreted_step(setup, solver):
         elif k == 303:
             qk = np.stack([q, q], axis=1)[:, 0]  # a strided view
         inputs.append((float(t[k]), qk, p, v))
-    commands, codes = _steps(fused, plain, inputs)
+    return inputs
+
+
+@pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
+def test_fused_step_hands_faults_to_the_interpreted_step(setup, solver):
+    """Bad inputs, other array types and, with DAQP, absurd and unreachable targets: both
+    controllers give the same error or command at every step, and the fused one returns to
+    its kernel. (ProxSuite's runs through the relaxed stretches are not reproducible to its
+    tolerance even between two interpreted controllers: see ATOL; the next test runs them.)"""
+    fused, plain = _pair(setup, solver=solver)
+    commands, codes = _steps(fused, plain, _fault_inputs(setup, solver == "daqp"),
+                             ATOL[solver])
     assert len(commands) == 397  # three rejected inputs
-    assert plain.counters.rejected == 3 and plain.counters.relaxed_steps > 0
-    assert REDO in codes
-    if solver == "daqp":  # the unreachable targets: DAQP's infeasible QP, then relaxation
+    assert plain.counters.rejected == 3
+    # the bad targets (a NaN q is caught before the kernel is called) and the far targets
+    assert codes.count(REDO) == 2 + (40 if solver == "daqp" else 0)
+    if solver == "daqp":  # the far targets, then DAQP's infeasible QPs and the relaxation
+        assert plain.counters.relaxed_steps > 0
         assert NOT_SOLVED in codes or UPDATE_FAILED in codes
     assert codes[-1] != REDO and codes[-1] != NOT_SOLVED  # back in the kernel
+
+
+def test_fused_proxsuite_step_relaxes_inside_the_box_and_returns_to_its_kernel(setup):
+    robot, q0, _path, gl, gu = setup
+    ctrl = Controller(robot, gl, gu, PlannerConfig(solver="proxsuite", budget=1.0),
+                      duration=18.0)
+    ctrl.reset(q0)
+    codes: list[int] = []
+    for k, (t, q, p, v) in enumerate(_fault_inputs(setup, True)):
+        try:
+            qd = ctrl.step(t, q, p, v)
+        except StepInputError:
+            continue
+        if k == 0:
+            _record_codes(ctrl, codes)
+        assert (ctrl.info.lo <= qd).all() and (qd <= ctrl.info.hi).all()
+        if 100 <= k < 140 or 200 <= k < 260:
+            assert ctrl.info.relaxed or ctrl.info.budget_hit
+    assert ctrl.counters.relaxed_steps >= 90 and ctrl.counters.rejected == 3
+    assert codes.count(REDO) == 40 + 2  # the far targets and the bad targets
+    assert codes[-1] == PREPARED
 
 
 def test_a_rejected_input_leaves_the_fused_controller_as_it_was(setup):
@@ -238,5 +279,5 @@ def test_an_unreachable_hand_path_is_relaxed_alike(setup):
         q, inputs = q0.copy(), []
         for k in range(200):
             inputs.append((float(t[k]), q, P[k], V[k]))
-        _steps(fused, plain, inputs)
+        _steps(fused, plain, inputs, ATOL[solver])
         assert plain.counters.relaxed_steps > 0

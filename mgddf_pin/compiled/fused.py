@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from numba import int32, njit
+from numba import float64, int32, int64, njit
 
 from ..solvers.daqp_workspace import UPDATE_D, UPDATE_M
 from .ffi import call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view
@@ -46,7 +46,8 @@ FAR_TARGETS2 = 1e12  # [m^2 + (m/s)^2] as controller.FAR_TARGETS2: farther is th
 F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_SIZE = range(7)
 
 
-@njit(cache=True)
+@njit(int64(float64, float64[:], float64[:, :], float64[:, :], float64[:], int64[::1],
+            float64[::1]), cache=True)
 def fused_step(t, q, p_des, v_des, out, ip, fp):
     """One step (module docstring) for time ``t`` [s], posture ``q`` (n,) [rad] (finite:
     checked by the caller), targets ``p_des`` [m], ``v_des`` [m/s] (2, 3); the command into

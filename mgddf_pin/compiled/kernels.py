@@ -4,17 +4,22 @@ Each is the one implementation of its formula. The interpreted step calls them f
 and limit objects (:class:`~mgddf_pin.objectives.HandPositionTask`, :class:`~mgddf_pin.limits.
 GestureLimit`, :meth:`~mgddf_pin.robot.DualArm.kinematics_into`); the fused step
 (:mod:`mgddf_pin.compiled.fused`) calls the same functions inside one compiled call. Compiled
-once and cached on disk (numba ``cache=True``).
+once, at import, for arrays of any strides, and cached on disk (numba ``cache=True``): a
+control loop never waits for the compiler.
 """
 
 from __future__ import annotations
 
 import math
 
-from numba import njit
+from numba import boolean, float64, njit, void
+
+# explicit signatures (any strides): compiled (or read from the cache) at import, never again
+# in a control loop, whatever arrays a caller passes
+_V, _M = float64[:], float64[:, :]
 
 
-@njit(cache=True)
+@njit(void(_M, _V, _V, _M, _V, _M), cache=True)
 def hand_kinematics(Jt, p_left, p_right, support, p_out, J_out):
     """Both hands' positions and LOCAL_WORLD_ALIGNED translation Jacobians from Pinocchio's
     joint Jacobians.
@@ -46,7 +51,7 @@ def hand_kinematics(Jt, p_left, p_right, support, p_out, J_out):
                 J_out[r, k] = J_out[r + 1, k] = J_out[r + 2, k] = 0.0
 
 
-@njit(cache=True)
+@njit(void(_V, float64, _V), cache=True)
 def hand_rhs(y, gain, b):
     """The hands' right-hand side of eq. (32): ``b = pd_dot + K (p_d - f)`` (6,) [m/s], from
     ``y = [p_d | pd_dot | f]`` (18,) [m, m/s, m] and the gain ``K`` [1/s]."""
@@ -54,7 +59,7 @@ def hand_rhs(y, gain, b):
         b[i] = y[6 + i] + gain * (y[i] - y[12 + i])
 
 
-@njit(cache=True)
+@njit(float64(float64, float64, float64, float64, boolean, _V), cache=True)
 def sigmoid_phi(t, tau, two_rho, dt, safe, phi):
     """``phi(t)`` into ``phi`` (4,) and ``sigma(t)`` returned, for GDDF's sigmoid
     ``sigma(t) = 1 / (1 + exp(-(t - tau) / rho)) = (1 + tanh((t - tau) / (2 rho))) / 2``::
@@ -73,7 +78,7 @@ def sigmoid_phi(t, tau, two_rho, dt, safe, phi):
     return s
 
 
-@njit(cache=True)
+@njit(void(_M, _V, _V), cache=True)
 def affine_into(G, x, out):
     """``out = G @ x``: (r, c) by (c,) into (r,)."""
     r, c = G.shape

@@ -35,7 +35,7 @@ class HandPositionTask:
 
     def __init__(self, robot: DualArm, gain: float, max_speed: float = MAX_HAND_SPEED) -> None:
         self.robot = robot
-        self.gain = float(gain)
+        self._gain = float(gain)
         self.max_speed = float(max_speed)
         self._max_speed2 = self.max_speed ** 2
         # [p_d | pd_dot | f(q)] (18,): b = pd_dot + K (p_d - f) from it (compiled.kernels)
@@ -55,7 +55,12 @@ class HandPositionTask:
 
     def write(self, t: float, q: np.ndarray) -> None:
         self._kin(q)  # f(q) into p_act, J(q) into A
-        hand_rhs(self._y, self.gain, self._b)  # pd_dot + K (p_d - f)
+        hand_rhs(self._y, self._gain, self._b)  # pd_dot + K (p_d - f)
+
+    @property
+    def gain(self) -> float:
+        """The feedback gain K [1/s], fixed at construction (the fused step reads it once)."""
+        return self._gain
 
     def shorten(self) -> None:
         """Shorten each hand's ``b`` to at most ``max_speed`` [m/s] (before a relaxed solve)."""
