@@ -29,8 +29,8 @@ fails, the step returns the fallback command: the previous command clipped into 
 (inside every limit by construction), counted as a *budget hit*.
 
 Where the objects are the default ones (hand positions, velocity limits then the moving-limit
-box, MVN; ProxSuite or DAQP), the step after its input checks runs *fused*: Pinocchio's two
-calls, then one compiled call on the same buffers with the same kernels
+box; MVN, RMP or MKE; ProxSuite or DAQP), the step after its input checks runs *fused*:
+Pinocchio's calls, then one compiled call on the same buffers with the same kernels
 (:mod:`mgddf_pin.compiled.fused`); what that call does not cover (bad or far targets, a new
 stretch of the moving limits, an unsolved QP) it hands back to the interpreted code here.
 ``config.compiled = False`` always runs the interpreted code (the same commands).
@@ -58,7 +58,7 @@ from .exceptions import ParameterError, SolverError, StepInputError
 from .limits import AccelerationLimit, BoxLimit, GestureLimit, RowLimit, VelocityLimit
 from .objectives import EqualityTask, HandOrientationTask, HandPositionTask, RelativePoseTask
 from .robot import DualArm
-from .schemes import make_scheme
+from .schemes import MKE, MVN, RMP, make_scheme
 from .solvers import StepProblem, make_solver
 
 ROWS_MAX_ITER_IN = 100  # ProxQP's inner-iteration cap with inequality rows (see __init__)
@@ -342,8 +342,8 @@ class Controller:
             t, q, p_des, v_des, qd)
         if code >= 0:  # solved by DAQP and clipped into qd
             x, solved, iterations, checked = qd, True, code, True
-        elif code == PREPARED:  # rows and box written: ProxSuite's in-place solve
-            x, solved, iterations = self._fast(False, False)
+        elif code == PREPARED:  # rows, box (and cost) written: ProxSuite's in-place solve
+            x, solved, iterations = self._fast(*self._fused_new)
             checked = solved
         elif code != REDO:  # DAQP did not solve it: relaxation, as below
             x, solved, checked = self._fused_x, False, False
@@ -476,15 +476,17 @@ class Controller:
         self._fused_step = self._fuse()  # None unless the step's objects are the default ones
         if self._fused_step is not None:
             self._fused, self._fused_x = self._fused_step.call, self._fused_step.x
+            self._fused_new = (self._fused_step.H_new, self._fused_step.g_new)
         return res.x, res.converged and bool(np.isfinite(res.x).all()), res.iterations
 
     def _fuse(self) -> FusedStep | None:
         """The fused step (:mod:`mgddf_pin.compiled.fused`) if the step's objects are the
-        default ones (hand positions; velocity limits, then the moving-limit box; a constant
-        scheme; no row limits or soft tasks; ``DualArm.plain_jacobian``) and the solver is
+        default ones (hand positions; velocity limits, then the moving-limit box; MVN, RMP or
+        MKE; no row limits or soft tasks; ``DualArm.plain_jacobian``) and the solver is
         bound to the buffers (after the run's first step), else None."""
         if not (self.config.compiled and self.robot.plain_jacobian and self._fast is not None
-                and self._scheme_constant and not self._soft and not self._row_writes
+                and type(self._scheme) in (MVN, RMP, MKE) and not self._soft
+                and not self._row_writes
                 and self.tasks == [self.position] and type(self.position) is HandPositionTask
                 and len(self.limits) == 2 and type(self.limits[0]) is VelocityLimit
                 and self.limits[1] is self.gesture and type(self.gesture) is GestureLimit

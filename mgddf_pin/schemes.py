@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from .compiled.kernels import rmp_linear
 from .exceptions import ParameterError
 
 if TYPE_CHECKING:
@@ -70,8 +71,7 @@ class RMP:
               ) -> tuple[bool, bool]:
         if first:
             H[...] = np.eye(self.q0.size)
-        np.subtract(q, self.q0, out=g)
-        np.multiply(g, self.lam, out=g)
+        rmp_linear(q, self.q0, self.lam, g)
         return first, True
 
 

@@ -89,10 +89,12 @@ def _ball_catch_inputs(setup, steps: int, every: int = 1):
 
 
 @pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
-@pytest.mark.parametrize("method", ["gddf", "mgddf", "mgddf-safe"])
-def test_fused_step_gives_the_interpreted_commands_on_the_ball_catch(setup, solver, method):
+@pytest.mark.parametrize(("method", "scheme"), [
+    ("gddf", "mvn"), ("mgddf", "mvn"), ("mgddf-safe", "mvn"), ("mgddf", "rmp"), ("mgddf", "mke")])
+def test_fused_step_gives_the_interpreted_commands_on_the_ball_catch(setup, solver, method,
+                                                                      scheme):
     robot, q0, _path, _gl, _gu = setup
-    fused, plain = _pair(setup, solver=solver, bounds=BoundParams(method=method))
+    fused, plain = _pair(setup, solver=solver, scheme=scheme, bounds=BoundParams(method=method))
     t, P, V = _ball_catch_inputs(setup, 18000)
     q = q0.copy()
     codes: list[int] = []
@@ -227,7 +229,7 @@ def test_reset_rebuilds_the_fused_step_and_repeats_the_run(setup):
 
 
 @pytest.mark.parametrize("config", [
-    {"solver": "lvi"}, {"scheme": "rmp"}, {"scheme": "mke"}, {"orientation": "soft"},
+    {"solver": "lvi"}, {"solver": "rnn"}, {"orientation": "soft"},
     {"orientation": "hard"}, {"relative": "hard"}, {"accel_max": 50.0}, {"collision": True},
     {"compiled": False}])
 def test_other_compositions_run_the_interpreted_step(setup, config):
@@ -240,10 +242,12 @@ def test_other_compositions_run_the_interpreted_step(setup, config):
     assert ctrl._fused_step is None
 
 
-def test_the_default_composition_is_fused(setup):
+@pytest.mark.parametrize("scheme", ["mvn", "rmp", "mke"])
+def test_the_default_composition_is_fused(setup, scheme):
     robot, q0, path, gl, gu = setup
     for solver in ("daqp", "proxsuite"):
-        ctrl = Controller(robot, gl, gu, PlannerConfig(solver=solver), duration=18.0)
+        ctrl = Controller(robot, gl, gu, PlannerConfig(solver=solver, scheme=scheme),
+                          duration=18.0)
         ctrl.reset(q0)
         assert ctrl._fused_step is None  # built by the first step
         t, P, V = _ball_catch_inputs(setup, 2)

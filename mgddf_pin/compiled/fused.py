@@ -2,8 +2,8 @@
 
 For the step's default objects — the hands' position task (:class:`~mgddf_pin.objectives.
 HandPositionTask`), the velocity limits then the moving-limit box (:class:`~mgddf_pin.limits.
-VelocityLimit`, :class:`~mgddf_pin.limits.GestureLimit`), a constant scheme (MVN), no row
-limits, no soft task — on a model whose joints are the arm joints (``DualArm.plain_jacobian``),
+VelocityLimit`, :class:`~mgddf_pin.limits.GestureLimit`), no row limits, no soft task; MVN, RMP
+or MKE — on a model whose joints are the arm joints (``DualArm.plain_jacobian``),
 :class:`FusedStep` runs what :meth:`Controller.step <mgddf_pin.controller.Controller.step>` would
 run after its input checks, in the same order, with the same compiled functions
 (:mod:`mgddf_pin.compiled.kernels`)::
@@ -12,6 +12,7 @@ run after its input checks, in the same order, with the same compiled functions
     sigma(t) still on the moving limits' stretch?  else REDO (the interpreted step re-cuts it)
     [p_d | pd_dot] -> y;  f, J from Pinocchio's joint Jacobians;  b = pd_dot + K (p_d - f)
     box = clip(nu (L(t) - q), -qd_max, qd_max)       (eq. 34)
+    RMP: c = lambda (q - q0)                        (MKE: M = CRBA(q), in Python, before)
     DAQP: daqp_update_ldp + daqp_solve, warm       (ProxSuite: return PREPARED, Python solves)
     qd = clip(x, box)                               solved: its iteration count (>= 0)
 
@@ -32,18 +33,19 @@ import numpy as np
 import pinocchio as pin
 from numba import float64, int32, int64, njit
 
-from ..solvers.daqp_workspace import UPDATE_D, UPDATE_M
+from ..solvers.daqp_workspace import UPDATE_D, UPDATE_M, UPDATE_RINV, UPDATE_V
 from .ffi import call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view
-from .kernels import affine_into, hand_kinematics, hand_rhs, sigmoid_phi
+from .kernels import affine_into, hand_kinematics, hand_rhs, rmp_linear, sigmoid_phi
 
 REDO, NOT_SOLVED, PREPARED, UPDATE_FAILED = -2, -1, -3, -4
 FAR_TARGETS2 = 1e12  # [m^2 + (m/s)^2] as controller.FAR_TARGETS2: farther is the scaled QP
 
 # the address table ip (int64): sizes, then addresses
 (I_N, I_NB, I_Y, I_ROWS, I_BOUNDS, I_JT, I_TL, I_TR, I_SUPPORT, I_G, I_GX, I_VBOX, I_RAW, I_X,
- I_DAQP, I_UPDATE, I_SOLVE, I_WORK, I_QP, I_RES, I_FLAGS, I_MASK, I_SIZE) = range(23)
+ I_DAQP, I_UPDATE, I_SOLVE, I_WORK, I_QP, I_RES, I_FLAGS, I_MASK, I_RMP, I_C, I_Q0,
+ I_SIZE) = range(26)
 # the scalars fp (float64)
-F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_SIZE = range(7)
+F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_SIZE = range(8)
 
 
 @njit(int64(float64, float64[:], float64[:, :], float64[:, :], float64[:], int64[::1],
@@ -85,6 +87,8 @@ def fused_step(t, q, p_des, v_des, out, ip, fp):
     for r in range(2):
         for i in range(n):
             bounds[r, i] = min(max(raw[r, i], vbox[0, i]), vbox[1, i])
+    if ip[I_RMP] != 0:  # RMP's cost: c = lambda (q - q0)
+        rmp_linear(q, f64_view(ip[I_Q0], n), fp[F_LAM], f64_view(ip[I_C], n))
     if ip[I_DAQP] == 0:
         return PREPARED
     if call_i_ipp(ip[I_UPDATE], int32(ip[I_MASK]), ip[I_WORK], ip[I_QP]) < 0:
@@ -151,6 +155,17 @@ class FusedStep:
         fp = np.zeros(F_SIZE)
         fp[F_TAU], fp[F_TWO_RHO], fp[F_DT] = gesture.tau, 2.0 * gesture.rho, gesture.dt
         fp[F_SAFE], fp[F_GAIN] = float(gesture._safe), position.gain
+        # the scheme's cost: MVN's never changes; RMP's c is written by the kernel; MKE's M
+        # is Pinocchio's CRBA, called before the kernel (it leaves data.J to the next call)
+        scheme = ctrl._scheme.name
+        self.H_new, self.g_new = scheme == "mke", scheme == "rmp"
+        if scheme == "rmp":
+            q0 = ctrl._scheme.q0
+            ip[I_RMP], ip[I_C], ip[I_Q0] = 1, _address(ctrl.g, (n,)), _address(q0, (n,))
+            fp[F_LAM] = ctrl._scheme.lam
+            self._keep += [ctrl.g, q0]
+        if workspace is not None:
+            ip[I_MASK] |= (UPDATE_V if self.g_new else 0) | (UPDATE_RINV if self.H_new else 0)
         self.ip, self.fp = ip, fp
         self.sync()
         cjj, ufp, kernel = pin.computeJointJacobians, pin.updateFramePlacements, fused_step
@@ -161,7 +176,20 @@ class FusedStep:
             ufp(m, d)
             return kernel(t, q, p_des, v_des, out, ip, fp)
 
-        self.call = call
+        if scheme == "mke":
+            inertia = robot.inertia_into(ctrl.H)
+            self._keep.append(ctrl.H)
+
+            def call_mke(t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
+                         out: np.ndarray) -> int:
+                inertia(q)  # M(q) into H: CRBA, before the joint Jacobians the kernel reads
+                cjj(m, d, q)
+                ufp(m, d)
+                return kernel(t, q, p_des, v_des, out, ip, fp)
+
+            self.call = call_mke
+        else:
+            self.call = call
 
     def sync(self) -> None:
         """Read the moving limits' stretch end after the interpreted step re-cut it."""

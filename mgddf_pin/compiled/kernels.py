@@ -87,3 +87,11 @@ def affine_into(G, x, out):
         for j in range(c):
             v += G[i, j] * x[j]
         out[i] = v
+
+
+@njit(void(_V, _V, float64, _V), cache=True)
+def rmp_linear(q, q0, lam, c):
+    """RMP's linear term ``c = lambda (q - q0)`` (n,) [rad/s] for posture ``q``, start ``q0``
+    [rad] and ``lambda`` [1/s]."""
+    for i in range(q.shape[0]):
+        c[i] = lam * (q[i] - q0[i])
