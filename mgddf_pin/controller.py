@@ -64,6 +64,7 @@ from .solvers import StepProblem, make_solver
 ROWS_MAX_ITER_IN = 100  # ProxQP's inner-iteration cap with inequality rows (see __init__)
 
 _clock = time.perf_counter_ns
+_F64 = np.dtype(np.float64)  # the one float64 dtype object (a float64 array's .dtype is it)
 FAR_TARGETS2 = 1e12  # [m^2 + (m/s)^2] targets this far are shortened before the first solve
 
 
@@ -325,21 +326,18 @@ class Controller:
             t = self._time(t)
         if not t >= self._t_prev or t == math.inf:
             self._reject_time(t)
-        if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype != np.float64:
+        if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype is not _F64:
             q = self._measured(q)
-        if (type(p_des) is not np.ndarray or p_des.shape != (2, 3)
-                or p_des.dtype != np.float64):
+        if type(p_des) is not np.ndarray or p_des.shape != (2, 3) or p_des.dtype is not _F64:
             p_des = self._target(p_des, "p_des")
-        if (type(v_des) is not np.ndarray or v_des.shape != (2, 3)
-                or v_des.dtype != np.float64):
+        if type(v_des) is not np.ndarray or v_des.shape != (2, 3) or v_des.dtype is not _F64:
             v_des = self._target(v_des, "v_des")
         qd = self._qd if out is None else out
         lo, hi = self._lo, self._hi
         # ---- the fused step (compiled.fused): what follows up to the solve, in one call;
         # REDO (bad or far targets, a new stretch of the moving limits) runs it here instead
-        fused = self._fused
-        code = REDO if fused is None or not math.isfinite(q.dot(q)) else fused(
-            t, q, p_des, v_des, qd)
+        fused = self._fused  # (it checks q and the targets before it writes anything)
+        code = REDO if fused is None else fused(t, q, p_des, v_des, qd)
         if code >= 0:  # solved by DAQP and clipped into qd
             x, solved, iterations, checked = qd, True, code, True
         elif code == PREPARED:  # rows, box (and cost) written: ProxSuite's in-place solve

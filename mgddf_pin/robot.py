@@ -426,13 +426,14 @@ class DualArm:
             def inertia(q: np.ndarray) -> None:
                 H[...] = self.inertia(q)
             return inertia
+        from .compiled.kernels import symmetric_from_upper
+
         m, d, crba = self.model, self.data, pin.crba
-        HT = H.T
-        lower = np.tril(np.ones(H.shape, bool), -1)
+        M = d.M  # a view, refreshed in place by crba
 
         def inertia(q: np.ndarray) -> None:
-            H[...] = crba(m, d, q)
-            np.copyto(H, HT, where=lower)  # = np.triu(M) + np.triu(M, 1).T
+            crba(m, d, q)
+            symmetric_from_upper(M, H)  # = np.triu(M) + np.triu(M, 1).T
 
         return inertia
 

@@ -164,8 +164,8 @@ def test_fused_step_hands_faults_to_the_interpreted_step(setup, solver):
                              ATOL[solver])
     assert len(commands) == 397  # three rejected inputs
     assert plain.counters.rejected == 3
-    # the bad targets (a NaN q is caught before the kernel is called) and the far targets
-    assert codes.count(REDO) == 2 + (40 if solver == "daqp" else 0)
+    # the three bad inputs (the kernel checks q and the targets first) and the far targets
+    assert codes.count(REDO) == 3 + (40 if solver == "daqp" else 0)
     if solver == "daqp":  # the far targets, then DAQP's infeasible QPs and the relaxation
         assert plain.counters.relaxed_steps > 0
         assert NOT_SOLVED in codes or UPDATE_FAILED in codes
@@ -189,7 +189,7 @@ def test_fused_proxsuite_step_relaxes_inside_the_box_and_returns_to_its_kernel(s
         if 100 <= k < 140 or 200 <= k < 260:
             assert ctrl.info.relaxed or ctrl.info.budget_hit
     assert ctrl.counters.relaxed_steps >= 90 and ctrl.counters.rejected == 3
-    assert codes.count(REDO) == 40 + 2  # the far targets and the bad targets
+    assert codes.count(REDO) == 40 + 3  # the far targets and the bad inputs
     assert codes[-1] == PREPARED
 
 

@@ -8,11 +8,12 @@ or MKE — on a model whose joints are the arm joints (``DualArm.plain_jacobian`
 run after its input checks, in the same order, with the same compiled functions
 (:mod:`mgddf_pin.compiled.kernels`)::
 
-    targets finite and nearer than 1000 km?    else REDO (the interpreted step: its error)
+    q and the targets finite, the targets nearer than 1000 km?   else REDO (the interpreted
+                                                 step: its error, or its scaled QP)
     sigma(t) still on the moving limits' stretch?  else REDO (the interpreted step re-cuts it)
     [p_d | pd_dot] -> y;  f, J from Pinocchio's joint Jacobians;  b = pd_dot + K (p_d - f)
     box = clip(nu (L(t) - q), -qd_max, qd_max)       (eq. 34)
-    RMP: c = lambda (q - q0)                        (MKE: M = CRBA(q), in Python, before)
+    RMP: c = lambda (q - q0);  MKE: M = CRBA(q)'s upper triangle, mirrored (CRBA: before)
     DAQP: daqp_update_ldp + daqp_solve, warm       (ProxSuite: return PREPARED, Python solves)
     qd = clip(x, box)                               solved: its iteration count (>= 0)
 
@@ -29,21 +30,30 @@ is dropped by the controller's ``reset`` (rebuilt on the first step of the run).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 from numba import float64, int32, int64, njit
 
 from ..solvers.daqp_workspace import UPDATE_D, UPDATE_M, UPDATE_RINV, UPDATE_V
 from .ffi import call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view
-from .kernels import affine_into, hand_kinematics, hand_rhs, rmp_linear, sigmoid_phi
+from .kernels import (
+    affine_into,
+    hand_kinematics,
+    hand_rhs,
+    rmp_linear,
+    sigmoid_phi,
+    symmetric_from_upper,
+)
 
 REDO, NOT_SOLVED, PREPARED, UPDATE_FAILED = -2, -1, -3, -4
 FAR_TARGETS2 = 1e12  # [m^2 + (m/s)^2] as controller.FAR_TARGETS2: farther is the scaled QP
 
 # the address table ip (int64): sizes, then addresses
 (I_N, I_NB, I_Y, I_ROWS, I_BOUNDS, I_JT, I_TL, I_TR, I_SUPPORT, I_G, I_GX, I_VBOX, I_RAW, I_X,
- I_DAQP, I_UPDATE, I_SOLVE, I_WORK, I_QP, I_RES, I_FLAGS, I_MASK, I_RMP, I_C, I_Q0,
- I_SIZE) = range(26)
+ I_DAQP, I_UPDATE, I_SOLVE, I_WORK, I_QP, I_RES, I_FLAGS, I_MASK, I_RMP, I_C, I_Q0, I_MKE,
+ I_INERTIA, I_H, I_SIZE) = range(29)
 # the scalars fp (float64)
 F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_SIZE = range(8)
 
@@ -51,16 +61,20 @@ F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_SIZE = range(8)
 @njit(int64(float64, float64[:], float64[:, :], float64[:, :], float64[:], int64[::1],
             float64[::1]), cache=True)
 def fused_step(t, q, p_des, v_des, out, ip, fp):
-    """One step (module docstring) for time ``t`` [s], posture ``q`` (n,) [rad] (finite:
-    checked by the caller), targets ``p_des`` [m], ``v_des`` [m/s] (2, 3); the command into
-    ``out`` (n,) [rad/s]. Returns the iteration count (solved), or REDO, NOT_SOLVED,
-    UPDATE_FAILED or PREPARED."""
+    """One step (module docstring) for time ``t`` [s], posture ``q`` (n,) [rad], targets
+    ``p_des`` [m], ``v_des`` [m/s] (2, 3); the command into ``out`` (n,) [rad/s]. Returns the
+    iteration count (solved), or REDO, NOT_SOLVED, UPDATE_FAILED or PREPARED."""
     n, nb = ip[I_N], ip[I_NB]
     acc = 0.0
     for i in range(2):
         for j in range(3):
             acc += p_des[i, j] * p_des[i, j] + v_des[i, j] * v_des[i, j]
     if not acc < FAR_TARGETS2:  # NaN, inf or far: nothing written
+        return REDO
+    qq = 0.0
+    for i in range(n):
+        qq += q[i] * q[i]
+    if not math.isfinite(qq):  # NaN or inf in q: nothing written (the interpreted step's error)
         return REDO
     gx = f64_view(ip[I_GX], 4 + n)  # [phi | q] of the moving-limit box
     s = sigmoid_phi(t, fp[F_TAU], fp[F_TWO_RHO], fp[F_DT], fp[F_SAFE] != 0.0, gx)
@@ -89,6 +103,8 @@ def fused_step(t, q, p_des, v_des, out, ip, fp):
             bounds[r, i] = min(max(raw[r, i], vbox[0, i]), vbox[1, i])
     if ip[I_RMP] != 0:  # RMP's cost: c = lambda (q - q0)
         rmp_linear(q, f64_view(ip[I_Q0], n), fp[F_LAM], f64_view(ip[I_C], n))
+    if ip[I_MKE] != 0:  # MKE's cost: M from CRBA's upper triangle (data.M, column-major)
+        symmetric_from_upper(f64_view2(ip[I_INERTIA], n, n).T, f64_view2(ip[I_H], n, n))
     if ip[I_DAQP] == 0:
         return PREPARED
     if call_i_ipp(ip[I_UPDATE], int32(ip[I_MASK]), ip[I_WORK], ip[I_QP]) < 0:
@@ -177,12 +193,15 @@ class FusedStep:
             return kernel(t, q, p_des, v_des, out, ip, fp)
 
         if scheme == "mke":
-            inertia = robot.inertia_into(ctrl.H)
-            self._keep.append(ctrl.H)
+            crba, M = pin.crba, d.M  # d.M: a view, refreshed in place by crba
+            if M.shape != (n, n) or not M.flags.f_contiguous:
+                raise ValueError(f"fused step: data.M {M.shape} is not a column-major ({n}, {n})")
+            ip[I_MKE], ip[I_INERTIA], ip[I_H] = 1, M.ctypes.data, _address(ctrl.H, (n, n))
+            self._keep += [M, ctrl.H]
 
             def call_mke(t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
                          out: np.ndarray) -> int:
-                inertia(q)  # M(q) into H: CRBA, before the joint Jacobians the kernel reads
+                crba(m, d, q)  # M(q) into data.M: before the joint Jacobians the kernel reads
                 cjj(m, d, q)
                 ufp(m, d)
                 return kernel(t, q, p_des, v_des, out, ip, fp)

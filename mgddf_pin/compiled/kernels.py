@@ -95,3 +95,15 @@ def rmp_linear(q, q0, lam, c):
     [rad] and ``lambda`` [1/s]."""
     for i in range(q.shape[0]):
         c[i] = lam * (q[i] - q0[i])
+
+
+@njit(void(_M, _M), cache=True)
+def symmetric_from_upper(M, H):
+    """``H = triu(M) + triu(M, 1)^T`` (n, n): the symmetric matrix of ``M``'s upper triangle
+    (Pinocchio's CRBA fills the upper triangle of the joint-space inertia [kg m^2])."""
+    n = M.shape[0]
+    for j in range(n):
+        for i in range(j + 1):
+            v = M[i, j]
+            H[i, j] = v
+            H[j, i] = v
