@@ -285,3 +285,21 @@ def test_an_unreachable_hand_path_is_relaxed_alike(setup):
             inputs.append((float(t[k]), q, P[k], V[k]))
         _steps(fused, plain, inputs, ATOL[solver])
         assert plain.counters.relaxed_steps > 0
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.floats(0.0, 1.0), min_size=14, max_size=14))
+def test_compiled_inertia_and_rmp_cost_equal_their_numpy_formulas(humanoid_robot, u):
+    """The kernels behind MKE's ``M`` (CRBA's upper triangle mirrored) and RMP's ``c``."""
+    from mgddf_pin.compiled.kernels import rmp_linear
+
+    r = humanoid_robot
+    q = r.q_min + (r.q_max - r.q_min) * np.array(u)
+    H = np.full((r.n, r.n), np.nan)
+    r.inertia_into(H)(q)
+    assert np.array_equal(H, r.inertia(q)) and np.array_equal(H, H.T)  # numpy's triu formula
+    assert np.linalg.eigvalsh(H).min() > 0
+    c, q0 = np.empty(r.n), r.q_min + 0.5 * (r.q_max - r.q_min)
+    rmp_linear(q, q0, 0.7, c)
+    assert np.array_equal(c, 0.7 * (q - q0))
+
