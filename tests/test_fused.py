@@ -303,3 +303,44 @@ def test_compiled_inertia_and_rmp_cost_equal_their_numpy_formulas(humanoid_robot
     rmp_linear(q, q0, 0.7, c)
     assert np.array_equal(c, 0.7 * (q - q0))
 
+
+
+@pytest.mark.parametrize(("name", "cross"), [("baxter", 0.55), ("talos", 0.45)])
+def test_fused_step_on_other_robots_gives_the_interpreted_commands(tmp_path, name, cross):
+    """example-robot-data presets (their arms reduced from the full model): the fused step
+    applies and gives the interpreted step's commands on a crossing task."""
+    from mgddf_pin.taskfile import load_task
+
+    path = tmp_path / f"{name}.toml"
+    path.write_text(f"""
+[robot]
+name = "{name}"
+[trajectory]
+kind = "waypoints"
+times = [1.0]
+left = [[0.1, -{cross}, 0.03]]
+right = [[0.1, {cross}, -0.03]]
+duration = 1.2
+""")
+    s = load_task(path).setup()
+    assert s.robot.plain_jacobian
+    q, u = s.q0.copy(), np.random.default_rng(1).random(s.robot.n)
+    p_ref, J_ref = s.robot.kinematics(s.robot.q_min + (s.robot.q_max - s.robot.q_min) * u)
+    p, J = np.zeros(6), np.zeros((6, s.robot.n))
+    s.robot.kinematics_into(p, J)(s.robot.q_min + (s.robot.q_max - s.robot.q_min) * u)
+    assert np.abs(J - J_ref).max() <= 1e-14 and np.abs(p - p_ref).max() <= 1e-15
+    for solver in ("daqp", "proxsuite"):
+        made = [Controller(s.robot, s.goal_lower, s.goal_upper,
+                           PlannerConfig(solver=solver, compiled=c, budget=1.0),
+                           duration=s.duration) for c in (True, False)]
+        for ctrl in made:
+            ctrl.reset(s.q0)
+        t = np.arange(1200) * 1e-3
+        P, V = s.path.sample(t)
+        q = s.q0.copy()
+        for k in range(1200):
+            a, b = (ctrl.step(float(t[k]), q, P[k], V[k]) for ctrl in made)
+            assert np.abs(a - b).max() <= ATOL[solver], (solver, k)
+            q = q + 1e-3 * a
+        assert made[0]._fused_step is not None and made[1]._fused_step is None
+        assert np.abs(q - s.q0).max() > 0.01  # the arms moved
