@@ -52,7 +52,7 @@ import numpy as np
 
 from .bounds import clip as _clip  # numpy's clip ufunc: min(max(x, lo), hi)
 from .bounds import validate_goal_band, validate_safe_margin
-from .compiled.fused import PREPARED, REDO, UPDATE_FAILED, FusedStep
+from .compiled.fused import FAR_TARGETS2, PREPARED, REDO, UPDATE_FAILED, FusedStep
 from .config import PlannerConfig, solver_options
 from .exceptions import ParameterError, SolverError, StepInputError
 from .limits import AccelerationLimit, BoxLimit, GestureLimit, RowLimit, VelocityLimit
@@ -65,7 +65,6 @@ ROWS_MAX_ITER_IN = 100  # ProxQP's inner-iteration cap with inequality rows (see
 
 _clock = time.perf_counter_ns
 _F64 = np.dtype(np.float64)  # the one float64 dtype object (a float64 array's .dtype is it)
-FAR_TARGETS2 = 1e12  # [m^2 + (m/s)^2] targets this far are shortened before the first solve
 
 
 @dataclass

@@ -48,7 +48,9 @@ from .kernels import (
 )
 
 REDO, NOT_SOLVED, PREPARED, UPDATE_FAILED = -2, -1, -3, -4
-FAR_TARGETS2 = 1e12  # [m^2 + (m/s)^2] as controller.FAR_TARGETS2: farther is the scaled QP
+# [m^2 + (m/s)^2] targets this far (|p_des|^2 + |v_des|^2) are shortened before the first
+# solve (the interpreted step's scaled QP; the controller reads it from here)
+FAR_TARGETS2 = 1e12
 
 # the address table ip (int64): sizes, then addresses
 (I_N, I_NB, I_Y, I_ROWS, I_BOUNDS, I_JT, I_TL, I_TR, I_SUPPORT, I_G, I_GX, I_VBOX, I_RAW, I_X,
