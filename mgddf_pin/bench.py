@@ -515,6 +515,8 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         rows[f"orient:{sv}"] = Row(f"ours MVN soft orientation {sv}")
     for sv in ORIENT_SOLVERS:
         rows[f"collision:{sv}"] = Row(f"ours MVN collision rows {sv}")
+    for sv in ORIENT_SOLVERS:
+        rows[f"interp:{sv}"] = Row(f"ours MVN interpreted {sv}")
     for s in SCHEMES:
         rows[f"floor:{s}"] = Row(f"floor {s.upper()}")
     for s in SCHEMES:
@@ -544,6 +546,7 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
     for sv in ORIENT_SOLVERS:
         run_ours(short, "mvn", solver=sv, **ORIENT_CONFIG)
         run_ours(short, "mvn", solver=sv, collision=True)
+        run_ours(short, "mvn", solver=sv, compiled=False)
     for bk in backends:
         run_pink(short, bk)
         run_pink(short, bk, PINK_ORIENTATION_COST)
@@ -584,6 +587,8 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
             record(rows[f"orient:{sv}"], traj, wall)
             traj, wall = run_ours(setup, "mvn", solver=sv, collision=True)
             record(rows[f"collision:{sv}"], traj, wall)
+            traj, wall = run_ours(setup, "mvn", solver=sv, compiled=False)
+            record(rows[f"interp:{sv}"], traj, wall)
         for kind, cost in (("pink", 0.0), ("pinkorient", PINK_ORIENTATION_COST)):
             for bk in backends:
                 t0 = time.perf_counter()
@@ -629,6 +634,12 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
             "over_without": {sv: stats[f"collision:{sv}"]["median_us"]
                              / (ours["mvn"] if sv == "proxsuite" else ours_daqp["mvn"])
                              for sv in ORIENT_SOLVERS},
+        },
+        "interpreted": {  # the same MVN step with the fused step off (compiled=False)
+            "ours_median_us": {sv: stats[f"interp:{sv}"]["median_us"] for sv in ORIENT_SOLVERS},
+            "over_fused": {sv: stats[f"interp:{sv}"]["median_us"]
+                           / (ours["mvn"] if sv == "proxsuite" else ours_daqp["mvn"])
+                           for sv in ORIENT_SOLVERS},
         },
         "ours_median_us": ours,
         "ours_daqp_median_us": ours_daqp,
@@ -694,6 +705,7 @@ def format_table(res: dict) -> str:
         "pink": "Pink + {s}",
         "orient": "ours MVN, soft orient. ({s})",
         "collision": "ours MVN, collision ({s})",
+        "interp": "ours MVN, interpreted ({s})",
         "pinkorient": "Pink + {s}, orient. cost 1",
         "placo": "{name} (hard tasks)",
     }
@@ -729,6 +741,9 @@ def format_table(res: dict) -> str:
         lines.append(f"PlaCo row skipped: {res['placo']['skipped']}")
     lines.append("collision rows on / off (MVN, medians): " + ", ".join(
         f"{sv} {r:.2f}x" for sv, r in res["collision"]["over_without"].items()))
+    if "interpreted" in res:
+        lines.append("interpreted / fused step (MVN, medians): " + ", ".join(
+            f"{sv} {r:.2f}x" for sv, r in res["interpreted"]["over_fused"].items()))
     lines.append("ours / floor (medians, ProxSuite): " + ", ".join(
         f"{s.upper()} {r:.2f}x" for s, r in res["ours_over_floor"].items()))
     lines.append("ours / floor (medians, DAQP): " + ", ".join(

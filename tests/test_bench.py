@@ -16,8 +16,12 @@ def test_bench_smoke():
     for key in ("floor_median_us_by_scheme", "floor_daqp_median_us_by_scheme",
                 "ours_over_floor", "ours_daqp_over_floor"):
         assert set(res[key]) == {"mvn", "rmp", "mke"} and min(res[key].values()) > 0
+    interp = res["interpreted"]
+    assert set(interp["ours_median_us"]) == set(interp["over_fused"]) == {"proxsuite", "daqp"}
+    assert min(interp["over_fused"].values()) > 0
     table = format_table(res)
     assert "ours MVN" in table and "DAQP" in table and "best round" in table
+    assert "ours MVN, interpreted (daqp)" in table and "interpreted / fused step" in table
     for row in res["rows"].values():  # one round: its median is the best round's
         assert row["best_us"] == row["median_us"]
     b = res["best_round"]
