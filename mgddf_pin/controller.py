@@ -339,7 +339,9 @@ class Controller:
         code = REDO if fused is None else fused(t, q, p_des, v_des, qd)
         if code >= 0:  # solved by DAQP and clipped into qd
             x, solved, iterations, checked = qd, True, code, True
-        elif code == PREPARED:  # rows, box (and cost) written: ProxSuite's in-place solve
+        elif code == PREPARED:  # rows, box (and cost) written: the row limits, then the
+            for lim, C_rows, l_rows in self._row_writes:  # solver's in-place solve
+                lim.write(t, q, C_rows, l_rows)  # (the kinematics are at q)
             x, solved, iterations = self._fast(*self._fused_new)
             checked = solved
         elif code != REDO:  # DAQP did not solve it: relaxation, as below
@@ -479,21 +481,22 @@ class Controller:
     def _fuse(self) -> FusedStep | None:
         """The fused step (:mod:`mgddf_pin.compiled.fused`) if the step's objects are the
         default ones (hand positions; velocity limits, then the moving-limit box; MVN, RMP or
-        MKE; no row limits or soft tasks; ``DualArm.plain_jacobian``) and the solver is
+        MKE; no soft tasks; ``DualArm.plain_jacobian``; any row limits) and the solver is
         bound to the buffers (after the run's first step), else None."""
         if not (self.config.compiled and self.robot.plain_jacobian and self._fast is not None
                 and type(self._scheme) in (MVN, RMP, MKE) and not self._soft
-                and not self._row_writes
                 and self.tasks == [self.position] and type(self.position) is HandPositionTask
                 and len(self.limits) == 2 and type(self.limits[0]) is VelocityLimit
                 and self.limits[1] is self.gesture and type(self.gesture) is GestureLimit
                 and self._first_lo_hi[0] is not None):
             return None
         name = getattr(self.solver, "name", "")
-        if name == "daqp":
+        if name == "daqp" and not self._row_writes:  # DAQP's C calls inside the kernel
             workspace = self.solver.bound_workspace(self._problem)
             return None if workspace is None else FusedStep(self, workspace)
-        return FusedStep(self) if name == "proxsuite" else None
+        # ProxSuite, or row limits (Python, e.g. coal's distances): the kernel stops before
+        # the solve, and the step writes the rows and calls the solver's in-place solve
+        return FusedStep(self) if name in ("daqp", "proxsuite") else None
 
     def _shorten(self) -> None:
         """Cap the tasks' right-hand sides (``HandPositionTask.shorten``: 10 m/s per hand)."""

@@ -230,8 +230,7 @@ def test_reset_rebuilds_the_fused_step_and_repeats_the_run(setup):
 
 @pytest.mark.parametrize("config", [
     {"solver": "lvi"}, {"solver": "rnn"}, {"orientation": "soft"},
-    {"orientation": "hard"}, {"relative": "hard"}, {"accel_max": 50.0}, {"collision": True},
-    {"compiled": False}])
+    {"orientation": "hard"}, {"relative": "hard"}, {"accel_max": 50.0}, {"compiled": False}])
 def test_other_compositions_run_the_interpreted_step(setup, config):
     robot, q0, path, gl, gu = setup
     ctrl = Controller(robot, gl, gu, PlannerConfig(**config), duration=18.0)
@@ -242,11 +241,12 @@ def test_other_compositions_run_the_interpreted_step(setup, config):
     assert ctrl._fused_step is None
 
 
-@pytest.mark.parametrize("scheme", ["mvn", "rmp", "mke"])
-def test_the_default_composition_is_fused(setup, scheme):
+@pytest.mark.parametrize("config", [
+    {"scheme": "mvn"}, {"scheme": "rmp"}, {"scheme": "mke"}, {"collision": True}])
+def test_the_default_composition_is_fused(setup, config):
     robot, q0, path, gl, gu = setup
     for solver in ("daqp", "proxsuite"):
-        ctrl = Controller(robot, gl, gu, PlannerConfig(solver=solver, scheme=scheme),
+        ctrl = Controller(robot, gl, gu, PlannerConfig(solver=solver, **config),
                           duration=18.0)
         ctrl.reset(q0)
         assert ctrl._fused_step is None  # built by the first step
@@ -344,3 +344,46 @@ duration = 1.2
             q = q + 1e-3 * a
         assert made[0]._fused_step is not None and made[1]._fused_step is None
         assert np.abs(q - s.q0).max() > 0.01  # the arms moved
+
+
+@pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
+def test_fused_step_with_collision_rows_gives_the_interpreted_commands(setup, solver):
+    """The collision dampers (a row limit: coal's distances, in Python) are written between the
+    kernel and the solve; on the ball catch two shoulder-torso pairs have rows all along."""
+    robot, q0, _path, _gl, _gu = setup
+    fused, plain = _pair(setup, solver=solver, collision=True)
+    t, P, V = _ball_catch_inputs(setup, 6000)
+    q = q0.copy()
+    for k in range(len(t)):
+        qd = fused.step(float(t[k]), q, P[k], V[k])
+        ref = plain.step(float(t[k]), q, P[k], V[k])
+        assert np.abs(qd - ref).max() <= (0.0 if solver == "daqp" else 1e-9), k
+        q = q + 1e-3 * qd
+    assert fused._fused_step is not None and np.count_nonzero(fused.l > -1e29) > 0
+
+
+def test_fused_daqp_step_on_hands_cross_with_collision_relaxes_alike():
+    """Hands that cross with the dampers on: ~1700 relaxed steps, the same commands bit for bit
+    (DAQP; ProxSuite's run here is not reproducible to 1e-2 rad/s even between two processes
+    of the interpreted step, ProxQP's loose relaxed solves)."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from mgddf_pin.taskfile import load_task
+
+    task = load_task(Path(__file__).parent.parent / "robots" / "hands_cross.toml")
+    s = task.setup()
+    made = [Controller(s.robot, s.goal_lower, s.goal_upper,
+                       replace(s.config, solver="daqp", collision=True, compiled=c, budget=1.0),
+                       duration=s.duration) for c in (True, False)]
+    for ctrl in made:
+        ctrl.reset(s.q0)
+    steps = round(s.duration / s.config.dt)
+    t = np.arange(steps) * s.config.dt
+    P, V = s.path.sample(t)
+    q = s.q0.copy()
+    for k in range(steps):
+        a, b = (ctrl.step(float(t[k]), q, P[k], V[k]) for ctrl in made)
+        assert np.array_equal(a, b), k
+        q = q + s.config.dt * a
+    assert made[0].counters == made[1].counters and made[0].counters.relaxed_steps > 1000

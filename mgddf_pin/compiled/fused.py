@@ -2,8 +2,8 @@
 
 For the step's default objects — the hands' position task (:class:`~mgddf_pin.objectives.
 HandPositionTask`), the velocity limits then the moving-limit box (:class:`~mgddf_pin.limits.
-VelocityLimit`, :class:`~mgddf_pin.limits.GestureLimit`), no row limits, no soft task; MVN, RMP
-or MKE — on a model whose joints are the arm joints (``DualArm.plain_jacobian``),
+VelocityLimit`, :class:`~mgddf_pin.limits.GestureLimit`), no soft task; MVN, RMP or MKE — on a
+model whose joints are the arm joints (``DualArm.plain_jacobian``),
 :class:`FusedStep` runs what :meth:`Controller.step <mgddf_pin.controller.Controller.step>` would
 run after its input checks, in the same order, with the same compiled functions
 (:mod:`mgddf_pin.compiled.kernels`)::
@@ -14,7 +14,9 @@ run after its input checks, in the same order, with the same compiled functions
     [p_d | pd_dot] -> y;  f, J from Pinocchio's joint Jacobians;  b = pd_dot + K (p_d - f)
     box = clip(nu (L(t) - q), -qd_max, qd_max)       (eq. 34)
     RMP: c = lambda (q - q0);  MKE: M = CRBA(q)'s upper triangle, mirrored (CRBA: before)
-    DAQP: daqp_update_ldp + daqp_solve, warm       (ProxSuite: return PREPARED, Python solves)
+    DAQP: daqp_update_ldp + daqp_solve, warm       (ProxSuite, or row limits such as the
+                                                 collision dampers: return PREPARED; the
+                                                 controller writes the rows and solves)
     qd = clip(x, box)                               solved: its iteration count (>= 0)
 
 What it does not cover it hands back (REDO before anything is written, NOT_SOLVED after the
@@ -133,7 +135,8 @@ class FusedStep:
     p_des, v_des, out) -> code`` runs Pinocchio's two calls and :func:`fused_step`.
 
     ``workspace``: the DAQP workspace the solver bound to the controller's buffers, or None
-    (ProxSuite: the kernel stops at PREPARED). Holds every array whose address it passes.
+    (ProxSuite, or row limits: the kernel stops at PREPARED). Holds every array whose address
+    it passes.
     """
 
     def __init__(self, ctrl, workspace=None) -> None:
