@@ -1,7 +1,9 @@
 """Acceleration limits with joint-position bounds that stay viable in discrete time (issue 14).
 
-Pure numpy, vectorised over joints (last axis). Angles in rad (metres for prismatic joints),
-velocities in rad/s, accelerations in rad/s^2, times in s.
+Pure maths, vectorised over joints (last axis); the step's box and ``G`` are compiled (numba)
+loops over the joints, one implementation each (:func:`viable_box_into`, :func:`_stoppable`).
+Angles in rad (metres for prismatic joints), velocities in rad/s, accelerations in rad/s^2,
+times in s.
 
 Model (per joint, control period ``dt``): the command ``qd_k`` is held over one period,
 
@@ -71,14 +73,16 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from numba import boolean, float64, njit, types, void
 
-from .bounds import clip, velocity_bounds
 from .exceptions import ParameterError
 
 FloatArray = np.ndarray | float
 
 _BIG = 1e30
 """Distances beyond this [rad] (unbounded / continuous joints) are clamped to it; G stays finite."""
+
+_F64 = np.dtype(np.float64)
 
 CONCEDE_TOL = 1e-12
 """A gap [rad/s] between the soft and the hard box below which the band is not reported conceded
@@ -108,40 +112,26 @@ def stopping_distance(v: FloatArray, a_max: FloatArray, dt: float) -> np.ndarray
     return dt * v + braking_distance(np.maximum(v, 0.0), a_max, dt)
 
 
-def _stoppable_inplace(
-    d: np.ndarray, delta: FloatArray, dt: float, out: np.ndarray, t1: np.ndarray, t2: np.ndarray
-) -> np.ndarray:
-    """``G(d)`` into ``out``; ``d``, ``t1``, ``t2`` are clobbered; no allocation when ``delta``
-    has the shape of ``d`` (numpy buffers a broadcasting operand).
+@njit(float64(float64, float64, float64), cache=True, inline="always")
+def _stoppable(d, delta, dt):
+    """``G(d)`` for one joint: ``delta = a_max dt`` [rad/s], ``dt`` [s] (module docstring).
 
     ``G(d) = min(g_j, g_{j+1})``, ``g_j = d / (dt (j + 1)) + j delta / 2``,
-    ``j = max(floor(sqrt(2 d / (dt delta)) - 1), 0)``.
+    ``j = max(floor(sqrt(2 d / (dt delta)) - 1), 0)``; ``d`` is clamped to ``_BIG`` first.
     """
-    np.minimum(d, _BIG, out=d)
-    # t2 <- j
-    np.multiply(d, 2.0 / dt, out=t2)
-    np.divide(t2, delta, out=t2)
-    np.maximum(t2, 0.0, out=t2)
-    np.sqrt(t2, out=t2)
-    t2 -= 1.0
-    np.floor(t2, out=t2)
-    np.maximum(t2, 0.0, out=t2)
-    # out <- g_j
-    np.add(t2, 1.0, out=t1)
-    t1 *= dt
-    np.divide(d, t1, out=out)
-    np.multiply(t2, delta, out=t1)
-    t1 *= 0.5
-    out += t1
-    # t1 <- g_{j+1}
-    t2 += 2.0
-    t2 *= dt
-    np.divide(d, t2, out=d)
-    np.multiply(delta, 0.5, out=t2)
-    t1 += t2
-    t1 += d
-    np.minimum(out, t1, out=out)
-    return out
+    d = min(d, _BIG)
+    j = max(np.floor(math.sqrt(max(d * (2.0 / dt) / delta, 0.0)) - 1.0), 0.0)
+    g_j = d / ((j + 1.0) * dt) + j * delta * 0.5
+    g_next = j * delta * 0.5 + delta * 0.5 + d / ((j + 2.0) * dt)
+    return min(g_j, g_next)
+
+
+@njit(void(types.Array(float64, 1, "A", readonly=True), types.Array(float64, 1, "A", readonly=True),
+           float64, float64[:]), cache=True)
+def _stoppable_into(d, delta, dt, out):
+    """``out[i] = G(d[i])`` with ``delta[i]`` (flat arrays)."""
+    for i in range(d.shape[0]):
+        out[i] = _stoppable(d[i], delta[i], dt)
 
 
 def stoppable_velocity(distance: FloatArray, a_max: FloatArray, dt: float) -> np.ndarray:
@@ -154,9 +144,10 @@ def stoppable_velocity(distance: FloatArray, a_max: FloatArray, dt: float) -> np
     """
     d, delta = np.broadcast_arrays(np.asarray(distance, float), np.asarray(a_max, float) * dt)
     shape = d.shape
-    d, delta = d.astype(float, copy=True).reshape(-1), np.ascontiguousarray(delta).reshape(-1)
-    out, t1, t2 = np.empty_like(d), np.empty_like(d), np.empty_like(d)
-    _stoppable_inplace(d, delta, dt, out, t1, t2)
+    d = np.ascontiguousarray(d, dtype=float).reshape(-1)
+    delta = np.ascontiguousarray(delta, dtype=float).reshape(-1)
+    out = np.empty_like(d)
+    _stoppable_into(d, delta, float(dt), out)
     return out.reshape(shape)
 
 
@@ -291,6 +282,55 @@ def validate_viability_params(
                 f"URDF limits of {names[i]} [{lo[i]:g}, {hi[i]:g}] rad are not ordered; swap them")
 
 
+@njit(float64(float64, float64, float64), cache=True, inline="always")
+def _clip(x, lo, hi):
+    """numpy's ``clip``: ``min(max(x, lo), hi)`` (the projection onto ``[lo, hi]`` when
+    ``lo <= hi``)."""
+    return min(max(x, lo), hi)
+
+
+_A, _R = float64[:], types.Array(float64, 1, "A", readonly=True)  # outputs, inputs
+
+
+@njit(void(_R, _R, _R, _R, _R, _R, _R, _R, float64, float64, _A, _A, _A, _A, _A, _A,
+           boolean[:]), cache=True)
+def viable_box_into(q, qd_prev, limit_lower, limit_upper, q_min, q_max, qd_max, a_max, dt, nu,
+                    lo, hi, hard_lo, hard_hi, soft_lo, soft_hi, conceded):
+    """The box of :class:`ViableBox` (its docstring: the steps, the guarantee, the proof), one
+    joint at a time: inputs (n,) as there, outputs ``lo, hi`` (n,) [rad/s] (written last for
+    each joint, so they may alias that joint's inputs), the hard and soft boxes and the
+    concession flags."""
+    for i in range(q.shape[0]):
+        qi, v, qmax, qmin, vmax = q[i], qd_prev[i], q_max[i], q_min[i], qd_max[i]
+        delta = a_max[i] * dt
+        neg = -vmax
+        # (A) velocity box projected onto the acceleration box
+        acc_lo, acc_hi = v - delta, v + delta
+        a_lo, a_hi = _clip(neg, acc_lo, acc_hi), _clip(vmax, acc_lo, acc_hi)
+        # (V) URDF viability, (B) band braking: G of the four distances
+        v_hi = _stoppable(qmax - qi, delta, dt)
+        v_lo = -_stoppable(qi - qmin, delta, dt)
+        b_hi = _stoppable(max(limit_upper[i] - qi, 0.0), delta, dt)
+        b_lo = -_stoppable(max(qi - limit_lower[i], 0.0), delta, dt)
+        # outside the URDF limits V may cross: keep its bound for the far limit
+        if qi > qmax and v_lo > v_hi:
+            v_hi = v_lo
+        if v_lo > v_hi:
+            v_lo = v_hi
+        # H = clip(V, A)
+        h_lo, h_hi = _clip(v_lo, a_lo, a_hi), _clip(v_hi, a_lo, a_hi)
+        # S = clip(Z, B), Z = eq. (34) (bounds.velocity_bounds)
+        z_lo = _clip((limit_lower[i] - qi) * nu, neg, vmax)
+        z_hi = _clip((limit_upper[i] - qi) * nu, neg, vmax)
+        s_lo, s_hi = _clip(z_lo, b_lo, b_hi), _clip(z_hi, b_lo, b_hi)
+        if s_lo > s_hi:  # crossed band L- > L+: the midpoint
+            s_lo = s_hi = (s_lo + s_hi) * 0.5
+        hard_lo[i], hard_hi[i], soft_lo[i], soft_hi[i] = h_lo, h_hi, s_lo, s_hi
+        # conceded where S and H do not meet; box = clip(S, H)
+        conceded[i] = s_hi < h_lo - CONCEDE_TOL or s_lo > h_hi + CONCEDE_TOL
+        lo[i], hi[i] = _clip(s_lo, h_lo, h_hi), _clip(s_hi, h_lo, h_hi)
+
+
 class ViableBox:
     """Velocity box [rad/s] of one control step under acceleration limits, with preallocated
     scratch for ``n`` joints: calling it with ``out`` allocates nothing.
@@ -366,18 +406,15 @@ class ViableBox:
 
     def __init__(self, n: int) -> None:
         self.n = int(n)
-        self._rows = np.empty((15, self.n))
-        self._g = np.empty((5, 4, self.n))  # distances, G, two temporaries, delta
-        self._mask = np.empty((3, self.n), bool)
-        r = self._rows
-        (self._delta, self._neg_qdmax, self._acc_lo, self._acc_hi, self._a_lo, self._a_hi,
-         self.hard_lo, self.hard_hi, self._z_lo, self._z_hi, self.soft_lo, self.soft_hi,
-         self._t, self._lo, self._hi) = (r[i] for i in range(15))
-        self.band_conceded = self._mask[2]
-        # the views each call works on, made once (a view costs ~0.1 us, the call makes ~20)
-        d, g, tmp, tmp2, delta4 = self._g
-        self._views = (d, g, tmp, tmp2, delta4, (d[0], d[1], d[2], d[3]), d[2:],
-                       (g[0], g[1], g[2], g[3]), self._mask[0], self._mask[1])
+        self._rows = np.empty((6, self.n))
+        self.hard_lo, self.hard_hi, self.soft_lo, self.soft_hi, self._lo, self._hi = self._rows
+        self.band_conceded = np.zeros(self.n, bool)
+
+    def _row(self, x: FloatArray) -> np.ndarray:
+        """``x`` as a float64 (n,) array (a scalar or another dtype broadcast or converted)."""
+        if type(x) is np.ndarray and x.shape == (self.n,) and x.dtype is _F64:
+            return x
+        return np.broadcast_to(np.asarray(x, float), (self.n,))
 
     def __call__(
         self,
@@ -397,68 +434,17 @@ class ViableBox:
         [rad/s], moving limits ``limit_lower, limit_upper`` (L-, L+) [rad], URDF limits
         ``q_min, q_max`` [rad], velocity limit ``qd_max`` [rad/s], acceleration limit ``a_max``
         [rad/s^2], period ``dt`` [s] and gain ``nu`` [1/s] of eq. (34). Arrays (n,); the limits
-        may be scalars. ``out``: ``(lo, hi)`` or a (2, n) array, written in place at the end
-        (so it may alias an input); without it the result is a pair of views into scratch,
-        overwritten by the next call. ``band_conceded`` etc. are updated. Nothing is validated
-        here (see :func:`validate_viability_params`, :func:`check_viable`)."""
+        may be scalars. ``out``: ``(lo, hi)`` or a (2, n) array, written in place (so it may
+        alias an input); without it the result is a pair of views into scratch, overwritten
+        by the next call. ``band_conceded`` etc. are updated. Nothing is validated here (see
+        :func:`validate_viability_params`, :func:`check_viable`). The box is computed by
+        :func:`viable_box_into`."""
         lo, hi = (self._lo, self._hi) if out is None else (out[0], out[1])
-        delta, neg, t = self._delta, self._neg_qdmax, self._t
-        d, g, tmp, tmp2, delta4, (d0, d1, d2, d3), d23, (v_hi, v_lo, b_hi, b_lo), m0, m1 = (
-            self._views)
-        np.multiply(a_max, dt, out=delta)
-        np.negative(qd_max, out=neg)
-        # every clip below is onto an ordered interval (proof, (i)), where the clip ufunc
-        # min(max(x, lo), hi) is the projection max(min(x, hi), lo) exactly
-
-        # (A) velocity box projected onto the acceleration box
-        np.subtract(qd_prev, delta, out=self._acc_lo)
-        np.add(qd_prev, delta, out=self._acc_hi)
-        clip(neg, self._acc_lo, self._acc_hi, self._a_lo)
-        clip(qd_max, self._acc_lo, self._acc_hi, self._a_hi)
-
-        # G of the four distances at once: q_max - q, q - q_min, (L+ - q)+, (q - L-)+
-        np.subtract(q_max, q, out=d0)
-        np.subtract(q, q_min, out=d1)
-        np.subtract(limit_upper, q, out=d2)
-        np.subtract(q, limit_lower, out=d3)
-        np.maximum(d23, 0.0, out=d23)
-        np.copyto(delta4, delta)  # same shapes below: a broadcasting ufunc would buffer
-        _stoppable_inplace(d, delta4, dt, g, tmp, tmp2)
-        np.negative(v_lo, out=v_lo)
-        np.negative(b_lo, out=b_lo)
-
-        # (V) outside the URDF limits V may cross: keep its bound for the far limit
-        np.greater(v_lo, v_hi, out=m0)
-        np.greater(q, q_max, out=m1)
-        m1 &= m0
-        np.copyto(v_hi, v_lo, where=m1)
-        np.greater(v_lo, v_hi, out=m0)
-        np.copyto(v_lo, v_hi, where=m0)
-        # H = clip(V, A)
-        clip(v_lo, self._a_lo, self._a_hi, self.hard_lo)
-        clip(v_hi, self._a_lo, self._a_hi, self.hard_hi)
-
-        # S = clip(Z, B), Z = eq. (34)
-        velocity_bounds(q, limit_lower, limit_upper, neg, qd_max, nu, out=(self._z_lo, self._z_hi))
-        clip(self._z_lo, b_lo, b_hi, self.soft_lo)
-        clip(self._z_hi, b_lo, b_hi, self.soft_hi)
-        np.greater(self.soft_lo, self.soft_hi, out=m0)  # crossed band L- > L+: midpoint
-        np.add(self.soft_lo, self.soft_hi, out=t)
-        t *= 0.5
-        np.copyto(self.soft_lo, t, where=m0)
-        np.copyto(self.soft_hi, t, where=m0)
-
-        # conceded where S and H do not meet
-        np.subtract(self.hard_lo, CONCEDE_TOL, out=t)
-        np.less(self.soft_hi, t, out=m0)
-        np.add(self.hard_hi, CONCEDE_TOL, out=t)
-        np.greater(self.soft_lo, t, out=m1)
-        np.logical_or(m0, m1, out=self.band_conceded)
-
-        # box = clip(S, H)
-        clip(self.soft_lo, self.hard_lo, self.hard_hi, t)
-        clip(self.soft_hi, self.hard_lo, self.hard_hi, hi)
-        np.copyto(lo, t)
+        row = self._row
+        viable_box_into(row(q), row(qd_prev), row(limit_lower), row(limit_upper), row(q_min),
+                        row(q_max), row(qd_max), row(a_max), float(dt), float(nu), lo, hi,
+                        self.hard_lo, self.hard_hi, self.soft_lo, self.soft_hi,
+                        self.band_conceded)
         return lo, hi
 
 

@@ -119,7 +119,7 @@ def test_fused_step_gives_the_interpreted_commands_on_the_ball_catch(setup, solv
 
 def _fault_inputs(setup, stretches: bool):
     """400 steps of the ball catch's targets at the start posture, with bad inputs (NaN, inf),
-    other array types, and (``stretches``) 40 steps of 1e9 m targets and 60 unreachable."""
+    other array types (float32, lists, F-ordered, strided, read-only), and (``stretches``) 40 steps of 1e9 m targets and 60 unreachable."""
     robot, q0, path, _gl, _gu = setup
     t, P, V = _ball_catch_inputs(setup, 400)
     q = q0.copy()
@@ -149,6 +149,9 @@ def _fault_inputs(setup, stretches: bool):
             p = np.asfortranarray(P[k])
         elif k == 303:
             qk = np.stack([q, q], axis=1)[:, 0]  # a strided view
+        elif k == 304:  # read-only arrays (np.frombuffer of a message, say)
+            qk, p = q.copy(), P[k].copy()
+            qk.flags.writeable = p.flags.writeable = False
         inputs.append((float(t[k]), qk, p, v))
     return inputs
 

@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 import pinocchio as pin
-from numba import float64, int32, int64, njit
+from numba import float64, int32, int64, njit, types
 
 from ..solvers.daqp_workspace import UPDATE_D, UPDATE_M, UPDATE_RINV, UPDATE_V
 from .ffi import call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view
@@ -62,8 +62,11 @@ FAR_TARGETS2 = 1e12
 F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_SIZE = range(8)
 
 
-@njit(int64(float64, float64[:], float64[:, :], float64[:, :], float64[:], int64[::1],
-            float64[::1]), cache=True)
+_RV = types.Array(float64, 1, "A", readonly=True)  # inputs: any strides, read-only accepted
+_RM = types.Array(float64, 2, "A", readonly=True)
+
+
+@njit(int64(float64, _RV, _RM, _RM, float64[:], int64[::1], float64[::1]), cache=True)
 def fused_step(t, q, p_des, v_des, out, ip, fp):
     """One step (module docstring) for time ``t`` [s], posture ``q`` (n,) [rad], targets
     ``p_des`` [m], ``v_des`` [m/s] (2, 3); the command into ``out`` (n,) [rad/s]. Returns the

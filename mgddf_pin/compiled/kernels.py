@@ -12,14 +12,16 @@ from __future__ import annotations
 
 import math
 
-from numba import boolean, float64, njit, void
+from numba import boolean, float64, njit, types, void
 
-# explicit signatures (any strides): compiled (or read from the cache) at import, never again
-# in a control loop, whatever arrays a caller passes
+# explicit signatures (any strides; inputs read-only, so a read-only array is accepted too):
+# compiled (or read from the cache) at import, never again in a control loop, whatever arrays
+# a caller passes
 _V, _M = float64[:], float64[:, :]
+_RV, _RM = types.Array(float64, 1, "A", readonly=True), types.Array(float64, 2, "A", readonly=True)
 
 
-@njit(void(_M, _V, _V, _M, _V, _M), cache=True)
+@njit(void(_RM, _RV, _RV, _RM, _V, _M), cache=True)
 def hand_kinematics(Jt, p_left, p_right, support, p_out, J_out):
     """Both hands' positions and LOCAL_WORLD_ALIGNED translation Jacobians from Pinocchio's
     joint Jacobians.
@@ -51,7 +53,7 @@ def hand_kinematics(Jt, p_left, p_right, support, p_out, J_out):
                 J_out[r, k] = J_out[r + 1, k] = J_out[r + 2, k] = 0.0
 
 
-@njit(void(_V, float64, _V), cache=True)
+@njit(void(_RV, float64, _V), cache=True)
 def hand_rhs(y, gain, b):
     """The hands' right-hand side of eq. (32): ``b = pd_dot + K (p_d - f)`` (6,) [m/s], from
     ``y = [p_d | pd_dot | f]`` (18,) [m, m/s, m] and the gain ``K`` [1/s]."""
@@ -78,7 +80,7 @@ def sigmoid_phi(t, tau, two_rho, dt, safe, phi):
     return s
 
 
-@njit(void(_M, _V, _V), cache=True)
+@njit(void(_RM, _RV, _V), cache=True)
 def affine_into(G, x, out):
     """``out = G @ x``: (r, c) by (c,) into (r,)."""
     r, c = G.shape
@@ -89,7 +91,7 @@ def affine_into(G, x, out):
         out[i] = v
 
 
-@njit(void(_V, _V, float64, _V), cache=True)
+@njit(void(_RV, _RV, float64, _V), cache=True)
 def rmp_linear(q, q0, lam, c):
     """RMP's linear term ``c = lambda (q - q0)`` (n,) [rad/s] for posture ``q``, start ``q0``
     [rad] and ``lambda`` [1/s]."""
@@ -97,7 +99,7 @@ def rmp_linear(q, q0, lam, c):
         c[i] = lam * (q[i] - q0[i])
 
 
-@njit(void(_M, _M), cache=True)
+@njit(void(_RM, _M), cache=True)
 def symmetric_from_upper(M, H):
     """``H = triu(M) + triu(M, 1)^T`` (n, n): the symmetric matrix of ``M``'s upper triangle
     (Pinocchio's CRBA fills the upper triangle of the joint-space inertia [kg m^2])."""

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..viability import ViableBox, check_viable, validate_viability_params
+from ..viability import ViableBox, check_viable, validate_viability_params, viable_box_into
 from .gesture import GestureLimit
 
 
@@ -43,6 +43,12 @@ class AccelerationLimit:
                                   self.nu, names)
         self._box = ViableBox(n)
         self._L = np.empty((2, n))
+        b = self._box  # the compiled box's arguments after (q, qd_prev), bound once
+        self._args = (self._L[0], self._L[1], self.q_min, self.q_max, self.qd_max, self.a_max,
+                      self.dt, self.nu)
+        self._scratch = (b.hard_lo, b.hard_hi, b.soft_lo, b.soft_hi, b.band_conceded)
+        self._out: np.ndarray | None = None  # the last box buffer and its rows
+        self._out_rows: tuple = ()
         self._qd_prev = np.zeros(n)
         self.conceded_steps = 0
         self.conceded_joints = np.zeros(n, bool)
@@ -56,9 +62,12 @@ class AccelerationLimit:
         self.conceded_joints[...] = False
 
     def box(self, t: float, q: np.ndarray, out: np.ndarray) -> None:
-        L = self.gesture.limits_into(t, self._L)
-        self._box(q, self._qd_prev, L[0], L[1], self.q_min, self.q_max, self.qd_max,
-                  self.a_max, self.dt, self.nu, out=out)
+        """:class:`~mgddf_pin.viability.ViableBox`'s box (its compiled
+        :func:`~mgddf_pin.viability.viable_box_into`) at ``q`` [rad] into ``out`` (2, n)."""
+        self.gesture.limits_into(t, self._L)
+        if out is not self._out:  # its rows, made once per buffer
+            self._out, self._out_rows = out, (out[0], out[1])
+        viable_box_into(q, self._qd_prev, *self._args, *self._out_rows, *self._scratch)
 
     def commit(self, qd: np.ndarray) -> None:
         self._qd_prev[...] = qd
