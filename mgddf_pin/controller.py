@@ -480,15 +480,22 @@ class Controller:
 
     def _fuse(self) -> FusedStep | None:
         """The fused step (:mod:`mgddf_pin.compiled.fused`) if the step's objects are the
-        default ones (hand positions; velocity limits, then the moving-limit box; MVN, RMP or
-        MKE; no soft tasks; ``DualArm.plain_jacobian``; any row limits) and the solver is
+        default ones (hand positions; velocity limits, then the moving-limit box, or the
+        acceleration limit's box; MVN, RMP or MKE; no soft tasks; ``DualArm.plain_jacobian``;
+        any row limits) and the solver is
         bound to the buffers (after the run's first step), else None."""
         if not (self.config.compiled and self.robot.plain_jacobian and self._fast is not None
                 and type(self._scheme) in (MVN, RMP, MKE) and not self._soft
                 and self.tasks == [self.position] and type(self.position) is HandPositionTask
-                and len(self.limits) == 2 and type(self.limits[0]) is VelocityLimit
-                and self.limits[1] is self.gesture and type(self.gesture) is GestureLimit
-                and self._first_lo_hi[0] is not None):
+                and type(self.gesture) is GestureLimit):
+            return None
+        acc = self.acceleration
+        default_box = (acc is None and len(self.limits) == 2
+                       and type(self.limits[0]) is VelocityLimit
+                       and self.limits[1] is self.gesture and self._first_lo_hi[0] is not None)
+        accel_box = (acc is not None and self.limits == [acc]
+                     and type(acc) is AccelerationLimit and acc.gesture is self.gesture)
+        if not (default_box or accel_box):
             return None
         name = getattr(self.solver, "name", "")
         if name == "daqp" and not self._row_writes:  # DAQP's C calls inside the kernel

@@ -119,7 +119,8 @@ def test_fused_step_gives_the_interpreted_commands_on_the_ball_catch(setup, solv
 
 def _fault_inputs(setup, stretches: bool):
     """400 steps of the ball catch's targets at the start posture, with bad inputs (NaN, inf),
-    other array types (float32, lists, F-ordered, strided, read-only), and (``stretches``) 40 steps of 1e9 m targets and 60 unreachable."""
+    other array types (float32, lists, F-ordered, strided, read-only), and (``stretches``) 40
+    steps of 1e9 m targets and 60 unreachable."""
     robot, q0, path, _gl, _gu = setup
     t, P, V = _ball_catch_inputs(setup, 400)
     q = q0.copy()
@@ -156,13 +157,14 @@ def _fault_inputs(setup, stretches: bool):
     return inputs
 
 
+@pytest.mark.parametrize("extra", [{}, {"accel_max": 50.0}, {"collision": True}])
 @pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
-def test_fused_step_hands_faults_to_the_interpreted_step(setup, solver):
+def test_fused_step_hands_faults_to_the_interpreted_step(setup, solver, extra):
     """Bad inputs, other array types and, with DAQP, absurd and unreachable targets: both
     controllers give the same error or command at every step, and the fused one returns to
     its kernel. (ProxSuite's runs through the relaxed stretches are not reproducible to its
     tolerance even between two interpreted controllers: see ATOL; the next test runs them.)"""
-    fused, plain = _pair(setup, solver=solver)
+    fused, plain = _pair(setup, solver=solver, **extra)
     commands, codes = _steps(fused, plain, _fault_inputs(setup, solver == "daqp"),
                              ATOL[solver])
     assert len(commands) == 397  # three rejected inputs
@@ -171,7 +173,10 @@ def test_fused_step_hands_faults_to_the_interpreted_step(setup, solver):
     assert codes.count(REDO) == 3 + (40 if solver == "daqp" else 0)
     if solver == "daqp":  # the far targets, then DAQP's infeasible QPs and the relaxation
         assert plain.counters.relaxed_steps > 0
-        assert NOT_SOLVED in codes or UPDATE_FAILED in codes
+        if "collision" in extra:  # row limits: the kernel stops before the solve
+            assert PREPARED in codes
+        else:
+            assert NOT_SOLVED in codes or UPDATE_FAILED in codes
     assert codes[-1] != REDO and codes[-1] != NOT_SOLVED  # back in the kernel
 
 
@@ -233,7 +238,7 @@ def test_reset_rebuilds_the_fused_step_and_repeats_the_run(setup):
 
 @pytest.mark.parametrize("config", [
     {"solver": "lvi"}, {"solver": "rnn"}, {"orientation": "soft"},
-    {"orientation": "hard"}, {"relative": "hard"}, {"accel_max": 50.0}, {"compiled": False}])
+    {"orientation": "hard"}, {"relative": "hard"}, {"compiled": False}])
 def test_other_compositions_run_the_interpreted_step(setup, config):
     robot, q0, path, gl, gu = setup
     ctrl = Controller(robot, gl, gu, PlannerConfig(**config), duration=18.0)
@@ -245,7 +250,8 @@ def test_other_compositions_run_the_interpreted_step(setup, config):
 
 
 @pytest.mark.parametrize("config", [
-    {"scheme": "mvn"}, {"scheme": "rmp"}, {"scheme": "mke"}, {"collision": True}])
+    {"scheme": "mvn"}, {"scheme": "rmp"}, {"scheme": "mke"}, {"collision": True},
+    {"accel_max": 50.0}])
 def test_the_default_composition_is_fused(setup, config):
     robot, q0, path, gl, gu = setup
     for solver in ("daqp", "proxsuite"):
@@ -390,3 +396,25 @@ def test_fused_daqp_step_on_hands_cross_with_collision_relaxes_alike():
         assert np.array_equal(a, b), k
         q = q + s.config.dt * a
     assert made[0].counters == made[1].counters and made[0].counters.relaxed_steps > 1000
+
+
+@pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
+@pytest.mark.parametrize("method", ["mgddf", "gddf"])
+def test_fused_step_with_acceleration_limits_gives_the_interpreted_commands(setup, solver,
+                                                                          method):
+    """The acceleration limit's viable box (viability.viable_box_into) inside the kernel:
+    the same commands and the same conceded steps and joints (MGDDF's first steps concede)."""
+    robot, q0, _path, _gl, _gu = setup
+    fused, plain = _pair(setup, solver=solver, accel_max=50.0, bounds=BoundParams(method=method))
+    t, P, V = _ball_catch_inputs(setup, 6000)
+    q = q0.copy()
+    for k in range(len(t)):
+        qd = fused.step(float(t[k]), q, P[k], V[k])
+        ref = plain.step(float(t[k]), q, P[k], V[k])
+        assert np.abs(qd - ref).max() <= (0.0 if solver == "daqp" else 1e-9), k
+        q = q + 1e-3 * qd
+    fa, pa = fused.acceleration, plain.acceleration
+    assert fused._fused_step is not None and plain._fused_step is None
+    assert fa.conceded_steps == pa.conceded_steps
+    assert np.array_equal(fa.conceded_joints, pa.conceded_joints)
+    assert (fa.conceded_steps > 0) == (method == "mgddf")

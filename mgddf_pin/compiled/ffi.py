@@ -39,6 +39,23 @@ def _i32_pointer(typingctx, address):
     return sig, codegen
 
 
+@intrinsic
+def _b_pointer(typingctx, address):
+    """``(bool *) address`` (numpy's one-byte booleans)."""
+    sig = types.CPointer(types.boolean)(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def b_view(address, size):
+    """The ``size`` booleans at ``address`` as a 1-D array (no copy)."""
+    return carray(_b_pointer(address), (size,))
+
+
 @njit(cache=True, inline="always")
 def f64_view(address, size):
     """The ``size`` float64 values at ``address`` as a 1-D array (no copy)."""

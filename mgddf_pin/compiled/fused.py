@@ -2,7 +2,8 @@
 
 For the step's default objects — the hands' position task (:class:`~mgddf_pin.objectives.
 HandPositionTask`), the velocity limits then the moving-limit box (:class:`~mgddf_pin.limits.
-VelocityLimit`, :class:`~mgddf_pin.limits.GestureLimit`), no soft task; MVN, RMP or MKE — on a
+VelocityLimit`, :class:`~mgddf_pin.limits.GestureLimit`) or the acceleration limit's box
+(:class:`~mgddf_pin.limits.AccelerationLimit`), no soft task; MVN, RMP or MKE — on a
 model whose joints are the arm joints (``DualArm.plain_jacobian``),
 :class:`FusedStep` runs what :meth:`Controller.step <mgddf_pin.controller.Controller.step>` would
 run after its input checks, in the same order, with the same compiled functions
@@ -13,6 +14,7 @@ run after its input checks, in the same order, with the same compiled functions
     sigma(t) still on the moving limits' stretch?  else REDO (the interpreted step re-cuts it)
     [p_d | pd_dot] -> y;  f, J from Pinocchio's joint Jacobians;  b = pd_dot + K (p_d - f)
     box = clip(nu (L(t) - q), -qd_max, qd_max)       (eq. 34)
+      or, with the acceleration limit, its viable box around L(t) (viability.viable_box_into)
     RMP: c = lambda (q - q0);  MKE: M = CRBA(q)'s upper triangle, mirrored (CRBA: before)
     DAQP: daqp_update_ldp + daqp_solve, warm       (ProxSuite, or row limits such as the
                                                  collision dampers: return PREPARED; the
@@ -39,7 +41,8 @@ import pinocchio as pin
 from numba import float64, int32, int64, njit, types
 
 from ..solvers.daqp_workspace import UPDATE_D, UPDATE_M, UPDATE_RINV, UPDATE_V
-from .ffi import call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view
+from ..viability import viable_box_into
+from .ffi import b_view, call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view
 from .kernels import (
     affine_into,
     hand_kinematics,
@@ -57,9 +60,10 @@ FAR_TARGETS2 = 1e12
 # the address table ip (int64): sizes, then addresses
 (I_N, I_NB, I_Y, I_ROWS, I_BOUNDS, I_JT, I_TL, I_TR, I_SUPPORT, I_G, I_GX, I_VBOX, I_RAW, I_X,
  I_DAQP, I_UPDATE, I_SOLVE, I_WORK, I_QP, I_RES, I_FLAGS, I_MASK, I_RMP, I_C, I_Q0, I_MKE,
- I_INERTIA, I_H, I_SIZE) = range(29)
+ I_INERTIA, I_H, I_ACC, I_GL, I_L, I_QDPREV, I_QMIN, I_QMAX, I_QDMAX, I_AMAX, I_HLO, I_HHI,
+ I_SLO, I_SHI, I_CONC, I_SIZE) = range(42)
 # the scalars fp (float64)
-F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_SIZE = range(8)
+F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_ADT, F_NU, F_SIZE = range(10)
 
 
 _RV = types.Array(float64, 1, "A", readonly=True)  # inputs: any strides, read-only accepted
@@ -99,15 +103,23 @@ def fused_step(t, q, p_des, v_des, out, ip, fp):
     hand_rhs(y, fp[F_GAIN], bounds[1, n:n + 6])
     for i in range(6):
         bounds[0, n + i] = bounds[1, n + i]
-    # the box: nu (L(t) - q) projected onto the velocity limits
-    for i in range(n):
-        gx[4 + i] = q[i]
-    raw = f64_view2(ip[I_RAW], 2, n)
-    affine_into(f64_view2(ip[I_G], 2 * n, 4 + n), gx, raw.reshape(2 * n))
-    vbox = f64_view2(ip[I_VBOX], 2, n)
-    for r in range(2):
+    if ip[I_ACC] == 0:  # the box: nu (L(t) - q) projected onto the velocity limits
         for i in range(n):
-            bounds[r, i] = min(max(raw[r, i], vbox[0, i]), vbox[1, i])
+            gx[4 + i] = q[i]
+        raw = f64_view2(ip[I_RAW], 2, n)
+        affine_into(f64_view2(ip[I_G], 2 * n, 4 + n), gx, raw.reshape(2 * n))
+        vbox = f64_view2(ip[I_VBOX], 2, n)
+        for r in range(2):
+            for i in range(n):
+                bounds[r, i] = min(max(raw[r, i], vbox[0, i]), vbox[1, i])
+    else:  # the acceleration limit's viable box, around L(t) = P_segment @ phi
+        L = f64_view(ip[I_L], 2 * n)
+        affine_into(f64_view2(ip[I_GL], 2 * n, 4), gx[:4], L)
+        viable_box_into(q, f64_view(ip[I_QDPREV], n), L[:n], L[n:], f64_view(ip[I_QMIN], n),
+                        f64_view(ip[I_QMAX], n), f64_view(ip[I_QDMAX], n),
+                        f64_view(ip[I_AMAX], n), fp[F_ADT], fp[F_NU], bounds[0, :n],
+                        bounds[1, :n], f64_view(ip[I_HLO], n), f64_view(ip[I_HHI], n),
+                        f64_view(ip[I_SLO], n), f64_view(ip[I_SHI], n), b_view(ip[I_CONC], n))
     if ip[I_RMP] != 0:  # RMP's cost: c = lambda (q - q0)
         rmp_linear(q, f64_view(ip[I_Q0], n), fp[F_LAM], f64_view(ip[I_C], n))
     if ip[I_MKE] != 0:  # MKE's cost: M from CRBA's upper triangle (data.M, column-major)
@@ -150,7 +162,10 @@ class FusedStep:
         tl = d.oMf[robot.left_frame_id].translation
         tr = d.oMf[robot.right_frame_id].translation
         self._gesture = gesture
-        self._vbox = np.stack([ctrl._first_lo_hi[0][0], ctrl._first_lo_hi[1][0]])
+        acc = ctrl.acceleration
+        first = ctrl._first_lo_hi  # the velocity box (none with the acceleration limit)
+        self._vbox = (np.stack([first[0][0], first[1][0]]) if acc is None
+                      else np.zeros((2, n)))
         self._support = robot.hand_support()
         nb = ctrl._bounds.shape[1]
         self._keep = [ctrl._rows, ctrl._bounds, ctrl._raw, position._y, gesture._G, gesture._x,
@@ -167,6 +182,20 @@ class FusedStep:
         ip[I_GX] = _address(gesture._x, (4 + n,))
         ip[I_VBOX] = _address(self._vbox, (2, n))
         ip[I_RAW] = _address(ctrl._raw, (2, n))
+        if acc is not None:  # its box replaces the velocity and moving-limit boxes
+            b = acc._box
+            ip[I_ACC], ip[I_GL], ip[I_L] = 1, _address(gesture._Gl, (2 * n, 4)), _address(
+                acc._L, (2, n))
+            for i, a in ((I_QDPREV, acc._qd_prev), (I_QMIN, acc.q_min), (I_QMAX, acc.q_max),
+                         (I_QDMAX, acc.qd_max), (I_AMAX, acc.a_max), (I_HLO, b.hard_lo),
+                         (I_HHI, b.hard_hi), (I_SLO, b.soft_lo), (I_SHI, b.soft_hi)):
+                ip[i] = _address(a, (n,))
+            conc = b.band_conceded
+            if conc.shape != (n,) or conc.dtype != np.bool_ or not conc.flags.c_contiguous:
+                raise ValueError("fused step: band_conceded is not a contiguous (n,) bool array")
+            ip[I_CONC] = conc.ctypes.data
+            self._keep += [gesture._Gl, acc._L, acc._qd_prev, acc.q_min, acc.q_max, acc.qd_max,
+                           acc.a_max, b.hard_lo, b.hard_hi, b.soft_lo, b.soft_hi, conc]
         self.result = self.x = None
         if workspace is not None:
             update, solve, work, qp, res = workspace.addresses()
@@ -179,6 +208,8 @@ class FusedStep:
         fp = np.zeros(F_SIZE)
         fp[F_TAU], fp[F_TWO_RHO], fp[F_DT] = gesture.tau, 2.0 * gesture.rho, gesture.dt
         fp[F_SAFE], fp[F_GAIN] = float(gesture._safe), position.gain
+        if acc is not None:
+            fp[F_ADT], fp[F_NU] = acc.dt, acc.nu
         # the scheme's cost: MVN's never changes; RMP's c is written by the kernel; MKE's M
         # is Pinocchio's CRBA, called before the kernel (it leaves data.J to the next call)
         scheme = ctrl._scheme.name

@@ -139,7 +139,7 @@ class GestureLimit:
         s = self._basis(t)
         if s >= self._next:
             self._segment(s)
-        self._Gl.dot(self._phi, out=out.reshape(-1))
+        affine_into(self._Gl, self._phi, out.reshape(-1))
         return out
 
     def commit(self, qd: np.ndarray) -> None:
@@ -173,5 +173,5 @@ class GestureLimit:
 
     def limits_now(self, out: np.ndarray) -> np.ndarray:
         """``L`` (2, n) [rad] the last :meth:`box` steered towards (its segment at its time)."""
-        self._Gl.dot(self._phi, out=out.reshape(-1))
+        affine_into(self._Gl, self._phi, out.reshape(-1))
         return out
