@@ -28,8 +28,9 @@ step has a time budget (``PlannerConfig.budget``); when it is used up, or the la
 fails, the step returns the fallback command: the previous command clipped into this step's box
 (inside every limit by construction), counted as a *budget hit*.
 
-Where the objects are the default ones (hand positions, velocity limits then the moving-limit
-box; MVN, RMP or MKE; ProxSuite or DAQP), the step after its input checks runs *fused*:
+Where the objects are the default ones (hand positions; velocity limits then the moving-limit
+box, or the acceleration limit; MVN, RMP or MKE; any row limits; ProxSuite or DAQP), the step
+after its input checks runs *fused*:
 Pinocchio's calls, then one compiled call on the same buffers with the same kernels
 (:mod:`mgddf_pin.compiled.fused`); what that call does not cover (bad or far targets, a new
 stretch of the moving limits, an unsolved QP) it hands back to the interpreted code here.
