@@ -261,6 +261,7 @@ class Controller:
         self._fast = None  # the solver's bound in-place solve, after the first step
         self._fused_step: FusedStep | None = None  # compiled.fused, after the first step
         self._fused = self._fused_x = None  # its call, its solver's x
+        self._fused_post = False  # Python work between its call and the solve
         self._diagonal = False
         self._qshape = (n,)
         self._targets = self.position._y[:12]  # [p_des | v_des] of the step
@@ -340,11 +341,12 @@ class Controller:
         code = REDO if fused is None else fused(t, q, p_des, v_des, qd)
         if code >= 0:  # solved by DAQP and clipped into qd
             x, solved, iterations, checked = qd, True, code, True
-        elif code == PREPARED:  # rows, box (and cost) written: the row limits, then the
-            for lim, C_rows, l_rows in self._row_writes:  # solver's in-place solve
-                lim.write(t, q, C_rows, l_rows)  # (the kinematics are at q)
-            x, solved, iterations = self._fast(*self._fused_new)
-            checked = solved
+        elif code == PREPARED:  # the hands' rows, the box (and cost) written
+            if self._fused_post:  # other tasks, row limits, soft costs; then the solve
+                x, solved, iterations, checked = self._after_kernel(t, q)
+            else:  # ProxSuite's in-place solve
+                x, solved, iterations = self._fast(*self._fused_new)
+                checked = solved
         elif code != REDO:  # DAQP did not solve it: relaxation, as below
             x, solved, checked = self._fused_x, False, False
             iterations = 0 if code == UPDATE_FAILED else self._fused_step.iterations()
@@ -438,6 +440,26 @@ class Controller:
             self._fused_step.sync()
         return x, solved, iterations, checked
 
+    def _after_kernel(self, t: float, q: np.ndarray) -> tuple[np.ndarray, bool, int, bool]:
+        """The interpreted step's work after the fused kernel (PREPARED: the hands' rows and
+        the box are written): the other tasks' rows, the row limits' rows, the soft costs, the
+        solve; ``(x, solved, iterations, checked)`` as :meth:`_assemble_and_solve`."""
+        for write in self._writes[1:]:  # after the hands' positions, as interpreted
+            write(t, q)
+        for lim, C_rows, l_rows in self._row_writes:  # (the kinematics are at q)
+            lim.write(t, q, C_rows, l_rows)
+        if self._soft:
+            self._scheme.write(q, self._M, self._c, False)
+            self._add_soft_costs()
+            H_new = g_new = True
+        else:
+            H_new, g_new = self._fused_new
+        if H_new and self._diagonal:
+            x, solved, iterations = self._solve()
+            return x, solved, iterations, False
+        x, solved, iterations = self._fast(H_new, g_new)
+        return x, solved, iterations, solved
+
     def _count(self, relaxed: tuple[str, ...], budget_hit: bool) -> None:
         """The step's relaxation and fallback into ``info`` and the counters."""
         info, c = self.info, self.counters
@@ -481,13 +503,13 @@ class Controller:
 
     def _fuse(self) -> FusedStep | None:
         """The fused step (:mod:`mgddf_pin.compiled.fused`) if the step's objects are the
-        default ones (hand positions; velocity limits, then the moving-limit box, or the
-        acceleration limit's box; MVN, RMP or MKE; no soft tasks; ``DualArm.plain_jacobian``;
-        any row limits) and the solver is
+        default ones (hand positions first, then any tasks; velocity limits, then the
+        moving-limit box, or the acceleration limit's box; MVN, RMP or MKE;
+        ``DualArm.plain_jacobian``; any row limits) and the solver is
         bound to the buffers (after the run's first step), else None."""
         if not (self.config.compiled and self.robot.plain_jacobian and self._fast is not None
-                and type(self._scheme) in (MVN, RMP, MKE) and not self._soft
-                and self.tasks == [self.position] and type(self.position) is HandPositionTask
+                and type(self._scheme) in (MVN, RMP, MKE) and self.tasks[0] is self.position
+                and type(self.position) is HandPositionTask
                 and type(self.gesture) is GestureLimit):
             return None
         acc = self.acceleration
@@ -498,12 +520,15 @@ class Controller:
                      and type(acc) is AccelerationLimit and acc.gesture is self.gesture)
         if not (default_box or accel_box):
             return None
+        # what Python does between the kernel and the solve: the other tasks (orientation,
+        # relative, user tasks: Python target functions, log3), the row limits (coal), the
+        # soft costs
+        self._fused_post = len(self.tasks) > 1 or bool(self._row_writes) or bool(self._soft)
         name = getattr(self.solver, "name", "")
-        if name == "daqp" and not self._row_writes:  # DAQP's C calls inside the kernel
+        if name == "daqp" and not self._fused_post:  # DAQP's C calls inside the kernel
             workspace = self.solver.bound_workspace(self._problem)
             return None if workspace is None else FusedStep(self, workspace)
-        # ProxSuite, or row limits (Python, e.g. coal's distances): the kernel stops before
-        # the solve, and the step writes the rows and calls the solver's in-place solve
+        # ProxSuite, or Python work before the solve: the kernel stops before the solve
         return FusedStep(self) if name in ("daqp", "proxsuite") else None
 
     def _shorten(self) -> None:

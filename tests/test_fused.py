@@ -236,9 +236,7 @@ def test_reset_rebuilds_the_fused_step_and_repeats_the_run(setup):
     assert np.array_equal(runs[0], runs[1])
 
 
-@pytest.mark.parametrize("config", [
-    {"solver": "lvi"}, {"solver": "rnn"}, {"orientation": "soft"},
-    {"orientation": "hard"}, {"relative": "hard"}, {"compiled": False}])
+@pytest.mark.parametrize("config", [{"solver": "lvi"}, {"solver": "rnn"}, {"compiled": False}])
 def test_other_compositions_run_the_interpreted_step(setup, config):
     robot, q0, path, gl, gu = setup
     ctrl = Controller(robot, gl, gu, PlannerConfig(**config), duration=18.0)
@@ -249,9 +247,47 @@ def test_other_compositions_run_the_interpreted_step(setup, config):
     assert ctrl._fused_step is None
 
 
+def test_a_user_box_limit_runs_the_interpreted_step(setup):
+    """A box limit of the user's (here a second, tighter velocity box) is not in the kernel."""
+    from mgddf_pin.limits import VelocityLimit
+
+    robot, q0, path, gl, gu = setup
+    ctrl = Controller(robot, gl, gu, PlannerConfig(solver="daqp"), duration=18.0,
+                      limits=[VelocityLimit(0.5 * robot.qd_max)])
+    ctrl.reset(q0)
+    t, P, V = _ball_catch_inputs(setup, 3)
+    for k in range(3):
+        qd = ctrl.step(float(t[k]), q0, P[k], V[k])
+    assert ctrl._fused_step is None and (np.abs(qd) <= 0.5 * robot.qd_max + 1e-12).all()
+
+
+@pytest.mark.parametrize(("solver", "extra"), [
+    ("daqp", {"orientation": "soft"}), ("daqp", {"orientation": "hard"}),
+    ("daqp", {"relative": "soft"}), ("daqp", {"relative": "hard"}),
+    ("daqp", {"orientation": "soft", "scheme": "mke"}),
+    ("proxsuite", {"orientation": "soft"}), ("proxsuite", {"relative": "hard"}),
+    ("daqp", {"orientation": "soft", "accel_max": 50.0, "collision": True})])
+def test_fused_step_with_other_tasks_gives_the_interpreted_commands(setup, solver, extra):
+    """Tasks after the hands' positions (orientation, relative; hard or soft) write their rows
+    in Python between the kernel and the solve. (Hard orientation relaxes nearly every step
+    here: the ball catch's hands cannot hold their start orientations.)"""
+    robot, q0, _path, _gl, _gu = setup
+    fused, plain = _pair(setup, solver=solver, **extra)
+    t, P, V = _ball_catch_inputs(setup, 3000)
+    q = q0.copy()
+    for k in range(len(t)):
+        qd = fused.step(float(t[k]), q, P[k], V[k])
+        ref = plain.step(float(t[k]), q, P[k], V[k])
+        assert np.abs(qd - ref).max() <= (0.0 if solver == "daqp" else 1e-9), k
+        q = q + 1e-3 * qd
+    assert fused._fused_step is not None and fused._fused_post
+    assert fused.counters == plain.counters
+
+
 @pytest.mark.parametrize("config", [
     {"scheme": "mvn"}, {"scheme": "rmp"}, {"scheme": "mke"}, {"collision": True},
-    {"accel_max": 50.0}])
+    {"accel_max": 50.0}, {"orientation": "soft"}, {"orientation": "hard"},
+    {"relative": "hard"}])
 def test_the_default_composition_is_fused(setup, config):
     robot, q0, path, gl, gu = setup
     for solver in ("daqp", "proxsuite"):

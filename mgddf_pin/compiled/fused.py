@@ -150,7 +150,9 @@ class FusedStep:
     p_des, v_des, out) -> code`` runs Pinocchio's two calls and :func:`fused_step`.
 
     ``workspace``: the DAQP workspace the solver bound to the controller's buffers, or None
-    (ProxSuite, or row limits: the kernel stops at PREPARED). Holds every array whose address
+    (ProxSuite, or work left for Python before the solve: the kernel stops at PREPARED).
+    ``H_new``, ``g_new``: whether the kernel's cost changes H, g each step (the solver's
+    update flags); with soft tasks the kernel writes no cost. Holds every array whose address
     it passes.
     """
 
@@ -212,7 +214,8 @@ class FusedStep:
             fp[F_ADT], fp[F_NU] = acc.dt, acc.nu
         # the scheme's cost: MVN's never changes; RMP's c is written by the kernel; MKE's M
         # is Pinocchio's CRBA, called before the kernel (it leaves data.J to the next call)
-        scheme = ctrl._scheme.name
+        # (with soft tasks the controller writes the cost, M + their rows, in Python)
+        scheme = "" if ctrl._soft else ctrl._scheme.name
         self.H_new, self.g_new = scheme == "mke", scheme == "rmp"
         if scheme == "rmp":
             q0 = ctrl._scheme.q0
