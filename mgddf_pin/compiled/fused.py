@@ -1,13 +1,12 @@
-"""The fused step: the whole control step after Pinocchio in one compiled call.
+"""The fused step: the control step after Pinocchio in one compiled call.
 
-For the step's default objects — the hands' position task (:class:`~mgddf_pin.objectives.
-HandPositionTask`), the velocity limits then the moving-limit box (:class:`~mgddf_pin.limits.
-VelocityLimit`, :class:`~mgddf_pin.limits.GestureLimit`) or the acceleration limit's box
-(:class:`~mgddf_pin.limits.AccelerationLimit`), no soft task; MVN, RMP or MKE — on a
-model whose joints are the arm joints (``DualArm.plain_jacobian``),
-:class:`FusedStep` runs what :meth:`Controller.step <mgddf_pin.controller.Controller.step>` would
-run after its input checks, in the same order, with the same compiled functions
-(:mod:`mgddf_pin.compiled.kernels`)::
+When the hands' position task (:class:`~mgddf_pin.objectives.HandPositionTask`) comes first and
+the box is the default one -- the velocity limits then the moving-limit box
+(:class:`~mgddf_pin.limits.VelocityLimit`, :class:`~mgddf_pin.limits.GestureLimit`), or the
+acceleration limit's box (:class:`~mgddf_pin.limits.AccelerationLimit`) -- with MVN, RMP or MKE,
+on a model whose joints are the arm joints (``DualArm.plain_jacobian``), :class:`FusedStep`
+runs what :meth:`Controller.step <mgddf_pin.controller.Controller.step>` would run after its
+input checks, with the same compiled functions (:mod:`mgddf_pin.compiled.kernels`)::
 
     q and the targets finite, the targets nearer than 1000 km?   else REDO (the interpreted
                                                  step: its error, or its scaled QP)
@@ -16,10 +15,15 @@ run after its input checks, in the same order, with the same compiled functions
     box = clip(nu (L(t) - q), -qd_max, qd_max)       (eq. 34)
       or, with the acceleration limit, its viable box around L(t) (viability.viable_box_into)
     RMP: c = lambda (q - q0);  MKE: M = CRBA(q)'s upper triangle, mirrored (CRBA: before)
-    DAQP: daqp_update_ldp + daqp_solve, warm       (ProxSuite, or row limits such as the
-                                                 collision dampers: return PREPARED; the
-                                                 controller writes the rows and solves)
+      (no cost with soft tasks: the controller writes M + their rows)
+    DAQP: daqp_update_ldp + daqp_solve, warm       (else return PREPARED: see below)
     qd = clip(x, box)                               solved: its iteration count (>= 0)
+
+PREPARED: the solve is ProxSuite's, or Python work is left before it -- further tasks
+(orientation, relative, user tasks), row limits (the collision dampers), soft costs -- which
+the controller then does in the interpreted step's order (``Controller._after_kernel``) before
+the solver's in-place solve. The kernel's order differs from the interpreted step's only in
+writing the box before those rows, and neither reads the other.
 
 What it does not cover it hands back (REDO before anything is written, NOT_SOLVED after the
 solve): the controller then runs its interpreted code for that step — the error of bad input,
