@@ -261,12 +261,15 @@ class Controller:
         self._fast = None  # the solver's bound in-place solve, after the first step
         self._fused_step: FusedStep | None = None  # compiled.fused, after the first step
         self._fused = self._fused_x = None  # its call, its solver's x
-        self._fused_post = False  # Python work between its call and the solve
         self._diagonal = False
         self._qshape = (n,)
         self._targets = self.position._y[:12]  # [p_des | v_des] of the step
         self._targets_dot = self._targets.dot
         self._writes = tuple(task.write for task in self.tasks)  # bound once: the step's loop
+        # what a fused step leaves to Python before the solve: the tasks after the hands'
+        # positions (orientation, relative, user tasks), the row limits, the soft costs
+        self._writes_after = self._writes[1:]
+        self._fused_post = bool(self._writes_after or self._row_writes or self._soft)
         self._flagged = False  # the last step was relaxed or a budget hit (info to clear)
         self._set_limits(self.limits)
 
@@ -345,8 +348,7 @@ class Controller:
             if self._fused_post:  # other tasks, row limits, soft costs; then the solve
                 x, solved, iterations, checked = self._after_kernel(t, q)
             else:  # ProxSuite's in-place solve
-                x, solved, iterations = self._fast(*self._fused_new)
-                checked = solved
+                x, solved, iterations, checked = self._solve_with(*self._fused_new)
         elif code != REDO:  # DAQP did not solve it: relaxation, as below
             x, solved, checked = self._fused_x, False, False
             iterations = 0 if code == UPDATE_FAILED else self._fused_step.iterations()
@@ -400,9 +402,7 @@ class Controller:
             write(t, q)
         if not yy < FAR_TARGETS2:  # targets beyond 1000 km (or overflowing): a scaled QP
             self._shorten()
-        if self._row_writes:  # after the tasks: the kinematics are at q
-            for lim, C_rows, l_rows in self._row_writes:
-                lim.write(t, q, C_rows, l_rows)
+        self._write_row_limits(t, q)  # after the tasks: the kinematics are at q
         box, raw = self._box, self._raw
         full_lo, full_hi = self._first_lo_hi  # the first box, each row repeated (for the clip)
         if full_lo is None:
@@ -422,43 +422,50 @@ class Controller:
                 full[0, :], full[1, :] = box[0], box[1]
         fast = self._fast
         if self._soft:
-            self._scheme.write(q, self._M, self._c, fast is None)
-            self._add_soft_costs()
+            self._soft_cost(q, fast is None)
             H_new = g_new = True
         elif fast is not None and self._scheme_constant:  # MVN: M and c written once
             H_new = g_new = False
         else:
             H_new, g_new = self._scheme.write(q, self.H, self.g, fast is None)
-        # ---- solve
-        if fast is not None and not (H_new and self._diagonal):
-            x, solved, iterations = fast(H_new, g_new)
-            checked = solved  # ProxQP / DAQP report no success on NaN: a solved x is finite
-        else:
-            x, solved, iterations = self._solve()
-            checked = False
+        solution = self._solve_with(H_new, g_new)
         if self._fused_step is not None:  # the moving limits may have a new stretch
             self._fused_step.sync()
-        return x, solved, iterations, checked
+        return solution
+
+    def _write_row_limits(self, t: float, q: np.ndarray) -> None:
+        """The row limits' rows ``C qd >= l`` at ``q`` (after the tasks: the kinematics are
+        at ``q``)."""
+        for lim, C_rows, l_rows in self._row_writes:
+            lim.write(t, q, C_rows, l_rows)
+
+    def _soft_cost(self, q: np.ndarray, first: bool) -> None:
+        """The scheme's ``(M, c)`` plus the soft tasks' rows into ``H``, ``g``."""
+        self._scheme.write(q, self._M, self._c, first)
+        self._add_soft_costs()
+
+    def _solve_with(self, H_new: bool, g_new: bool) -> tuple[np.ndarray, bool, int, bool]:
+        """The step's solve (``H_new``, ``g_new``: H, g changed since the last); ``(x, solved,
+        iterations, checked)``: the bound in-place solve, or the solver's own path (the first
+        step, a diagonal Hessian that changed)."""
+        fast = self._fast
+        if fast is not None and not (H_new and self._diagonal):
+            x, solved, iterations = fast(H_new, g_new)
+            return x, solved, iterations, solved  # no success on NaN: a solved x is finite
+        x, solved, iterations = self._solve()
+        return x, solved, iterations, False
 
     def _after_kernel(self, t: float, q: np.ndarray) -> tuple[np.ndarray, bool, int, bool]:
         """The interpreted step's work after the fused kernel (PREPARED: the hands' rows and
         the box are written): the other tasks' rows, the row limits' rows, the soft costs, the
         solve; ``(x, solved, iterations, checked)`` as :meth:`_assemble_and_solve`."""
-        for write in self._writes[1:]:  # after the hands' positions, as interpreted
+        for write in self._writes_after:  # after the hands' positions, as interpreted
             write(t, q)
-        for lim, C_rows, l_rows in self._row_writes:  # (the kinematics are at q)
-            lim.write(t, q, C_rows, l_rows)
+        self._write_row_limits(t, q)
         if self._soft:
-            self._scheme.write(q, self._M, self._c, False)
-            self._add_soft_costs()
-            H_new = g_new = True
-        else:
-            H_new, g_new = self._fused_new
-        if H_new and self._diagonal:
-            x, solved, iterations = self._solve()
-            return x, solved, iterations, False
-        x, solved, iterations = self._fast(H_new, g_new)
-        return x, solved, iterations, solved
+            self._soft_cost(q, False)
+            return self._solve_with(True, True)
+        return self._solve_with(*self._fused_new)
 
     def _count(self, relaxed: tuple[str, ...], budget_hit: bool) -> None:
         """The step's relaxation and fallback into ``info`` and the counters."""
@@ -520,10 +527,6 @@ class Controller:
                      and type(acc) is AccelerationLimit and acc.gesture is self.gesture)
         if not (default_box or accel_box):
             return None
-        # what Python does between the kernel and the solve: the other tasks (orientation,
-        # relative, user tasks: Python target functions, log3), the row limits (coal), the
-        # soft costs
-        self._fused_post = len(self.tasks) > 1 or bool(self._row_writes) or bool(self._soft)
         name = getattr(self.solver, "name", "")
         if name == "daqp" and not self._fused_post:  # DAQP's C calls inside the kernel
             workspace = self.solver.bound_workspace(self._problem)
