@@ -17,37 +17,24 @@ from numba import carray, njit, types
 from numba.extending import intrinsic
 
 
-@intrinsic
-def _f64_pointer(typingctx, address):
-    """``(double *) address``."""
-    sig = types.CPointer(types.float64)(types.int64)
+def _pointer_cast(item: types.Type):
+    """An intrinsic ``address (int64) -> (item *) address``."""
 
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+    @intrinsic
+    def cast(typingctx, address):
+        sig = types.CPointer(item)(types.int64)
 
-    return sig, codegen
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
 
+        return sig, codegen
 
-@intrinsic
-def _i32_pointer(typingctx, address):
-    """``(int32_t *) address``."""
-    sig = types.CPointer(types.int32)(types.int64)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
-
-    return sig, codegen
+    return cast
 
 
-@intrinsic
-def _b_pointer(typingctx, address):
-    """``(bool *) address`` (numpy's one-byte booleans)."""
-    sig = types.CPointer(types.boolean)(types.int64)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
-
-    return sig, codegen
+_f64_pointer = _pointer_cast(types.float64)
+_i32_pointer = _pointer_cast(types.int32)
+_b_pointer = _pointer_cast(types.boolean)  # numpy's one-byte booleans
 
 
 @njit(cache=True, inline="always")

@@ -142,10 +142,14 @@ def fused_step(t, q, p_des, v_des, out, ip, fp):
     return flags[1]
 
 
-def _address(a: np.ndarray, shape: tuple[int, ...]) -> int:
-    if a.shape != shape or a.dtype != np.float64 or not a.flags.c_contiguous:
-        raise ValueError(f"fused step: buffer {a.shape} {a.dtype} is not a C-contiguous "
-                         f"float64 array of shape {shape}")
+def _address(a: np.ndarray, shape: tuple[int, ...], dtype: type = np.float64,
+             order: str = "C") -> int:
+    """The data address of ``a`` after checking it is the array the kernel reads there: of
+    ``shape`` and ``dtype``, contiguous in ``order`` ("C", or "F" for Pinocchio's matrices)."""
+    contiguous = a.flags.c_contiguous if order == "C" else a.flags.f_contiguous
+    if a.shape != shape or a.dtype != dtype or not contiguous:
+        raise ValueError(f"fused step: buffer {a.shape} {a.dtype} is not an {order}-contiguous "
+                         f"{np.dtype(dtype)} array of shape {shape}")
     return a.ctypes.data
 
 
@@ -197,9 +201,7 @@ class FusedStep:
                          (I_HHI, b.hard_hi), (I_SLO, b.soft_lo), (I_SHI, b.soft_hi)):
                 ip[i] = _address(a, (n,))
             conc = b.band_conceded
-            if conc.shape != (n,) or conc.dtype != np.bool_ or not conc.flags.c_contiguous:
-                raise ValueError("fused step: band_conceded is not a contiguous (n,) bool array")
-            ip[I_CONC] = conc.ctypes.data
+            ip[I_CONC] = _address(conc, (n,), np.bool_)
             self._keep += [gesture._Gl, acc._L, acc._qd_prev, acc.q_min, acc.q_max, acc.qd_max,
                            acc.a_max, b.hard_lo, b.hard_hi, b.soft_lo, b.soft_hi, conc]
         self.result = self.x = None
@@ -240,17 +242,14 @@ class FusedStep:
 
         if scheme == "mke":
             crba, M = pin.crba, d.M  # d.M: a view, refreshed in place by crba
-            if M.shape != (n, n) or not M.flags.f_contiguous:
-                raise ValueError(f"fused step: data.M {M.shape} is not a column-major ({n}, {n})")
-            ip[I_MKE], ip[I_INERTIA], ip[I_H] = 1, M.ctypes.data, _address(ctrl.H, (n, n))
+            ip[I_MKE], ip[I_INERTIA] = 1, _address(M, (n, n), order="F")
+            ip[I_H] = _address(ctrl.H, (n, n))
             self._keep += [M, ctrl.H]
 
             def call_mke(t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
                          out: np.ndarray) -> int:
                 crba(m, d, q)  # M(q) into data.M: before the joint Jacobians the kernel reads
-                cjj(m, d, q)
-                ufp(m, d)
-                return kernel(t, q, p_des, v_des, out, ip, fp)
+                return call(t, q, p_des, v_des, out)
 
             self.call = call_mke
         else:
