@@ -88,6 +88,28 @@ def _ball_catch_inputs(setup, steps: int, every: int = 1):
     return t, P, V
 
 
+# [rad/s] fused against interpreted on closed loops without ProxSuite's relaxed stretches:
+# DAQP gives the same bits; ProxSuite too in every run, but its last bits may follow memory
+# alignment (ATOL)
+CLOSED_LOOP_ATOL = {"daqp": 0.0, "proxsuite": 1e-9}
+
+
+def _closed_loop(fused: Controller, plain: Controller, q0, t, P, V, atol: float,
+                 dt: float = 1e-3, after_step=None) -> np.ndarray:
+    """Step both controllers on the same inputs at times ``t``, closing the loop (Euler, ``dt``)
+    on the fused one's commands; each command within ``atol`` of the other's (0: bit for bit).
+    ``after_step(k)`` runs after both steps. The final posture."""
+    q = q0.copy()
+    for k in range(len(t)):
+        qd = fused.step(float(t[k]), q, P[k], V[k])
+        ref = plain.step(float(t[k]), q, P[k], V[k])
+        assert np.abs(qd - ref).max() <= atol, k
+        if after_step is not None:
+            after_step(k)
+        q = q + dt * qd
+    return q
+
+
 @pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
 @pytest.mark.parametrize(("method", "scheme"), [
     ("gddf", "mvn"), ("mgddf", "mvn"), ("mgddf-safe", "mvn"), ("mgddf", "rmp"), ("mgddf", "mke")])
@@ -96,19 +118,15 @@ def test_fused_step_gives_the_interpreted_commands_on_the_ball_catch(setup, solv
     robot, q0, _path, _gl, _gu = setup
     fused, plain = _pair(setup, solver=solver, scheme=scheme, bounds=BoundParams(method=method))
     t, P, V = _ball_catch_inputs(setup, 18000)
-    q = q0.copy()
     codes: list[int] = []
-    for k in range(len(t)):
-        qd = fused.step(float(t[k]), q, P[k], V[k])
-        ref = plain.step(float(t[k]), q, P[k], V[k])
-        if solver == "daqp":  # the same floats in the same order: the same bits
-            assert np.array_equal(qd, ref), k
+
+    def after_step(k: int) -> None:
+        if solver == "daqp":  # the same floats in the same order: the same iterations
             assert fused.info.iterations == plain.info.iterations
-        else:  # bitwise here too, but ProxQP's last bits may follow memory alignment (ATOL)
-            assert np.abs(qd - ref).max() <= 1e-9, k
         if k == 0:
             _record_codes(fused, codes)
-        q = q + 1e-3 * qd
+
+    _closed_loop(fused, plain, q0, t, P, V, CLOSED_LOOP_ATOL[solver], after_step=after_step)
     fast = [c for c in codes if (c >= 0 if solver == "daqp" else c == PREPARED)]
     assert len(fast) > 0.99 * len(codes)  # the fused kernel ran the steps
     redo = codes.count(REDO)
@@ -274,12 +292,7 @@ def test_fused_step_with_other_tasks_gives_the_interpreted_commands(setup, solve
     robot, q0, _path, _gl, _gu = setup
     fused, plain = _pair(setup, solver=solver, **extra)
     t, P, V = _ball_catch_inputs(setup, 3000)
-    q = q0.copy()
-    for k in range(len(t)):
-        qd = fused.step(float(t[k]), q, P[k], V[k])
-        ref = plain.step(float(t[k]), q, P[k], V[k])
-        assert np.abs(qd - ref).max() <= (0.0 if solver == "daqp" else 1e-9), k
-        q = q + 1e-3 * qd
+    _closed_loop(fused, plain, q0, t, P, V, CLOSED_LOOP_ATOL[solver])
     assert fused._fused_step is not None and fused._fused_post
     assert fused.counters == plain.counters
 
@@ -382,11 +395,7 @@ duration = 1.2
             ctrl.reset(s.q0)
         t = np.arange(1200) * 1e-3
         P, V = s.path.sample(t)
-        q = s.q0.copy()
-        for k in range(1200):
-            a, b = (ctrl.step(float(t[k]), q, P[k], V[k]) for ctrl in made)
-            assert np.abs(a - b).max() <= ATOL[solver], (solver, k)
-            q = q + 1e-3 * a
+        q = _closed_loop(*made, s.q0, t, P, V, ATOL[solver])
         assert made[0]._fused_step is not None and made[1]._fused_step is None
         assert np.abs(q - s.q0).max() > 0.01  # the arms moved
 
@@ -398,12 +407,7 @@ def test_fused_step_with_collision_rows_gives_the_interpreted_commands(setup, so
     robot, q0, _path, _gl, _gu = setup
     fused, plain = _pair(setup, solver=solver, collision=True)
     t, P, V = _ball_catch_inputs(setup, 6000)
-    q = q0.copy()
-    for k in range(len(t)):
-        qd = fused.step(float(t[k]), q, P[k], V[k])
-        ref = plain.step(float(t[k]), q, P[k], V[k])
-        assert np.abs(qd - ref).max() <= (0.0 if solver == "daqp" else 1e-9), k
-        q = q + 1e-3 * qd
+    _closed_loop(fused, plain, q0, t, P, V, CLOSED_LOOP_ATOL[solver])
     assert fused._fused_step is not None and np.count_nonzero(fused.l > -1e29) > 0
 
 
@@ -426,11 +430,7 @@ def test_fused_daqp_step_on_hands_cross_with_collision_relaxes_alike():
     steps = round(s.duration / s.config.dt)
     t = np.arange(steps) * s.config.dt
     P, V = s.path.sample(t)
-    q = s.q0.copy()
-    for k in range(steps):
-        a, b = (ctrl.step(float(t[k]), q, P[k], V[k]) for ctrl in made)
-        assert np.array_equal(a, b), k
-        q = q + s.config.dt * a
+    _closed_loop(*made, s.q0, t, P, V, 0.0, dt=s.config.dt)
     assert made[0].counters == made[1].counters and made[0].counters.relaxed_steps > 1000
 
 
@@ -443,12 +443,7 @@ def test_fused_step_with_acceleration_limits_gives_the_interpreted_commands(setu
     robot, q0, _path, _gl, _gu = setup
     fused, plain = _pair(setup, solver=solver, accel_max=50.0, bounds=BoundParams(method=method))
     t, P, V = _ball_catch_inputs(setup, 6000)
-    q = q0.copy()
-    for k in range(len(t)):
-        qd = fused.step(float(t[k]), q, P[k], V[k])
-        ref = plain.step(float(t[k]), q, P[k], V[k])
-        assert np.abs(qd - ref).max() <= (0.0 if solver == "daqp" else 1e-9), k
-        q = q + 1e-3 * qd
+    _closed_loop(fused, plain, q0, t, P, V, CLOSED_LOOP_ATOL[solver])
     fa, pa = fused.acceleration, plain.acceleration
     assert fused._fused_step is not None and plain._fused_step is None
     assert fa.conceded_steps == pa.conceded_steps
