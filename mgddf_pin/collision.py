@@ -62,6 +62,7 @@ import pinocchio as pin
 
 from .exceptions import ParameterError
 from .robot import DualArm
+from .viability import stopping_distance
 
 INACTIVE = -1e30  # lower bound of a row that constrains nothing
 DEFAULT_SECURITY = 0.01  # [m]
@@ -69,7 +70,10 @@ DEFAULT_INFLUENCE = 0.05  # [m]
 DEFAULT_GAIN = 1.0  # [m/s]
 SAFETY_FACTOR = 2.0  # xi dt <= (d_i - d_s) / SAFETY_FACTOR
 GJK_TOLERANCE = 1e-9  # [m] coal's GJK tolerance (its default 1e-6 is a 1e-6 m noise)
-MAX_ROWS = 24  # rows of the collision limit (CollisionLimit)
+MAX_ROWS = 24  # damper and braking rows of the collision limit (CollisionLimit)
+VERIFY_ROWS = 4  # rows kept free for CollisionLimit.verify's corrective rows
+VERIFY_TOL = 1e-9  # [m] a predicted distance this far under d_s is coal's noise (accepted)
+VERIFY_MARGIN = 1e-6  # [m] a corrective row asks for this much more than d_s
 
 
 class CollisionWarning(UserWarning):
@@ -346,77 +350,189 @@ def checked_pairs_model(robot: DualArm, ignore: Iterable[Sequence[str]], q0: np.
 
 
 class CollisionLimit:
-    """Inequality rows ``C qd >= l``: one velocity damper per pair inside ``d_i`` (module doc).
+    """Inequality rows ``C qd >= l``: the dampers, the braking rows and the verified next step
+    (module doc: the rows, the guarantees and their proofs).
 
     model: the :class:`CollisionModel`; security, influence: ``d_s < d_i`` [m]; gain: ``xi``
-    [m/s]; dt: control period [s] (checks ``xi dt <= (d_i - d_s) / 2``); max_rows: the fixed
-    number of rows, at most one per candidate pair (default :data:`MAX_ROWS`).
+    [m/s]; dt: control period [s] (checks ``xi dt <= (d_i - d_s) / 2``); max_rows: the number
+    of damper and braking rows, at most one of each per candidate pair (default
+    :data:`MAX_ROWS`); a_max: the joints' acceleration limits (n,) [rad/s^2], or None (no
+    acceleration limit: no braking rows).
 
-    **Rows.** ``rows`` is fixed. A pair that comes inside ``d_i`` takes a free row (nearest
-    pairs first) and keeps it while it stays inside, so the solver's warm start sees the same
-    constraint in the same row from step to step; a free row is a zero row with ``l = -1e30``.
-    Each ProxQP iteration costs more with every row (89 candidate rows on the embedded humanoid
-    took 4 iterations of ~25 us where 16 rows take 2.4 of ~12 us), hence the cap. When more
-    pairs than rows are inside ``d_i``, the nearest ``rows`` pairs get them and the farther
-    ones are not constrained that step (counted in ``dropped_steps``: 0 on
-    ``robots/hands_cross.toml``, at most 18 pairs at once; Baxter's crossing had up to 34).
+    **Rows.** ``rows`` is fixed: ``max_rows`` rows for the dampers and braking rows, then
+    :data:`VERIFY_ROWS` rows kept free for :meth:`verify`'s corrective rows. A pair that
+    needs a row takes a free one (nearest pairs first) and keeps it while it needs it, so the
+    solver's warm start sees the same constraint in the same row from step to step; a free row
+    is a zero row with ``l = -1e30``. Each ProxQP iteration costs more with every row (89
+    candidate rows on the embedded humanoid took 4 iterations of ~25 us where 16 rows take 2.4
+    of ~12 us), hence the cap. When more rows are needed than there are, the nearest pairs get
+    them and the farther ones are not constrained that step (counted in ``dropped_steps``: 0
+    on ``robots/hands_cross.toml``, at most 18 pairs at once; Baxter's crossing had up to 34).
 
     Reads the joint Jacobians and placements of ``robot.data`` that the hands' kinematics
-    computed in the same step. Records per run: ``active_steps`` (steps with at least one pair
-    inside ``d_i``), ``max_active`` (most pairs at once) and ``min_distance`` [m] (over the
-    pairs the broad phase passed to coal).
+    computed in the same step; :meth:`verify` works on its own ``pin.Data`` and
+    ``pin.GeometryData``. Records per run: ``active_steps`` (steps with at least one row),
+    ``max_active`` (most pairs needing a row at once), ``min_distance`` [m] (over the pairs the
+    broad phase passed to coal), ``braking_steps`` (steps with a braking row),
+    ``verify_checks`` (candidate commands checked), ``verify_rejections`` (rejected ones: a
+    pair would have gone below ``d_s``) and ``verify_min`` [m] (the smallest predicted
+    distance of an accepted command).
     """
 
     name = "collision"
 
     def __init__(self, model: CollisionModel, security: float = DEFAULT_SECURITY,
                  influence: float = DEFAULT_INFLUENCE, gain: float = DEFAULT_GAIN,
-                 dt: float = 1e-3, max_rows: int | None = None) -> None:
+                 dt: float = 1e-3, max_rows: int | None = None,
+                 a_max: np.ndarray | None = None) -> None:
         validate_collision_params(security, influence, gain, dt)
         self.model = model
         self.robot = model.robot
+        n = self.robot.n
         self.d_s, self.d_i, self.xi = float(security), float(influence), float(gain)
-        self.rows = min(len(model.all_pairs), MAX_ROWS if max_rows is None else int(max_rows))
-        self.active_steps = self.dropped_steps = self.max_active = 0
-        self.min_distance = math.inf
-        self._steps_active = False
+        self.dt = float(dt)
+        if a_max is not None:
+            a_max = np.broadcast_to(np.asarray(a_max, float), (n,)).copy()
+            if not (np.isfinite(a_max).all() and (a_max > 0).all()):
+                raise ParameterError(f"collision: acceleration limits {a_max} must be finite "
+                                     f"and > 0 rad/s^2 (one per arm joint)")
+        self.a_max = a_max
+        self.main_rows = min(len(model.all_pairs) * (1 if a_max is None else 2),
+                             MAX_ROWS if max_rows is None else int(max_rows))
+        self.rows = self.main_rows + VERIFY_ROWS
+        self._qd_prev = np.zeros(n)
+        self._clear_counts()
         self._prepare()
 
+    def _clear_counts(self) -> None:
+        self.active_steps = self.dropped_steps = self.max_active = self.braking_steps = 0
+        self.verify_checks = self.verify_rejections = 0
+        self.min_distance = self.verify_min = math.inf
+
     def _prepare(self) -> None:
-        cm = self.model
+        cm, robot = self.model, self.robot
         pa, pb = cm.pairs[:, 0], cm.pairs[:, 1]
+        P, n = len(pa), robot.n
         # the pairs' motion bound: |d(q) - d(q_prev)| <= (R_a + R_b) |q - q_prev| (reach)
         R = self.model.reach()
         self._Rp = np.ascontiguousarray(R[pa] + R[pb])  # (P, n)
-        self._slack = np.full(len(pa), -1.0)  # lower bound of d - d_i; < 0: compute d
-        self._due = np.zeros(len(pa), bool)
-        self._q_prev = np.zeros(self.robot.n)
-        self._dq = np.zeros(self.robot.n)
-        self._move = np.zeros(len(pa))
+        self._slack = np.full(P, -1.0)  # lower bound of d - d_i; < 0: compute d
+        self._lower = np.full(P, -math.inf)  # lower bound of d at this step's q [m]
+        self._due = np.zeros(P, bool)
+        self._q_prev = np.zeros(n)
+        self._dq = np.zeros(n)
+        self._move = np.zeros(P)
         self._fresh = True
-        self._idx_v = None if self.robot._identity else self.robot._idx_v
+        self._idx_v = None if robot._identity else robot._idx_v
         self._row_of = cm.index.copy()  # kept pair -> its index in the geometry model
         # per kept pair, its bodies that move: (parent joint, sign, 0 for a / 1 for b); the
         # world (joint 0) contributes nothing to a row
         self._movers = [tuple((int(j), sign, side) for j, sign, side in
                               ((a, -1.0, 0), (b, 1.0, 1)) if int(j) != 0)
                         for a, b in cm.joints]
-        self._slot: dict[int, int] = {}  # kept pair -> its row
-        self._free = list(range(self.rows))[::-1]
+        self._slot: dict[int, int] = {}   # kept pair -> its damper row
+        self._bslot: dict[int, int] = {}  # kept pair -> its braking row
+        self._free = list(range(self.main_rows))[::-1]
+        self._vfree = list(range(self.main_rows, self.rows))[::-1]
+        self._vused: list[int] = []  # rows written by verify this step (cleared by write)
         self._w = np.zeros(6)             # [n | r x n] of one body, signed
-        self._wJ = np.zeros(self.robot.model.nv)  # its product with the body's Jacobian
-        self._row = np.zeros(self.robot.model.nv)  # the pair's row, all joints of the model
+        self._wJ = np.zeros(robot.model.nv)  # its product with the body's Jacobian
+        self._row = np.zeros(robot.model.nv)  # the pair's gradient, all joints of the model
+        self._g = np.zeros(n)                 # the pair's gradient (n,) [m/rad]
         self._started_inside: set[int] = set()  # kept pairs closer than d_s at the start
-        data = self.robot.data
-        self._jt = [data.oMi[j].translation for j in range(self.robot.model.njoints)]  # views
+        self._steps_active = False
+        data = robot.data
+        self._jt = [data.oMi[j].translation for j in range(robot.model.njoints)]  # views
+        # verify's own kinematics and geometry data (robot.data holds this step's kinematics)
+        self._vdata = robot.model.createData()
+        self._vjt = [self._vdata.oMi[j].translation for j in range(robot.model.njoints)]
+        self._vgd = pin.GeometryData(cm.geom_model)
+        for req in self._vgd.distanceRequests:
+            req.gjk_tolerance = GJK_TOLERANCE
+        active = np.zeros(len(cm.all_pairs), bool)
+        active[cm.index] = True
+        for p in range(len(cm.all_pairs)):
+            if not active[p]:
+                self._vgd.deactivateCollisionPair(p)
+        self._qplus = np.zeros(n)
+        self._step_q = np.zeros(n)
+        if self.a_max is not None:
+            self._delta = self.a_max * self.dt  # [rad/s] the most a command changes a step
+            self._vstar = np.zeros(n)           # the braking command of this step
+            self._reach = np.zeros(n)           # per joint: F(|qd_prev| + delta) [rad]
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> None:
         d0 = self.model.start_check(q0)  # the kept pairs' distances at q0
         self._prepare()
+        self._qd_prev[...] = qd0
         if len(self.model.index):
             self._started_inside = set(np.flatnonzero(d0 < self.d_s).tolist())
-        self.active_steps = self.dropped_steps = self.max_active = 0
-        self.min_distance = math.inf
+        self._clear_counts()
+
+    # ------------------------------------------------------------------ the rows
+    def _gradient(self, data: pin.Data, jt: list, res, k: int, d: float) -> np.ndarray:
+        """The pair ``k``'s distance gradient ``n^T (J_b(p_b) - J_a(p_a))`` (n,) [m/rad] into
+        ``self._g`` from coal's result ``res`` (distance ``d`` [m]) and the joint Jacobians of
+        ``data`` (``jt``: its joints' origins)."""
+        m = self.robot.model
+        jac, lwa, w, wJ = pin.getJointJacobian, pin.LOCAL_WORLD_ALIGNED, self._w, self._wJ
+        # witness points; the normal (from body a to b) is (p_b - p_a) / d away from contact
+        points = (res.getNearestPoint1().tolist(), res.getNearestPoint2().tolist())
+        (ax, ay, az), (bx, by, bz) = points
+        if d > 1e-6 or d < -1e-6:
+            n0, n1, n2 = (bx - ax) / d, (by - ay) / d, (bz - az) / d
+        else:
+            n0, n1, n2 = res.normal.tolist()
+        # row = n^T (J_b(p_b) - J_a(p_a)), each J(p) = J_v + [r]_x^T J_w at the joint's
+        # Jacobian: n^T J(p) = [n | r x n]^T [J_v; J_w], one (6,) @ (6, nv) product per
+        # body that moves
+        idx_v = self._idx_v
+        g = self._g
+        row = g if idx_v is None else self._row
+        first = True
+        for j, sign, side in self._movers[k]:
+            p0, p1, p2 = points[side]
+            o0, o1, o2 = jt[j].tolist()
+            r0, r1, r2 = p0 - o0, p1 - o1, p2 - o2
+            w[:] = (sign * n0, sign * n1, sign * n2, sign * (r1 * n2 - r2 * n1),
+                    sign * (r2 * n0 - r0 * n2), sign * (r0 * n1 - r1 * n0))
+            if first:
+                w.dot(jac(m, data, j, lwa), out=row)
+                first = False
+            else:
+                w.dot(jac(m, data, j, lwa), out=wJ)
+                row += wJ
+        if first:  # both bodies fixed (kept pairs move, but do not rely on it)
+            row[...] = 0.0
+        if idx_v is not None:
+            g[...] = row[idx_v]
+        return g
+
+    def _braking_row(self, g: np.ndarray, gap: float) -> tuple[np.ndarray, float] | None:
+        """The braking row ``(c, l)`` of a pair with gradient ``g`` (n,) [m/rad] and
+        ``gap = d - d_s`` [m] (module doc, *braking rows*): ``c qd >= l`` [m/s] implies that
+        the pair, braking with every joint after this step, stays at ``d >= d_s`` (first order);
+        None when no command of the acceleration box can break it."""
+        dt, delta = self.dt, self._delta
+        a_max = self.a_max
+        s = np.sign(g)
+        u0 = -s * self._qd_prev  # each joint's approach component of the last command
+        lo, hi = u0 - delta, u0 + delta
+        F_lo = stopping_distance(lo, a_max, dt)
+        F_hi = stopping_distance(hi, a_max, dt)
+        ag = np.abs(g)
+        if ag.dot(F_hi) <= gap:  # the fastest approach of the box still stops in time
+            return None
+        # the chord of F over [lo, hi] (>= F there, = F at the braking command lo); a joint
+        # near rest (|u0| < delta) brakes to 0, inside: the line dt u through F(0) = 0
+        slope = (F_hi - F_lo) / (hi - lo)
+        near = np.abs(u0) < delta
+        slope[near] = dt
+        cut = F_lo - slope * lo
+        cut[near] = 0.0
+        # sum |g_i| (slope_i u_i + cut_i) <= gap with u_i = -s_i qd_i, divided by dt
+        c = g * slope * (1.0 / dt)
+        return c, (ag.dot(cut) - gap) / dt
 
     def write(self, t: float, q: np.ndarray, C: np.ndarray, l: np.ndarray) -> None:
         """Rows ``C`` (rows, n) [m/rad] and lower bounds ``l`` (rows,) [m/s] at posture ``q``."""
@@ -424,8 +540,13 @@ class CollisionLimit:
         m, data = robot.model, robot.data
         gm, gd = cm.geom_model, cm.geom_data
         pin.updateGeometryPlacements(m, data, gm, gd)
+        for r in self._vused:  # the corrective rows of the last step's verify
+            C[r] = 0.0
+            l[r] = INACTIVE
+            (self._vfree if r >= self.main_rows else self._free).append(r)
+        self._vused.clear()
         # broad phase: a pair's d - d_i bound, lowered by how far q moved since the last step
-        slack, dq = self._slack, self._dq
+        slack, dq, lower = self._slack, self._dq, self._lower
         if self._fresh:
             slack[...] = -1.0
             self._fresh = False
@@ -435,10 +556,24 @@ class CollisionLimit:
             self._Rp.dot(dq, out=self._move)
             slack -= self._move
         self._q_prev[...] = q
-        np.less(slack, 0.0, out=self._due)
+        d_i, d_s = self.d_i, self.d_s
+        accel = self.a_max is not None
+        if accel:  # the pairs within braking reach of d_s are due too (module doc)
+            v = self._qd_prev
+            np.abs(v, out=self._reach)
+            self._reach += self._delta
+            reach = self._Rp.dot(stopping_distance(self._reach, self.a_max, self.dt))
+            extra = reach - (d_i - d_s)
+            np.less(slack, extra, out=self._due)
+            vs = self._vstar  # the braking command: each joint towards rest
+            np.abs(v, out=vs)
+            vs -= self._delta
+            np.maximum(vs, 0.0, out=vs)
+            vs *= np.sign(v)
+        else:
+            np.less(slack, 0.0, out=self._due)
+        np.add(slack, d_i, out=lower)
         due = self._due.nonzero()[0]
-        slot, free = self._slot, self._free
-        d_i = self.d_i
         inside = []
         d_min = math.inf
         if due.size:
@@ -447,79 +582,176 @@ class CollisionLimit:
             for k in due.tolist():
                 res = dist(gm, gd, int(row_of[k]))
                 d = res.min_distance
-                if -1.0 < d < d_i:  # (coal reports -1.8e308 when its EPA fails: no row)
-                    inside.append((d, k, res))
+                if d <= -1.0:  # (coal reports -1.8e308 when its EPA fails: no row)
                     slack[k] = -1.0
+                    continue
+                lower[k] = d
+                if d < d_i or (accel and d - d_s < reach[k]):
+                    inside.append((d, k, res))
+                    slack[k] = min(d - d_i, -1e-12) if d < d_i else d - d_i
                     if d < d_min:
                         d_min = d
                 else:
-                    slack[k] = d - d_i if d > -1.0 else -1.0
-        # the nearest `rows` pairs get rows: free the rows of the others (pairs that left, or
-        # farther than the nearest `rows`), then seat the new ones
+                    slack[k] = d - d_i
+        self._write_rows(inside, C, l, d_min)
+
+    def _write_rows(self, inside: list, C: np.ndarray, l: np.ndarray, d_min: float) -> None:
+        """The damper (and braking) rows of the pairs ``inside`` (``(d, k, coal result)``):
+        the rows of the pairs that no longer need them freed first, then the nearest pairs'
+        rows written, at most ``main_rows``."""
+        slot, bslot, free = self._slot, self._bslot, self._free
+        d_i, d_s, rows = self.d_i, self.d_s, self.main_rows
         count = len(inside)
         if count > self.max_active:
             self.max_active = count
-        dropped = count > self.rows
-        if dropped:
-            inside.sort(key=lambda e: e[0])
-            del inside[self.rows:]
-        keep = {e[1] for e in inside}
-        if slot and keep != slot.keys():  # some pairs left (most steps: the same pairs stay)
-            for k in [k for k in slot if k not in keep]:
-                r = slot.pop(k)
-                C[r] = 0.0
-                l[r] = INACTIVE
-                free.append(r)
-        if not inside:
-            self._steps_active = False
+        inside.sort(key=lambda e: e[0])
+        data, jt = self.robot.data, self._jt
+        dropped = braking = False
+        if self.a_max is None:  # a damper row per pair (all of them inside d_i)
+            dropped = count > rows
+            del inside[rows:]
+            wanted = None
+            keep, bkeep = {e[1] for e in inside}, set()
+        else:  # the damper inside d_i, and a braking row where one can bind
+            wanted = []
+            for d, k, res in inside:
+                if len(wanted) >= rows:
+                    dropped = True
+                    break
+                g = self._gradient(data, jt, res, k, d)
+                if d < d_i:
+                    wanted.append((0, k, d, g.copy()))
+                if d >= d_s or k not in self._started_inside:
+                    b = self._braking_row(g, d - d_s)
+                    if b is not None:
+                        if len(wanted) < rows:
+                            wanted.append((1, k, d, b))
+                            braking = True
+                        else:
+                            dropped = True
+            keep = {e[1] for e in wanted if e[0] == 0}
+            bkeep = {e[1] for e in wanted if e[0] == 1}
+        for table, kept in ((slot, keep), (bslot, bkeep)):
+            if table and kept != table.keys():  # most steps: the same pairs stay
+                for k in [k for k in table if k not in kept]:
+                    r = table.pop(k)
+                    C[r] = 0.0
+                    l[r] = INACTIVE
+                    free.append(r)
+        if wanted is None:
+            for d, k, res in inside:
+                self._write_damper(k, d, self._gradient(data, jt, res, k, d), C, l)
+        else:
+            vstar = self._vstar
+            for kind, k, d, x in wanted:
+                if kind == 0:
+                    self._write_damper(k, d, x, C, l)
+                    continue
+                c, lb = x
+                r = bslot.get(k)
+                if r is None:
+                    r = bslot[k] = free.pop()
+                C[r] = c
+                l[r] = min(lb, c.dot(vstar))  # (a no-op from a viable state: module doc)
+        self._steps_active = bool(slot or bslot)
+        if not count:
             return
         if d_min < self.min_distance:
             self.min_distance = d_min
-        jac, lwa, jt = pin.getJointJacobian, pin.LOCAL_WORLD_ALIGNED, self._jt
-        d_s, w, wJ, idx_v, movers = self.d_s, self._w, self._wJ, self._idx_v, self._movers
-        scale = self.xi / (d_i - d_s)
-        for d, k, res in inside:
-            r = slot.get(k)
-            if r is None:
-                r = slot[k] = free.pop()
-            # witness points; the normal (from body a to b) is (p_b - p_a) / d away from contact
-            points = (res.getNearestPoint1().tolist(), res.getNearestPoint2().tolist())
-            (ax, ay, az), (bx, by, bz) = points
-            if d > 1e-6 or d < -1e-6:
-                n0, n1, n2 = (bx - ax) / d, (by - ay) / d, (bz - az) / d
-            else:
-                n0, n1, n2 = res.normal.tolist()
-            # row = n^T (J_b(p_b) - J_a(p_a)), each J(p) = J_v + [r]_x^T J_w at the joint's
-            # Jacobian: n^T J(p) = [n | r x n]^T [J_v; J_w], one (6,) @ (6, nv) product per
-            # body that moves
-            row = C[r] if idx_v is None else self._row
-            first = True
-            for j, sign, side in movers[k]:
-                p0, p1, p2 = points[side]
-                o0, o1, o2 = jt[j].tolist()
-                r0, r1, r2 = p0 - o0, p1 - o1, p2 - o2
-                w[:] = (sign * n0, sign * n1, sign * n2, sign * (r1 * n2 - r2 * n1),
-                        sign * (r2 * n0 - r0 * n2), sign * (r0 * n1 - r1 * n0))
-                if first:
-                    w.dot(jac(m, data, j, lwa), out=row)
-                    first = False
-                else:
-                    w.dot(jac(m, data, j, lwa), out=wJ)
-                    row += wJ
-            if first:  # both bodies fixed (kept pairs move, but do not rely on it)
-                row[...] = 0.0
-            if idx_v is not None:
-                C[r] = row[idx_v]
-            if d < d_s and k in self._started_inside:
-                l[r] = 0.0
-            else:
-                l[r] = -scale * (d - d_s)
-                if d >= d_s and self._started_inside:
-                    self._started_inside.discard(k)
-        self._steps_active = True
+        self.braking_steps += braking
         self.dropped_steps += dropped
 
+    def _write_damper(self, k: int, d: float, g: np.ndarray, C: np.ndarray,
+                      l: np.ndarray) -> None:
+        """The damper row of pair ``k`` at distance ``d`` [m] with gradient ``g`` (n,)."""
+        r = self._slot.get(k)
+        if r is None:
+            r = self._slot[k] = self._free.pop()
+        C[r] = g
+        d_s = self.d_s
+        if d < d_s and k in self._started_inside:
+            lb = 0.0
+        else:
+            lb = -self.xi / (self.d_i - d_s) * (d - d_s)
+            if d >= d_s and self._started_inside:
+                self._started_inside.discard(k)
+        if self.a_max is not None:  # never more braking than the braking command gives
+            lb = min(lb, g.dot(self._vstar))
+        l[r] = lb
+
+    # ------------------------------------------------------------------ the check
+    def verify(self, q: np.ndarray, qd: np.ndarray, C_rows: np.ndarray,
+               l_rows: np.ndarray) -> bool:
+        """Accept the candidate command ``qd`` (n,) [rad/s] at posture ``q`` (n,) [rad] iff
+        no pair comes below ``d_s`` at ``q + dt qd`` (coal's distance there; the pairs the
+        motion bound cannot exclude). Otherwise write, for each pair that would, a corrective
+        row (its distance linearised at ``q + dt qd``: module doc) into free rows of
+        ``C_rows``, ``l_rows`` (the views :meth:`write` got this step) and return False."""
+        self.verify_checks += 1
+        dt, d_s = self.dt, self.d_s
+        step = self._step_q
+        np.multiply(qd, dt, out=step)
+        qplus = self._qplus
+        np.add(q, step, out=qplus)
+        np.abs(step, out=step)
+        bound = self._lower - self._Rp.dot(step)  # d at q + dt qd is >= this
+        cand = np.flatnonzero(bound < d_s)
+        if not cand.size:
+            return True
+        robot, cm = self.robot, self.model
+        m, vdata, gm, vgd = robot.model, self._vdata, cm.geom_model, self._vgd
+        config = robot.configuration(qplus)
+        pin.forwardKinematics(m, vdata, config)
+        pin.updateGeometryPlacements(m, vdata, gm, vgd)
+        dist, row_of = pin.computeDistance, self._row_of
+        failed = []
+        lowest = math.inf
+        for k in cand.tolist():
+            res = dist(gm, vgd, int(row_of[k]))
+            d = res.min_distance
+            if d <= -1.0:  # coal's EPA failed: no figure, no row
+                continue
+            # a pair above d_s stays above it; one below it (a start inside, a conceded
+            # step) may not get closer (the lower bound is d itself for the pairs near d_s)
+            target = min(d_s, self._lower[k])
+            if d < target - VERIFY_TOL:
+                failed.append((d, k, res, target))
+            elif d < lowest:
+                lowest = d
+        if not failed:
+            if lowest < self.verify_min:
+                self.verify_min = lowest
+            return True
+        self.verify_rejections += 1
+        pin.computeJointJacobians(m, vdata, config)  # (its forward kinematics: the same oMi)
+        failed.sort(key=lambda e: e[0])
+        accel = self.a_max is not None
+        for d, k, res, target in failed:
+            r = self._corrective_row()
+            if r is None:  # no row left: the pair's own damper row gives way
+                r = self._slot.get(k)
+                if r is None:
+                    break
+            g = self._gradient(vdata, self._vjt, res, k, d)
+            # d(q + dt qd') ~ d + dt g (qd' - qd) >= target + margin
+            C_rows[r] = g
+            lb = g.dot(qd) - (d - target - VERIFY_MARGIN) / dt
+            if accel:
+                lb = min(lb, g.dot(self._vstar))
+            l_rows[r] = lb
+        return False
+
+    def _corrective_row(self) -> int | None:
+        """A row for verify: a reserved one, else a free damper row; None when none is left."""
+        pool = self._vfree or self._free
+        if not pool:
+            return None
+        r = pool.pop()
+        self._vused.append(r)
+        return r
+
     def commit(self, qd: np.ndarray) -> None:
+        self._qd_prev[...] = qd
         self.active_steps += self._steps_active
 
 

@@ -178,7 +178,7 @@ class Controller:
             else:
                 self.collision = CollisionLimit(cmodel, cfg.security_distance,
                                                 cfg.influence_distance, cfg.collision_gain,
-                                                cfg.dt)
+                                                cfg.dt, a_max=a_max)
         self.row_limits: list[RowLimit] = [
             lim for lim in (self.collision, *row_limits) if lim is not None]
         if self.row_limits and cfg.solver in ("lvi", "rnn"):
