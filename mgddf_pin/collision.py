@@ -73,7 +73,9 @@ GJK_TOLERANCE = 1e-9  # [m] coal's GJK tolerance (its default 1e-6 is a 1e-6 m n
 MAX_ROWS = 24  # damper and braking rows of the collision limit (CollisionLimit)
 VERIFY_ROWS = 4  # rows kept free for CollisionLimit.verify's corrective rows
 VERIFY_TOL = 1e-9  # [m] a predicted distance this far under d_s is coal's noise (accepted)
-VERIFY_MARGIN = 1e-6  # [m] a corrective row asks for this much more than d_s
+ROW_MARGIN = 1e-6  # [m] the rows aim this far above d_s (room for the distance's curvature)
+BRAKING_RESERVE = 3e-5  # [m] the braking rows stop the pair this far above d_s
+BRAKING_SLACK = 1e-7  # [m/s] a row relaxed to the braking command leaves it this much room
 
 
 class CollisionWarning(UserWarning):
@@ -622,7 +624,7 @@ class CollisionLimit:
                 if d < d_i:
                     wanted.append((0, k, d, g.copy()))
                 if d >= d_s or k not in self._started_inside:
-                    b = self._braking_row(g, d - d_s)
+                    b = self._braking_row(g, d - d_s - BRAKING_RESERVE)
                     if b is not None:
                         if len(wanted) < rows:
                             wanted.append((1, k, d, b))
@@ -652,7 +654,7 @@ class CollisionLimit:
                 if r is None:
                     r = bslot[k] = free.pop()
                 C[r] = c
-                l[r] = min(lb, c.dot(vstar))  # (a no-op from a viable state: module doc)
+                l[r] = min(lb, c.dot(vstar) - BRAKING_SLACK)  # (a no-op from a viable state)
         self._steps_active = bool(slot or bslot)
         if not count:
             return
@@ -672,11 +674,11 @@ class CollisionLimit:
         if d < d_s and k in self._started_inside:
             lb = 0.0
         else:
-            lb = -self.xi / (self.d_i - d_s) * (d - d_s)
+            lb = -self.xi / (self.d_i - d_s) * (d - d_s - ROW_MARGIN)
             if d >= d_s and self._started_inside:
                 self._started_inside.discard(k)
         if self.a_max is not None:  # never more braking than the braking command gives
-            lb = min(lb, g.dot(self._vstar))
+            lb = min(lb, g.dot(self._vstar) - BRAKING_SLACK)
         l[r] = lb
 
     # ------------------------------------------------------------------ the check
@@ -733,11 +735,11 @@ class CollisionLimit:
                 if r is None:
                     break
             g = self._gradient(vdata, self._vjt, res, k, d)
-            # d(q + dt qd') ~ d + dt g (qd' - qd) >= target + margin
+            # d(q + dt qd') ~ d + dt g (qd' - qd) >= target + ROW_MARGIN
             C_rows[r] = g
-            lb = g.dot(qd) - (d - target - VERIFY_MARGIN) / dt
+            lb = g.dot(qd) - (d - target - ROW_MARGIN) / dt
             if accel:
-                lb = min(lb, g.dot(self._vstar))
+                lb = min(lb, g.dot(self._vstar) - BRAKING_SLACK)
             l_rows[r] = lb
         return False
 
