@@ -76,6 +76,7 @@ VERIFY_TOL = 1e-9  # [m] a predicted distance this far under d_s is coal's noise
 ROW_MARGIN = 1e-6  # [m] the rows aim this far above d_s (room for the distance's curvature)
 BRAKING_RESERVE = 3e-5  # [m] the braking rows stop the pair this far above d_s
 BRAKING_SLACK = 1e-7  # [m/s] a row relaxed to the braking command leaves it this much room
+SLIP_DECAY = 0.9  # per step, of a pair's slip (how much faster d fell than its row predicted)
 
 
 class CollisionWarning(UserWarning):
@@ -443,6 +444,10 @@ class CollisionLimit:
         self._g = np.zeros(n)                 # the pair's gradient (n,) [m/rad]
         self._started_inside: set[int] = set()  # kept pairs closer than d_s at the start
         self._steps_active = False
+        self._slip = np.zeros(P)  # per pair: how fast d fell below its row's prediction [m/s]
+        self._pred: list[tuple[int, float, int]] = []  # (pair, d, damper row) of this step
+        self._pred_d: dict[int, float] = {}  # pair -> its predicted d at this step's q [m]
+        self._C: np.ndarray | None = None  # the rows written (read back by commit)
         data = robot.data
         self._jt = [data.oMi[j].translation for j in range(robot.model.njoints)]  # views
         # verify's own kinematics and geometry data (robot.data holds this step's kinematics)
@@ -578,6 +583,8 @@ class CollisionLimit:
         due = self._due.nonzero()[0]
         inside = []
         d_min = math.inf
+        pred, slip = self._pred_d, self._slip
+        self._C = C
         if due.size:
             dist = pin.computeDistance
             row_of = self._row_of
@@ -588,6 +595,10 @@ class CollisionLimit:
                     slack[k] = -1.0
                     continue
                 lower[k] = d
+                p = pred.get(k)
+                if p is not None:  # the last step's first-order prediction against d
+                    e = (p - d) / self.dt
+                    slip[k] = e if e > SLIP_DECAY * slip[k] else SLIP_DECAY * slip[k]
                 if d < d_i or (accel and d - d_s < reach[k]):
                     inside.append((d, k, res))
                     slack[k] = min(d - d_i, -1e-12) if d < d_i else d - d_i
@@ -595,6 +606,7 @@ class CollisionLimit:
                         d_min = d
                 else:
                     slack[k] = d - d_i
+        pred.clear()
         self._write_rows(inside, C, l, d_min)
 
     def _write_rows(self, inside: list, C: np.ndarray, l: np.ndarray, d_min: float) -> None:
@@ -675,11 +687,14 @@ class CollisionLimit:
             lb = 0.0
         else:
             lb = -self.xi / (self.d_i - d_s) * (d - d_s - ROW_MARGIN)
+            if self._slip[k] > 0.0:  # the distance fell faster than the row predicted:
+                lb = min(lb + self._slip[k], max(lb, 0.0))  # ask for that much more
             if d >= d_s and self._started_inside:
                 self._started_inside.discard(k)
         if self.a_max is not None:  # never more braking than the braking command gives
             lb = min(lb, g.dot(self._vstar) - BRAKING_SLACK)
         l[r] = lb
+        self._pred.append((k, d, r))
 
     # ------------------------------------------------------------------ the check
     def verify(self, q: np.ndarray, qd: np.ndarray, C_rows: np.ndarray,
@@ -735,9 +750,20 @@ class CollisionLimit:
                 if r is None:
                     break
             g = self._gradient(vdata, self._vjt, res, k, d)
-            # d(q + dt qd') ~ d + dt g (qd' - qd) >= target + ROW_MARGIN
-            C_rows[r] = g
-            lb = g.dot(qd) - (d - target - ROW_MARGIN) / dt
+            # the secant along the candidate: d(q + s dt qd) >= d0 + s (d - d0) on [0, 1]
+            # where d is concave (the kinks of convex polytopes are); it meets the target
+            # at s* below, so the row lets the pair come that far along g (at q + dt qd)
+            d0 = self._lower[k]
+            s = min(max((d0 - target - ROW_MARGIN) / (d0 - d), 0.0), 1.0)
+            gq = g.dot(qd)
+            if gq < 0.0:
+                C_rows[r] = g
+                lb = s * gq
+            else:  # g sees no approach (a kink): the candidate's own direction, shortened
+                norm = math.sqrt(qd.dot(qd))
+                np.multiply(qd, -1.0 / norm, out=C_rows[r])
+                g = C_rows[r]
+                lb = -s * norm
             if accel:
                 lb = min(lb, g.dot(self._vstar) - BRAKING_SLACK)
             l_rows[r] = lb
@@ -754,6 +780,12 @@ class CollisionLimit:
 
     def commit(self, qd: np.ndarray) -> None:
         self._qd_prev[...] = qd
+        if self._pred:  # each damper row's prediction of its pair's next distance
+            C, dt, pred, vused = self._C, self.dt, self._pred_d, self._vused
+            for k, d, r in self._pred:
+                if r not in vused:
+                    pred[k] = d + dt * C[r].dot(qd)
+            self._pred.clear()
         self.active_steps += self._steps_active
 
 
