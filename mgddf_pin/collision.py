@@ -76,6 +76,7 @@ VERIFY_TOL = 1e-9  # [m] a predicted distance this far under d_s is coal's noise
 ROW_MARGIN = 1e-6  # [m] the rows aim this far above d_s (room for the distance's curvature)
 BRAKING_RESERVE = 3e-5  # [m] the braking rows stop the pair this far above d_s
 BRAKING_SLACK = 1e-7  # [m/s] a row relaxed to the braking command leaves it this much room
+SLIP_GAIN = 1.0  # the share of a pair's measured slip its damper row asks back
 SLIP_DECAY = 0.9  # per step, of a pair's slip (how much faster d fell than its row predicted)
 
 
@@ -403,6 +404,8 @@ class CollisionLimit:
         self.main_rows = min(len(model.all_pairs) * (1 if a_max is None else 2),
                              MAX_ROWS if max_rows is None else int(max_rows))
         self.rows = self.main_rows + VERIFY_ROWS
+        # where the dampers settle above d_s [m]: with braking rows, where those stop the pair
+        self._aim = ROW_MARGIN if a_max is None else BRAKING_RESERVE
         self._qd_prev = np.zeros(n)
         self._clear_counts()
         self._prepare()
@@ -628,6 +631,12 @@ class CollisionLimit:
             keep, bkeep = {e[1] for e in inside}, set()
         else:  # the damper inside d_i, and a braking row where one can bind
             wanted = []
+            # a pair whose distance fell faster than its row predicted (the distance's
+            # curvature, measured) falls faster still over a braking plan of T_b seconds made
+            # with a constant gradient: its braking rows keep slip T_b^2 / dt more room
+            v = self._reach  # |qd_prev| + delta (write)
+            t_b = float((v / self.a_max).max())
+            curve, slip = t_b * t_b / self.dt, self._slip
             for d, k, res in inside:
                 if len(wanted) >= rows:
                     dropped = True
@@ -636,10 +645,10 @@ class CollisionLimit:
                 if d < d_i:
                     wanted.append((0, k, d, g.copy()))
                 if d >= d_s or k not in self._started_inside:
-                    b = self._braking_row(g, d - d_s - BRAKING_RESERVE)
+                    b = self._braking_row(g, d - d_s - BRAKING_RESERVE - curve * slip[k])
                     if b is not None:
                         if len(wanted) < rows:
-                            wanted.append((1, k, d, b))
+                            wanted.append((1, k, d, (*b, g.dot(self._vstar))))
                             braking = True
                         else:
                             dropped = True
@@ -661,12 +670,12 @@ class CollisionLimit:
                 if kind == 0:
                     self._write_damper(k, d, x, C, l)
                     continue
-                c, lb = x
+                c, lb, rate = x
                 r = bslot.get(k)
                 if r is None:
                     r = bslot[k] = free.pop()
                 C[r] = c
-                l[r] = min(lb, c.dot(vstar) - BRAKING_SLACK)  # (a no-op from a viable state)
+                l[r] = min(lb, c.dot(vstar) - self._room(d, rate))  # (a no-op when viable)
         self._steps_active = bool(slot or bslot)
         if not count:
             return
@@ -674,6 +683,13 @@ class CollisionLimit:
             self.min_distance = d_min
         self.braking_steps += braking
         self.dropped_steps += dropped
+
+    def _room(self, d: float, rate: float) -> float:
+        """How far [m/s] a row relaxed to the braking command lets the pair (at ``d`` [m],
+        whose distance changes at ``rate`` [m/s] under that command) approach beyond it:
+        :data:`BRAKING_SLACK` (a solver's room around a single point), at most half of what
+        the braking command leaves above ``d_s`` after the step."""
+        return min(BRAKING_SLACK, max(d - self.d_s + self.dt * rate, 0.0) * (0.5 / self.dt))
 
     def _write_damper(self, k: int, d: float, g: np.ndarray, C: np.ndarray,
                       l: np.ndarray) -> None:
@@ -686,13 +702,14 @@ class CollisionLimit:
         if d < d_s and k in self._started_inside:
             lb = 0.0
         else:
-            lb = -self.xi / (self.d_i - d_s) * (d - d_s - ROW_MARGIN)
-            if self._slip[k] > 0.0:  # the distance fell faster than the row predicted:
-                lb = min(lb + self._slip[k], max(lb, 0.0))  # ask for that much more
+            lb = -self.xi / (self.d_i - d_s) * (d - d_s - self._aim)
+            if self._slip[k] > 0.0 and SLIP_GAIN:  # d fell faster than the row predicted:
+                lb = min(lb + SLIP_GAIN * self._slip[k], max(lb, 0.0))  # ask for that much more
             if d >= d_s and self._started_inside:
                 self._started_inside.discard(k)
         if self.a_max is not None:  # never more braking than the braking command gives
-            lb = min(lb, g.dot(self._vstar) - BRAKING_SLACK)
+            rate = g.dot(self._vstar)
+            lb = min(lb, rate - self._room(d, rate))
         l[r] = lb
         self._pred.append((k, d, r))
 
@@ -765,7 +782,8 @@ class CollisionLimit:
                 g = C_rows[r]
                 lb = -s * norm
             if accel:
-                lb = min(lb, g.dot(self._vstar) - BRAKING_SLACK)
+                rate = g.dot(self._vstar)
+                lb = min(lb, rate - self._room(d0, rate))
             l_rows[r] = lb
         return False
 

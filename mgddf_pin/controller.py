@@ -374,16 +374,17 @@ class Controller:
         # TEMP verify hook (until the lead's one lands): the row limits' verify, a re-solve
         # with their corrective rows (at most 2 rounds), then the fallback, verified too
         verifiers = [(lim, C_, l_) for lim, C_, l_ in self._row_writes if hasattr(lim, "verify")]
+        if verifiers and budget_hit:  # the fallback: brake (the box point nearest rest)
+            qd[...] = 0.0
+            _clip(qd, lo, hi, qd)
         if verifiers and not budget_hit:
             for _ in range(3):
                 if all([lim.verify(q, qd, C_, l_) for lim, C_, l_ in verifiers]):
                     break
-                if _ == 2:
+                if _ == 2:  # the fallback: brake (the box point nearest rest)
                     budget_hit = True
-                    _clip(self._qd_prev, lo, hi, qd)
-                    if not all([lim.verify(q, qd, C_, l_) for lim, C_, l_ in verifiers]):
-                        qd[...] = 0.0
-                        _clip(qd, lo, hi, qd)
+                    qd[...] = 0.0
+                    _clip(qd, lo, hi, qd)
                     break
                 if relaxed:
                     x, solved, iterations, relaxed = self._relax()
@@ -393,7 +394,8 @@ class Controller:
                         x, solved, iterations, relaxed = self._relax()
                 if not solved:
                     budget_hit = True
-                    _clip(self._qd_prev, lo, hi, qd)
+                    qd[...] = 0.0
+                    _clip(qd, lo, hi, qd)
                     break
                 _clip(x, lo, hi, qd)
         # ---- commit
