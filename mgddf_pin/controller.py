@@ -371,33 +371,6 @@ class Controller:
         if not checked and not math.isfinite(qd.dot(qd)):  # NaN from a solver: the fallback
             budget_hit = True
             _clip(self._qd_prev, lo, hi, qd)
-        # TEMP verify hook (until the lead's one lands): the row limits' verify, a re-solve
-        # with their corrective rows (at most 2 rounds), then the fallback, verified too
-        verifiers = [(lim, C_, l_) for lim, C_, l_ in self._row_writes if hasattr(lim, "verify")]
-        if verifiers and budget_hit:  # the fallback: brake (the box point nearest rest)
-            qd[...] = 0.0
-            _clip(qd, lo, hi, qd)
-        if verifiers and not budget_hit:
-            for _ in range(3):
-                if all([lim.verify(q, qd, C_, l_) for lim, C_, l_ in verifiers]):
-                    break
-                if _ == 2:  # the fallback: brake (the box point nearest rest)
-                    budget_hit = True
-                    qd[...] = 0.0
-                    _clip(qd, lo, hi, qd)
-                    break
-                if relaxed:
-                    x, solved, iterations, relaxed = self._relax()
-                else:
-                    x, solved, iterations, _c = self._solve_with(False, False)
-                    if not solved:
-                        x, solved, iterations, relaxed = self._relax()
-                if not solved:
-                    budget_hit = True
-                    qd[...] = 0.0
-                    _clip(qd, lo, hi, qd)
-                    break
-                _clip(x, lo, hi, qd)
         # ---- commit
         for lim in self._stateful_limits:
             lim.commit(qd)
