@@ -8,6 +8,7 @@ from .bounds import BoundParams, gesture_band, margined_band, moving_limits, vel
 from .config import PlannerConfig
 from .controller import Controller, StepInfo
 from .exceptions import (
+    ControllerUseError,
     FrameError,
     GestureError,
     JointError,
@@ -26,7 +27,8 @@ from .trajectory import Metrics, Trajectory
 __version__ = "0.1.0"
 
 __all__ = [
-    "BoundParams", "Controller", "DualArm", "FrameError", "GestureError", "HandPath", "JointError",
+    "BoundParams", "Controller", "ControllerUseError", "DualArm", "FrameError", "GestureError",
+    "HandPath", "JointError",
     "MGDDFError", "Metrics", "ParameterError", "Planner", "PlannerConfig", "RobotModelError",
     "SolverError", "StepInfo", "StepInputError", "TaskError", "Trajectory", "ball_catch",
     "embedded_urdf", "gesture_band",

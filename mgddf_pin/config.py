@@ -24,10 +24,13 @@ class PlannerConfig:
     dt: control period [s]. gain: position feedback gain K [1/s].
     rmp_lambda: RMP's lambda [1/s]. solver: solver name (see ``mgddf_pin.solvers``).
     relax_weight: weight w of the relaxed equality penalty [dimensionless, relative to M].
-    budget: time budget of one control step [s]. A step whose first QP solve has used it up
-        skips the relaxed re-solve and returns the fallback command (the previous command
-        clipped into the step's box), counted as a budget hit; every QP solve is also capped
-        in iterations (``ProxSuiteSolver.max_iter``, ``max_iter_in``), so no solve runs away.
+    watchdog: an optional wall-clock limit of one control step [s] (default None: off). The
+        step's budget is counted in solver work, never in time: every solve is capped in
+        iterations (:data:`SOLVER_OPTIONS`, :data:`REFERENCE_MAX_ITER`, the controller's DAQP
+        caps), so the command depends on the state, the inputs and the configuration alone.
+        With a watchdog, a step whose solves have used it up skips the relaxation and returns
+        its safe stop (which still obeys every hard limit, ``Controller._safe_stop``): the
+        commands then depend on how fast the machine is. Off in every shipped run.
     accel_max: acceleration limits [rad/s^2]: one number for every arm joint, a mapping joint
         name -> limit (joints left out: none), or None (default: no acceleration limit). See
         :class:`~mgddf_pin.limits.AccelerationLimit`.
@@ -52,7 +55,7 @@ class PlannerConfig:
     rmp_lambda: float = 1.0
     solver: str = "proxsuite"
     relax_weight: float = 1e6
-    budget: float = 1e-2
+    watchdog: float | None = None
     accel_max: float | dict[str, float] | None = None
     orientation: str = "off"
     orientation_weight: float = 1.0
@@ -76,11 +79,14 @@ class PlannerConfig:
                 f"unknown scheme {self.scheme!r}; choose one of: {', '.join(SCHEMES)}")
         for name, value, low in (("gain", self.gain, ">= 0"),
                                  ("rmp_lambda", self.rmp_lambda, ">= 0"),
-                                 ("relax_weight", self.relax_weight, "> 0"),
-                                 ("budget", self.budget, "> 0")):
+                                 ("relax_weight", self.relax_weight, "> 0")):
             if (not is_finite_number(value)
                     or (value <= 0 if low == "> 0" else value < 0)):
                 raise ParameterError(f"{name} = {value!r} must be a finite number {low}")
+        w = self.watchdog
+        if w is not None and (not is_finite_number(w) or w <= 0):
+            raise ParameterError(f"watchdog = {w!r} must be a finite number of seconds > 0 "
+                                 f"(or None: no wall-clock limit, the default)")
         for name, mode in (("orientation", self.orientation), ("relative", self.relative)):
             if mode not in TASK_MODES:
                 raise ParameterError(f"{name} = {mode!r} is unknown; choose one of: "
@@ -140,27 +146,36 @@ class PlannerConfig:
 # QP solutions are only determined to ~1e-2 rad/s); RMP's iterations do not change with it.
 # Diagonal Hessian (M = I for MVN and RMP): the same iterates, ~5 % less time per solve.
 #
-# Iteration cap: the ball catch's QPs converge in at most 9 ProxQP iterations (mean 1.1-4.1,
-# every scheme and method); a step QP that has not converged after 20 is taken as unsolvable
-# and relaxed (the relaxed QPs keep the solver's own cap, 100). Without the cap an infeasible
-# RMP or MKE step ran ProxQP's 100 iterations (~4 ms).
+# Iteration caps (the step's work budget; never wall time): ProxQP's outer iterations
+# (``max_iter``) and inner iterations per outer one (``max_iter_in``), so a step's ProxQP solve
+# runs at most 20 x 21 = 420 inner iterations. The ball catch's QPs converge in at most 9 inner
+# iterations in all (mean 1.1-4.1, every scheme and method); with the collision dampers the
+# solved ones take at most 24 (MVN), 44 (RMP), 97 (MKE) on robots/hands_cross.toml, while an
+# unsolvable one ran up to 926 (outer cap 20, inner cap 100) and one with rho = 5e-324 8105
+# (ProxQP's default inner cap, 1500): 126 ms. A step QP that has not converged within the caps
+# is taken as unsolvable and relaxed (the relaxed QPs are DAQP's, Controller).
+PROXQP_MAX_ITER, PROXQP_MAX_ITER_IN = 20, 20
+_CAPS = {"max_iter": PROXQP_MAX_ITER, "max_iter_in": PROXQP_MAX_ITER_IN}
 SOLVER_OPTIONS: dict[tuple[str, str], dict[str, Any]] = {
-    ("proxsuite", "mvn"): {"bcl_update": False, "diagonal_hessian": True, "max_iter": 20},
-    ("proxsuite", "rmp"): {"diagonal_hessian": True, "max_iter": 20},
-    ("proxsuite", "mke"): {"max_iter": 20},
+    ("proxsuite", "mvn"): {"bcl_update": False, "diagonal_hessian": True, **_CAPS},
+    ("proxsuite", "rmp"): {"diagonal_hessian": True, **_CAPS},
+    ("proxsuite", "mke"): dict(_CAPS),
 }
 
-
-# The paper's projection solvers iterate in Python: a ball-catch step takes 1-15 ms (LVI) or
-# 3-15 ms (RNN); each solve of the controller's is cut at this wall time [s] (unconverged).
-REFERENCE_TIME_LIMIT = 0.05
+# The paper's projection solvers (compiled loops, ~0.3 us an iteration at n + m = 20): each
+# solve of the controller's is capped at this many iterations (unconverged beyond; the step is
+# then relaxed). The ball catch takes at most 1019 (LVI, MVN and RMP), 3851 (RNN), 14079 (LVI,
+# MKE) iterations a step; RNN with MKE reaches the cap in most steps (relaxed).
+REFERENCE_MAX_ITER = 15_000
 
 
 def solver_options(config: PlannerConfig) -> dict[str, Any]:
     """Keyword options :meth:`Planner.run` passes to ``make_solver`` for ``config``."""
     opts = dict(SOLVER_OPTIONS.get((config.solver, config.scheme), {}))
+    if config.solver == "proxsuite":
+        opts.update(_CAPS)  # every scheme's solve is capped (the table has the known ones)
     if config.solver in ("lvi", "rnn"):
-        opts["time_limit"] = REFERENCE_TIME_LIMIT
+        opts["max_iter"] = REFERENCE_MAX_ITER
     if "soft" in (config.orientation, config.relative):
         # soft rows make the Hessian dense and new every step (M + A^T W A): as for MKE, keep
         # ProxQP's BCL rule; without it a feasible ball-catch step took up to 33 iterations

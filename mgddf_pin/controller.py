@@ -22,11 +22,32 @@ warm-started.
 When the equality rows cannot all be met inside the box (the QP is not solved), the step
 *relaxes* them, lowest priority first: the task's rows become the penalty
 ``w/2 ||A_i qd - b_i||^2`` of a QP with the remaining rows; the box and the inequality rows
-(collision dampers) stay hard, so an
-unreachable target degrades tracking, never a limit. Every solve is capped in iterations and the
-step has a time budget (``PlannerConfig.budget``); when it is used up, or the last solve still
-fails, the step returns the fallback command: the previous command clipped into this step's box
-(inside every limit by construction), counted as a *budget hit*.
+(collision dampers) stay hard, so an unreachable target degrades tracking, never a limit. When
+no relaxed QP is solved either, the step returns its *safe stop* (:meth:`Controller._safe_stop`:
+the braking command nearest rest inside every hard limit at once), counted as a *budget hit*.
+
+**What every command obeys** (the step's contract; each part is proved where it is built):
+
+* (C1) *Determinism.* The command is a function of the inputs ``(t, q, p_des, v_des)``, the
+  controller's state (the previous command, the solvers' warm starts, the moving limits'
+  stretch) and the configuration. No clock is read (unless ``PlannerConfig.watchdog`` is set,
+  which is off by default and documented as making runs depend on the machine).
+* (C2) *Bounded work.* Every solve is capped in iterations: the main solve by its solver's caps
+  (ProxQP :data:`~mgddf_pin.config.PROXQP_MAX_ITER` x (:data:`~mgddf_pin.config.
+  PROXQP_MAX_ITER_IN` + 1) inner iterations, DAQP :data:`DAQP_ITER_LIMIT`, LVI / RNN
+  :data:`~mgddf_pin.config.REFERENCE_MAX_ITER`); the verification's re-solves
+  (:data:`MAX_VERIFY` per stage), the relaxed QPs (one per task priority) and the safe stop
+  (two QPs) are DAQP's, each capped at :data:`DAQP_ITER_LIMIT`. ``info.work`` counts a step's
+  iterations.
+* (C3) *Hard limits.* The command always lies in the *hard box* H (the velocity limits, and
+  either eq. (34)'s box on the URDF limits or, with ``accel_max``, the viable box's hard part:
+  acceleration, velocity and URDF viability), so no URDF, velocity or acceleration limit is
+  ever crossed (``bounds.velocity_bounds``, ``viability.ViableBox``). It lies in the step's
+  box B (the moving limits as well) and meets every row limit's rows ``C qd >= l`` (to
+  :data:`ROW_TOL`) and its ``verify`` -- unless ``info.limit_conflicts`` names the limits that
+  gave way, in this order: first the moving limits (``"gesture"``), then the row limits (their
+  names, e.g. ``"collision"``). Proof: :meth:`Controller._safe_stop` and :meth:`Controller.
+  _accept`; ``tests/test_safe_stop.py`` tries to break it.
 
 Where the objects are the default ones (hand positions; velocity limits then the moving-limit
 box, or the acceleration limit; MVN, RMP or MKE; any row limits; ProxSuite or DAQP), the step
@@ -45,6 +66,7 @@ URDF limit is not bad input: the box stays ordered and points back inside.
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -52,17 +74,25 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bounds import clip as _clip  # numpy's clip ufunc: min(max(x, lo), hi)
-from .bounds import validate_goal_band, validate_safe_margin
+from .bounds import validate_goal_band, validate_safe_margin, velocity_bounds
 from .compiled.fused import FAR_TARGETS2, PREPARED, REDO, UPDATE_FAILED, FusedStep
 from .config import PlannerConfig, solver_options
-from .exceptions import ParameterError, SolverError, StepInputError
+from .exceptions import ControllerUseError, ParameterError, SolverError, StepInputError
 from .limits import AccelerationLimit, BoxLimit, GestureLimit, RowLimit, VelocityLimit
 from .objectives import EqualityTask, HandOrientationTask, HandPositionTask, RelativePoseTask
 from .robot import DualArm
 from .schemes import MKE, MVN, RMP, make_scheme
 from .solvers import StepProblem, make_solver
 
-ROWS_MAX_ITER_IN = 100  # ProxQP's inner-iteration cap with inequality rows (see __init__)
+DAQP_ITER_LIMIT = 1000  # DAQP's iteration cap: the main solve (solver "daqp") and every repair,
+#                         relaxed and safe-stop QP (a step's QPs take 1-40 iterations)
+MAX_VERIFY = 2  # re-solves after a row limit's verify refused the command, per stage
+ROW_TOL = 1e-7  # [m/s for the dampers] how far a command may be short of a row's lower bound
+MAX_TIME = 1e9  # [s] the largest step time accepted (about 32 years since reset)
+_NO_CONFLICT: tuple[str, ...] = ()
+_NO_COPY = ("a Controller cannot be copied or pickled (it holds solver workspaces and compiled "
+            "addresses of its own buffers); build another with Controller(robot, goal_lower, "
+            "goal_upper, config, duration=...) and reset() it")
 
 _clock = time.perf_counter_ns
 _F64 = np.dtype(np.float64)  # the one float64 dtype object (a float64 array's .dtype is it)
@@ -73,17 +103,23 @@ class StepInfo:
     """What the last accepted step did (updated in place each step; copy what you keep).
 
     t: the step's time [s]. relaxed: True when an equality was relaxed; relaxed_tasks: the
-    names of the relaxed tasks. budget_hit: the fallback command was returned. iterations: the
-    solver's iterations of the final solve. box (2, n) [rad/s]: the box the command lies in,
-    rows lo, hi (views; ``lo``, ``hi`` are its rows). The moving limits ``L(t)`` of the
-    step: ``Controller.gesture.limits_now(out)``.
+    names of the relaxed tasks. budget_hit: no QP was solved within the caps (or the watchdog
+    fired): the safe stop was returned. limit_conflicts: the hard limits that gave way this
+    step (``"gesture"``: the moving limits; a row limit's name, e.g. ``"collision"``), empty
+    when the command meets them all (the module docstring, C3). iterations: the solver's
+    iterations of the final solve; work: the step's iterations over all its solves. box (2, n)
+    [rad/s]: the box the command lies in (the hard box when the moving limits gave way), rows
+    lo, hi (views; ``lo``, ``hi`` are its rows). The moving limits ``L(t)`` of the step:
+    ``Controller.gesture.limits_now(out)``.
     """
 
     t: float = math.nan
     relaxed: bool = False
     relaxed_tasks: tuple[str, ...] = ()
     budget_hit: bool = False
+    limit_conflicts: tuple[str, ...] = ()
     iterations: int = 0
+    work: int = 0
     box: np.ndarray = field(default_factory=lambda: np.zeros((2, 0)))
     lo: np.ndarray = field(init=False)
     hi: np.ndarray = field(init=False)
@@ -94,12 +130,15 @@ class StepInfo:
 
 @dataclass
 class StepCounters:
-    """Counts since the last :meth:`Controller.reset`."""
+    """Counts since the last :meth:`Controller.reset`: steps, relaxed steps, budget hits (the
+    safe stop returned), limit conflicts (steps where a hard limit gave way, C3), rejected
+    calls."""
 
     steps: int = 0
     relaxed_steps: int = 0
     budget_hits: int = 0
     rejected: int = 0
+    limit_conflicts: int = 0
 
 
 class Controller:
@@ -185,21 +224,18 @@ class Controller:
             raise SolverError(f"solver {cfg.solver!r} takes no inequality rows (collision "
                               f"avoidance); use --solver proxsuite or daqp")
         options = solver_options(cfg)
-        if self.row_limits and cfg.solver == "proxsuite":
-            # an infeasible step with inequality rows (the hands blocked by a damper) ran
-            # ProxQP's inner loop to its cap (1500 per outer iteration, 16 ms): 48 fallback
-            # steps on hands_cross.toml; feasible ones need a few inner iterations
-            options["max_iter_in"] = ROWS_MAX_ITER_IN
+        if cfg.solver == "daqp":
+            options.setdefault("iter_limit", DAQP_ITER_LIMIT)
         self.solver = make_solver(cfg.solver, **options)
-        # the relaxed QPs (no or fewer equality rows, always solvable): the solver's own cap
-        relax_options = {k: v for k, v in solver_options(cfg).items() if k != "max_iter"}
-        if self.row_limits and cfg.solver == "proxsuite":
-            # with inequality rows the relaxed QP (Hessian M + 1e6 J^T J, rescaled, dense)
-            # takes DAQP's active set 1-2 iterations: 49 us median on hands_cross.toml
-            # against ProxQP's 88 us, for the same trajectory
-            self._relax_solver = make_solver("daqp")
-        else:
-            self._relax_solver = make_solver(cfg.solver, **relax_options)
+        # The QPs after the main solve are DAQP's, whatever the main solver: an exact active
+        # set, deterministic, capped at DAQP_ITER_LIMIT iterations (C2). The relaxed QPs
+        # (Hessian M + 1e6 J^T J, rescaled, dense) take DAQP 1-2 iterations: 49 us median on
+        # hands_cross.toml against ProxQP's 88 us; ProxQP's own cap there (100 outer x 1500
+        # inner iterations) could cost 0.1 s. The repair re-solves (after a row limit's verify
+        # tightened its rows) and the safe stop (min ||qd||^2 in the box and the rows) too.
+        self._relax_solver = make_solver("daqp", iter_limit=DAQP_ITER_LIMIT)
+        self._repair_solver = make_solver("daqp", iter_limit=DAQP_ITER_LIMIT)
+        self._stop_solver = make_solver("daqp", iter_limit=DAQP_ITER_LIMIT)
         # the QP's buffers
         # hard tasks own rows of A qd = b; soft tasks (``soft = True``, ``weight``) own rows of
         # the cost sum_i weight_i / 2 ||A_i qd - b_i||^2, added to the scheme's (M, c)
@@ -243,7 +279,6 @@ class Controller:
         self._raw = np.zeros((2, n))        # one limit's raw box
         self._full = np.zeros((2, 2, n))    # the box so far, each row repeated (for the clip)
         self._qd_prev = np.zeros(n)         # the last command [rad/s] (fallback)
-        self._fallback = np.zeros(n)
         self._qd = np.zeros(n)
         self._p2 = self.position.p_des.reshape(2, 3)
         self._v2 = self.position.v_des.reshape(2, 3)
@@ -252,9 +287,24 @@ class Controller:
         self._problem = StepProblem(self.H, self.g, self.A, self.b, self._box[0], self._box[1],
                                     *((self.C, self.l, self.u) if m_in else ()),
                                     rows=self._rows, bounds=self._bounds)
+        # the safe stop (_safe_stop): min 1/2 ||qd||^2 in a box and the rows, the hard box H
+        self._hbox = np.zeros((2, n))
+        self._zero = np.zeros(n)
+        eye, none_rows, none_b = np.eye(n), np.zeros((0, n)), np.zeros(0)
+        self._stop_in = {
+            "box": StepProblem(eye, self._zero, none_rows, none_b, self._box[0], self._box[1],
+                               self.C, self.l, self.u),
+            "hard": StepProblem(eye, self._zero, none_rows, none_b, self._hbox[0],
+                                self._hbox[1], self.C, self.l, self.u)} if m_in else {}
+        # the row limits that check a candidate command (RowLimit.verify), with their rows
+        self._verifiers = tuple((lim.verify, C_rows, l_rows) for lim, C_rows, l_rows
+                                in self._row_writes if getattr(lim, "verify", None) is not None)
+        self._row_names = tuple(lim.name for lim in self.row_limits)
         self.info = StepInfo(box=self._box)
         self.counters = StepCounters()
         self.problem_log: list[StepProblem] | None = None
+        self._lock = robot.step_lock
+        self._watchdog = cfg.watchdog
         self._t_prev = math.inf  # no step before reset
         self._scheme = None
         self._scheme_constant = False
@@ -304,8 +354,8 @@ class Controller:
             task.reset(q0)
         for lim in (*self.limits, *self.row_limits):
             lim.reset(q0, qd0)
-        self.solver.reset()
-        self._relax_solver.reset()
+        for solver in (self.solver, self._relax_solver, self._repair_solver, self._stop_solver):
+            solver.reset()
         self._fast = None
         self._fused_step = self._fused = self._fused_x = None
         self._qd_prev[...] = qd0
@@ -313,6 +363,7 @@ class Controller:
         self.counters = StepCounters()
         self.info.t, self.info.relaxed, self.info.relaxed_tasks = math.nan, False, ()
         self.info.budget_hit, self.info.iterations = False, 0
+        self.info.limit_conflicts, self.info.work = (), 0
         self._flagged = False
 
     # ------------------------------------------------------------------ the step
@@ -321,14 +372,30 @@ class Controller:
         """The command ``qd`` (n,) [rad/s] for time ``t`` [s], measured ``q`` (n,) [rad] and
         the hands' targets ``p_des`` [m], ``v_des`` [m/s] (each (2, 3), left hand first).
 
-        Written into ``out`` (n,) when given (and returned), else a new array.
-        Raises :class:`StepInputError` (controller unchanged) on bad input.
+        Written into ``out`` (a writeable float64 (n,) array) when given (and returned), else
+        a new array. Raises :class:`StepInputError` (controller unchanged) on bad input, and
+        :class:`ControllerUseError` when another thread is stepping a controller on the same
+        robot at the same time. The command obeys the module docstring's contract (C1)-(C3).
         """
-        t0 = _clock()
+        lock = self._lock
+        if not lock.acquire(False):
+            raise ControllerUseError(
+                "another thread is stepping a controller on this robot (DualArm) right now: "
+                "a controller and its robot's Pinocchio data serve one thread at a time; give "
+                "each thread its own DualArm and Controller")
+        try:
+            return self._step(t, q, p_des, v_des, out)
+        finally:
+            lock.release()
+
+    def _step(self, t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
+              out: np.ndarray | None) -> np.ndarray:
+        watchdog = self._watchdog
+        t0 = 0 if watchdog is None else _clock()
         # ---- inputs, checked before anything changes
         if type(t) is not float:
             t = self._time(t)
-        if not t >= self._t_prev or t == math.inf:
+        if not t >= self._t_prev or not t <= MAX_TIME:
             self._reject_time(t)
         if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype is not _F64:
             q = self._measured(q)
@@ -336,13 +403,19 @@ class Controller:
             p_des = self._target(p_des, "p_des")
         if type(v_des) is not np.ndarray or v_des.shape != (2, 3) or v_des.dtype is not _F64:
             v_des = self._target(v_des, "v_des")
-        qd = self._qd if out is None else out
+        if out is None:
+            qd = self._qd
+        else:
+            if (type(out) is not np.ndarray or out.shape != self._qshape
+                    or out.dtype is not _F64 or not out.flags.writeable):
+                self._reject_out(out)
+            qd = out
         lo, hi = self._lo, self._hi
         # ---- the fused step (compiled.fused): what follows up to the solve, in one call;
         # REDO (bad or far targets, a new stretch of the moving limits) runs it here instead
         fused = self._fused  # (it checks q and the targets before it writes anything)
         code = REDO if fused is None else fused(t, q, p_des, v_des, qd)
-        if code >= 0:  # solved by DAQP and clipped into qd
+        if code >= 0:  # solved by DAQP and clipped into qd (no row limit: nothing to verify)
             x, solved, iterations, checked = qd, True, code, True
         elif code == PREPARED:  # the hands' rows, the box (and cost) written
             if self._fused_post:  # other tasks, row limits, soft costs; then the solve
@@ -354,38 +427,76 @@ class Controller:
             iterations = 0 if code == UPDATE_FAILED else self._fused_step.iterations()
         else:
             x, solved, iterations, checked = self._assemble_and_solve(t, q, p_des, v_des)
+        work = iterations
         relaxed: tuple[str, ...] = ()
+        conflicts = _NO_CONFLICT
         budget_hit = False
+        if solved and x is not qd:  # clipped into the box, finite, meets the rows: accepted
+            solved = self._accept(q, x, lo, hi, qd, checked)
+            if not solved and self._verifiers:  # a row limit tightened its rows: repair
+                x, solved, more = self._repair(q, lo, hi, qd)
+                work += more
         if not solved:
-            if (_clock() - t0) * 1e-9 < self.config.budget:
-                x, solved, iterations, relaxed = self._relax()
-            if not solved:
+            if watchdog is None or (_clock() - t0) * 1e-9 < watchdog:
+                solved, more, relaxed = self._relax(q, lo, hi, qd)
+                work += more
+            if not solved:  # the braking command inside every hard limit (C3)
                 budget_hit = True
-                x = self._fallback
-                _clip(self._qd_prev, lo, hi, x)
-                if self._row_writes and (self.C @ x < self.l - 1e-9).any():
-                    x[...] = 0.0  # the rows hold at rest (l <= 0): the box point nearest it
-                    _clip(x, lo, hi, x)
-        if x is not qd:  # (the fused step clipped a solved x into qd itself)
-            _clip(x, lo, hi, qd)
-        if not checked and not math.isfinite(qd.dot(qd)):  # NaN from a solver: the fallback
-            budget_hit = True
-            _clip(self._qd_prev, lo, hi, qd)
+                conflicts, more = self._safe_stop(q, qd)
+                work += more
         # ---- commit
         for lim in self._stateful_limits:
             lim.commit(qd)
         self._qd_prev[...] = qd
         self._t_prev = t
         info = self.info
-        info.t, info.iterations = t, iterations
+        info.t, info.iterations, info.work = t, iterations, work
         self.counters.steps += 1
         if relaxed or budget_hit or self._flagged:
-            self._count(relaxed, budget_hit)
+            self._count(relaxed, budget_hit, conflicts)
         if self.problem_log is not None:
             rows = (self.C.copy(), self.l.copy(), self.u.copy()) if self.C.shape[0] else ()
             self.problem_log.append(StepProblem(self.H.copy(), self.g.copy(), self.A.copy(),
                                                 self.b.copy(), lo.copy(), hi.copy(), *rows))
         return qd if out is not None else qd.copy()
+
+    def _accept(self, q: np.ndarray, x: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                qd: np.ndarray, checked: bool = False) -> bool:
+        """Clip the solver's ``x`` into the box ``[lo, hi]`` (into ``qd``) and accept it when it
+        is finite, meets every row ``C qd >= l - ROW_TOL`` and every row limit's ``verify``.
+
+        A refusing ``verify`` has tightened its rows (``RowLimit.verify``), so a re-solve may
+        succeed; every verifier is asked, so that each writes its rows in the same round.
+        ``checked``: ``x`` is a solved result known to be finite (no NaN test needed)."""
+        _clip(x, lo, hi, qd)
+        if not checked and not math.isfinite(qd.dot(qd)):  # NaN from a solver: not accepted
+            return False
+        if self._row_writes:
+            if not (self.C.dot(qd) >= self.l - ROW_TOL).all():
+                return False
+            ok = True
+            for verify, C_rows, l_rows in self._verifiers:
+                if not verify(q, qd, C_rows, l_rows):
+                    ok = False
+            return ok
+        return True
+
+    def _repair(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, qd: np.ndarray
+                ) -> tuple[np.ndarray, bool, int]:
+        """Re-solve the step's QP (its tasks' rows kept) after a row limit's ``verify``
+        tightened its rows, up to :data:`MAX_VERIFY` times, by DAQP (exact, capped);
+        ``(x, accepted, iterations)``."""
+        work = 0
+        p = self._problem  # a fresh Hessian object: DAQP re-reads it (MKE's and soft H change)
+        problem = StepProblem(self.H.copy(), p.c, p.A, p.b, p.lb, p.ub, p.C, p.l, p.u)
+        for _ in range(MAX_VERIFY):
+            res = self._repair_solver.solve(problem)
+            work += res.iterations
+            if not res.converged:
+                return res.x, False, work
+            if self._accept(q, res.x, lo, hi, qd):
+                return res.x, True, work
+        return qd, False, work
 
     def _assemble_and_solve(self, t: float, q: np.ndarray, p_des: np.ndarray,
                             v_des: np.ndarray) -> tuple[np.ndarray, bool, int, bool]:
@@ -467,13 +578,17 @@ class Controller:
             return self._solve_with(True, True)
         return self._solve_with(*self._fused_new)
 
-    def _count(self, relaxed: tuple[str, ...], budget_hit: bool) -> None:
-        """The step's relaxation and fallback into ``info`` and the counters."""
+    def _count(self, relaxed: tuple[str, ...], budget_hit: bool,
+               conflicts: tuple[str, ...]) -> None:
+        """The step's relaxation, safe stop and limit conflicts into ``info`` and the
+        counters."""
         info, c = self.info, self.counters
         info.relaxed, info.relaxed_tasks, info.budget_hit = bool(relaxed), relaxed, budget_hit
+        info.limit_conflicts = conflicts
         self._flagged = bool(relaxed) or budget_hit
         c.relaxed_steps += bool(relaxed)
         c.budget_hits += budget_hit
+        c.limit_conflicts += bool(conflicts)
 
     # ------------------------------------------------------------------ solving
     def _add_soft_costs(self) -> None:
@@ -541,15 +656,18 @@ class Controller:
             if shorten is not None:
                 shorten()
 
-    def _relax(self) -> tuple[np.ndarray, bool, int, tuple[str, ...]]:
-        """Relax the equality tasks, lowest priority first, until a QP is solved."""
+    def _relax(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, qd: np.ndarray
+               ) -> tuple[bool, int, tuple[str, ...]]:
+        """Relax the equality tasks, lowest priority first, until a QP is solved and its
+        command accepted (:meth:`_accept`, with up to :data:`MAX_VERIFY` re-solves when a row
+        limit's ``verify`` tightens its rows); the command into ``qd``.
+        ``(accepted, iterations, relaxed task names)``. The box and the rows stay hard."""
         w = self.config.relax_weight
         tasks = self._hard
         self._shorten()  # absurd targets: a finite, well-scaled relaxed QP
         order = sorted(range(len(tasks)), key=lambda i: -tasks[i].priority)
         relaxed: list[int] = []
-        lo, hi = self._box[0], self._box[1]
-        res = None
+        work = 0
         for i in order:
             relaxed.append(i)
             keep = [j for j in range(len(tasks)) if j not in relaxed]
@@ -559,7 +677,7 @@ class Controller:
                 H += w * (A_j.T @ A_j)
                 g -= w * (A_j.T @ b_j)
             # the same minimiser, scaled so the penalty's 1e6 does not swamp the solver's
-            # absolute tolerance (a warm ProxQP otherwise fails it and relaxes the positions)
+            # absolute tolerance
             H *= 1.0 / math.sqrt(1.0 + w)
             g *= 1.0 / math.sqrt(1.0 + w)
             rows = np.concatenate([np.arange(self.A.shape[0])[self._slices[j]] for j in keep]
@@ -567,36 +685,156 @@ class Controller:
             ineq = (self.C, self.l, self.u) if self.C.shape[0] else ()  # stay hard
             problem = StepProblem(H, g, np.ascontiguousarray(self.A[rows]),
                                   np.ascontiguousarray(self.b[rows]), lo, hi, *ineq)
-            res = self._relax_solver.solve(problem)
-            if not res.converged:  # warm, on a stale preconditioner: once more from scratch
-                self._relax_solver.reset()
+            for _ in range(1 + MAX_VERIFY):  # the rows a verify tightened are re-read
                 res = self._relax_solver.solve(problem)
-            if res.converged and np.isfinite(res.x).all():
-                names = tuple(tasks[j].name for j in relaxed)
-                return res.x, True, res.iterations, names
-        names = tuple(tasks[j].name for j in relaxed)
-        return (res.x if res is not None else self._fallback), False, (
-            res.iterations if res is not None else 0), names
+                work += res.iterations
+                if not res.converged:
+                    break
+                if self._accept(q, res.x, lo, hi, qd):
+                    return True, work, tuple(tasks[j].name for j in relaxed)
+                if not self._verifiers:
+                    break
+        return False, work, tuple(tasks[j].name for j in relaxed)
+
+    def _hard_box(self, q: np.ndarray) -> np.ndarray:
+        """The hard box H (2, n) [rad/s] at ``q`` [rad] (module docstring, C3): with the
+        acceleration limit its viable box's hard part (acceleration, velocity and URDF
+        viability: ``ViableBox``'s (iii)), else eq. (34)'s box on the URDF limits
+        (``velocity_bounds(q, q_min, q_max, -qd_max, qd_max, nu)``: with ``nu dt <= 1`` an
+        Euler step inside it never leaves the URDF limits). It contains the step's box B."""
+        H, acc = self._hbox, self.acceleration
+        if acc is not None:
+            H[0], H[1] = acc._box.hard_lo, acc._box.hard_hi  # this step's, from its box()
+        else:
+            robot = self.robot
+            velocity_bounds(q, robot.q_min, robot.q_max, -robot.qd_max, robot.qd_max,
+                            self.config.bounds.nu, out=(H[0], H[1]))
+        return H
+
+    def _safe_stop(self, q: np.ndarray, qd: np.ndarray) -> tuple[tuple[str, ...], int]:
+        """The command of a step whose QPs were not solved: the braking command nearest rest
+        inside every hard limit at once, into ``qd``; ``(limits that gave way, iterations)``.
+
+        With B the step's box (the moving limits included), H the hard box
+        (:meth:`_hard_box`, B ⊆ H) and R the row limits' rows ``C qd >= l`` with their
+        ``verify``:
+
+        1. ``qd = clip(0, B)``, the point of B nearest rest (each joint brakes as hard as B
+           allows). Without row limits that is the command (it meets every limit).
+           With rows it is taken when it meets them (:meth:`_accept`); else
+           ``min 1/2 ||qd||^2 s.t. qd in B, C qd >= l`` (DAQP, capped), accepted the same way,
+           with up to :data:`MAX_VERIFY` re-solves when a ``verify`` tightens its rows.
+        2. None found (B ∩ R empty, or not within the caps): the moving limits give way
+           (``"gesture"``), and 1. is repeated in H instead of B; ``info.box`` becomes H.
+        3. None found: the row limits give way as well; ``qd = clip(0, H)``.
+
+        **Guarantee** (the module docstring's C3 for the safe stop). Every exit's command is
+        ``clip(., B)`` or ``clip(., H)`` of something, so it lies in B in 1. and in H always
+        (B ⊆ H); 1. and 2. return only commands that :meth:`_accept` accepted (finite, each
+        row met to :data:`ROW_TOL`, every ``verify`` true). Hence: the command lies in H;
+        unless ``"gesture"`` is returned it lies in B; unless the row limits' names are
+        returned it meets their rows and checks. That is, the moving limits give way first,
+        the row limits second, and the velocity, acceleration and URDF limits (H) never.
+        When does 2. or 3. happen? Without an acceleration limit and with ``q`` inside its
+        URDF limits, H contains 0, and 0 meets every damper row of a pair at or above ``d_s``
+        (``l <= 0``) and keeps every distance (the posture does not move): a conflict needs
+        a row with ``l > 0`` (a pair pushed back from below ``d_s``) that B and H cannot
+        meet. With an acceleration limit, 0 is within reach only at ``|qd_prev| <= a_max dt``;
+        the dampers then keep their pairs able to brake (:mod:`mgddf_pin.collision`), and a
+        conflict is what remains, counted (``limit_conflicts``). The work is at most two
+        DAQP solves (plus the re-solves), each capped at :data:`DAQP_ITER_LIMIT` (C2).
+        """
+        lo, hi = self._lo, self._hi
+        _clip(self._zero, lo, hi, qd)
+        if not self._row_writes:
+            return _NO_CONFLICT, 0
+        work = 0
+        for stage, (blo, bhi) in (("box", (lo, hi)), ("hard", self._hard_box(q))):
+            if stage == "hard":
+                _clip(self._zero, blo, bhi, qd)
+            if self._accept(q, qd, blo, bhi, qd):
+                found = True
+            else:
+                found = False
+                problem = self._stop_in[stage]
+                for _ in range(1 + MAX_VERIFY):
+                    res = self._stop_solver.solve(problem)
+                    work += res.iterations
+                    if not res.converged:
+                        break
+                    if self._accept(q, res.x, blo, bhi, qd):
+                        found = True
+                        break
+                    if not self._verifiers:
+                        break
+            if found:
+                if stage == "box":
+                    return _NO_CONFLICT, work
+                self._box[...] = self._hbox  # the box the command lies in (info.box)
+                return ("gesture",), work
+        self._box[...] = self._hbox
+        _clip(self._zero, self._hbox[0], self._hbox[1], qd)
+        return ("gesture", *self._row_names), work
 
     # ------------------------------------------------------------------ input checks
     def _reject_time(self, t: object) -> None:
         self.counters.rejected += 1
         if math.isinf(self._t_prev) and self._t_prev > 0:
             raise StepInputError("step() before reset(): call ctrl.reset(q0) first")
+        if isinstance(t, bool) or not isinstance(t, numbers.Real):
+            raise StepInputError(f"step time t = {t!r} is not a real number; give seconds "
+                                 f"since reset() as a float")
         try:
-            tf = float(t)  # type: ignore[arg-type]
-        except (TypeError, ValueError):
-            raise StepInputError(f"step time t = {t!r} is not a number; give seconds since "
-                                 f"reset() as a float") from None
-        if isinstance(t, bool) or not math.isfinite(tf):
+            tf = float(t)
+        except (TypeError, ValueError, OverflowError):
+            raise StepInputError(f"step time t = {t!r} is not a finite number of seconds; "
+                                 f"give seconds since reset() as a float") from None
+        if not math.isfinite(tf):
             raise StepInputError(f"step time t = {t!r} is not a finite number of seconds")
+        if tf > MAX_TIME:
+            raise StepInputError(f"step time t = {tf:g} s is beyond {MAX_TIME:g} s (32 years) "
+                                 f"since reset(): give seconds since reset() (not a Unix time "
+                                 f"or nanoseconds)")
         raise StepInputError(f"step time t = {tf:g} s goes backwards (the last step was at "
                              f"{self._t_prev:g} s); give non-decreasing times, or reset()")
 
     def _time(self, t: object) -> float:
-        if isinstance(t, bool) or not isinstance(t, int | float | np.floating):
+        """``t`` as a float: any real number (float, int, numpy scalars, Fraction)."""
+        if isinstance(t, bool) or not isinstance(t, numbers.Real):
             self._reject_time(t)
-        return float(t)  # type: ignore[arg-type]
+        try:
+            return float(t)  # type: ignore[arg-type]
+        except (TypeError, ValueError, OverflowError):
+            self._reject_time(t)
+            raise  # (unreachable: _reject_time raises)
+
+    def _reject_out(self, out: object) -> None:
+        """Raise for an ``out`` buffer that the step cannot write its (n,) command into
+        (nothing written, the controller unchanged)."""
+        self.counters.rejected += 1
+        n = self.n
+        if type(out) is not np.ndarray:
+            raise StepInputError(f"out is a {type(out).__name__}, not a numpy array; give a "
+                                 f"writeable float64 array of shape ({n},), or no out")
+        if out.shape != self._qshape:
+            raise StepInputError(f"out has shape {out.shape}; give a float64 array of shape "
+                                 f"({n},), one value per arm joint")
+        if out.dtype is not _F64:
+            raise StepInputError(f"out has dtype {out.dtype}; give a float64 array of shape "
+                                 f"({n},)")
+        raise StepInputError(f"out is read-only; give a writeable float64 array of shape "
+                             f"({n},)")
+
+    # a controller holds solver workspaces and compiled addresses of its own buffers: a copy
+    # would write into the original's (or freed) memory, so it is refused
+    def __copy__(self) -> Controller:
+        raise ControllerUseError(_NO_COPY)
+
+    def __deepcopy__(self, memo: dict) -> Controller:
+        raise ControllerUseError(_NO_COPY)
+
+    def __reduce_ex__(self, protocol: object) -> tuple:
+        raise ControllerUseError(_NO_COPY)
 
     def _measured(self, q: object) -> np.ndarray:
         try:
@@ -616,10 +854,7 @@ class Controller:
 
     @staticmethod
     def _vector(x: object, name: str, n: int) -> np.ndarray:
-        try:
-            a = np.asarray(x, dtype=float)
-        except (TypeError, ValueError):
-            raise StepInputError(f"{name} is not a numeric array; give ({n},) floats") from None
+        a = _real_array(x, name, f"({n},) floats")
         if a.shape != (n,):
             raise StepInputError(f"{name} has shape {a.shape}; expected ({n},), one value per "
                                  f"arm joint")
@@ -629,12 +864,24 @@ class Controller:
 
     def _target(self, x: object, name: str) -> np.ndarray:
         self.counters.rejected += 1  # undone below when x is a usable (2, 3)
-        try:
-            a = np.asarray(x, dtype=float)
-        except (TypeError, ValueError):
-            raise StepInputError(f"{name} is not a numeric array; give (2, 3) floats") from None
+        a = _real_array(x, name, "(2, 3) floats")
         if a.shape != (2, 3):
             raise StepInputError(f"{name} has shape {a.shape}; expected (2, 3): left and right "
                                  f"hand, xyz")
         self.counters.rejected -= 1
         return a
+
+
+def _real_array(x: object, name: str, hint: str) -> np.ndarray:
+    """``x`` as a float64 array, or :class:`StepInputError` naming ``name`` (text, objects,
+    complex numbers: numpy would drop an imaginary part with only a warning)."""
+    try:
+        a = np.asarray(x)
+        kind = a.dtype.kind
+        if kind in "biuf":
+            return np.asarray(a, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        kind = "O"
+    if kind == "c":
+        raise StepInputError(f"{name} has complex values; give real {hint}")
+    raise StepInputError(f"{name} is not a numeric array; give {hint}")

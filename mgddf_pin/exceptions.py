@@ -57,5 +57,11 @@ class StepInputError(MGDDFError, ValueError):
     """
 
 
+class ControllerUseError(MGDDFError, RuntimeError):
+    """A :class:`~mgddf_pin.controller.Controller` is used in a way it does not support:
+    stepped from two threads at once (or two controllers on one ``DualArm`` at once), copied
+    or pickled. Build one controller (and one ``DualArm``) per thread instead."""
+
+
 class PlacoError(MGDDFError):
     """PlaCo's environment (the bench's PlaCo row) is missing or broken, or its worker failed."""

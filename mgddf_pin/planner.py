@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 import os
 import time
+import warnings
+from collections import Counter
 
 import numpy as np
 
@@ -159,6 +161,7 @@ class Planner:
         multiply, add = np.multiply, np.add  # positional out: the ufuncs' cheapest call
         kept_at = kept.tolist()  # Python ints: the loop compares k with them
         j, at = 0, kept_at[0]  # the next kept sample and its step
+        gave_way: Counter[str] = Counter()  # steps each hard limit gave way in (C3)
         # absurd targets (1e300 m) overflow squares inside the step: inf there is handled
         # (the hand's velocity is capped, the check falls back to np.isfinite), not an error
         with np.errstate(over="ignore"):
@@ -172,6 +175,8 @@ class Planner:
                 t0 = clock()
                 step(t, q, P[c], V[c], out=qd)
                 step_ns[k] = clock() - t0
+                if info.limit_conflicts:
+                    gave_way.update(info.limit_conflicts)
                 if k == at:
                     Q[j], QD[j], PACT[j], BOX[j] = q, qd, p_act, box
                     RACT[j, 0], RACT[j, 1] = R_l, R_r
@@ -192,6 +197,8 @@ class Planner:
         LIM[...] = ctrl.gesture.limits_over(t_kept)  # L(t) of every kept sample, at once
         LIM[np.abs(LIM) >= BIG_LIMIT] = np.copysign(np.inf, LIM[np.abs(LIM) >= BIG_LIMIT])
         collision = collision_metrics(robot, cfg, ctrl, Q, q0)
+        if gave_way:
+            warn_limit_conflicts(ctrl.counters.limit_conflicts, K, gave_way)
         band = gesture_band(t_kept, robot.q_min, robot.q_max, self.goal_lower, self.goal_upper,
                             cfg.bounds.tau(T_d), cfg.bounds.rho)
         return Trajectory(
@@ -207,10 +214,28 @@ class Planner:
                 "package_dirs": list(robot.package_dirs),
                 "duration": T_d, "record_every": record_every, "steps": K,
                 "relaxed_steps": ctrl.counters.relaxed_steps,
-                "budget_hits": ctrl.counters.budget_hits, **cfg.to_dict(), **collision,
+                "budget_hits": ctrl.counters.budget_hits,
+                "limit_conflicts": ctrl.counters.limit_conflicts,
+                "limits_gave_way": dict(gave_way), **cfg.to_dict(), **collision,
             },
             budget_hit=budget, R_des=RDES, R_act=RACT, relaxed_tasks=rtasks,
         )
+
+
+class LimitConflictWarning(UserWarning):
+    """One line after a run in which the hard limits could not all be met in some steps."""
+
+
+def warn_limit_conflicts(steps: int, total: int, gave_way: Counter[str]) -> None:
+    """The one line saying that ``steps`` of ``total`` steps could not meet every hard limit
+    at once, and which limits gave way in how many (the controller's order: the moving limits,
+    then the row limits; the velocity, acceleration and URDF limits never)."""
+    which = ", ".join(f"{name} in {count}" for name, count in gave_way.items())
+    warnings.warn_explicit(
+        f"{steps} of {total} steps could not meet every hard limit at once; gave way: {which} "
+        f"(the moving limits first, then the collision dampers; the URDF, velocity and "
+        f"acceleration limits held)", LimitConflictWarning, "mgddf", 0,
+        module="mgddf_pin.planner")
 
 
 def collision_metrics(robot: DualArm, cfg: PlannerConfig, ctrl: Controller, Q: np.ndarray,

@@ -23,6 +23,7 @@ import difflib
 import math
 import os
 import tempfile
+import threading
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
@@ -154,6 +155,18 @@ class DualArm:
         self.left_frame_id = m.getFrameId(left_frame)
         self.right_frame_id = m.getFrameId(right_frame)
         self._q_pin = pin.neutral(m)
+        # held by Controller.step while it uses ``data``: a second thread stepping a controller
+        # on this robot at the same time is refused (ControllerUseError), not a data race
+        self.step_lock = threading.Lock()
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["step_lock"]  # a lock is not copied: the copy gets its own
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.step_lock = threading.Lock()
 
     # ---------------------------------------------------------------- loading
     @staticmethod

@@ -25,7 +25,6 @@ Spec format (every key is optional except ``robots``)::
     task_start = false            # also the task's own start posture (start = -1);
     task_goal = false             #   default true when starts (goals) = 0
     tolerance_deg = 1e-6          # band excess above this counts as "> 0" [deg]
-    budget = 1.0                  # per-step time budget [s] (PlannerConfig.budget)
 
     [parameters]                  # one value, a list, or a range, per axis
     rho = [1.0, 2.0, 4.0]                            # [s]
@@ -69,13 +68,9 @@ metric of ``mgddf run --json`` (``band_excess_deg_by_joint`` becomes ``worst_joi
 shows how much of a core the run had on a shared machine); :data:`TIMING_COLUMNS` are the
 columns that depend on the machine.
 
-Reproducibility: the per-step time ``budget`` defaults to 1 s here (not the planner's 10 ms),
-so that no run takes its fallback command because the machine is loaded. The runs are still
-not bit-for-bit repeatable: ProxQP's solutions vary in the last bits (~1e-12 rad/s) with the
-memory alignment of its input arrays, and a run whose tracking is infeasible for many steps
-(relaxed steps) amplifies that: its relaxed-step count can change between two sweeps of the
-same spec (e.g. 227 vs 553 of 1500) and its band excess by ~1e-3 deg. Runs without relaxed
-steps agree to ~1e-9.
+Reproducibility: the control step's budget is counted in solver iterations, never in wall
+time (:class:`~mgddf_pin.config.PlannerConfig`), so a loaded machine or a slow worker changes
+no run: a sweep's figures are the same on any machine that runs the same library versions.
 """
 
 from __future__ import annotations
@@ -108,7 +103,7 @@ from .schemes import SCHEMES
 from .trajectory import Metrics, excess, summary
 
 SPEC_KEYS = ("description", "seed", "robots", "methods", "schemes", "solver", "starts", "goals",
-             "task_start", "task_goal", "tolerance_deg", "budget", "parameters", "random")
+             "task_start", "task_goal", "tolerance_deg", "parameters", "random")
 AXES = ("rho", "N", "kappa", "nu", "dt", "duration", "amplitude")
 AXIS_DEFAULTS: dict[str, float] = {"rho": 2.0, "N": 1.0, "kappa": 0.85, "nu": 2.0, "dt": 1e-3,
                                    "duration": 3.0, "amplitude": 0.05}
@@ -117,7 +112,6 @@ RANDOM_KEYS = ("start_margin", "goal_width", "goal_share")
 EMBEDDED_NAMES = ("humanoid", "embedded")
 EMBEDDED = "<embedded>"  # task of the embedded humanoid, resolved on each worker
 MAX_RUNS = 10_000_000
-DEFAULT_BUDGET = 1.0  # [s] per step: effectively none, so that runs do not depend on the load
 DEFAULT_TOLERANCE_DEG = 1e-6
 EXTRA_HINT = "pip install 'mgddf_pin[sweep]' (dask[distributed], pyarrow, tqdm)"
 
@@ -187,7 +181,7 @@ class RunPlan:
     """One run: plain, picklable parameters (what a Dask task receives).
 
     start, goal: index of the random start posture / goal band, -1 for the task's own.
-    rho [s], N, kappa, nu [1/s], dt [s], duration [s], amplitude [m]; budget [s] per step.
+    rho [s], N, kappa, nu [1/s], dt [s], duration [s], amplitude [m].
     """
 
     run_id: str
@@ -206,7 +200,6 @@ class RunPlan:
     duration: float
     amplitude: float
     random: RandomSpec = field(default_factory=RandomSpec)
-    budget: float = DEFAULT_BUDGET
 
     def row(self) -> dict[str, Any]:
         """The :data:`PLAN_COLUMNS` of this run."""
@@ -229,7 +222,6 @@ class SweepSpec:
     task_start: bool = True
     task_goal: bool = True
     tolerance_deg: float = DEFAULT_TOLERANCE_DEG
-    budget: float = DEFAULT_BUDGET
     axes: dict[str, list[float]] = field(
         default_factory=lambda: {k: [v] for k, v in AXIS_DEFAULTS.items()})
     random: RandomSpec = field(default_factory=RandomSpec)
@@ -259,11 +251,11 @@ class SweepSpec:
                 params = dict(zip(AXES, values, strict=True))
                 ident = {"robot": entry.key, "start": start, "goal": goal, "seed": self.seed,
                          "method": method, "scheme": scheme, "solver": self.solver,
-                         "random": asdict(self.random), "budget": self.budget,
+                         "random": asdict(self.random),
                          **{k: float(v).hex() for k, v in params.items()}}
                 run_id = hashlib.sha1(json.dumps(ident, sort_keys=True).encode()).hexdigest()
                 yield RunPlan(run_id[:16], entry, start, goal, self.seed, method, scheme,
-                              self.solver, random=self.random, budget=self.budget, **params)
+                              self.solver, random=self.random, **params)
 
 
 def load_spec(path: str | Path) -> SweepSpec:
@@ -331,10 +323,6 @@ def parse_spec(data: Mapping[str, Any], base_dir: Path = Path("."),
         if spec.tolerance_deg < 0:
             raise ParameterError(f"{source}: tolerance_deg = {spec.tolerance_deg:g} must be "
                                  f">= 0 deg")
-    if "budget" in data:
-        spec.budget = _number(data["budget"], source, "budget")
-        if spec.budget <= 0:
-            raise ParameterError(f"{source}: budget = {spec.budget:g} must be > 0 s")
     if "parameters" in data:
         params = _mapping(data["parameters"], source, "[parameters]")
         _keys(params, AXES, source, "[parameters]")
@@ -418,7 +406,7 @@ def _check_combinations(spec: SweepSpec) -> None:
     for scheme, nu, dt, duration in itertools.product(spec.schemes, ax["nu"], ax["dt"],
                                                       ax["duration"]):
         cfg = PlannerConfig(BoundParams("gddf", ax["rho"][0], ax["N"][0], ax["kappa"][0], nu),
-                            scheme=scheme, dt=dt, budget=spec.budget)
+                            scheme=scheme, dt=dt)
         try:
             cfg.validate(duration)
         except ParameterError as exc:
@@ -680,7 +668,7 @@ def prepare(plan: RunPlan) -> PreparedRun:
                              _rng(plan.seed, plan.robot.label, 1, plan.goal), r.goal_width,
                              r.goal_share)
     bounds = BoundParams(plan.method, plan.rho, plan.N, plan.kappa, plan.nu)
-    cfg = replace(ctx.config, bounds=bounds, scheme=plan.scheme, dt=plan.dt, budget=plan.budget,
+    cfg = replace(ctx.config, bounds=bounds, scheme=plan.scheme, dt=plan.dt,
                   solver=plan.solver or ctx.config.solver)
     cond = safe_conditions(bounds, robot.q_min, robot.q_max, gl, gu, robot.qd_max, q0, plan.dt,
                            plan.duration)
@@ -1109,7 +1097,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None,
          "robots": [asdict(r) for r in spec.robots], "methods": spec.methods,
          "schemes": spec.schemes, "seed": spec.seed, "starts": spec.start_indices(),
          "goals": spec.goal_indices(), "axes": spec.axes, "random": asdict(spec.random),
-         "budget": spec.budget, "tolerance_deg": spec.tolerance_deg}, indent=1))
+         "tolerance_deg": spec.tolerance_deg}, indent=1))
     t0 = time.perf_counter()
     if todo:
         own = client is None

@@ -25,12 +25,9 @@ ATOL = {"daqp": 1e-12, "proxsuite": 1e-5}
 
 
 def _pair(setup, **config) -> tuple[Controller, Controller]:
-    """The same controller twice: fused (compiled) and interpreted. Their time budget is 1 s:
-    the budget is wall time, and a step that hits it in one and not the other (ProxQP's long
-    solves after the absurd targets) would differ by the clock, not by the step."""
+    """The same controller twice: fused (compiled) and interpreted."""
     robot, q0, _path, gl, gu = setup
     made = []
-    config.setdefault("budget", 1.0)
     for compiled in (True, False):
         cfg = PlannerConfig(compiled=compiled, **config)
         ctrl = Controller(robot, gl, gu, cfg, duration=18.0)
@@ -200,7 +197,7 @@ def test_fused_step_hands_faults_to_the_interpreted_step(setup, solver, extra):
 
 def test_fused_proxsuite_step_relaxes_inside_the_box_and_returns_to_its_kernel(setup):
     robot, q0, _path, gl, gu = setup
-    ctrl = Controller(robot, gl, gu, PlannerConfig(solver="proxsuite", budget=1.0),
+    ctrl = Controller(robot, gl, gu, PlannerConfig(solver="proxsuite"),
                       duration=18.0)
     ctrl.reset(q0)
     codes: list[int] = []
@@ -389,7 +386,7 @@ duration = 1.2
     assert np.abs(J - J_ref).max() <= 1e-14 and np.abs(p - p_ref).max() <= 1e-15
     for solver in ("daqp", "proxsuite"):
         made = [Controller(s.robot, s.goal_lower, s.goal_upper,
-                           PlannerConfig(solver=solver, compiled=c, budget=1.0),
+                           PlannerConfig(solver=solver, compiled=c),
                            duration=s.duration) for c in (True, False)]
         for ctrl in made:
             ctrl.reset(s.q0)
@@ -423,7 +420,7 @@ def test_fused_daqp_step_on_hands_cross_with_collision_relaxes_alike():
     task = load_task(Path(__file__).parent.parent / "robots" / "hands_cross.toml")
     s = task.setup()
     made = [Controller(s.robot, s.goal_lower, s.goal_upper,
-                       replace(s.config, solver="daqp", collision=True, compiled=c, budget=1.0),
+                       replace(s.config, solver="daqp", collision=True, compiled=c),
                        duration=s.duration) for c in (True, False)]
     for ctrl in made:
         ctrl.reset(s.q0)

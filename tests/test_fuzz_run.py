@@ -9,8 +9,9 @@ must end
 * with exit code 2 and exactly one line on stderr, ``mgddf: error: ...`` (or argparse's
   ``mgddf run: error: ...``), and nothing on stdout,
 
-never with another exception, and within ``BASE_S + PER_STEP_S`` per planned step of wall time,
-no single control step taking longer than ``STEP_MAX_S``.
+never with another exception, and within ``BASE_S + PER_STEP_S`` per planned step of CPU time,
+no single control step taking more than ``STEP_MAX_S`` of its thread's CPU time
+(``time.thread_time``: what the step costs, not how busy the machine is).
 
 Design:
 
@@ -23,10 +24,11 @@ Design:
   machine's memory (duration >= 1e9 s, dt <= 1e-12 s, NaN, inf, <= 0, not a number).
 * Warnings are shown as the command line would show them (default filters; ResourceWarning
   and DeprecationWarning hidden) and count as stderr lines.
-* A case runs under a SIGALRM watchdog at its wall-time bound (so a runaway case fails after the
-  bound, not after minutes), under an address-space limit (so a giant allocation is a
-  MemoryError here, not the machine's OOM killer), and with ``Controller.step`` wrapped in a
-  timer that aborts the run at the first step slower than ``STEP_MAX_S``.
+* A case runs under a SIGALRM watchdog at ``HANG_FACTOR`` times its CPU bound plus
+  ``HANG_S`` of wall time (only to stop a runaway case; a loaded machine does not trip it),
+  under an address-space limit (so a giant allocation is a MemoryError here, not the
+  machine's OOM killer), and with ``Controller.step`` wrapped in a CPU timer that aborts the
+  run at the first step costlier than ``STEP_MAX_S``.
 """
 
 from __future__ import annotations
@@ -58,8 +60,9 @@ from mgddf_pin.robot import embedded_urdf
 from mgddf_pin.taskfile import DEFAULT_TASK
 
 BASE_S = 1.0  # fixed cost of a case: argument and file checks, URDF, start search, reach check
-PER_STEP_S = 0.02  # wall time allowed per planned step, on average
-STEP_MAX_S = 0.1  # no single control step may take longer (the step budget is 1 ms)
+PER_STEP_S = 0.02  # CPU time allowed per planned step, on average
+STEP_MAX_S = 0.02  # no single control step may cost more CPU time (issue 26: bounded work)
+HANG_FACTOR, HANG_S = 10.0, 60.0  # the wall-clock watchdog: a hang, not a slow machine
 AS_HEADROOM = 3 << 30  # address space a case may add (bytes)
 N_RANDOM = 200  # seeded random cases
 
@@ -178,7 +181,7 @@ def run_cli(argv: list[str], capsys, monkeypatch, bound_s: float) -> Outcome:
     """``main(argv)`` in-process: exit code, stdout, stderr (with warnings), wall time."""
     slowest = [0.0]
     original = controller_module.Controller.step
-    clock = time.perf_counter
+    clock = time.thread_time  # CPU time of this thread: the step's own cost
 
     def timed_step(self, *args, **kwargs):
         t0 = clock()
@@ -201,9 +204,9 @@ def run_cli(argv: list[str], capsys, monkeypatch, bound_s: float) -> Outcome:
         for category in (ResourceWarning, DeprecationWarning, PendingDeprecationWarning,
                          ImportWarning):
             warnings.simplefilter("ignore", category)
-        t0 = clock()
+        t0 = time.process_time()
         try:
-            with _address_space_limit(AS_HEADROOM), _watchdog(bound_s):
+            with _address_space_limit(AS_HEADROOM), _watchdog(HANG_FACTOR * bound_s + HANG_S):
                 try:
                     code = main(argv)
                 except SystemExit as exc:  # argparse
@@ -211,7 +214,7 @@ def run_cli(argv: list[str], capsys, monkeypatch, bound_s: float) -> Outcome:
         except BaseException as exc:  # noqa: BLE001 - every escape is a finding
             error = exc
             tb = traceback.format_exc()
-        seconds = clock() - t0
+        seconds = time.process_time() - t0
     captured = capsys.readouterr()
     shown = "".join(warnings.formatwarning(w.message, w.category, w.filename, w.lineno, w.line)
                     for w in caught)

@@ -162,7 +162,7 @@ def test_rows_metrics_and_safe_guarantee(tmp_path):
     # a row is the metrics of `mgddf run --json` for the same run
     task_row = next(r for r in rows if r["robot"] == "humanoid" and r["start"] == -1
                     and r["goal"] == -1 and r["method"] == "gddf" and r["rho"] == 2.0)
-    _robot, traj = run_embedded(PlannerConfig(dt=0.002, budget=1.0,
+    _robot, traj = run_embedded(PlannerConfig(dt=0.002,
                                               bounds=sweep.BoundParams("gddf", 2.0)), 1.0, 0.03)
     s = summary(traj)
     scalar = {k for k, v in s.items() if not isinstance(v, dict)} - {"robot"}

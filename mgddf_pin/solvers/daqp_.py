@@ -131,10 +131,15 @@ class DAQPSolver:
         [[lb | b | l], [ub | b | u]], as :class:`~mgddf_pin.controller.Controller` allocates
         them) the workspace reads them where they are and only ``b`` is copied (into the lower
         row); otherwise each step copies the problem into the workspace's own arrays first.
-        ``x`` is the workspace's solution array, overwritten by the next solve.
+        ``x`` is the workspace's solution array, overwritten by the next solve. None when no
+        workspace of the problem's shape exists (its first :meth:`solve` was refused by DAQP's
+        setup, e.g. linearly dependent equality rows): the caller solves through
+        :meth:`solve` again.
         """
         p = problem
-        own = self._models[(p.n, p.m, p.n_in)]
+        own = self._models.get((p.n, p.m, p.n_in))
+        if own is None:
+            return None
         n, e = p.n, p.n + p.m
         mask0 = UPDATE_D | (UPDATE_M if p.m + p.n_in else 0)
         shared = p.rows is not None and p.bounds is not None

@@ -90,11 +90,12 @@ import math
 import time
 
 import numpy as np
+from numba import float64, int64, njit, types
 
 from ..exceptions import SolverError
 from .base import SolverResult, StepProblem
 
-TIME_LIMIT = 1.0  # [s] wall-time cap of one solve (the controller sets a tighter one)
+TIME_LIMIT = math.inf  # [s] no wall-time cap by default: the iteration cap bounds a solve
 
 __all__ = ["LVISolver", "lvi_system", "projection_residual"]
 
@@ -202,58 +203,95 @@ class _Workspace:
         return float(np.linalg.norm(self.K[:self.N], 2))
 
 
+_V = types.Array(float64, 1, "C")
+_M = types.Array(float64, 2, "C", readonly=True)
+_RV = types.Array(float64, 1, "C", readonly=True)
+
+
+@njit(types.Tuple((int64, float64))(_M, _M, _RV, _RV, _RV, _V, _V, _V, _V, float64, int64,
+                                     float64, int64), cache=True,
+      fastmath={"reassoc", "contract", "nsz"})  # reductions vectorised; NaN and inf kept
+def _contract(K, gamma, q, lo, hi, dw, p, e, s, tol2, max_iter, fixed_step, refresh):
+    """The loop of :func:`contraction_loop`, compiled (``fixed_step <= 0``: adaptive step)."""
+    N = lo.shape[0]
+
+    def exact_w():  # w = d - (Gamma d + q)
+        for i in range(N):
+            acc = q[i]
+            for j in range(N):
+                acc += gamma[i, j] * dw[j]
+            dw[N + i] = dw[i] - acc
+
+    exact_w()
+    k = 0
+    since = 0
+    r2 = 0.0
+    while True:
+        r2 = 0.0
+        for i in range(N):
+            pi = min(max(dw[N + i], lo[i]), hi[i])
+            p[i] = pi
+            ei = dw[i] - pi
+            e[i] = ei
+            r2 += ei * ei
+        if r2 <= tol2 or k >= max_iter:
+            if since == 0:
+                break
+            exact_w()  # confirm with an exact w
+            since = 0
+            continue
+        for r in range(2 * N):  # s = K e = [sigma; (I - Gamma) sigma]
+            acc = 0.0
+            for j in range(N):
+                acc += K[r, j] * e[j]
+            s[r] = acc
+        if fixed_step > 0.0:
+            alpha = fixed_step
+        else:
+            s2 = 0.0
+            for i in range(N):
+                s2 += s[i] * s[i]
+            if s2 == 0.0:  # cannot happen: I + Gamma^T is nonsingular (Gamma is monotone)
+                break
+            alpha = r2 / s2
+        for r in range(2 * N):
+            dw[r] -= alpha * s[r]
+        k += 1
+        since += 1
+        if since >= refresh:
+            exact_w()
+            since = 0
+    return k, r2
+
+
 def contraction_loop(ws: _Workspace, tol: float, max_iter: int,
                      fixed_step: float | None = None, refresh: int = 64,
                      time_limit: float = math.inf) -> tuple[int, float]:
     """Iterate ``d <- d - alpha (I + Gamma^T) eps(d)`` on ``ws.dw`` until ``||eps|| <= tol``.
 
-    Stops early (unconverged) after ``max_iter`` iterations or ``time_limit`` seconds of wall
-    time (checked every ``refresh`` iterations), so one call's cost is bounded.
+    Stops early (unconverged) after ``max_iter`` iterations, so one call's work is bounded
+    (about 0.3 us an iteration at ``n + m = 20``, compiled). ``time_limit`` [s]: an optional
+    wall-clock cap as well (default none; it makes the result depend on the machine's speed),
+    checked every ``refresh`` iterations.
     ``alpha = ||eps||^2 / ||sigma||^2`` (projection-contraction, eq. (36)) when ``fixed_step``
     is None, else ``alpha = fixed_step`` (explicit Euler of the recurrent network).
     Returns ``(iterations, ||eps||_2)``; on return ``w = d - (Gamma d + q)`` (exactly
     recomputed), ``ws.p = P_Omega(w)`` and ``ws.e = eps(d)`` belong to the returned ``d``.
     """
-    N = ws.N
-    dw, p, e, s, t, K = ws.dw, ws.p, ws.e, ws.s, ws.t, ws.K
-    d, w = dw[:N], dw[N:]
-    sig = s[:N]
-    lo, hi = ws.lo, ws.hi
-    tol2 = tol * tol
-    sub, mx, mn, dot, mul = np.subtract, np.maximum, np.minimum, np.dot, np.multiply
-    ws.refresh()
-    k = 0
-    since = 0
-    deadline = time.perf_counter() + time_limit if math.isfinite(time_limit) else math.inf
+    step = -1.0 if fixed_step is None else float(fixed_step)
+    if not math.isfinite(time_limit):
+        k, r2 = _contract(ws.K, ws.gamma, ws.q, ws.lo, ws.hi, ws.dw, ws.p, ws.e, ws.s,
+                          tol * tol, int(max_iter), step, int(refresh))
+        return int(k), math.sqrt(r2)
+    deadline = time.perf_counter() + time_limit  # chunks of `refresh` iterations
+    done = 0
     while True:
-        mx(w, lo, out=p)
-        mn(p, hi, out=p)
-        sub(d, p, out=e)
-        r2 = float(dot(e, e))
-        if r2 <= tol2 or k >= max_iter:
-            if since == 0:
-                break
-            ws.refresh()  # confirm with an exact w
-            since = 0
-            continue
-        dot(K, e, out=s)
-        if fixed_step is None:
-            s2 = float(dot(sig, sig))
-            if s2 == 0.0:  # cannot happen: I + Gamma^T is nonsingular (Gamma is monotone)
-                break
-            alpha = r2 / s2
-        else:
-            alpha = fixed_step
-        mul(s, alpha, out=t)
-        sub(dw, t, out=dw)
-        k += 1
-        since += 1
-        if since >= refresh:
-            ws.refresh()
-            if deadline < math.inf and time.perf_counter() > deadline:
-                max_iter = k  # out of time: finish as at the iteration cap
-            since = 0
-    return k, math.sqrt(r2)
+        chunk = min(int(max_iter) - done, int(refresh))
+        k, r2 = _contract(ws.K, ws.gamma, ws.q, ws.lo, ws.hi, ws.dw, ws.p, ws.e, ws.s,
+                          tol * tol, chunk, step, int(refresh))
+        done += int(k)
+        if r2 <= tol * tol or done >= max_iter or time.perf_counter() > deadline:
+            return done, math.sqrt(r2)
 
 
 class WarmStartedLoopSolver:

@@ -1,0 +1,98 @@
+"""Bounded work and determinism (issue 26): every step's solver work is capped, so no step
+costs more than 20 ms of its thread's CPU time on the extremes a user can ask for, and the
+same run gives the same trajectory on a quiet machine and beside two busy processes."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mgddf_pin import controller as controller_module
+from mgddf_pin.cli import main
+from mgddf_pin.config import PROXQP_MAX_ITER, PROXQP_MAX_ITER_IN, REFERENCE_MAX_ITER
+from mgddf_pin.controller import DAQP_ITER_LIMIT, MAX_VERIFY
+
+ROBOTS = Path(__file__).parent.parent / "robots"
+CPU_MAX_S = 0.02  # a step's CPU time (time.thread_time), issue 26 item 4
+# the main solve's cap, the repairs, one relaxation per task priority (3) with its re-solves,
+# the safe stop's two QPs with theirs: DAQP's iterations, ProxQP's inner iterations
+WORK_MAX = (max(PROXQP_MAX_ITER * (PROXQP_MAX_ITER_IN + 1), REFERENCE_MAX_ITER, DAQP_ITER_LIMIT)
+            + (MAX_VERIFY + 3 * (1 + MAX_VERIFY) + 2 * (1 + MAX_VERIFY)) * DAQP_ITER_LIMIT)
+
+EXTREMES = {
+    "rho 5e-324": ["--rho", "5e-324", "--duration", "0.02"],
+    "rho 5e-324 daqp": ["--rho", "5e-324", "--duration", "0.02", "--solver", "daqp"],
+    "largest gain": ["--gain", "1000", "--duration", "0.1"],
+    "far targets rmp": ["--amplitude", "1e9", "--duration", "0.05", "--scheme", "rmp"],
+    "far targets mke": ["--amplitude", "1e9", "--duration", "0.05", "--scheme", "mke"],
+    "lvi out of reach": ["--solver", "lvi", "--amplitude", "1", "--duration", "0.03"],
+    "lvi mke": ["--solver", "lvi", "--scheme", "mke", "--duration", "0.03"],
+    "rnn mke": ["--solver", "rnn", "--scheme", "mke", "--duration", "0.03"],
+    "rnn out of reach": ["--solver", "rnn", "--amplitude", "1", "--duration", "0.03"],
+    "hard orientation": ["--orientation", "hard", "--duration", "0.1"],
+    "collision accel": [str(ROBOTS / "hands_cross.toml"), "--collision", "--accel-max", "2"],
+    "collision mke": [str(ROBOTS / "hands_cross.toml"), "--collision", "--scheme", "mke"],
+}
+
+
+@pytest.mark.parametrize("case", list(EXTREMES))
+def test_no_step_costs_more_than_its_cap(case, monkeypatch, capsys):
+    """Each step's work (``info.work``) is within the caps' sum, and its CPU time under
+    ``CPU_MAX_S``: measured on the thread, so a busy machine does not count."""
+    cost: list[tuple[float, int]] = []
+    original = controller_module.Controller.step
+
+    def timed(self, *args, **kwargs):
+        t0 = time.thread_time()
+        out = original(self, *args, **kwargs)
+        cost.append((time.thread_time() - t0, self.info.work))
+        return out
+
+    monkeypatch.setattr(controller_module.Controller, "step", timed)
+    argv = EXTREMES[case]
+    if not argv[0].endswith(".toml"):
+        argv = ["--duration", "0.05", *argv]
+    code = main(["run", *argv, "--json"])
+    capsys.readouterr()
+    assert code in (0, 1) and cost
+    cpu, work = max(c for c, _ in cost), max(w for _, w in cost)
+    assert work <= WORK_MAX, (case, work)
+    assert cpu <= CPU_MAX_S, f"{case}: a step took {cpu * 1e3:.1f} ms of CPU time"
+
+
+def _run(argv: list[str], out: Path, busy: int = 0) -> np.ndarray:
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+               for _ in range(busy)]
+    try:
+        subprocess.run([sys.executable, "-m", "mgddf_pin.cli", "run", *argv, "--out", str(out)],
+                       check=True, capture_output=True, timeout=600)
+    finally:
+        for p in burners:
+            p.kill()
+            p.wait()
+    with np.load(out) as z:
+        return z["q"].copy()
+
+
+@pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
+def test_the_same_run_beside_two_busy_processes_is_the_same(tmp_path, solver):
+    """The crossing with the dampers and an acceleration limit (relaxed steps, safe stops):
+    quiet, and beside two CPU-bound processes, in fresh processes: the same trajectory, bit
+    for bit (no clock decides a command)."""
+    argv = [str(ROBOTS / "hands_cross.toml"), "--collision", "--accel-max", "5",
+            "--solver", solver]
+    quiet = _run(argv, tmp_path / "quiet.npz")
+    busy = _run(argv, tmp_path / "busy.npz", busy=2)
+    assert np.array_equal(quiet, busy)
+
+
+def test_fused_and_interpreted_agree_bit_for_bit_under_load(tmp_path):
+    argv = ["--duration", "0.5", "--solver", "daqp"]
+    fused = _run(argv, tmp_path / "fused.npz", busy=2)
+    plain = _run([*argv, "--interpreted"], tmp_path / "plain.npz", busy=2)
+    assert np.array_equal(fused, plain)
