@@ -131,14 +131,15 @@ class StepInfo:
 @dataclass
 class StepCounters:
     """Counts since the last :meth:`Controller.reset`: steps, relaxed steps, budget hits (the
-    safe stop returned), limit conflicts (steps where a hard limit gave way, C3), rejected
-    calls."""
+    safe stop returned), rejected calls, limit conflicts (steps where a hard limit gave way,
+    C3), brakes (:meth:`Controller.brake` calls, among the steps)."""
 
     steps: int = 0
     relaxed_steps: int = 0
     budget_hits: int = 0
     rejected: int = 0
     limit_conflicts: int = 0
+    brakes: int = 0
 
 
 class Controller:
@@ -460,6 +461,53 @@ class Controller:
                                                 self.b.copy(), lo.copy(), hi.copy(), *rows))
         return qd if out is not None else qd.copy()
 
+    def brake(self, t: float, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """The safe stop at time ``t`` [s] and measured posture ``q`` (n,) [rad]: the braking
+        command (n,) [rad/s] nearest rest inside every hard limit at once, the command a step
+        returns when its QPs are not solved (:meth:`_safe_stop`), without tracking anything.
+
+        For a loop that must command something but has no valid input this period (a stale,
+        missing or out-of-order measurement: use the last good ``q``): with an acceleration
+        limit the joints brake as hard as it allows, without one they stop. Checked and
+        committed like a step (``t`` non-decreasing; the acceleration limit sees the command);
+        counted in ``counters.steps`` and ``counters.brakes``; ``info.limit_conflicts`` as for
+        a step.
+        """
+        lock = self._lock
+        if not lock.acquire(False):
+            raise ControllerUseError(
+                "another thread is stepping a controller on this robot (DualArm) right now; "
+                "give each thread its own DualArm and Controller")
+        try:
+            if type(t) is not float:
+                t = self._time(t)
+            if not t >= self._t_prev or not t <= MAX_TIME:
+                self._reject_time(t)
+            if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype is not _F64:
+                q = self._measured(q)
+            if not math.isfinite(q.dot(q)):
+                self._check_finite(q)
+            if out is not None and (type(out) is not np.ndarray or out.shape != self._qshape
+                                    or out.dtype is not _F64 or not out.flags.writeable):
+                self._reject_out(out)
+            qd = self._qd if out is None else out
+            hold = self.robot.hand_positions(q)  # targets for the rows (not tracked)
+            self._rows_and_box(t, q, hold, np.zeros((2, 3)))
+            conflicts, work = self._safe_stop(q, qd)
+            for lim in self._stateful_limits:
+                lim.commit(qd)
+            self._qd_prev[...] = qd
+            self._t_prev = t
+            info = self.info
+            info.t, info.iterations, info.work = t, 0, work
+            self.counters.steps += 1
+            self.counters.brakes += 1
+            self._count((), False, conflicts)
+            self._flagged = True  # the next step clears the info
+            return qd if out is not None else qd.copy()
+        finally:
+            lock.release()
+
     def _accept(self, q: np.ndarray, x: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                 qd: np.ndarray, checked: bool = False) -> bool:
         """Clip the solver's ``x`` into the box ``[lo, hi]`` (into ``qd``) and accept it when it
@@ -503,6 +551,21 @@ class Controller:
         """The interpreted step up to the solve: the targets' check, the tasks' rows, the row
         limits, the box, the scheme, the solve; ``(x, solved, iterations, checked)``
         (``checked``: a solved ``x`` that needs no finiteness check)."""
+        self._rows_and_box(t, q, p_des, v_des)
+        fast = self._fast
+        if self._soft:
+            self._soft_cost(q, fast is None)
+            H_new = g_new = True
+        elif fast is not None and self._scheme_constant:  # MVN: M and c written once
+            H_new = g_new = False
+        else:
+            H_new, g_new = self._scheme.write(q, self.H, self.g, fast is None)
+        return self._solve_with(H_new, g_new)
+
+    def _rows_and_box(self, t: float, q: np.ndarray, p_des: np.ndarray,
+                      v_des: np.ndarray) -> None:
+        """The interpreted step's targets' check, the tasks' rows, the row limits' rows and the
+        box (the limits' boxes intersected in priority order)."""
         self._p2[...] = p_des
         self._v2[...] = v_des
         yy = self._targets_dot(self._targets)  # ndarray.dot: half of ``@``'s call cost
@@ -531,18 +594,8 @@ class Controller:
             if lim is not last:
                 full, (full_lo, full_hi) = self._full, self._full_lo_hi
                 full[0, :], full[1, :] = box[0], box[1]
-        fast = self._fast
-        if self._soft:
-            self._soft_cost(q, fast is None)
-            H_new = g_new = True
-        elif fast is not None and self._scheme_constant:  # MVN: M and c written once
-            H_new = g_new = False
-        else:
-            H_new, g_new = self._scheme.write(q, self.H, self.g, fast is None)
-        solution = self._solve_with(H_new, g_new)
         if self._fused_step is not None:  # the moving limits may have a new stretch
             self._fused_step.sync()
-        return solution
 
     def _write_row_limits(self, t: float, q: np.ndarray) -> None:
         """The row limits' rows ``C qd >= l`` at ``q`` (after the tasks: the kinematics are

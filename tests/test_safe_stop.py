@@ -13,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mgddf_pin import Controller, humanoid
+from mgddf_pin import Controller, StepInputError, humanoid
 from mgddf_pin.bounds import BoundParams, velocity_bounds
 from mgddf_pin.config import PlannerConfig
 from mgddf_pin.controller import DAQP_ITER_LIMIT, MAX_VERIFY, ROW_TOL
@@ -266,3 +266,34 @@ def test_starved_closed_loop_keeps_every_limit(setup, solver):
     assert ctrl.counters.budget_hits > 100
     d = ctrl.collision.model.distances(q)
     assert d.min() >= ctrl.collision.d_s - 1e-6
+
+
+@pytest.mark.parametrize("accel", [None, 2.0])
+def test_brake_stops_inside_every_limit(setup, accel):
+    """``brake``: the safe stop without a target (a stale measurement): the joints come to
+    rest as fast as the limits allow, inside them (with a moving limit that still pushes a
+    joint, the least motion that keeps it)."""
+    robot, q0, path, _gl, _gu = setup
+    free_band = (robot.q_min, robot.q_max)  # no gesture: rest is inside every box
+    ctrl = Controller(robot, *free_band, PlannerConfig(accel_max=accel, collision=True),
+                      duration=18.0)
+    ctrl.reset(q0)
+    q = q0.copy()
+    for k in range(100):
+        p, v = path.sample(k * DT)
+        q = q + DT * ctrl.step(k * DT, q, p + 0.02 * k, v)  # the hands moving off fast
+    moving = ctrl._qd_prev.copy()
+    assert np.abs(moving).max() > 0.05
+    prev = moving
+    for k in range(100, 400):
+        qd = ctrl.brake(k * DT, q)
+        if accel is None:
+            assert not qd.any()  # rest is in the box: a stop
+        else:
+            assert (np.abs(qd - prev) <= accel * DT + 1e-12).all()
+            assert (np.abs(qd) <= np.abs(prev) + 1e-12).all()  # never faster: braking
+        q, prev = q + DT * qd, qd.copy()
+    assert not prev.any()  # at rest (0.3 s at 2 rad/s^2 is enough from <= 0.6 rad/s)
+    assert ctrl.counters.brakes == 300 and ctrl.counters.steps == 400
+    with pytest.raises(StepInputError):
+        ctrl.brake(0.0, q)  # time goes backwards: refused like a step
