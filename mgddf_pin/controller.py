@@ -305,6 +305,7 @@ class Controller:
         self.counters = StepCounters()
         self.problem_log: list[StepProblem] | None = None
         self._lock = robot.step_lock
+        self._out_checked: np.ndarray | None = None  # the last out buffer that passed the check
         self._watchdog = cfg.watchdog
         self._t_prev = math.inf  # no step before reset
         self._scheme = None
@@ -385,81 +386,81 @@ class Controller:
                 "a controller and its robot's Pinocchio data serve one thread at a time; give "
                 "each thread its own DualArm and Controller")
         try:
-            return self._step(t, q, p_des, v_des, out)
+            watchdog = self._watchdog
+            t0 = 0 if watchdog is None else _clock()
+            # ---- inputs, checked before anything changes
+            if type(t) is not float:
+                t = self._time(t)
+            if not t >= self._t_prev or not t <= MAX_TIME:
+                self._reject_time(t)
+            if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype is not _F64:
+                q = self._measured(q)
+            if type(p_des) is not np.ndarray or p_des.shape != (2, 3) or p_des.dtype is not _F64:
+                p_des = self._target(p_des, "p_des")
+            if type(v_des) is not np.ndarray or v_des.shape != (2, 3) or v_des.dtype is not _F64:
+                v_des = self._target(v_des, "v_des")
+            if out is None:
+                qd = self._qd
+            else:  # writeable: checked once per buffer object (its flags are ~0.1 us)
+                if (out is not self._out_checked or out.shape != self._qshape
+                        or out.dtype is not _F64):
+                    if (type(out) is not np.ndarray or out.shape != self._qshape
+                            or out.dtype is not _F64 or not out.flags.writeable):
+                        self._reject_out(out)
+                    self._out_checked = out
+                qd = out
+            lo, hi = self._lo, self._hi
+            # ---- the fused step (compiled.fused): what follows up to the solve, in one call;
+            # REDO (bad or far targets, a new stretch of the moving limits) runs it here instead
+            fused = self._fused  # (it checks q and the targets before it writes anything)
+            code = REDO if fused is None else fused(t, q, p_des, v_des, qd)
+            if code >= 0:  # solved by DAQP and clipped into qd (no row limit: nothing to verify)
+                x, solved, iterations, checked = qd, True, code, True
+            elif code == PREPARED:  # the hands' rows, the box (and cost) written
+                if self._fused_post:  # other tasks, row limits, soft costs; then the solve
+                    x, solved, iterations, checked = self._after_kernel(t, q)
+                else:  # ProxSuite's in-place solve
+                    x, solved, iterations, checked = self._solve_with(*self._fused_new)
+            elif code != REDO:  # DAQP did not solve it: relaxation, as below
+                x, solved, checked = self._fused_x, False, False
+                iterations = 0 if code == UPDATE_FAILED else self._fused_step.iterations()
+            else:
+                x, solved, iterations, checked = self._assemble_and_solve(t, q, p_des, v_des)
+            work = iterations
+            relaxed: tuple[str, ...] = ()
+            conflicts = _NO_CONFLICT
+            budget_hit = False
+            if solved and x is not qd:  # clipped into the box, finite, meets the rows: accepted
+                solved = self._accept(q, x, lo, hi, qd, checked)
+                if not solved and self._verifiers:  # a row limit tightened its rows: repair
+                    x, solved, more = self._repair(q, lo, hi, qd)
+                    work += more
+            if not solved:
+                if watchdog is None or (_clock() - t0) * 1e-9 < watchdog:
+                    solved, more, relaxed = self._relax(q, lo, hi, qd)
+                    work += more
+                if not solved:  # the braking command inside every hard limit (C3)
+                    budget_hit = True
+                    conflicts, more = self._safe_stop(q, qd)
+                    work += more
+            # ---- commit
+            for lim in self._stateful_limits:
+                lim.commit(qd)
+            self._qd_prev[...] = qd
+            self._t_prev = t
+            info = self.info
+            info.t, info.iterations, info.work = t, iterations, work
+            self.counters.steps += 1
+            if relaxed or budget_hit or self._flagged:
+                self._count(relaxed, budget_hit, conflicts)
+            if self.problem_log is not None:
+                rows = (self.C.copy(), self.l.copy(), self.u.copy()) if self.C.shape[0] else ()
+                self.problem_log.append(StepProblem(self.H.copy(), self.g.copy(), self.A.copy(),
+                                                    self.b.copy(), lo.copy(), hi.copy(), *rows))
+            return qd if out is not None else qd.copy()
         finally:
             lock.release()
 
-    def _step(self, t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
-              out: np.ndarray | None) -> np.ndarray:
-        watchdog = self._watchdog
-        t0 = 0 if watchdog is None else _clock()
-        # ---- inputs, checked before anything changes
-        if type(t) is not float:
-            t = self._time(t)
-        if not t >= self._t_prev or not t <= MAX_TIME:
-            self._reject_time(t)
-        if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype is not _F64:
-            q = self._measured(q)
-        if type(p_des) is not np.ndarray or p_des.shape != (2, 3) or p_des.dtype is not _F64:
-            p_des = self._target(p_des, "p_des")
-        if type(v_des) is not np.ndarray or v_des.shape != (2, 3) or v_des.dtype is not _F64:
-            v_des = self._target(v_des, "v_des")
-        if out is None:
-            qd = self._qd
-        else:
-            if (type(out) is not np.ndarray or out.shape != self._qshape
-                    or out.dtype is not _F64 or not out.flags.writeable):
-                self._reject_out(out)
-            qd = out
-        lo, hi = self._lo, self._hi
-        # ---- the fused step (compiled.fused): what follows up to the solve, in one call;
-        # REDO (bad or far targets, a new stretch of the moving limits) runs it here instead
-        fused = self._fused  # (it checks q and the targets before it writes anything)
-        code = REDO if fused is None else fused(t, q, p_des, v_des, qd)
-        if code >= 0:  # solved by DAQP and clipped into qd (no row limit: nothing to verify)
-            x, solved, iterations, checked = qd, True, code, True
-        elif code == PREPARED:  # the hands' rows, the box (and cost) written
-            if self._fused_post:  # other tasks, row limits, soft costs; then the solve
-                x, solved, iterations, checked = self._after_kernel(t, q)
-            else:  # ProxSuite's in-place solve
-                x, solved, iterations, checked = self._solve_with(*self._fused_new)
-        elif code != REDO:  # DAQP did not solve it: relaxation, as below
-            x, solved, checked = self._fused_x, False, False
-            iterations = 0 if code == UPDATE_FAILED else self._fused_step.iterations()
-        else:
-            x, solved, iterations, checked = self._assemble_and_solve(t, q, p_des, v_des)
-        work = iterations
-        relaxed: tuple[str, ...] = ()
-        conflicts = _NO_CONFLICT
-        budget_hit = False
-        if solved and x is not qd:  # clipped into the box, finite, meets the rows: accepted
-            solved = self._accept(q, x, lo, hi, qd, checked)
-            if not solved and self._verifiers:  # a row limit tightened its rows: repair
-                x, solved, more = self._repair(q, lo, hi, qd)
-                work += more
-        if not solved:
-            if watchdog is None or (_clock() - t0) * 1e-9 < watchdog:
-                solved, more, relaxed = self._relax(q, lo, hi, qd)
-                work += more
-            if not solved:  # the braking command inside every hard limit (C3)
-                budget_hit = True
-                conflicts, more = self._safe_stop(q, qd)
-                work += more
-        # ---- commit
-        for lim in self._stateful_limits:
-            lim.commit(qd)
-        self._qd_prev[...] = qd
-        self._t_prev = t
-        info = self.info
-        info.t, info.iterations, info.work = t, iterations, work
-        self.counters.steps += 1
-        if relaxed or budget_hit or self._flagged:
-            self._count(relaxed, budget_hit, conflicts)
-        if self.problem_log is not None:
-            rows = (self.C.copy(), self.l.copy(), self.u.copy()) if self.C.shape[0] else ()
-            self.problem_log.append(StepProblem(self.H.copy(), self.g.copy(), self.A.copy(),
-                                                self.b.copy(), lo.copy(), hi.copy(), *rows))
-        return qd if out is not None else qd.copy()
 
     def brake(self, t: float, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The safe stop at time ``t`` [s] and measured posture ``q`` (n,) [rad]: the braking
