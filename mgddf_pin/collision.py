@@ -3,9 +3,9 @@
 **Geometry.** The URDF's ``<collision>`` elements are loaded with Pinocchio
 (``pin.buildGeomFromUrdf(full_model, urdf, COLLISION)``) on the full model and reduced with the
 geometry-aware ``pin.buildReducedModel(full_model, [geom], locked, q_ref)``, so a geometry on a
-locked link (torso, head, a gripper finger) is fixed to the body it is locked to. Distances,
-witness points and normals come from coal through ``pin.computeDistance`` (signed: negative
-when two objects penetrate).
+locked link (torso, head, a gripper finger) is fixed to the body it is locked to. Meshes are
+replaced by their convex hulls. Distances, witness points and normals come from coal through
+``pin.computeDistance`` (signed: negative when two objects penetrate).
 
 **Pairs.** Every pair of geometries on different arms, and every arm geometry against every
 body geometry (a geometry that no arm joint moves: torso, head, pelvis, ...). Left out: pairs of
@@ -14,41 +14,113 @@ link it hangs from, through fixed joints too), the pairs a task file lists
 (``[collision] ignore = [["a", "b"], ...]``, link or geometry names) and the pairs that
 penetrate at the start posture (structural: reported in one warning line).
 
+**The guarantee** (:meth:`CollisionLimit.verify`). Write ``d_k`` for a pair's distance at the
+posture ``q_k`` of step k, ``qd_k`` the command and ``q_(k+1) = q_k + dt qd_k`` (the planner
+integrates exactly this). The controller accepts a command only when every row limit's
+``verify`` accepts it (``Controller._accept``), else it re-solves with the corrective rows
+``verify`` wrote, then stops safely, also verified, or names the conflict
+(``info.limit_conflicts``). ``verify`` computes, with coal, the distance at ``q + dt qd`` of
+every pair whose lower bound ``d_low - R_p |dt qd| < d_s`` (``d_low``: the distance computed
+this step, or the broad phase's bound; ``R_p`` the pair's reach, below: ``|d(q') - d(q)| <=
+R_p |q' - q|`` for any two postures), and accepts iff each is ``>= min(d_s, d_k) - 1e-9 m``.
+*Claim:* in a run without a collision conflict, a kept pair with ``d_0 >= d_s`` has ``d_k >=
+d_s - 1e-9 m`` at every step, on any geometry coal computes (capsules, boxes, convex hulls), and
+a pair that started closer than ``d_s`` never gets closer. *Proof:* induction on k; the pairs
+not checked have ``d_(k+1) >= d_low - R_p |dt qd_k| >= d_s`` by the reach bound, the others
+were checked at exactly ``q_(k+1)``. (1e-9 m: coal's GJK tolerance.) The rows below make the
+first solve pass ``verify`` almost always; they carry no proof of their own beyond first order.
+
 **The velocity damper** (Faverjon & Tournassoud 1987; Kanoun 2011). For a pair ``(a, b)`` at
 distance ``d`` [m] with witness points ``p_a``, ``p_b`` and unit normal ``n`` (from ``a`` to
-``b``), ``d_dot = n^T (J_b(p_b) - J_a(p_a)) qd``, where ``J_x(p)`` [m/rad] is the translation
-Jacobian of the point ``p`` fixed to body ``x`` (the joint's LOCAL_WORLD_ALIGNED Jacobian
-shifted to ``p``: ``J_v + [r]_x^T J_w``, ``r = p - p_joint``). A pair closer than the influence
-distance ``d_i`` gets the row::
+``b``), ``d_dot = g qd`` with the gradient ``g = n^T (J_b(p_b) - J_a(p_a))`` [m/rad], where
+``J_x(p)`` is the translation Jacobian of the point ``p`` fixed to body ``x`` (the joint's
+LOCAL_WORLD_ALIGNED Jacobian shifted to ``p``: ``J_v + [r]_x^T J_w``, ``r = p - p_joint``). A
+pair closer than the influence distance ``d_i`` gets the row::
 
-    n^T (J_b - J_a) qd >= -xi (d - d_s) / (d_i - d_s)          d < d_i
-    n^T (J_b - J_a) qd >= 0                                     a pair that started closer
-                                                                than d_s, until it is out
+    g qd >= -xi (d - d_s - m) / (d_i - d_s) + sigma          d < d_i
+    g qd >= 0                                                 a pair that started closer
+                                                              than d_s, until it is out
 
-``d_s`` the security distance [m], ``xi`` the convergence gain [m/s]: the approach speed
-allowed goes from ``xi`` at ``d = d_i`` to 0 at ``d = d_s``; a pair that the linearisation let
-slip a little under ``d_s`` is pushed back at ``xi (d_s - d) / (d_i - d_s)`` (tiny: 8 mm/s for
-0.3 mm at the defaults). A pair closer than ``d_s`` at the start posture is only asked not to
-get closer (right-hand side 0), so ``qd = 0`` always meets every row and the step stays
-solvable.
+``d_s`` the security distance [m], ``xi`` the convergence gain [m/s], ``m`` the aim above
+``d_s`` (:data:`ROW_MARGIN`, 1 um: room for the distance's curvature; with acceleration limits
+:data:`BRAKING_RESERVE`). ``sigma`` [m/s] is the pair's *slip*: how much faster its distance fell
+over the last step than its row predicted (``(d_k + dt g_k qd_k - d_(k+1)) / dt``, the larger of
+the last one and 0.9 times the previous slip), asked back (never past ``l = 0`` for a pair above
+the aim). Without acceleration limits ``qd = 0`` meets every row of a pair above the aim.
 
-**Choice of xi (discrete time).** With the Euler step ``d_(k+1) ~ d_k + dt d_dot_k`` the row gives
-``d_(k+1) - d_s >= (d_k - d_s)(1 - dt xi / (d_i - d_s))``, which stays >= 0 when
-``xi <= (d_i - d_s) / dt``. The linearisation is only first order (the witness points move, the
-normal turns); we keep a safety factor of 2 and require ``xi dt <= (d_i - d_s) / 2``: each step
-may close at most half of what is left above ``d_s``, so the first-order prediction keeps half of
-the gap as room for the second-order error. The defaults ``d_s = 0.01 m``, ``d_i = 0.05 m``,
-``xi = 1 m/s`` at ``dt = 1 ms`` give ``xi dt = 1 mm <= 20 mm``; the condition is checked by
-:class:`CollisionLimit` (one-line :class:`~mgddf_pin.exceptions.ParameterError`).
+**Choice of xi (discrete time).** With ``d_(k+1) ~ d_k + dt d_dot_k`` the row gives ``d_(k+1) -
+d_s >= (d_k - d_s)(1 - dt xi / (d_i - d_s))``, which stays >= 0 when ``xi <= (d_i - d_s) /
+dt``; we keep a factor 2 (``xi dt <= (d_i - d_s) / 2``, checked, a one-line
+:class:`~mgddf_pin.exceptions.ParameterError`). Defaults ``d_s = 0.01 m``, ``d_i = 0.05 m``,
+``xi = 1 m/s``.
 
-Pairs farther than ``d_i`` write a trivially satisfied row (zero row, lower bound ``-1e30``).
-A broad phase skips them without a distance call: a point of geometry ``g`` moves at most
-``R_g |q_k - q_(k-1)|`` between two steps (``R_g`` (n,): its reach from each joint, an upper
-bound over all postures, :meth:`CollisionModel.reach`), so ``d - d_i`` of a pair is bounded
-below by its last computed value minus the motions of both geometries since; coal is called
-only when that bound goes negative (every step for the pairs inside ``d_i``, every few steps
-to every few hundred steps for the others). The bound uses the measured postures, so it holds
-however the robot moved between steps.
+**Why the meshes slipped** (issue 33; ``robots`` Talos, the hands swapped at 3 s, DAQP, before
+``verify``: 9.153 mm). Measured per step for each pair with a row, the distance at ``q_(k+1)``
+against the row's first-order prediction ``d_k + dt g_k qd_k``: median error 5e-10 m, 1st
+percentile -27 um, worst -76 um; 6172 pair-steps ended under ``d_s`` in 1817 steps, on
+``arm_left_5|arm_right_5`` (1723), ``torso_2|arm_right_2`` (1550), ``torso_2|arm_left_2``
+(1489), ``gripper_left_base|arm_right_4`` (1264). Of the 60 worst, 38 had both witness points
+on hull *edges*, the rest a vertex against a face; halving the step halved the error (order 1.0
+to 1.8 in ``h``, not 2): the convex hulls (37 to 953 vertices, triangulated) make the distance
+a minimum of smooth pieces, whose gradient jumps when the nearest features change, and the
+witness gradient over-predicts ``d`` by a first-order amount. A damper that pushes back at
+``xi (d_s - d) / (d_i - d_s)`` balances a slip ``e`` per step at ``d_s - d = e (d_i - d_s) /
+(xi dt)``: 0.8 mm for the median slip there. The embedded humanoid (capsules, spheres, a box
+torso) slips by second-order amounts only (under 0.1 um). Since then: ``verify`` makes every
+step exact, its corrective row cuts the candidate back (below), the slip is asked back.
+
+**Corrective rows** (``verify``). For a pair at ``d0 = d_low`` (>= the target ``t``) whose
+candidate lands at ``d1 < t``: across the hulls' kinks the distance along the segment from
+``q`` to ``q + dt qd`` is concave, so it stays above the secant ``d0 + s (d1 - d0)``, which
+meets ``t + m`` at ``s* = (d0 - t - m) / (d0 - d1)``. The row ``g+ qd' >= s* g+ qd`` (``g+``
+the gradient at ``q + dt qd``, used when ``g+ qd < 0``; else the candidate's own direction,
+``-qd / |qd|``) cuts the candidate back to ``s*`` along the pair's gradient and contains
+``qd' = 0``, so without acceleration limits the re-solve stays feasible. :data:`VERIFY_ROWS`
+rows are kept free for them (then free damper rows; then the pair's own damper row).
+
+**Braking rows (acceleration limits, issue 26).** With ``|qd_k - qd_(k-1)| <= delta = a_max
+dt`` per joint, a pair that approaches fast cannot stop at once: as the joints' viable box does
+(:mod:`mgddf_pin.viability`: the discrete braking distance ``D``, the stopping distance
+``F(u) = dt u + D(max(u, 0))`` of a command ``u``), the row accounts for the distance the pair
+needs to brake. Let ``v = qd_(k-1)``, ``s_i = sign(g_i)`` and ``u_i = -s_i qd_i`` joint i's
+*approach component* (>0: it closes the pair). The *braking command* ``v*_i = sign(v_i)
+max(|v_i| - delta_i, 0)`` (every joint towards rest as fast as allowed) lies in the viable box's
+hard part (acceleration, velocity, URDF viability; ``ViableBox`` proof (iii)). Continued, it
+moves joint i monotonically by at most its stopping distance, so to first order (``g``
+constant) the pair's distance along the whole stop stays above ``d_(k+1) - sum_i |g_i|
+D_i(max(u_i, 0))``. Call the state *viable* when ``sum_i |g_i| D_i(max(u_i(v), 0)) <= d_k -
+d_s``. The row asks::
+
+    sum_i |g_i| F_i(u_i(qd)) <= d - d_s - r          (braking row; r: the reserve, below)
+
+*Claim (first order):* (a) a command meeting it leaves a viable state; (b) from a viable state
+``v*`` meets it; so a run started viable (e.g. at rest) never needs more deceleration than the
+box has and never comes under ``d_s``. *Proof:* (a) ``sum |g_i| F_i(u_i) = -dt g qd + sum
+|g_i| D_i(u_i^+)`` and ``d_(k+1) = d_k + dt g qd``. (b) ``F(u - delta) = D(u)`` for ``u >=
+delta`` and ``F(u*) <= 0 = D(u)`` otherwise (viability's module doc), term by term. QED. ``F``
+is convex, so the row is written with its chord over each joint's interval ``[u_i(v) -
+delta_i, u_i(v) + delta_i]`` (the acceleration box), which lies above ``F`` there (so (a)
+holds for the linear row) and equals it at ``u_i(v*)``, an end of the interval (so (b) holds),
+except for a joint within ``delta`` of rest, whose line ``dt u`` misses ``F`` by at most ``dt
+(u - delta)`` for ``u > delta``. Every damper and braking row is finally relaxed to ``v*``
+(``l <- min(l, c v* - eps)``, ``eps <= 1e-7 m/s`` and never past ``d_s``): a no-op from a viable
+state, and otherwise the rows still admit the braking command, so they never leave the QP
+without a solution where ``v*`` is in the step's box.
+
+The first-order model is the proof's limit: the gradient changes over a stop of ``T_b = max_i
+(|v_i| + delta_i) / a_i`` seconds. Measured on ``hands_cross --accel-max 2``, the states it left
+non-viable missed by up to 53 um (median 0.8 um), so the braking rows keep a reserve ``r =``
+:data:`BRAKING_RESERVE` ``+ sigma T_b^2 / dt`` (``sigma``: the pair's measured slip, the
+curvature's share of a step, grown over the plan). Pairs within braking reach are *due* in the
+broad phase: ``d_low - d_s < R_p F(|v| + delta)`` (``|g_i| <= R_p,i``).
+
+Pairs farther than ``d_i`` (and out of braking reach) write a trivially satisfied row (zero
+row, lower bound ``-1e30``). A broad phase skips them without a distance call: a point of
+geometry ``g`` moves at most ``R_g |q_k - q_(k-1)|`` between two steps (``R_g`` (n,): its reach
+from each joint, an upper bound over all postures, :meth:`CollisionModel.reach`), so ``d - d_i``
+of a pair is bounded below by its last computed value minus the motions of both geometries
+since; coal is called only when that bound goes negative. The bound uses the measured postures,
+so it holds however the robot moved between steps.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from mgddf_pin.cli import main
-from mgddf_pin.collision import CollisionLimit, CollisionModel, CollisionWarning
+from mgddf_pin.collision import ROW_MARGIN, CollisionLimit, CollisionModel, CollisionWarning
 from mgddf_pin.config import PlannerConfig
 from mgddf_pin.controller import Controller
 from mgddf_pin.exceptions import ParameterError, SolverError, TaskError
@@ -111,7 +111,8 @@ def test_damper_row_is_the_distance_gradient(humanoid_robot):
                           for e in np.eye(robot.n)])
             assert np.abs(C[row] - g).max() <= 1e-3 * max(1.0, np.abs(g).max()), cm.names[k]
             checked += 1
-            assert l[row] == pytest.approx(-1.0 * (d - D_S) / (0.3 - D_S), abs=1e-7)
+            # the damper aims ROW_MARGIN above d_s (room for the distance's curvature)
+            assert l[row] == pytest.approx(-1.0 * (d - D_S - ROW_MARGIN) / (0.3 - D_S), abs=1e-7)
     assert checked >= 10
 
 

@@ -5,7 +5,7 @@ acceleration limits (the braking rows), with no URDF limit crossed.
 Property tests: random crossing and approach tasks (the hands through each other, into the
 chest), random approach speeds (the waypoint time), random acceleration limits and periods.
 Every recorded posture is checked against every kept pair (``min_distance`` with one coarse
-sample per posture). The step budget is 1 s so that the machine's speed plays no part.
+sample per posture). The step's work budget is counted in iterations, never in time.
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def _setup(name: str):
         task = parse_task({"robot": dict(ROBOTS[name]), "trajectory": {
             "kind": "waypoints", "times": [1.0], "left": [[0.0, 0.0, 0.0]],
             "right": [[0.0, 0.0, 0.0]]}}, ROBOTS_DIR)
-    return task.setup(replace(task.planner_config(), collision=True, budget=1.0))
+    return task.setup(replace(task.planner_config(), collision=True))
 
 
 def _targets(s, kind: str, rng: np.random.Generator, reach: float) -> np.ndarray:
