@@ -37,16 +37,17 @@ distance ``d`` [m] with witness points ``p_a``, ``p_b`` and unit normal ``n`` (f
 LOCAL_WORLD_ALIGNED Jacobian shifted to ``p``: ``J_v + [r]_x^T J_w``, ``r = p - p_joint``). A
 pair closer than the influence distance ``d_i`` gets the row::
 
-    g qd >= -xi (d - d_s - m) / (d_i - d_s) + sigma          d < d_i
-    g qd >= 0                                                 a pair that started closer
-                                                              than d_s, until it is out
+    g qd >= -xi (d - d_s - m) / (d_i - d_s)          d < d_i
+    g qd >= 0                                         a pair that started closer than d_s,
+                                                      until it is out
 
 ``d_s`` the security distance [m], ``xi`` the convergence gain [m/s], ``m`` the aim above
 ``d_s`` (:data:`ROW_MARGIN`, 1 um: room for the distance's curvature; with acceleration limits
-:data:`BRAKING_RESERVE`). ``sigma`` [m/s] is the pair's *slip*: how much faster its distance fell
-over the last step than its row predicted (``(d_k + dt g_k qd_k - d_(k+1)) / dt``, the larger of
-the last one and 0.9 times the previous slip), asked back (never past ``l = 0`` for a pair above
-the aim). Without acceleration limits ``qd = 0`` meets every row of a pair above the aim.
+:data:`BRAKING_RESERVE`). Without acceleration limits ``qd = 0`` meets every row of a pair
+above the aim. Each pair's *slip* ``sigma`` [m/s] is measured: how much faster its distance
+fell over the last step than its row predicted (``(d_k + dt g_k qd_k - d_(k+1)) / dt``, the
+larger of the last one and 0.9 times the previous slip); the braking rows use it (below). Asking
+it back in the damper row (tried) made the Talos swap stop safely 1484 times instead of 87.
 
 **Choice of xi (discrete time).** With ``d_(k+1) ~ d_k + dt d_dot_k`` the row gives ``d_(k+1) -
 d_s >= (d_k - d_s)(1 - dt xi / (d_i - d_s))``, which stays >= 0 when ``xi <= (d_i - d_s) /
@@ -67,7 +68,7 @@ witness gradient over-predicts ``d`` by a first-order amount. A damper that push
 ``xi (d_s - d) / (d_i - d_s)`` balances a slip ``e`` per step at ``d_s - d = e (d_i - d_s) /
 (xi dt)``: 0.8 mm for the median slip there. The embedded humanoid (capsules, spheres, a box
 torso) slips by second-order amounts only (under 0.1 um). Since then: ``verify`` makes every
-step exact, its corrective row cuts the candidate back (below), the slip is asked back.
+step exact and its corrective row cuts the candidate back (below).
 
 **Corrective rows** (``verify``). For a pair at ``d0 = d_low`` (>= the target ``t``) whose
 candidate lands at ``d1 < t``: across the hulls' kinks the distance along the segment from
@@ -75,8 +76,12 @@ candidate lands at ``d1 < t``: across the hulls' kinks the distance along the se
 meets ``t + m`` at ``s* = (d0 - t - m) / (d0 - d1)``. The row ``g+ qd' >= s* g+ qd`` (``g+``
 the gradient at ``q + dt qd``, used when ``g+ qd < 0``; else the candidate's own direction,
 ``-qd / |qd|``) cuts the candidate back to ``s*`` along the pair's gradient and contains
-``qd' = 0``, so without acceleration limits the re-solve stays feasible. :data:`VERIFY_ROWS`
-rows are kept free for them (then free damper rows; then the pair's own damper row).
+``qd' = 0``, so without acceleration limits the re-solve stays feasible. With them it asks at
+most half of what the acceleration box can push the pair apart (``c qd_(k-1) + |c| delta / 2``):
+relaxed to the braking command instead, a pair sliding along ``d_s`` (curvature) was refused
+three times and stopped in 108 steps of ``hands_cross --accel-max 5`` (9.9968 mm); so, none
+(10.000 mm). :data:`VERIFY_ROWS` rows are kept free for them (then free damper rows; then the
+pair's own damper row).
 
 **Braking rows (acceleration limits, issue 26).** With ``|qd_k - qd_(k-1)| <= delta = a_max
 dt`` per joint, a pair that approaches fast cannot stop at once: as the joints' viable box does
@@ -148,7 +153,6 @@ VERIFY_TOL = 1e-9  # [m] a predicted distance this far under d_s is coal's noise
 ROW_MARGIN = 1e-6  # [m] the rows aim this far above d_s (room for the distance's curvature)
 BRAKING_RESERVE = 3e-5  # [m] the braking rows stop the pair this far above d_s
 BRAKING_SLACK = 1e-7  # [m/s] a row relaxed to the braking command leaves it this much room
-SLIP_GAIN = 1.0  # the share of a pair's measured slip its damper row asks back
 SLIP_DECAY = 0.9  # per step, of a pair's slip (how much faster d fell than its row predicted)
 
 
@@ -775,8 +779,6 @@ class CollisionLimit:
             lb = 0.0
         else:
             lb = -self.xi / (self.d_i - d_s) * (d - d_s - self._aim)
-            if self._slip[k] > 0.0 and SLIP_GAIN:  # d fell faster than the row predicted:
-                lb = min(lb + SLIP_GAIN * self._slip[k], max(lb, 0.0))  # ask for that much more
             if d >= d_s and self._started_inside:
                 self._started_inside.discard(k)
         if self.a_max is not None:  # never more braking than the braking command gives
@@ -853,9 +855,9 @@ class CollisionLimit:
                 np.multiply(qd, -1.0 / norm, out=C_rows[r])
                 g = C_rows[r]
                 lb = -s * norm
-            if accel:
-                rate = g.dot(self._vstar)
-                lb = min(lb, rate - self._room(d0, rate))
+            if accel:  # at most half of what the acceleration box can push the pair apart
+                rate = g.dot(self._qd_prev) + 0.5 * np.abs(g).dot(self._delta)
+                lb = min(lb, rate)
             l_rows[r] = lb
         return False
 
