@@ -495,7 +495,9 @@ class CollisionLimit:
         cm, robot = self.model, self.robot
         pa, pb = cm.pairs[:, 0], cm.pairs[:, 1]
         P, n = len(pa), robot.n
-        # the pairs' motion bound: |d(q) - d(q_prev)| <= (R_a + R_b) |q - q_prev| (reach)
+        # the pairs' motion bound: |d(q) - d(q_prev)| <= (R_a + R_b) |q - q_prev| (reach);
+        # its products by einsum, not BLAS: OpenBLAS's threaded gemv rounded differently
+        # beside busy processes (a pair due or not: a different trajectory)
         R = self.model.reach()
         self._Rp = np.ascontiguousarray(R[pa] + R[pb])  # (P, n)
         self._slack = np.full(P, -1.0)  # lower bound of d - d_i; < 0: compute d
@@ -639,7 +641,7 @@ class CollisionLimit:
         else:
             np.subtract(q, self._q_prev, out=dq)
             np.abs(dq, out=dq)
-            self._Rp.dot(dq, out=self._move)
+            np.einsum("ij,j->i", self._Rp, dq, out=self._move)  # (not BLAS: _prepare)
             slack -= self._move
         self._q_prev[...] = q
         d_i, d_s = self.d_i, self.d_s
@@ -648,7 +650,8 @@ class CollisionLimit:
             v = self._qd_prev
             np.abs(v, out=self._reach)
             self._reach += self._delta
-            reach = self._Rp.dot(stopping_distance(self._reach, self.a_max, self.dt))
+            reach = np.einsum("ij,j->i", self._Rp,
+                              stopping_distance(self._reach, self.a_max, self.dt))
             extra = reach - (d_i - d_s)
             np.less(slack, extra, out=self._due)
             vs = self._vstar  # the braking command: each joint towards rest
@@ -802,7 +805,7 @@ class CollisionLimit:
         qplus = self._qplus
         np.add(q, step, out=qplus)
         np.abs(step, out=step)
-        bound = self._lower - self._Rp.dot(step)  # d at q + dt qd is >= this
+        bound = self._lower - np.einsum("ij,j->i", self._Rp, step)  # d(q + dt qd) >= it
         cand = np.flatnonzero(bound < d_s)
         if not cand.size:
             return True
