@@ -136,6 +136,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from .exceptions import ParameterError
 from .robot import DualArm
@@ -147,7 +148,7 @@ DEFAULT_INFLUENCE = 0.05  # [m]
 DEFAULT_GAIN = 1.0  # [m/s]
 SAFETY_FACTOR = 2.0  # xi dt <= (d_i - d_s) / SAFETY_FACTOR
 GJK_TOLERANCE = 1e-9  # [m] coal's GJK tolerance (its default 1e-6 is a 1e-6 m noise)
-MAX_ROWS = 24  # damper and braking rows of the collision limit (CollisionLimit)
+MAX_ROWS = 24  # rows of the collision limit: dampers, braking rows and VERIFY_ROWS
 VERIFY_ROWS = 4  # rows kept free for CollisionLimit.verify's corrective rows
 VERIFY_TOL = 1e-9  # [m] a predicted distance this far under d_s is coal's noise (accepted)
 ROW_MARGIN = 1e-6  # [m] the rows aim this far above d_s (room for the distance's curvature)
@@ -163,6 +164,16 @@ class CollisionWarning(UserWarning):
 def _warn(text: str) -> None:
     # warn_explicit with no source line: Python prints the warning as one line
     warnings.warn_explicit(text, CollisionWarning, "mgddf", 0, module="mgddf_pin.collision")
+
+
+@njit(cache=True)
+def _dot(a, b):
+    """``sum_i a_i b_i`` in index order: the same rounding wherever the arrays lie in memory
+    (BLAS's ``ddot`` peels to an aligned address first, so two controllers rounded apart)."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
 
 
 def _bounding_radius(geometry) -> float:
@@ -435,13 +446,14 @@ class CollisionLimit:
 
     model: the :class:`CollisionModel`; security, influence: ``d_s < d_i`` [m]; gain: ``xi``
     [m/s]; dt: control period [s] (checks ``xi dt <= (d_i - d_s) / 2``); max_rows: the number
-    of damper and braking rows, at most one of each per candidate pair (default
-    :data:`MAX_ROWS`); a_max: the joints' acceleration limits (n,) [rad/s^2], or None (no
-    acceleration limit: no braking rows).
+    of rows in all (default :data:`MAX_ROWS`), :data:`VERIFY_ROWS` of them kept for
+    :meth:`verify`, the others at most one damper and one braking row per pair; a_max: the
+    joints' acceleration limits (n,) [rad/s^2], or None (no acceleration limit: no braking
+    rows).
 
-    **Rows.** ``rows`` is fixed: ``max_rows`` rows for the dampers and braking rows, then
-    :data:`VERIFY_ROWS` rows kept free for :meth:`verify`'s corrective rows. A pair that
-    needs a row takes a free one (nearest pairs first) and keeps it while it needs it, so the
+    **Rows.** ``rows`` is fixed: ``max_rows - VERIFY_ROWS`` rows for the dampers and braking
+    rows, then :data:`VERIFY_ROWS` rows kept free for :meth:`verify`'s corrective rows. A pair
+    that needs a row takes a free one (nearest pairs first) and keeps it while it needs it, so the
     solver's warm start sees the same constraint in the same row from step to step; a free row
     is a zero row with ``l = -1e30``. Each ProxQP iteration costs more with every row (89
     candidate rows on the embedded humanoid took 4 iterations of ~25 us where 16 rows take 2.4
@@ -477,8 +489,10 @@ class CollisionLimit:
                 raise ParameterError(f"collision: acceleration limits {a_max} must be finite "
                                      f"and > 0 rad/s^2 (one per arm joint)")
         self.a_max = a_max
-        self.main_rows = min(len(model.all_pairs) * (1 if a_max is None else 2),
-                             MAX_ROWS if max_rows is None else int(max_rows))
+        # rows in all: at most max_rows (the QP's size, as before verify: ProxQP's results
+        # depended on memory layout with 28 or 32 rows, not with 24), VERIFY_ROWS of them kept
+        cap = (MAX_ROWS if max_rows is None else int(max_rows)) - VERIFY_ROWS
+        self.main_rows = max(1, min(len(model.all_pairs) * (1 if a_max is None else 2), cap))
         self.rows = self.main_rows + VERIFY_ROWS
         # where the dampers settle above d_s [m]: with braking rows, where those stop the pair
         self._aim = ROW_MARGIN if a_max is None else BRAKING_RESERVE
@@ -609,7 +623,7 @@ class CollisionLimit:
         F_lo = stopping_distance(lo, a_max, dt)
         F_hi = stopping_distance(hi, a_max, dt)
         ag = np.abs(g)
-        if ag.dot(F_hi) <= gap:  # the fastest approach of the box still stops in time
+        if _dot(ag, F_hi) <= gap:  # the fastest approach of the box still stops in time
             return None
         # the chord of F over [lo, hi] (>= F there, = F at the braking command lo); a joint
         # near rest (|u0| < delta) brakes to 0, inside: the line dt u through F(0) = 0
@@ -620,7 +634,7 @@ class CollisionLimit:
         cut[near] = 0.0
         # sum |g_i| (slope_i u_i + cut_i) <= gap with u_i = -s_i qd_i, divided by dt
         c = g * slope * (1.0 / dt)
-        return c, (ag.dot(cut) - gap) / dt
+        return c, (_dot(ag, cut) - gap) / dt
 
     def write(self, t: float, q: np.ndarray, C: np.ndarray, l: np.ndarray) -> None:
         """Rows ``C`` (rows, n) [m/rad] and lower bounds ``l`` (rows,) [m/s] at posture ``q``."""
@@ -727,7 +741,7 @@ class CollisionLimit:
                     b = self._braking_row(g, d - d_s - BRAKING_RESERVE - curve * slip[k])
                     if b is not None:
                         if len(wanted) < rows:
-                            wanted.append((1, k, d, (*b, g.dot(self._vstar))))
+                            wanted.append((1, k, d, (*b, _dot(g, self._vstar))))
                             braking = True
                         else:
                             dropped = True
@@ -754,7 +768,7 @@ class CollisionLimit:
                 if r is None:
                     r = bslot[k] = free.pop()
                 C[r] = c
-                l[r] = min(lb, c.dot(vstar) - self._room(d, rate))  # (a no-op when viable)
+                l[r] = min(lb, _dot(c, vstar) - self._room(d, rate))  # (a no-op when viable)
         self._steps_active = bool(slot or bslot)
         if not count:
             return
@@ -785,7 +799,7 @@ class CollisionLimit:
             if d >= d_s and self._started_inside:
                 self._started_inside.discard(k)
         if self.a_max is not None:  # never more braking than the braking command gives
-            rate = g.dot(self._vstar)
+            rate = _dot(g, self._vstar)
             lb = min(lb, rate - self._room(d, rate))
         l[r] = lb
         self._pred.append((k, d, r))
@@ -849,17 +863,17 @@ class CollisionLimit:
             # at s* below, so the row lets the pair come that far along g (at q + dt qd)
             d0 = self._lower[k]
             s = min(max((d0 - target - ROW_MARGIN) / (d0 - d), 0.0), 1.0)
-            gq = g.dot(qd)
+            gq = _dot(g, qd)
             if gq < 0.0:
                 C_rows[r] = g
                 lb = s * gq
             else:  # g sees no approach (a kink): the candidate's own direction, shortened
-                norm = math.sqrt(qd.dot(qd))
+                norm = math.sqrt(_dot(qd, qd))
                 np.multiply(qd, -1.0 / norm, out=C_rows[r])
                 g = C_rows[r]
                 lb = -s * norm
             if accel:  # at most half of what the acceleration box can push the pair apart
-                rate = g.dot(self._qd_prev) + 0.5 * np.abs(g).dot(self._delta)
+                rate = _dot(g, self._qd_prev) + 0.5 * _dot(np.abs(g), self._delta)
                 lb = min(lb, rate)
             l_rows[r] = lb
         return False
@@ -879,7 +893,7 @@ class CollisionLimit:
             C, dt, pred, vused = self._C, self.dt, self._pred_d, self._vused
             for k, d, r in self._pred:
                 if r not in vused:
-                    pred[k] = d + dt * C[r].dot(qd)
+                    pred[k] = d + dt * _dot(C[r], qd)
             self._pred.clear()
         self.active_steps += self._steps_active
 
