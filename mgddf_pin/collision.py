@@ -81,7 +81,7 @@ most half of what the acceleration box can push the pair apart (``c qd_(k-1) + |
 relaxed to the braking command instead, a pair sliding along ``d_s`` (curvature) was refused
 three times and stopped in 108 steps of ``hands_cross --accel-max 5`` (9.9968 mm); so, none
 (10.000 mm). :data:`VERIFY_ROWS` rows are kept free for them (then free damper rows; then the
-pair's own damper row).
+pair's own damper row, or the farthest pair's).
 
 **Braking rows (acceleration limits, issue 26).** With ``|qd_k - qd_(k-1)| <= delta = a_max
 dt`` per joint, a pair that approaches fast cannot stop at once: as the joints' viable box does
@@ -853,10 +853,15 @@ class CollisionLimit:
         accel = self.a_max is not None
         for d, k, res, target in failed:
             r = self._corrective_row()
-            if r is None:  # no row left: the pair's own damper row gives way
-                r = self._slot.get(k)
+            if r is None:  # no row left: the pair's own damper row gives way, else the
+                r = self._slot.get(k)  # farthest pair's (write rewrites both next step)
                 if r is None:
-                    break
+                    taken = {int(row) for row in self._vused}
+                    rest = [(self._lower[j], row) for j, row in self._slot.items()
+                            if row not in taken]
+                    if not rest:
+                        break
+                    r = max(rest)[1]
             g = self._gradient(vdata, self._vjt, res, k, d)
             # the secant along the candidate: d(q + s dt qd) >= d0 + s (d - d0) on [0, 1]
             # where d is concave (the kinks of convex polytopes are); it meets the target
