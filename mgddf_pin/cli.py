@@ -9,16 +9,20 @@ share are in :mod:`mgddf_pin.cliargs`.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
-import json
+import os
 import sys
 from collections.abc import Sequence
 
 from .cliargs import (
     OneLineParser,
     add_task_args,
+    check_run_outputs,
     config_from_args,
-    json_default,
+    dumps_json,
+    limit_exit,
+    one_line,
     print_summary,
     task_from_args,
 )
@@ -33,11 +37,11 @@ SUBCOMMAND_MODULES = ("compare", "viz", "bench", "export", "sim", "sweep")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    check_run_outputs(args)
     task = task_from_args(args)
     config = config_from_args(args, task.planner_config())
     robot, traj = task.plan(config, record_every=args.record_every)
-    if args.out:
-        traj.save(args.out)
+    out = traj.save(args.out) if args.out is not None else None
     if args.export:
         from .export import export_trajectory  # rosbags only when a bag is written
 
@@ -48,16 +52,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
         write_html(robot, traj, args.html)
     s = summary(traj)
     if args.json:
-        print(json.dumps(s, default=json_default))
+        print(dumps_json(s))
     else:
         print_summary(s)
-        if args.out:
-            print(f"  trajectory          {args.out}")
+        if out is not None:
+            print(f"  trajectory          {out}")
         if args.export:
             print(f"  export              {args.export}")
         if args.html:
             print(f"  animation           {args.html}")
-    return 0
+    return limit_exit(traj)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -97,8 +101,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except MGDDFError as exc:
-        print(f"mgddf: error: {exc}", file=sys.stderr)
+        print(f"mgddf: error: {one_line(exc)}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # stdout closed early (| head): not an error of the run
+        with contextlib.suppress(OSError):
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - the exit flush goes there
+        return 0
+    except KeyboardInterrupt:
+        print("mgddf: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

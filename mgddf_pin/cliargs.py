@@ -8,6 +8,7 @@ below the commands imports a command.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 from dataclasses import replace
@@ -156,17 +157,26 @@ def print_summary(s: dict, file=None) -> None:
     print(f"  relaxed steps       {s['relaxed_steps']}"
           + (f" ({', '.join(by_task)})" if by_task else ""), file=file)
     print(f"  budget hits         {s['budget_hits']}", file=file)
+    print(f"  limit conflicts     {s.get('limit_conflicts', 0)}", file=file)
     if s.get("min_collision_distance_m") is not None:
         print(f"  collision distance  min {s['min_collision_distance_m'] * 1e3:.3g} mm over "
               f"{s['collision_pairs']} pairs (negative: penetration); dampers active in "
               f"{s['collision_active_steps']} steps", file=file)
-    print(f"  median step         {s['median_step_us']:.1f} us", file=file)
+        if s.get("min_collision_margin_m") is not None:
+            print(f"  collision margin    {s['min_collision_margin_m'] * 1e3:.3g} mm (min distance "
+                  f"- d_s)", file=file)
+    print(f"  median step         {s['median_step_us']:.1f} us (p99 "
+          f"{s.get('p99_step_us', 0.0):.1f}, max {s.get('max_step_us', 0.0):.1f})", file=file)
 
 
 def task_from_args(args: argparse.Namespace) -> Task:
     """The task of ``mgddf run``: the TASK file (default ``robots/ball_catch.toml`` unless
     ``--urdf`` or ``--robot`` is given), overridden by the command-line flags."""
     urdf, robot = getattr(args, "urdf", None), getattr(args, "robot", None)
+    for flag, value in (("--urdf", urdf), ("--robot", robot)):
+        if value is not None and not value.strip():
+            what = "URDF path" if flag == "--urdf" else "robot name (talos, baxter, romeo, ...)"
+            raise TaskError(f"{flag} is empty; give a {what}")
     if urdf and robot:
         raise TaskError("give --urdf PATH or --robot NAME, not both")
     task_path = getattr(args, "task", None)
@@ -222,7 +232,63 @@ class MergePosture(argparse.Action):
 def json_default(o):
     if isinstance(o, np.generic):
         return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
     raise TypeError(type(o).__name__)
+
+
+def finite_json(o):
+    """``o`` with every non-finite float (NaN, +-inf) replaced by None, recursively."""
+    if isinstance(o, dict):
+        return {k: finite_json(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [finite_json(v) for v in o]
+    if isinstance(o, (np.generic, np.ndarray, Path)):
+        return finite_json(json_default(o))
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def dumps_json(o) -> str:
+    """The one JSON writer of the commands: strict JSON (``allow_nan=False``), every
+    non-finite figure written as ``null``."""
+    return json.dumps(finite_json(o), allow_nan=False, default=json_default)
+
+
+def check_run_outputs(args: argparse.Namespace) -> None:
+    """Every output of ``run`` / ``sim`` (``--out``, ``--html``, ``--export``) checked
+    writable before the run (:func:`~mgddf_pin.outputs.check_output`)."""
+    from .outputs import check_npz_output, check_output
+
+    if getattr(args, "out", None) is not None:
+        check_npz_output(args.out, "--out")
+    if getattr(args, "html", None) is not None:
+        check_output(args.html, "--html")
+    if getattr(args, "export", None) is not None:
+        from .export import resolve_format
+
+        fmt = resolve_format(args.export)
+        check_output(args.export, "--export", folder=fmt == "bag")
+
+
+def one_line(exc: BaseException) -> str:
+    """An error's message as one line (line breaks of a wrapped message become spaces)."""
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def limit_exit(traj, velocity=None, prog: str = "mgddf", **tolerances: float) -> int:
+    """Exit code of a finished run: 1 with one line on stderr (``mgddf: limit crossed: ...``)
+    when it crossed a hard limit (:func:`~mgddf_pin.trajectory.limit_crossing`), else 0."""
+    from .trajectory import limit_crossing
+
+    line = limit_crossing(traj, velocity=velocity, **tolerances)
+    if line is None:
+        return 0
+    print(f"{prog}: limit crossed: {line}", file=sys.stderr)
+    return 1
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -57,5 +57,15 @@ class StepInputError(MGDDFError, ValueError):
     """
 
 
+class RecordError(MGDDFError, ValueError):
+    """A run record (``.npz``) is malformed: a missing array, a wrong shape or dtype, a
+    truncated or forged member, values that are not finite, time that does not increase."""
+
+
+class OutputError(MGDDFError):
+    """An output path cannot be written (missing folder, a folder where a file is wanted,
+    /proc, no permission, the disk full)."""
+
+
 class PlacoError(MGDDFError):
     """PlaCo's environment (the bench's PlaCo row) is missing or broken, or its worker failed."""

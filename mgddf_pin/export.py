@@ -71,6 +71,7 @@ import numpy as np
 
 from .cliargs import positive
 from .exceptions import ExportError, MGDDFError
+from .outputs import check_output
 from .trajectory import Trajectory
 
 if TYPE_CHECKING:
@@ -169,7 +170,8 @@ def sample_indices(t: np.ndarray, rate: float | None = None) -> np.ndarray:
     span = float(t[-1] - t[0]) if steps > 0 else 0.0
     if steps <= 0 or not span > 0:
         return np.arange(count)
-    step = max(1, int(round(1.0 / (float(rate) * span / steps))))
+    every = steps / (float(rate) * span)  # samples per kept one; inf for a tiny rate
+    step = max(1, int(round(every))) if every < steps else steps  # first and last only
     idx = np.arange(0, count, step)
     return idx if idx[-1] == steps else np.append(idx, steps)
 
@@ -184,6 +186,9 @@ def start_time_ns(start_time: float | int | str | Decimal) -> int:
     if d is None or isinstance(start_time, bool) or not d.is_finite() or d < 0:
         raise ExportError(f"start time {start_time!r} must be a finite number of seconds >= 0 "
                           f"(e.g. 0 or a Unix time)")
+    if d >= Decimal(_MAX_STAMP_NS) / _NS:
+        raise ExportError(f"start time {start_time} s is beyond what a ROS time stamp holds "
+                          f"(< 2^31 s, year 2038); give a start time below {_MAX_STAMP_NS // _NS}")
     return int((d * _NS).to_integral_value(rounding=ROUND_HALF_EVEN))
 
 
@@ -475,6 +480,8 @@ def _export(traj: Trajectory | str | Path, path: str | Path, fmt: str | None, ra
     path = Path(path)
     fmt = resolve_format(path, fmt)
     single_file = fmt == "csv" or (fmt == "mcap" and path.suffix.lower() == ".mcap")
+    if not (path.is_dir() and single_file):  # a folder in a file's place: _check_target's
+        check_output(path, "--out", folder=not single_file)
     _check_target(path, not single_file, overwrite)
     if fmt != "csv":
         _rosbags(fmt)           # a missing extra fails before any work

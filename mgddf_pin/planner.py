@@ -19,7 +19,6 @@ over the kept samples, plus the final one).
 from __future__ import annotations
 
 import math
-import os
 import time
 
 import numpy as np
@@ -27,6 +26,7 @@ import numpy as np
 from .bounds import gesture_band, validate_goal_band, validate_safe_margin
 from .config import SOLVER_OPTIONS, PlannerConfig, solver_options
 from .controller import Controller
+from .counts import MAX_STEPS, available_memory, check_count
 from .exceptions import ParameterError
 from .objectives import OrientationPath
 from .robot import DualArm
@@ -37,7 +37,6 @@ from .trajectory import Trajectory, relaxed_task_bits
 __all__ = ["SOLVER_OPTIONS", "Planner", "PlannerConfig", "record_bytes", "solver_options"]
 
 CHUNK = 4096  # steps whose targets are sampled at once
-MAX_STEPS = 1e9  # a longer run is refused (about 8 h of planning at 30 us a step)
 BIG_LIMIT = 1e299  # |L| above this is the controller's stand-in for an unbounded limit
 
 
@@ -45,22 +44,7 @@ def record_bytes(steps: int, n: int, record_every: int = 1) -> int:
     """Bytes of the record of a run of ``steps`` steps on ``n`` joints (see ``Trajectory``)."""
     samples = steps // max(1, record_every) + 2
     per_sample = 8 * (9 * n + 50) + 3  # q, qd, box, limits, band (2n each), hands, R, flags
-    return samples * per_sample
-
-
-def available_memory() -> int:
-    """Bytes of memory available to a new allocation (``MemAvailable``), or 8 GiB if unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):
-        return 8 << 30
+    return samples * per_sample + 8 * steps  # + every step's wall time (int64 ns)
 
 
 class Planner:
@@ -105,12 +89,9 @@ class Planner:
                                  self.goal_upper, robot.qd_max, cfg.dt,
                                  names=robot.joint_names, q0=q0, duration=T_d)
         make_solver(cfg.solver, **solver_options(cfg))  # an unknown name: a one-line error
-        steps = T_d / cfg.dt
-        if not steps <= MAX_STEPS:
-            raise ParameterError(
-                f"the run would take {steps:.3g} steps (duration {T_d:g} s / dt {cfg.dt:g} s), "
-                f"more than {MAX_STEPS:.0e}; shorten the run or raise dt")
-        K = int(round(steps))
+        check_count(f"the run's step count (duration {T_d:g} s / dt {cfg.dt:g} s)",
+                    T_d / cfg.dt, MAX_STEPS, "shorten the run or raise dt")
+        K = int(round(T_d / cfg.dt))
         need, have = record_bytes(K, robot.n, record_every), available_memory()
         if need > have // 2:
             every = math.ceil(need / max(have // 4, 1) * record_every)
@@ -191,7 +172,7 @@ class Planner:
                 else np.repeat(RACT[:1], S, axis=0))
         LIM[...] = ctrl.gesture.limits_over(t_kept)  # L(t) of every kept sample, at once
         LIM[np.abs(LIM) >= BIG_LIMIT] = np.copysign(np.inf, LIM[np.abs(LIM) >= BIG_LIMIT])
-        collision = collision_metrics(robot, cfg, ctrl, Q, q0)
+        collision = collision_metrics(robot, cfg, ctrl, Q, q0, t_kept)
         band = gesture_band(t_kept, robot.q_min, robot.q_max, self.goal_lower, self.goal_upper,
                             cfg.bounds.tau(T_d), cfg.bounds.rho)
         return Trajectory(
@@ -207,18 +188,24 @@ class Planner:
                 "package_dirs": list(robot.package_dirs),
                 "duration": T_d, "record_every": record_every, "steps": K,
                 "relaxed_steps": ctrl.counters.relaxed_steps,
-                "budget_hits": ctrl.counters.budget_hits, **cfg.to_dict(), **collision,
+                "budget_hits": ctrl.counters.budget_hits,
+                "limit_conflicts": int(getattr(ctrl.counters, "limit_conflicts", 0)),
+                **cfg.to_dict(), **collision,
             },
             budget_hit=budget, R_des=RDES, R_act=RACT, relaxed_tasks=rtasks,
         )
 
 
 def collision_metrics(robot: DualArm, cfg: PlannerConfig, ctrl: Controller, Q: np.ndarray,
-                      q0: np.ndarray) -> dict:
+                      q0: np.ndarray, t: np.ndarray | None = None) -> dict:
     """The run's collision figures for its record: ``min_collision_distance_m`` (the smallest
     signed distance [m] over the samples ``Q`` and the checked pairs; negative: penetration;
-    None without collision geometry), ``collision_pairs`` (pairs checked) and
-    ``collision_active_steps`` (steps with a damper row active; 0 without ``collision``).
+    None without collision geometry), ``start_collision_distance_m`` (the same at ``q0``),
+    ``collision_pairs`` (pairs checked) and ``collision_active_steps`` (steps with a damper row
+    active; 0 without ``collision``). When collision avoidance is on and the smallest distance
+    is below ``d_s`` (a crossing, :func:`~mgddf_pin.trajectory.limit_crossing`), the samples
+    are searched for the first one below it: ``min_collision_pair`` (``"link_a|link_b"``) and
+    ``min_collision_time_s`` (``t`` [s] of the sample times).
 
     Measured whether collision avoidance is on or off, on the same pairs (the structural ones
     of the start posture left out, :class:`~mgddf_pin.collision.CollisionModel`)."""
@@ -230,6 +217,18 @@ def collision_metrics(robot: DualArm, cfg: PlannerConfig, ctrl: Controller, Q: n
     d = cm.min_distance(Q) if pairs else math.inf
     if lim is not None:
         d = min(d, lim.min_distance)
-    return {"min_collision_distance_m": None if math.isinf(d) else float(d),
-            "collision_pairs": pairs,
-            "collision_active_steps": lim.active_steps if lim is not None else 0}
+    d0 = cm.closest(q0)[0] if pairs else math.inf
+    out = {"min_collision_distance_m": None if math.isinf(d) else float(d),
+           "start_collision_distance_m": None if math.isinf(d0) else float(d0),
+           "collision_pairs": pairs,
+           "collision_active_steps": lim.active_steps if lim is not None else 0}
+    if lim is not None and pairs and d < min(cfg.security_distance, d0):
+        floor = min(cfg.security_distance, d0)
+        data = robot.model.createData()
+        for s in range(len(Q)):  # the failure path only: the first sample below the floor
+            ds, _a, _b, name = cm.closest(Q[s], data)
+            if ds < floor:
+                out["min_collision_pair"] = name
+                out["min_collision_time_s"] = float(t[s]) if t is not None else None
+                break
+    return out

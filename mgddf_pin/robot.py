@@ -168,6 +168,7 @@ class DualArm:
         if root.tag != "robot":
             raise RobotModelError(
                 f"URDF {str(urdf)!r} has root element <{root.tag}>, not <robot>; give a URDF file")
+        _check_urdf_numbers(root, urdf)
         args: tuple = (str(urdf),) if root_joint is None else (str(urdf), root_joint)
         with _captured_stderr() as err:
             try:
@@ -449,6 +450,48 @@ class DualArm:
     def integrate(q: np.ndarray, qd: np.ndarray, dt: float) -> np.ndarray:
         """Euler step ``q + dt qd`` [rad]."""
         return q + dt * qd
+
+
+# the numeric attributes of a URDF that urdfdom reads (it prints errors for some malformed ones
+# and runs on with whatever it parsed): every one must be finite numbers, of its count
+_URDF_NUMBERS = {"origin": {"xyz": 3, "rpy": 3}, "axis": {"xyz": 3},
+                 "limit": {"lower": 1, "upper": 1, "velocity": 1, "effort": 1},
+                 "mass": {"value": 1}, "dynamics": {"damping": 1, "friction": 1},
+                 "inertia": dict.fromkeys(("ixx", "ixy", "ixz", "iyy", "iyz", "izz"), 1),
+                 "mimic": {"multiplier": 1, "offset": 1}}
+_MOVING = ("revolute", "continuous", "prismatic")
+
+
+def _check_urdf_numbers(root: ET.Element, urdf: Path) -> None:
+    """Refuse a URDF whose numbers urdfdom would misread: a non-finite or malformed number in
+    an ``<origin>``, ``<axis>``, ``<limit>``, ``<mass>``, ``<inertia>``, ``<dynamics>`` or
+    ``<mimic>`` of a joint or link, or a moving joint whose axis is zero (no direction of
+    motion; MuJoCo refuses it too). Raises :class:`RobotModelError` naming the element."""
+    for owner in root:
+        if owner.tag not in ("joint", "link"):
+            continue
+        name = owner.get("name", "?")
+        for el in owner.iter():
+            for attr, count in _URDF_NUMBERS.get(el.tag, {}).items():
+                text = el.get(attr)
+                if text is None:
+                    continue
+                try:
+                    values = [float(v) for v in text.split()]
+                except ValueError:
+                    values = []
+                if len(values) != count or not all(math.isfinite(v) for v in values):
+                    raise RobotModelError(
+                        f"URDF {str(urdf)!r}: {owner.tag} {name!r} has <{el.tag} {attr}="
+                        f"\"{text}\">, which is not {count} finite number(s); fix the file")
+        if owner.tag == "joint" and owner.get("type") in _MOVING:
+            axis = owner.find("axis")
+            if axis is not None and axis.get("xyz") is not None:
+                if not any(float(v) != 0.0 for v in axis.get("xyz").split()):
+                    raise RobotModelError(
+                        f"URDF {str(urdf)!r}: joint {name!r} has a zero axis "
+                        f"(<axis xyz=\"{axis.get('xyz')}\">): give the direction it moves "
+                        f"along, e.g. xyz=\"0 0 1\"")
 
 
 class _captured_stderr:

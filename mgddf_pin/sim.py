@@ -50,10 +50,10 @@ MuJoCo is an optional dependency: ``pip install 'mgddf_pin[sim]'``.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
+import warnings
 import xml.etree.ElementTree as ET
 from collections import deque
 from dataclasses import asdict, dataclass, field
@@ -65,12 +65,20 @@ import numpy as np
 from .bounds import gesture_band
 from .config import PlannerConfig
 from .controller import Controller
+from .counts import MAX_PHYSICS_STEPS, MAX_SUBSTEPS, check_count
 from .exceptions import JointError, MGDDFError, ParameterError, RobotModelError
-from .planner import BIG_LIMIT, Planner
+from .planner import BIG_LIMIT, Planner, collision_metrics
 from .robot import DualArm, _close
 from .taskfile import Task
-from .trajectory import Trajectory
+from .trajectory import Trajectory, accel_limits
 
+# Tolerances of the exit code's limit check on the simulated state (cliargs.limit_exit). Measured
+# on the clean runs (robots/ball_catch.toml 18 s, robots/hands_cross.toml): the executed
+# velocities stay 2.43 and 1.56 rad/s inside their limits and the positions 0.286 and 0.0236 rad
+# inside theirs, while a push past the effort limit crosses by 0.46-25 rad/s: a tolerance far
+# below the first and far above MuJoCo's rounding (1e-12) separates them.
+POSITION_TOL = 1e-6  # [rad or m]
+VELOCITY_TOL = 1e-3  # [rad/s]
 DEFAULT_EFFORT = 10.0  # [N m or N] for a joint whose URDF gives no effort limit
 KINEMATIC_CHECK_TOL = 1e-6  # [m] MuJoCo and Pinocchio body origins must agree at the start
 
@@ -192,6 +200,8 @@ class SimConfig:
         h = self.timestep
         if not (_finite(h) and 0 < h <= dt):
             raise ParameterError(f"timestep = {h!r} s must be a finite time in (0, dt = {dt} s]")
+        check_count(f"the physics steps per control period (dt {dt:g} s / timestep {h:g} s)",
+                    dt / h, MAX_SUBSTEPS, f"give a --timestep of at least {dt / MAX_SUBSTEPS:g} s")
         s = round(dt / h)
         if abs(s * h - dt) > 1e-9 * dt:
             raise ParameterError(f"the control period dt = {dt} s is not a whole multiple of the "
@@ -496,7 +506,8 @@ class SimRun:
     command the actuators used during each period [rad/s]; max_velocity_excess: max over the
     physics steps of ``|qdot| - qd_max`` [rad/s] (0 inside); max_force_ratio: max over the
     physics steps of ``|actuator force| / force limit`` (1 = saturated); dropped: commands
-    lost; sim, faults: the settings; wall_s: the loop's wall time [s].
+    lost; sim, faults: the settings; wall_s: the loop's wall time [s]; velocity_at: the joint
+    index and the time [s] of the largest executed velocity excess.
     """
 
     robot: DualArm
@@ -510,6 +521,7 @@ class SimRun:
     sim: SimConfig
     faults: Faults
     wall_s: float
+    velocity_at: tuple[int, float] = (0, 0.0)
 
     def lag(self, window: float = 0.06, settle: float = 0.25) -> float:
         """Command-to-motion lag [s]: the mean delay of the response of the executed joint
@@ -523,12 +535,35 @@ class SimRun:
             keep &= ~((t >= p.t) & (t < p.t + p.duration + settle + window))
         return command_lag(self.traj.qd, self.qvel, dt, window, keep)
 
+    def executed_accelerations(self) -> np.ndarray:
+        """The simulated robot's accelerations at the control rate, ``(qdot_{k+1} - qdot_k) /
+        dt`` (K, n) [rad/s^2], from MuJoCo's joint velocities at the samples (the executed
+        motion, not the commands)."""
+        return np.diff(self.qvel, axis=0) / float(self.traj.meta["dt"])
+
+    def velocity_crossing(self) -> tuple[float, int, float]:
+        """``(excess [rad/s], joint index, time [s])`` of the largest executed velocity past
+        the URDF limit over the physics steps (excess <= 0: none), for
+        :func:`~mgddf_pin.trajectory.limit_crossing`."""
+        return (self.max_velocity_excess, *self.velocity_at)
+
     def metrics(self) -> dict[str, Any]:
         """:meth:`Trajectory.metrics` of the simulated record plus the simulation's figures:
         ``max_velocity_excess_rad_s``, ``lag_ms``, ``max_force_ratio``, ``saturated_steps``
-        (physics steps with an actuator at its force limit), ``dropped_commands``."""
+        (physics steps with an actuator at its force limit), ``dropped_commands``.
+
+        ``max_accel`` and ``max_accel_excess`` [rad/s^2] are the *executed* accelerations
+        (:meth:`executed_accelerations`) and their excess over the acceleration limit;
+        ``max_command_accel`` and ``max_command_accel_excess`` are the same figures of the
+        commands (:func:`~mgddf_pin.trajectory.accelerations`)."""
         out = self.traj.metrics().to_dict()
-        out.update(max_velocity_excess_rad_s=self.max_velocity_excess,
+        out["max_command_accel"] = out.pop("max_accel")
+        out["max_command_accel_excess"] = out.pop("max_accel_excess")
+        acc = np.abs(self.executed_accelerations())
+        over = np.maximum(acc - accel_limits(self.traj), 0.0)
+        out.update(max_accel=float(acc.max(initial=0.0)),
+                   max_accel_excess=float(over.max(initial=0.0)),
+                   max_velocity_excess_rad_s=self.max_velocity_excess,
                    lag_ms=self.lag() * 1e3, max_force_ratio=self.max_force_ratio,
                    saturated_steps=self.saturated_steps, dropped_commands=self.dropped,
                    sim_wall_s=self.wall_s)
@@ -588,6 +623,8 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
     robot, q0, gl, gu, path, T_d = (setup.robot, setup.q0, setup.goal_lower, setup.goal_upper,
                                     setup.path, setup.duration)
     Planner(robot, gl, gu, cfg).check(path, q0, T_d)  # every check of a planned run
+    check_count(f"the run's physics steps ({T_d:g} s / timestep {sim.timestep:g} s)",
+                T_d / sim.timestep, MAX_PHYSICS_STEPS, "shorten the run or raise --timestep")
     for p in faults.pushes:
         if p.joint not in robot.joint_names:
             raise JointError(f"push joint {p.joint!r} is not an arm joint; close names: "
@@ -596,6 +633,7 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
         task.check_reach(setup)
     ctrl = Controller(robot, gl, gu, cfg, duration=T_d)
     sm = build_model(robot, sim, faults.force_scale, q0)
+    _warn_pushes(faults, robot, sm)
     # ---- the loop
     n, dt, h = robot.n, cfg.dt, sim.timestep
     sub = sim.substeps(dt)
@@ -622,7 +660,8 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
     q_ref, v_cmd = q0.copy(), np.zeros(n)
     pending: deque[np.ndarray] = deque()
     qd, noise = np.empty(n), np.zeros(n)
-    vmax = fmax = 0.0
+    vmax, fmax = -math.inf, 0.0
+    v_at = (0, 0.0)  # joint and time [s] of the largest executed velocity excess
     saturated = dropped = 0
     clock, mj_step = time.perf_counter_ns, mujoco.mj_step
     wall0 = time.perf_counter()
@@ -664,9 +703,10 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
             data.ctrl[act] = q_ref + ratio * v_cmd
             mj_step(model, data)
             q_ref += h * v_cmd
-            ve = float(np.max(np.abs(data.qvel[dadr]) - qd_max))
+            over = np.abs(data.qvel[dadr]) - qd_max
+            ve = float(over.max())
             if ve > vmax:
-                vmax = ve
+                vmax, v_at = ve, (int(over.argmax()), ts + h)
             fr = float(np.max(np.abs(data.qfrc_actuator[dadr]) / flim))
             if fr > fmax:
                 fmax = fr
@@ -686,6 +726,7 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
     LIM[big] = np.copysign(np.inf, LIM[big])
     band = gesture_band(t_all, robot.q_min, robot.q_max, gl, gu, cfg.bounds.tau(T_d),
                         cfg.bounds.rho)
+    collision = collision_metrics(robot, cfg, ctrl, Q, q0, t_all)
     sim_meta = {**asdict(sim), **asdict(faults), "substeps": sub,
                 "kp": sm.kp.tolist(), "kv": sm.kv.tolist(), "force_limit": flim.tolist(),
                 "mujoco": mujoco.__version__}
@@ -699,11 +740,32 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
               "left_frame": robot.left_frame, "right_frame": robot.right_frame,
               "posture": {k: float(v) for k, v in robot.posture.items()},
               "package_dirs": list(robot.package_dirs), "duration": T_d, "record_every": 1,
-              **cfg.to_dict(), "task": task.source, "start": setup.start_mode, "source": "mujoco",
-              "sim": sim_meta},
+              "steps": K, "relaxed_steps": ctrl.counters.relaxed_steps,
+              "budget_hits": ctrl.counters.budget_hits,
+              "limit_conflicts": int(getattr(ctrl.counters, "limit_conflicts", 0)),
+              **cfg.to_dict(), **collision, "task": task.source, "start": setup.start_mode,
+              "source": "mujoco", "sim": sim_meta},
         budget_hit=budget)
     return SimRun(robot, traj, QV, APPLIED, max(vmax, 0.0), fmax, saturated, dropped, sim,
-                  faults, wall)
+                  faults, wall, v_at)
+
+
+class EffortWarning(UserWarning):
+    """A push's torque is beyond the joint's effort limit (a fault the user asked for)."""
+
+
+def _warn_pushes(faults: Faults, robot: DualArm, sm: SimModel) -> None:
+    """One warning line per push whose torque is beyond its joint's actuator force limit (the
+    URDF effort times ``force_scale``): the servo cannot resist it; the run goes on."""
+    for p in faults.pushes:
+        j = robot.joint_names.index(p.joint)
+        limit = float(sm.force_limit[j])
+        if abs(p.torque) > limit:
+            warnings.warn_explicit(
+                f"push of {p.torque:g} N m on {p.joint} is {abs(p.torque) / limit:.3g} times its "
+                f"actuator limit {limit:.3g} N m (URDF effort x force scale): the servo cannot "
+                f"hold the joint while it lasts; the run goes on", EffortWarning, "mgddf", 0,
+                module="mgddf_pin.sim")
 
 
 # ---------------------------------------------------------------------- command line
@@ -772,17 +834,24 @@ COMPARED = ("max_limit_excess_deg", "max_band_excess_deg", "max_margin_excess_de
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
-    from .cliargs import config_from_args, json_default, print_summary, task_from_args
+    from .cliargs import (
+        check_run_outputs,
+        config_from_args,
+        dumps_json,
+        limit_exit,
+        print_summary,
+        task_from_args,
+    )
     from .trajectory import summary
 
     sim, faults = settings_from_args(args)
+    check_run_outputs(args)
     task = task_from_args(args)
     config = config_from_args(args, task.planner_config())
     sim.validate(config.dt)
     require_mujoco()
     run = simulate(task, config, sim, faults)
-    if args.out:
-        run.traj.save(args.out)
+    out = run.traj.save(args.out) if args.out is not None else None
     s = summary(run.traj)
     s.update(run.metrics())
     s["sim"] = {k: v for k, v in run.traj.meta["sim"].items() if k not in ("kp", "kv")}
@@ -791,9 +860,11 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         km = ktraj.metrics().to_dict()
         s["kinematic"] = {k: km[k] for k in COMPARED}
         s["sim_minus_kinematic"] = {k: s[k] - km[k] for k in COMPARED}
+    code = limit_exit(run.traj, velocity=run.velocity_crossing(), position_tol=POSITION_TOL,
+                      velocity_tol=VELOCITY_TOL)
     if args.json:
-        print(json.dumps(s, default=json_default))
-        return 0
+        print(dumps_json(s))
+        return code
     print_summary(s)
     pushes = ", ".join(f"{p.torque:g} N m on {p.joint} at {p.t:g} s" for p in faults.pushes)
     print(f"  MuJoCo {s['sim']['mujoco']}: {sim.timestep * 1e3:g} ms x {s['sim']['substeps']} "
@@ -811,10 +882,12 @@ def _cmd_sim(args: argparse.Namespace) -> int:
               f"{dlt['max_band_excess_deg']:+.3g} deg, margin {dlt['max_margin_excess_deg']:+.3g}"
               f" deg, tracking {dlt['max_tracking_error_m'] * 1e3:+.3g} mm (kinematic "
               f"{k['max_tracking_error_m'] * 1e3:.3g} mm)")
+    print(f"  executed accel.     max {s['max_accel']:.3g} rad/s^2 (commands "
+          f"{s['max_command_accel'] or 0:.3g}), excess {s['max_accel_excess']:.3g}")
     print(f"  simulated in        {run.wall_s:.2f} s")
-    if args.out:
-        print(f"  trajectory          {args.out}")
-    return 0
+    if out is not None:
+        print(f"  trajectory          {out}")
+    return code
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

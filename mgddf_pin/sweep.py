@@ -62,7 +62,8 @@ an interrupted sweep loses at most the batch in flight and ``--resume`` runs onl
 not yet written (run ids are a hash of the run's parameters, robot and seed). At the end: the
 consolidated ``DIR/results.parquet`` (or ``results.csv``), in spec order, and the summary,
 printed and written to ``DIR/summary.md``. Columns: :data:`PLAN_COLUMNS` (the run's parameters),
-``status`` (``ok`` | ``conditions_failed`` | ``error``), ``conditions``, ``message``, every
+``status`` (``ok`` | ``conditions_failed`` | ``error`` | ``lost``: the task was lost with
+its worker, and ``--resume`` runs it again), ``conditions``, ``message``, every
 metric of ``mgddf run --json`` (``band_excess_deg_by_joint`` becomes ``worst_joint`` and
 ``worst_time_s``: the joint and time of the largest band excess), ``seconds`` and
 ``cpu_seconds`` (the run's wall time and the CPU time its worker thread got [s]; their ratio
@@ -92,7 +93,6 @@ import signal
 import sys
 import threading
 import time
-import tomllib
 import zlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -103,10 +103,13 @@ import numpy as np
 
 from .bounds import METHODS, BoundParams, safe_margin_failures, validate_safe_margin
 from .config import PlannerConfig
+from .counts import MAX_AXIS_VALUES, MAX_RUNS, check_count, max_workers
 from .exceptions import MGDDFError, ParameterError, TaskError
+from .outputs import check_output
 from .schemes import SCHEMES
 from .trajectory import Metrics, excess, summary
 
+LOST = "lost"  # status of a run whose task Dask lost (a worker killed); --resume runs it again
 SPEC_KEYS = ("description", "seed", "robots", "methods", "schemes", "solver", "starts", "goals",
              "task_start", "task_goal", "tolerance_deg", "budget", "parameters", "random")
 AXES = ("rho", "N", "kappa", "nu", "dt", "duration", "amplitude")
@@ -116,7 +119,6 @@ RANGE_KEYS = ("min", "max", "num", "log")
 RANDOM_KEYS = ("start_margin", "goal_width", "goal_share")
 EMBEDDED_NAMES = ("humanoid", "embedded")
 EMBEDDED = "<embedded>"  # task of the embedded humanoid, resolved on each worker
-MAX_RUNS = 10_000_000
 DEFAULT_BUDGET = 1.0  # [s] per step: effectively none, so that runs do not depend on the load
 DEFAULT_TOLERANCE_DEG = 1e-6
 EXTRA_HINT = "pip install 'mgddf_pin[sweep]' (dask[distributed], pyarrow, tqdm)"
@@ -236,6 +238,12 @@ class SweepSpec:
     description: str = ""
     source: str = "<sweep>"
 
+    def start_count(self) -> int:
+        return int(bool(self.task_start)) + int(self.starts)
+
+    def goal_count(self) -> int:
+        return int(bool(self.task_goal)) + int(self.goals)
+
     def start_indices(self) -> list[int]:
         return ([-1] if self.task_start else []) + list(range(self.starts))
 
@@ -244,8 +252,8 @@ class SweepSpec:
 
     def count(self) -> int:
         """Number of runs."""
-        n = (len(self.robots) * len(self.start_indices()) * len(self.goal_indices())
-             * len(self.methods) * len(self.schemes))
+        n = (len(self.robots) * self.start_count() * self.goal_count()
+             * len(self.methods) * len(self.schemes))  # no list of the starts is built
         for v in self.axes.values():
             n *= len(v)
         return n
@@ -269,17 +277,10 @@ class SweepSpec:
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and check a sweep spec (module doc); :class:`TaskError` or
     :class:`ParameterError` (one line, naming the key) when it is bad."""
+    from .taskfile import read_toml
+
     path = Path(path)
-    if not path.is_file():
-        raise TaskError(f"sweep spec {str(path)!r} does not exist; check the path")
-    try:
-        with path.open("rb") as f:
-            data = tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise TaskError(f"sweep spec {str(path)!r} is not valid TOML ({exc}); fix the file"
-                        ) from exc
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TaskError(f"sweep spec {str(path)!r} cannot be read ({exc})") from exc
+    data = read_toml(path, "sweep spec")
     return parse_spec(data, path.resolve().parent, str(path))
 
 
@@ -322,9 +323,9 @@ def parse_spec(data: Mapping[str, Any], base_dir: Path = Path("."),
         if not isinstance(value, bool):
             raise TaskError(f"{source}: {key} = {value!r} must be true or false")
         setattr(spec, key, value)
-    if not spec.start_indices():
+    if not spec.start_count():
         raise TaskError(f"{source}: no start posture: give starts >= 1 or task_start = true")
-    if not spec.goal_indices():
+    if not spec.goal_count():
         raise TaskError(f"{source}: no goal band: give goals >= 1 or task_goal = true")
     if "tolerance_deg" in data:
         spec.tolerance_deg = _number(data["tolerance_deg"], source, "tolerance_deg")
@@ -345,11 +346,9 @@ def parse_spec(data: Mapping[str, Any], base_dir: Path = Path("."),
             _check_axis_value(axis, v, source)
     if "random" in data:
         spec.random = _parse_random(_mapping(data["random"], source, "[random]"), source)
-    _check_combinations(spec)
-    n = spec.count()
-    if n > MAX_RUNS:
-        raise ParameterError(f"{source}: the sweep has {n:.3g} runs, more than {MAX_RUNS:.0e}; "
-                             f"use fewer values")
+    check_count(f"{source}: the sweep's run count", spec.count(), MAX_RUNS,
+                "use fewer values, starts or goals (or split the sweep)")
+    _check_combinations(spec)  # loops over axis combinations: after the count's limit
     return spec
 
 
@@ -372,6 +371,7 @@ def parse_axis(value: Any, source: str, key: str) -> list[float]:
             raise TaskError(f"{source}: {key}.log = {log!r} must be true or false")
         if num < 1:
             raise ParameterError(f"{source}: {key}.num = {num} must be >= 1")
+        check_count(f"{source}: {key}.num", num, MAX_AXIS_VALUES, "give fewer values")
         if lo > hi:
             raise ParameterError(f"{source}: {key} has min {lo:g} > max {hi:g}; swap them")
         if num > 1 and lo == hi:
@@ -821,19 +821,28 @@ class ResultStore:
             import pyarrow.parquet as pq
 
             for part in sorted(self.parts.glob("part-*.parquet")):
-                rows.extend(pq.read_table(part).to_pylist())
+                try:
+                    rows.extend(pq.read_table(part).to_pylist())
+                except (OSError, ValueError) as exc:  # pyarrow's ArrowInvalid is a ValueError
+                    why = (str(exc).splitlines() or ["unreadable"])[0][:120]
+                    raise TaskError(f"sweep part file {str(part)!r} is corrupt ({why}); "
+                                    f"delete it and --resume: its runs are planned again"
+                                    ) from exc
         elif (self.parts / "rows.csv").is_file():
             with (self.parts / "rows.csv").open(newline="") as f:
                 for r in csv.DictReader(f):
                     if None in r.values() or None in r:  # a line cut off by a kill
                         continue
                     rows.append({k: _convert(COLUMNS.get(k, "str"), v) for k, v in r.items()})
-        seen: set[str] = set()
+        first: dict[str, int] = {}
         out = []
-        for r in rows:
-            if r.get("run_id") not in seen:
-                seen.add(r["run_id"])
+        for r in rows:  # a run lost, then retried: its retried row
+            at = first.get(r.get("run_id"))
+            if at is None:
+                first[r["run_id"]] = len(out)
                 out.append(r)
+            elif out[at]["status"] == LOST and r["status"] != LOST:
+                out[at] = r
         return out
 
     def add(self, row: dict[str, Any]) -> None:
@@ -966,7 +975,7 @@ def summarize(rows: Sequence[Mapping[str, Any]], methods: Sequence[str] | None =
                                                          if k) + ")" if failing else "")
         if m == "mgddf-safe" and failing:
             fail_text += ", not run"
-        errors = sum(r["status"] == "error" for r in mine)
+        errors = sum(r["status"] in ("error", LOST) for r in mine)
         worst = max(ran, key=lambda r: r["max_band_excess_deg"], default=None)
         wtext = f"{worst['max_band_excess_deg']:.4g}" if worst else "-"
         where = _where(worst) if worst and worst["max_band_excess_deg"] > tolerance_deg else "-"
@@ -1000,7 +1009,7 @@ def summarize(rows: Sequence[Mapping[str, Any]], methods: Sequence[str] | None =
         lines += ["", f"URDF-limit excess: max {urdf:.3g} deg over the planned runs; runs with "
                   f"relaxed steps: {_share(relaxed, len(ok))}; max tracking error "
                   f"{track * 1e3:.3g} mm."]
-    errors = [r for r in rows if r["status"] == "error"]
+    errors = [r for r in rows if r["status"] in ("error", LOST)]
     if errors:
         lines += ["", f"First error ({len(errors)} runs failed): {errors[0]['message']} "
                   f"(run {errors[0]['run_id']})"]
@@ -1074,6 +1083,7 @@ def _client(scheduler: str | None, workers: int | None, threads: bool) -> tuple[
             raise MGDDFError(f"cannot reach the Dask scheduler at {scheduler!r} ({exc}); check "
                              f"the address (e.g. tcp://host:8786)") from None
     n = workers or os.cpu_count() or 1
+    check_count("--workers", n, max_workers(), f"give at most {max_workers()} (4 per CPU)")
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=not threads,
                            dashboard_address=None, silence_logs=logging.ERROR)
     return Client(cluster), cluster
@@ -1091,17 +1101,17 @@ def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None,
     ids not yet in ``out``. batch / flush_seconds [s]: rows are written every ``batch`` results
     or ``flush_seconds`` s, whichever comes first. fmt: ``auto`` | ``parquet`` | ``csv``.
     """
-    out = Path(out)
+    out = check_output(out, "--out", folder=True)  # its parent must exist: no parents made
     store = ResultStore(out, fmt)
     if store.has_rows() and not resume:
         raise TaskError(f"{out} already holds sweep results ({len(store.read())} runs); pass "
                         f"--resume to continue that sweep or choose another --out")
     plans = list(spec.plans())
     order = {p.run_id: i for i, p in enumerate(plans)}
-    done_ids = {r["run_id"] for r in store.read()} if resume else set()
+    done_ids = {r["run_id"] for r in store.read() if r["status"] != LOST} if resume else set()
     todo = [p for p in plans if p.run_id not in done_ids]
     skipped = len(plans) - len(todo)
-    out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(exist_ok=True)
     for tmp in out.glob("parts/*.tmp"):
         tmp.unlink()
     (out / "spec.json").write_text(json.dumps(
@@ -1137,7 +1147,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None,
 def _gather(client: Any, todo: Sequence[RunPlan], store: ResultStore, bar: Any, batch: int,
             flush_seconds: float) -> None:
     """Submit ``todo`` in a window of a few tasks per worker thread and store each row as it
-    comes back; a task that Dask itself loses (a worker killed) becomes an ``error`` row."""
+    comes back; a task that Dask itself loses (a worker killed) becomes a ``lost`` row, which
+    ``--resume`` runs again."""
     from dask.distributed import as_completed
 
     nthreads = max(1, sum(client.nthreads().values()))
@@ -1156,9 +1167,9 @@ def _gather(client: Any, todo: Sequence[RunPlan], store: ResultStore, bar: Any, 
         plan = pending.pop(fut.key)
         try:
             row = fut.result()
-        except Exception as exc:  # the task was lost (e.g. KilledWorker)
+        except Exception as exc:  # the task was lost (e.g. KilledWorker): --resume retries it
             row = dict.fromkeys(COLUMNS)
-            row.update(plan.row(), status="error", message=f"{type(exc).__name__}: {exc}")
+            row.update(plan.row(), status=LOST, message=f"{type(exc).__name__}: {exc}")
         fut.release()
         store.add(row)
         nxt = next(it, None)
@@ -1184,6 +1195,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                         "own workers run the sweep")
     if args.workers is not None and args.workers < 1:
         raise ParameterError(f"--workers = {args.workers} must be >= 1")
+    if args.workers is not None:
+        check_count("--workers", args.workers, max_workers(),
+                    f"give at most {max_workers()} (4 per CPU on this machine)")
+    check_output(args.out, "--out", folder=True)
     if args.batch < 1:
         raise ParameterError(f"--batch = {args.batch} must be >= 1")
     spec = load_spec(args.spec)

@@ -372,26 +372,42 @@ class Task:
 def load_task(path: str | Path) -> Task:
     """Read and check a task file (see the module doc)."""
     path = Path(path)
-    data = _read_toml(path, "task file")
+    data = read_toml(path, "task file")
     return parse_task(data, path.resolve().parent, str(path))
 
 
 def load_gesture(path: str | Path) -> dict[str, tuple[float, float]]:
     """Read a gesture file: a ``[gesture]`` table or top-level joint = band entries."""
     path = Path(path)
-    data = _read_toml(path, "gesture file")
+    data = read_toml(path, "gesture file")
     table = data["gesture"] if set(data) == {"gesture"} else data
     return parse_gesture(_table(table, f"{path}: gesture"), f"{path}")
 
 
-def _read_toml(path: Path, what: str) -> dict:
+MAX_TOML_BYTES = 1 << 20  # a task file, gesture file or sweep spec larger than 1 MiB is refused
+
+
+def read_toml(path: str | Path, what: str) -> dict:
+    """The one TOML reader of task files, gesture files and sweep specs: the file exists, is at
+    most :data:`MAX_TOML_BYTES`, is UTF-8 TOML and nests no deeper than Python's parser can go
+    (``tomllib`` is recursive: a file of 5000 nested arrays is a :class:`TaskError` here, not a
+    RecursionError)."""
+    path = Path(path)
     if not path.is_file():
-        raise TaskError(f"{what} {str(path)!r} does not exist; check the path")
+        why = "is a folder" if path.is_dir() else "does not exist"
+        raise TaskError(f"{what} {str(path)!r} {why}; check the path")
     try:
+        size = path.stat().st_size
+        if size > MAX_TOML_BYTES:
+            raise TaskError(f"{what} {str(path)!r} is {size / 2**20:.3g} MiB, more than the "
+                            f"{MAX_TOML_BYTES >> 20} MiB a {what} may have; is it the right file?")
         with path.open("rb") as f:
             return tomllib.load(f)
     except tomllib.TOMLDecodeError as exc:
         raise TaskError(f"{what} {str(path)!r} is not valid TOML ({exc}); fix the file") from exc
+    except RecursionError:
+        raise TaskError(f"{what} {str(path)!r} nests arrays or tables too deeply to be read; "
+                        f"a {what} needs a few levels at most") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise TaskError(f"{what} {str(path)!r} cannot be read ({exc})") from exc
 
@@ -432,6 +448,11 @@ def parse_task(data: Mapping[str, Any], base_dir: Path = Path("."),
             table = _table(rob[key], f"{source}: [robot.{key}]")
             setattr(spec, key, {str(k): _number(v, source, f"robot.{key}.{k}")
                                 for k, v in table.items()})
+    both = sorted(set(spec.posture) & set(spec.posture_deg))
+    if both:
+        raise TaskError(f"{source}: joint {both[0]!r} is in both [robot.posture] and "
+                        f"[robot.posture_deg]; give each joint once (rad or m in posture, "
+                        f"degrees in posture_deg)")
     if "start" in rob:
         spec.start = check_start_mode(_string(rob["start"], source, "robot.start"),
                                       f"{source}: robot.start")

@@ -36,9 +36,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .exceptions import MGDDFError
+from .counts import MAX_RECORD_BYTES, available_memory
+from .exceptions import RecordError
 from .objectives.orientation import rotation_angle_deg
 from .objectives.relative import relative_pose
+from .outputs import check_npz_output, writing
 
 if TYPE_CHECKING:
     from .robot import DualArm
@@ -79,32 +81,25 @@ class Trajectory:
     def steps(self) -> int:
         return int(self.qd.shape[0])
 
-    def save(self, path: str | Path) -> Path:
-        """Write the record to ``path`` (``.npz``, uncompressed arrays named as above)."""
-        path = Path(path)
+    def save(self, path: str | Path, flag: str = "--out") -> Path:
+        """Write the record to ``path`` (``.npz``, uncompressed arrays named as above; ``.npz``
+        is appended to a name without it). The path is checked first
+        (:func:`~mgddf_pin.outputs.check_output`); returns the path written."""
+        path = check_npz_output(path, flag)
         arrays = {f.name: getattr(self, f.name) for f in fields(self)
                   if f.name not in ("joint_names", "meta") and getattr(self, f.name) is not None}
-        np.savez(path, joint_names=np.array(self.joint_names), meta=json.dumps(self.meta),
-                 **arrays)
-        return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+        with writing(path, flag):
+            np.savez(path, joint_names=np.array(self.joint_names),
+                     meta=json.dumps(self.meta, default=_json_scalar), **arrays)
+        return path
 
     @classmethod
     def load(cls, path: str | Path) -> Trajectory:
-        """Read a record written by :meth:`save`."""
-        path = Path(path)
-        if not path.is_file():
-            raise MGDDFError(f"trajectory file {str(path)!r} does not exist; check the path")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                kw = {f.name: z[f.name] for f in fields(cls)
-                      if f.name not in ("joint_names", "meta") + OPTIONAL or f.name in z.files}
-                kw["joint_names"] = [str(s) for s in z["joint_names"]]
-                kw["meta"] = json.loads(str(z["meta"]))
-        except (KeyError, ValueError, OSError, TypeError, AttributeError, EOFError,
-                zipfile.BadZipFile) as exc:
-            raise MGDDFError(f"{str(path)!r} is not an mgddf trajectory file ({exc}); write one "
-                             f"with `mgddf run --out FILE.npz`") from exc
-        return cls(**kw)
+        """Read a record written by :meth:`save`, checked by :func:`read_record` (every
+        array's declared shape, dtype and size before it is read, then its values); a file
+        that is not a well-formed record raises :class:`~mgddf_pin.exceptions.RecordError`."""
+        arrays, joint_names, meta = read_record(path)
+        return cls(joint_names=joint_names, meta=meta, **arrays)
 
     def metrics(self) -> Metrics:
         return compute_metrics(self)
@@ -137,7 +132,10 @@ class Metrics:
         keeps every k-th sample only.
     max_accel_excess: how far that went past the run's acceleration limit [rad/s^2] (0 when
         it has none).
-    median_step_us: median wall time of a planner step [us].
+    median_step_us, p99_step_us, max_step_us: median, 99th percentile and largest wall time
+        of a controller step [us] (machine-dependent: measured, never asserted).
+    limit_conflicts: steps in which hard limits could not all be met and some gave way
+        (the controller's ``counters.limit_conflicts``; 0 for a record without it).
     """
 
     steps: int
@@ -158,6 +156,9 @@ class Metrics:
     max_accel: float | None
     max_accel_excess: float | None
     median_step_us: float
+    p99_step_us: float = 0.0
+    max_step_us: float = 0.0
+    limit_conflicts: int = 0
 
     def to_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -275,11 +276,16 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         max_accel=accel,
         max_accel_excess=accel_excess,
         median_step_us=float(np.median(traj.step_us)) if traj.step_us.size else 0.0,
+        p99_step_us=float(np.percentile(traj.step_us, 99)) if traj.step_us.size else 0.0,
+        max_step_us=float(traj.step_us.max()) if traj.step_us.size else 0.0,
+        limit_conflicts=int(meta.get("limit_conflicts", 0) or 0),
     )
 
 
 def summary(traj: Trajectory) -> dict:
-    """The JSON object of ``mgddf run --json``: the run's set-up and its metrics."""
+    """The JSON object of ``mgddf run --json``: the run's set-up and its metrics, and
+    ``min_collision_margin_m``: the smallest collision distance minus the security distance
+    ``d_s`` [m] (negative: inside ``d_s``; None without collision geometry)."""
     meta = traj.meta
     out = {k: meta.get(k) for k in ("robot", "urdf", "left_frame", "right_frame", "method",
                                     "scheme", "solver", "rho", "N", "kappa", "nu", "dt",
@@ -287,4 +293,256 @@ def summary(traj: Trajectory) -> dict:
     out.update(traj.metrics().to_dict())
     out.update({k: meta.get(k) for k in ("min_collision_distance_m", "collision_pairs",
                                          "collision_active_steps")})
+    d, d_s = meta.get("min_collision_distance_m"), meta.get("security_distance")
+    out["min_collision_margin_m"] = (None if d is None or d_s is None
+                                     else float(d) - float(d_s))
     return out
+
+
+# --------------------------------------------------------------------------- the record file
+# Every array of a record: its shape in symbols (S samples, S-1 steps, n joints, M any
+# length, ints: fixed) and the dtype kinds it may have (f float, i/u integer, b bool, U text).
+# Numbers are read as float64, flags as bool, so a record of ints loads as one of floats.
+_NUM, _FLAG, _TEXT = "fiu", "biu", "U"
+RECORD_LAYOUT: dict[str, tuple[tuple[str | int, ...], str]] = {
+    "t": (("S",), _NUM), "q": (("S", "n"), _NUM),
+    "qd": (("S-1", "n"), _NUM), "qd_lower": (("S-1", "n"), _NUM),
+    "qd_upper": (("S-1", "n"), _NUM),
+    "limit_lower": (("S", "n"), _NUM), "limit_upper": (("S", "n"), _NUM),
+    "band_lower": (("S", "n"), _NUM), "band_upper": (("S", "n"), _NUM),
+    "p_des": (("S", 2, 3), _NUM), "p_act": (("S", 2, 3), _NUM),
+    "relaxed": (("S-1",), _FLAG), "budget_hit": (("S-1",), _FLAG),
+    "step_us": (("M",), _NUM),
+    "R_des": (("S", 2, 3, 3), _NUM), "R_act": (("S", 2, 3, 3), _NUM),
+    "relaxed_tasks": (("S-1",), "iu"),
+    "q_min": (("n",), _NUM), "q_max": (("n",), _NUM), "qd_max": (("n",), _NUM),
+    "joint_names": (("n",), _TEXT), "meta": ((), _TEXT),
+}
+# arrays whose values must all be finite (the state, the time, the commands); the others may
+# hold +-inf (unbounded limits, absurd targets) but never NaN
+_FINITE = ("t", "q", "qd", "p_act", "step_us")
+MAX_META_CHARS = 1 << 20
+_FIX = "write it again with `mgddf run --out FILE.npz`"
+
+
+def _headers(z: zipfile.ZipFile, source: str) -> dict[str, tuple[tuple[int, ...], np.dtype,
+                                                                    zipfile.ZipInfo]]:
+    """Shape, dtype and zip entry of every ``.npy`` member, read from the headers alone."""
+    from numpy.lib import format as npy
+
+    out = {}
+    for info in z.infolist():
+        name = info.filename.removesuffix(".npy")
+        if name not in RECORD_LAYOUT:
+            continue  # an array of another tool: ignored
+        with z.open(info) as f:
+            try:
+                version = npy.read_magic(f)
+                if version == (1, 0):
+                    shape, fortran, dtype = npy.read_array_header_1_0(f)
+                elif version in ((2, 0), (3, 0)):
+                    shape, fortran, dtype = npy.read_array_header_2_0(f)
+                else:
+                    raise ValueError(f"npy version {version}")
+                header = f.tell()
+            except (ValueError, OSError, EOFError, SyntaxError, zipfile.BadZipFile) as exc:
+                raise RecordError(f"{source}: array {name!r} has a malformed .npy header "
+                                  f"({_first(exc)}); {_FIX}") from exc
+        if any(d < 0 for d in shape):
+            raise RecordError(f"{source}: array {name!r} claims shape {shape}; {_FIX}")
+        nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+        if info.file_size != header + nbytes:
+            raise RecordError(f"{source}: array {name!r} claims shape {shape} of {dtype} "
+                              f"({nbytes} bytes) but its zip entry holds {info.file_size - header}"
+                              f" bytes (truncated or forged); {_FIX}")
+        out[name] = (tuple(int(d) for d in shape), dtype, info)
+    return out
+
+
+def _check_layout(heads: dict, source: str) -> None:
+    """Every needed array present, of its layout's rank, sizes and dtype kind."""
+    for name in RECORD_LAYOUT:
+        if name not in heads and name not in OPTIONAL and name != "step_us":
+            raise RecordError(f"{source}: no array {name!r}; not an mgddf record? {_FIX}")
+    S = heads["t"][0][0] if len(heads["t"][0]) == 1 else -1
+    n = heads["joint_names"][0][0] if len(heads["joint_names"][0]) == 1 else -1
+    sizes = {"S": S, "S-1": S - 1, "n": n}
+    if S < 2:
+        raise RecordError(f"{source}: array 't' has shape {heads['t'][0]}; a record has at least "
+                          f"two samples (one step) along one axis; {_FIX}")
+    if n < 1:
+        raise RecordError(f"{source}: array 'joint_names' has shape {heads['joint_names'][0]}; "
+                          f"a record names at least one joint; {_FIX}")
+    total = 0
+    for name, (shape, dtype, _info) in heads.items():
+        dims, kinds = RECORD_LAYOUT[name]
+        want = tuple(sizes.get(d, d) if isinstance(d, str) else d for d in dims)
+        ok = len(shape) == len(dims) and all(
+            d == "M" or s == w for d, s, w in zip(dims, shape, want, strict=True))
+        if not ok:
+            shown = tuple("any" if d == "M" else w for d, w in zip(dims, want, strict=True))
+            raise RecordError(f"{source}: array {name!r} has shape {shape}, expected {shown} "
+                              f"({S} samples, {n} joints); {_FIX}")
+        if dtype.kind not in kinds or dtype.hasobject:
+            want = {_NUM: "numbers", _TEXT: "text"}.get(kinds, "flags or integers")
+            raise RecordError(f"{source}: array {name!r} has dtype {dtype} ({dtype.kind!r}); "
+                              f"expected {want}; {_FIX}")
+        total += int(np.prod(shape, dtype=object)) * dtype.itemsize
+    limit = min(MAX_RECORD_BYTES, available_memory() // 2)
+    if total > limit:
+        raise RecordError(f"{source}: the record's arrays hold {total / 2**30:.3g} GiB, more "
+                          f"than the {limit / 2**30:.3g} GiB a record may take here (at most "
+                          f"4 GiB and half the memory available); plan with --record-every K")
+
+
+def _check_values(a: dict[str, np.ndarray], source: str) -> None:
+    """The values: finite state and time, time strictly increasing, no NaN anywhere."""
+    for name, arr in a.items():
+        if arr.dtype.kind != "f":
+            continue
+        bad = ~np.isfinite(arr) if name in _FINITE else np.isnan(arr)
+        if bad.any():
+            at = np.unravel_index(int(np.flatnonzero(bad.ravel())[0]), arr.shape)
+            what = "not finite" if name in _FINITE else "NaN"
+            raise RecordError(f"{source}: array {name!r} is {what} at index {tuple(map(int, at))}"
+                              f" ({arr[at]}); {_FIX}")
+    dt = np.diff(a["t"])
+    if not (dt > 0).all():
+        k = int(np.flatnonzero(~(dt > 0))[0])
+        raise RecordError(f"{source}: time t does not increase at sample {k + 1} "
+                          f"({a['t'][k]:g} -> {a['t'][k + 1]:g} s); {_FIX}")
+    if not (a["q_min"] <= a["q_max"]).all() or not (a["qd_max"] > 0).all():
+        raise RecordError(f"{source}: the record's joint limits are malformed (q_min > q_max or "
+                          f"qd_max <= 0); {_FIX}")
+
+
+def read_record(path: str | Path) -> tuple[dict[str, np.ndarray], list[str], dict]:
+    """Read and check a record file: ``(arrays, joint_names, meta)``.
+
+    One reader for every command (``replay``, ``export``, ``Trajectory.load``), in two passes:
+
+    1. the ``.npy`` headers of the zip's members, before any array is read: each array present
+       that the format needs, of its declared rank and sizes (:data:`RECORD_LAYOUT`: S samples
+       from ``t``, n joints from ``joint_names``), of a numeric (text, flag) dtype, the zip
+       entry's size equal to the header's (a truncated or forged member), and the total at
+       most ``MAX_RECORD_BYTES`` and half the memory available (a zip bomb or a header that
+       claims 1e12 rows is refused here, having read a few hundred bytes);
+    2. the arrays, as float64 (flags as bool): time and state finite, time strictly
+       increasing, no NaN, ``meta`` a JSON object, joint names distinct.
+
+    Raises :class:`~mgddf_pin.exceptions.RecordError` naming the file, the array and the fix.
+    """
+    from numpy.lib import format as npy
+
+    path = Path(path)
+    source = repr(str(path))
+    if not path.is_file():
+        what = "is a folder" if path.is_dir() else "does not exist"
+        raise RecordError(f"trajectory file {source} {what}; give a .npz file written by "
+                          f"`mgddf run --out`")
+    try:
+        with zipfile.ZipFile(path) as z:
+            heads = _headers(z, source)
+            _check_layout(heads, source)
+            arrays = {}
+            for name, (_shape, _dtype, info) in heads.items():
+                with z.open(info) as f:
+                    arrays[name] = npy.read_array(f, allow_pickle=False)
+    except RecordError:
+        raise
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError,
+            NotImplementedError, KeyError, RuntimeError) as exc:
+        raise RecordError(f"{source} is not a readable mgddf trajectory file ({_first(exc)}); "
+                          f"{_FIX}") from exc
+    meta_text = str(arrays.pop("meta")[()])
+    names = [str(s) for s in arrays.pop("joint_names")]
+    if len(meta_text) > MAX_META_CHARS:
+        raise RecordError(f"{source}: its meta is {len(meta_text)} characters long; {_FIX}")
+    try:
+        meta = json.loads(meta_text)
+    except (ValueError, RecursionError) as exc:
+        raise RecordError(f"{source}: its meta is not JSON ({_first(exc)}); {_FIX}") from exc
+    if not isinstance(meta, dict):
+        raise RecordError(f"{source}: its meta is a JSON {type(meta).__name__}, not an object; "
+                          f"{_FIX}")
+    if len(set(names)) != len(names) or not all(names):
+        raise RecordError(f"{source}: its joint names are empty or repeated; {_FIX}")
+    for name, arr in arrays.items():
+        kinds = RECORD_LAYOUT[name][1]
+        arrays[name] = arr.astype(bool) if kinds in (_FLAG,) else (
+            arr.astype(np.uint8) if name == "relaxed_tasks" else arr.astype(np.float64))
+    arrays.setdefault("step_us", np.zeros(0))
+    _check_values(arrays, source)
+    return arrays, names, meta
+
+
+def _first(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0][:200] if text else type(exc).__name__
+
+
+def _json_scalar(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+# --------------------------------------------------------------------------- hard limits
+# Tolerances of :func:`limit_crossing` for a kinematic run (q_{k+1} = q_k + dt qd_k): a few
+# hundred ulps of the figures, far below any physical meaning; the command's own box holds to
+# the QP's tolerance (ProxSuite 1e-9 on the constraints).
+POSITION_TOL = 1e-9  # [rad or m]
+VELOCITY_TOL = 1e-6  # [rad/s]: (q_{k+1} - q_k) / dt carries eps |q| / dt ~ 1e-12 of rounding
+DISTANCE_TOL = 1e-6  # [m]: the damper is linear in the step; the distance is not (~1e-8 m)
+
+
+def limit_crossing(traj: Trajectory, *, velocity: tuple[float, int, float] | None = None,
+                   position_tol: float = POSITION_TOL, velocity_tol: float = VELOCITY_TOL,
+                   distance_tol: float = DISTANCE_TOL) -> str | None:
+    """The first hard limit the run crossed, measured on its state, as one sentence; None if
+    none. Checked in this order:
+
+    * URDF position limits: ``q`` (the posture, planned or simulated) outside
+      ``[q_min - tol, q_max + tol]``;
+    * URDF velocity limits: the executed velocity past ``qd_max + tol``: for a kinematic run
+      ``(q_{k+1} - q_k) / (t_{k+1} - t_k)``; for a simulation ``velocity = (excess [rad/s],
+      joint index, time [s])`` measured by the caller on the simulated joint velocities;
+    * the collision security distance ``d_s`` when collision avoidance was on: the smallest
+      distance (``meta['min_collision_distance_m']``) below ``min(d_s, d(0)) - tol`` (a pair
+      that starts inside ``d_s`` is held from getting closer, not pushed out).
+
+    The acceleration limit is reported (``max_accel_excess``) but not failed on: the
+    acceleration box is soft against the other limits (it gives way first when they conflict).
+    """
+    names = traj.joint_names
+    lim = excess(traj.q, traj.q_min, traj.q_max)
+    if lim.size and lim.max() > position_tol:
+        k, j = np.unravel_index(int(np.argmax(lim)), lim.shape)
+        side = "upper" if traj.q[k, j] > traj.q_max[j] else "lower"
+        return (f"joint {names[j]} passed its {side} URDF position limit by "
+                f"{lim[k, j]:.3g} rad ({np.degrees(lim[k, j]):.3g} deg) at t = {traj.t[k]:.4g} s "
+                f"(tolerance {position_tol:g} rad)")
+    if velocity is None and len(traj.t) > 1:
+        with np.errstate(over="ignore", invalid="ignore"):
+            v = np.abs(np.diff(traj.q, axis=0)) / np.diff(traj.t)[:, None]
+        over = np.nan_to_num(v - traj.qd_max, nan=0.0)
+        k, j = np.unravel_index(int(np.argmax(over)), over.shape)
+        velocity = (float(over[k, j]), int(j), float(traj.t[k]))
+    if velocity is not None and velocity[0] > velocity_tol:
+        ex, j, t = velocity
+        return (f"joint {names[j]} passed its URDF velocity limit {traj.qd_max[j]:.4g} rad/s by "
+                f"{ex:.3g} rad/s at t = {t:.4g} s (tolerance {velocity_tol:g} rad/s)")
+    meta = traj.meta
+    d, d_s = meta.get("min_collision_distance_m"), meta.get("security_distance")
+    if meta.get("collision") and d is not None and d_s is not None:
+        floor = min(float(d_s), float(meta.get("start_collision_distance_m") or d_s))
+        if d < floor - distance_tol:
+            where = meta.get("min_collision_pair") or "a pair"
+            when = meta.get("min_collision_time_s")
+            at = f" at t = {when:.4g} s" if when is not None else ""
+            return (f"collision pair {where} came to {d * 1e3:.4g} mm, {(floor - d) * 1e3:.3g} mm "
+                    f"inside the security distance d_s = {float(d_s) * 1e3:g} mm{at} "
+                    f"(tolerance {distance_tol * 1e3:g} mm)")
+    return None

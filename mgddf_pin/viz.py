@@ -60,7 +60,9 @@ import numpy as np
 import pinocchio as pin
 
 from .cliargs import positive
+from .counts import MAX_FRAMES, check_count
 from .exceptions import MGDDFError, ParameterError, RobotModelError
+from .outputs import check_output, writing
 from .robot import DualArm
 from .trajectory import Trajectory
 
@@ -565,6 +567,9 @@ def frame_times(traj: Trajectory, fps: float) -> np.ndarray:
     if not math.isfinite(fps) or fps <= 0:
         raise ParameterError(f"fps = {fps} must be a finite frame rate > 0")
     t0, t1 = float(traj.t[0]), float(traj.t[-1])
+    check_count(f"the animation's frame count ({t1 - t0:g} s x {fps:g} frames/s)",
+                (t1 - t0) * fps + 1, MAX_FRAMES,
+                f"lower --fps (at most {MAX_FRAMES / max(t1 - t0, 1e-9):.3g} for this record)")
     n = int(math.floor((t1 - t0) * fps + 1e-9)) + 1
     times = t0 + np.arange(n) / fps
     if t1 - times[-1] > 1e-9:
@@ -587,10 +592,10 @@ def write_html(robot: DualArm, traj: Trajectory, path: str | Path, fps: float = 
 
     if not math.isfinite(speed) or speed <= 0:
         raise ParameterError(f"speed = {speed} must be a finite playback rate > 0")
-    path = Path(path)
+    path = check_output(path, "--html")
+    times = frame_times(traj, fps)  # the frame count checked before the scene is built
     vis = meshcat.Visualizer(window=_RecordingWindow())
     scene = _Scene(vis, robot, traj, package_dirs)
-    times = frame_times(traj, fps)
     idx, q, p_act = _resample(traj, times)
     rel = times - times[0]
     n_frames = len(times)
@@ -660,7 +665,8 @@ def write_html(robot: DualArm, traj: Trajectory, path: str | Path, fps: float = 
     reps = 1_000_000 if loop else 1
     vis.set_animation(anim, play=True, repetitions=reps)
     speed_js = f"viewer.animator.mixer.timeScale = {float(speed)!r};\n"
-    path.write_text(vis.window.html(speed_js + _SEEK_JS), encoding="utf-8")
+    with writing(path, "--html"):
+        path.write_text(vis.window.html(speed_js + _SEEK_JS), encoding="utf-8")
     return path
 
 
@@ -809,6 +815,8 @@ def replay(args: argparse.Namespace, robot: DualArm | None = None,
            traj: Trajectory | None = None) -> int:
     """Run ``mgddf replay`` with parsed ``args`` (see :func:`add_replay_args`); ``robot`` and
     ``traj`` default to those of ``args.trajectory``. Returns the exit code."""
+    if args.html:  # before the record is read and the robot built
+        check_output(args.html, "--html")
     if traj is None:
         traj = Trajectory.load(args.trajectory)
     if robot is None:
