@@ -45,10 +45,17 @@ def check_npz_output(path: str | Path, flag: str) -> Path:
     """:func:`check_output` of a record file: ``path`` itself must not be a folder (``--out
     DIR`` is refused, not written as ``DIR.npz`` beside it), and the ``.npz`` file written
     (:func:`npz_path`) must be writable. Returns the path that will be written."""
-    if os.fspath(path).strip() and Path(path).is_dir():
-        raise OutputError(f"{flag} {os.fspath(path)!r} is a folder; give a file path inside it "
-                          f"(e.g. {str(Path(path) / 'run.npz')!r})")
-    return check_output(npz_path(path), flag)
+    text = os.fspath(path)
+    if not text.strip():
+        raise OutputError(f"{flag} is empty; give a file path such as run.npz")
+    try:
+        is_dir = Path(text).is_dir() or Path(text).name in ("", ".", "..")
+    except OSError:  # a name too long, ...: check_output says why
+        is_dir = False
+    if is_dir:
+        raise OutputError(f"{flag} {text!r} is a folder; give a file path inside it "
+                          f"(e.g. {str(Path(text) / 'run.npz')!r})")
+    return check_output(npz_path(text), flag)
 
 
 def _why(exc: OSError) -> str:

@@ -89,7 +89,7 @@ class Planner:
                                  self.goal_upper, robot.qd_max, cfg.dt,
                                  names=robot.joint_names, q0=q0, duration=T_d)
         make_solver(cfg.solver, **solver_options(cfg))  # an unknown name: a one-line error
-        check_count(f"the run's step count (duration {T_d:g} s / dt {cfg.dt:g} s)",
+        check_count(f"the run's number of steps (duration {T_d:g} s / dt {cfg.dt:g} s)",
                     T_d / cfg.dt, MAX_STEPS, "shorten the run or raise dt")
         K = int(round(T_d / cfg.dt))
         need, have = record_bytes(K, robot.n, record_every), available_memory()

@@ -129,7 +129,7 @@ PLAN_COLUMNS: dict[str, str] = {
     "method": "str", "scheme": "str", "solver": "str",
     **dict.fromkeys(AXES, "float"),
 }
-TIMING_COLUMNS = ("seconds", "cpu_seconds", "median_step_us")
+TIMING_COLUMNS = ("seconds", "cpu_seconds", "median_step_us", "p99_step_us", "max_step_us")
 
 
 def _metric_columns() -> dict[str, str]:
@@ -151,6 +151,7 @@ RESULT_COLUMNS: dict[str, str] = {
     **_metric_columns(),
     # keys of `mgddf run --json` beside the Metrics (the self-collision check's)
     "min_collision_distance_m": "float", "collision_pairs": "int", "collision_active_steps": "int",
+    "min_collision_margin_m": "float",
     "worst_joint": "str", "worst_time_s": "float", "seconds": "float", "cpu_seconds": "float",
 }
 COLUMNS: dict[str, str] = {**PLAN_COLUMNS, **RESULT_COLUMNS}

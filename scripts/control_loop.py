@@ -8,8 +8,11 @@ Each period (``--rate`` Hz, default 1000) the loop
 2. asks :meth:`mgddf_pin.Controller.step` for the command at the nominal tick time ``t_k = k /
    rate`` (the targets are the ball catch's, sampled at ``t_k``);
 3. sends the command; the simulated robot applies it ``--delay`` periods later through a
-   first-order actuator lag with time constant ``--lag`` [s] (exact discretisation:
-   ``qd <- qd + (1 - exp(-dt / lag)) (qd_cmd - qd)``), then ``q <- q + dt qd``;
+   second-order velocity servo (:class:`Plant`) of natural period ``--lag`` [s] and damping
+   ratio ``--damping-ratio`` (``v'' + 2 zeta w v' + w^2 v = w^2 qd_cmd``, ``w = 1 / lag``,
+   ``q' = v``; discretised exactly for a command held over the period): below ``zeta = 1`` the
+   executed velocity ``v`` overshoots a command step, so a command at the velocity limit can
+   take the joint past it;
 4. busy-waits for the next tick. The loop sets itself up the way a robot's control loop is set
    up, as far as the OS lets it (``realtime`` in the output says what it got): the garbage
    collector off, pinned to one CPU (the one that has served the fewest device interrupts),
@@ -27,8 +30,9 @@ Each period (``--rate`` Hz, default 1000) the loop
 
 The metrics are computed on the simulated (true) joints, not on what the controller was told:
 URDF-limit excess, band excess (GDDF band), margin excess (the method's own limits), the
-executed velocity's excess over the velocity limits (the actuator lags the command, so this one
-can fail), the hands' tracking error, and the step's wall time. ``--json`` prints them as one
+executed velocity's excess over the velocity limits (measured on the plant's velocity ``v``,
+which overshoots the commands: this one can fail), the hands' tracking error, and the step's
+wall time. ``--json`` prints them as one
 object. The rate limiter is our own (``time.perf_counter``, busy-waiting: step 4), no extra
 package.
 """
@@ -149,19 +153,68 @@ def _restore(old: tuple) -> None:
         os.sched_setaffinity(0, cpus)
 
 
+class Plant:
+    """The simulated joints: a second-order velocity servo per joint, exact for a command
+    ``u`` held over each period ``dt`` [s]::
+
+        q' = v,   v' = a,   a' = w^2 (u - v) - 2 zeta w a,   w = 1 / lag [rad/s]
+
+    The state ``x = (q, v, a)`` steps as ``x <- Ad x + Bd u`` with ``[[Ad, Bd], [0, 1]] =
+    expm([[A, B], [0, 0]] dt)`` (one 4 x 4 matrix exponential, shared by the joints). The step
+    response of ``v`` overshoots by ``exp(-pi zeta / sqrt(1 - zeta^2))`` for ``zeta < 1``
+    (16 % at 0.5, 4.6 % at 0.7); ``lag = 0`` is the ideal actuator ``v = u``.
+    """
+
+    def __init__(self, q0: np.ndarray, dt: float, lag: float, zeta: float) -> None:
+        self.q, self.v, self.a = np.array(q0, float), np.zeros(len(q0)), np.zeros(len(q0))
+        self.dt, self.ideal = dt, lag == 0
+        if not self.ideal:
+            w = 1.0 / lag
+            M = np.zeros((4, 4))
+            M[0, 1], M[1, 2] = 1.0, 1.0
+            M[2, 1], M[2, 2], M[2, 3] = -w * w, -2.0 * zeta * w, w * w
+            E = _expm(M * dt)
+            self.Ad, self.Bd = E[:3, :3], E[:3, 3]
+
+    def step(self, u: np.ndarray) -> None:
+        """Apply the command ``u`` (n,) [rad/s] for one period."""
+        if self.ideal:
+            self.v = np.array(u, float)
+            self.q = self.q + self.dt * self.v
+            return
+        X = np.vstack([self.q, self.v, self.a])  # (3, n)
+        X = self.Ad @ X + np.outer(self.Bd, u)
+        self.q, self.v, self.a = X[0].copy(), X[1].copy(), X[2].copy()
+
+
+def _expm(M: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring with a 20-term Taylor series (small M)."""
+    s = max(0, int(math.ceil(math.log2(max(np.abs(M).sum(axis=1).max(), 1e-300)))) + 1)
+    A = M / 2.0 ** s
+    E, term = np.eye(len(M)), np.eye(len(M))
+    for k in range(1, 21):
+        term = term @ A / k
+        E = E + term
+    for _ in range(s):
+        E = E @ E
+    return E
+
+
 def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0.0,
              noise: float = 0.0, delay: int = 0, seed: int = 0, args=None,
-             realtime: bool = True, stop: float | None = None) -> dict:
+             realtime: bool = True, stop: float | None = None,
+             damping_ratio: float = 0.7) -> dict:
     """Run the loop (see the module doc); return the metrics dictionary.
 
     duration: the task time T_d [s] (the gesture's tau = T_d / N); stop: end the loop after
     this much task time [s] (default: at T_d).
     """
     for name, value, ok in (("rate", rate, rate > 0), ("lag", lag, lag >= 0),
-                            ("noise", noise, noise >= 0), ("delay", delay, delay >= 0)):
+                            ("noise", noise, noise >= 0), ("delay", delay, delay >= 0),
+                            ("damping-ratio", damping_ratio, damping_ratio > 0)):
         if not (math.isfinite(value) and ok):
             raise ParameterError(f"--{name} = {value} is out of range (rate > 0 Hz, lag >= 0 s, "
-                                 f"noise >= 0 rad, delay >= 0 periods)")
+                                 f"noise >= 0 rad, delay >= 0 periods, damping ratio > 0)")
     task = load_task(DEFAULT_TASK)
     override_trajectory(task, duration, None)
     dt = 1.0 / rate
@@ -178,8 +231,8 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
     K = int(round(min(T, stop if stop is not None else T) / dt))
     n = robot.n
     rng = np.random.default_rng(seed)
-    alpha = 1.0 - math.exp(-dt / lag) if lag > 0 else 1.0
-    q, qd_act = q0.copy(), np.zeros(n)
+    plant = Plant(q0, dt, lag, damping_ratio)
+    q = q0.copy()
     pending: deque[np.ndarray] = deque(np.zeros(n) for _ in range(delay))
     Q = np.empty((K + 1, n))
     QD_ACT = np.empty((K, n))
@@ -201,9 +254,9 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
         step_ns[k] = time.perf_counter_ns() - t0
         pending.append(cmd)
         applied = pending.popleft()
-        qd_act += alpha * (applied - qd_act)
-        q = q + dt * qd_act
-        Q[k + 1], QD_ACT[k] = q, qd_act
+        plant.step(applied)
+        q = plant.q
+        Q[k + 1], QD_ACT[k] = q, plant.v
         if k == 0:  # the first step builds the solver's workspace: the loop's clock starts
             start = clock()  # after it, as a robot's loop is armed before it is started
         if realtime:
@@ -226,7 +279,8 @@ def run_loop(rate: float = 1000.0, duration: float | None = None, lag: float = 0
     err = np.linalg.norm(hands - P, axis=-1)
     vel = np.maximum(np.abs(QD_ACT) - robot.qd_max, 0.0)
     return {
-        "steps": K, "rate_hz": rate, "lag_s": lag, "noise_rad": noise, "delay_steps": delay,
+        "steps": K, "rate_hz": rate, "lag_s": lag, "damping_ratio": damping_ratio,
+        "noise_rad": noise, "delay_steps": delay,
         "deadline_misses": misses, "deadline_misses_preempted": preempted,
         "realtime": got,
         "max_limit_excess_deg": float(np.degrees(excess(Q, robot.q_min, robot.q_max).max())),
@@ -251,7 +305,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stop", type=number, default=None,
                    help="end the loop after this much task time [s] (default: the whole task)")
     p.add_argument("--lag", type=number, default=0.0,
-                   help="actuator time constant [s] (default 0: none)")
+                   help="actuator servo's time constant 1 / w [s] (default 0: ideal)")
+    p.add_argument("--damping-ratio", dest="damping_ratio", type=number, default=0.7,
+                   help="actuator servo's damping ratio zeta (default 0.7: 4.6%% overshoot)")
     p.add_argument("--noise", type=number, default=0.0,
                    help="measurement noise, standard deviation [rad] (default 0)")
     p.add_argument("--delay", type=whole, default=0,
@@ -265,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         res = run_loop(args.rate, args.duration, args.lag, args.noise, args.delay, args.seed,
-                       args, stop=args.stop)
+                       args, stop=args.stop, damping_ratio=args.damping_ratio)
     except MGDDFError as exc:
         print(f"control_loop.py: error: {exc}", file=sys.stderr)
         return 2

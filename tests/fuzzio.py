@@ -507,7 +507,23 @@ NASTY_NUMBERS = ["nan", "inf", "-inf", "-1", "0", "-0.0", "1e300", "1e-300", "5e
                  "abc", "1e400", "0x10", "1_000", " 1", "--", "1e6", "99999999999999999999"]
 
 
-def generate(seed: int = 0, n_random: int = 400) -> list[Case]:
+def ci_cases(seed: int = 0) -> list[Case]:
+    """The suite's representative set: the issue's cases, 8 record mutations (export and
+    replay alternately) and 4 seeded mutations of each other kind (flags, task files, sweep
+    specs, output paths), drawn from the full set."""
+    rng = random.Random(seed)
+    full = generate(seed)
+    issue = {c.name for c in issue_cases()}
+    out = [c for c in full if c.name in issue]
+    recs = [c for c in full if c.name.startswith("rec_")]
+    out += rng.sample(recs, 8)
+    for prefix in ("flags_", "task_", "sweep_", "out_"):
+        pool = [c for c in full if c.name.startswith(prefix)]
+        out += rng.sample(pool, 4)
+    return out
+
+
+def generate(seed: int = 0, n_random: int = 330) -> list[Case]:
     """The issue's cases, every record mutation through ``export`` and ``replay``, then
     ``n_random`` seeded mutations of flags, task files and sweep specs."""
     rng = random.Random(seed)
@@ -684,7 +700,11 @@ def _output_case(rng: random.Random, i: int) -> Case:
     else:
         setup = _chain(setup, sweep_spec())
         argv = ["sweep", "s.toml", "--out", target, "--threads", "--no-progress"]
-    return Case(f"out_{i}_{cmd}", argv, "any", setup, kind="outputs")
+    written = target if cmd not in ("run_out", "sim_out") or target.endswith(".npz") \
+        else target + ".npz"
+    check = (check_record(written) if cmd in ("run_out", "sim_out")
+             else check_file(written.rstrip("/") or "."))
+    return Case(f"out_{i}_{cmd}", argv, "any", setup, check, kind="outputs")
 
 
 def main() -> int:
@@ -697,7 +717,7 @@ def main() -> int:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--only", default=None)
     args = p.parse_args()
-    cases = issue_cases() if args.which == "issue" else generate()
+    cases = {"issue": issue_cases, "ci": ci_cases}.get(args.which, generate)()
     if args.only:
         cases = [c for c in cases if re.search(args.only, c.name)]
     base_record()

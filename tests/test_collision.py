@@ -27,8 +27,16 @@ D_S = 0.01
 
 
 def _run(capsys, argv: list[str]) -> dict:
-    assert main(["run", *argv, "--json"]) == 0
-    return json.loads(capsys.readouterr().out)
+    """``mgddf run ARGV --json``: exit 0, or exit 1 with its one line exactly when the run
+    came closer than d_s (by more than the check's 1 um tolerance) with collision on."""
+    code = main(["run", *argv, "--json"])
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    crossed = "--collision" in argv and (out["min_collision_margin_m"] or 0.0) < -1e-6
+    assert code == (1 if crossed else 0), cap.err
+    if crossed:
+        assert cap.err.count("limit crossed: collision pair") == 1
+    return out
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ GROUP = (2.0, 2.0)
 RUN_KEYS = {"robot", "method", "scheme", "steps", "max_limit_excess_deg", "max_band_excess_deg",
             "band_excess_deg_by_joint", "max_tracking_error_m", "relaxed_steps", "rho", "N",
             "kappa", "nu", "dt", "duration"}
-TIMING = {"median_step_us"}  # wall time: differs between two runs of the same plan
+TIMING = {"median_step_us", "p99_step_us", "max_step_us"}  # wall time: differs run to run
 
 
 @pytest.fixture(scope="module")
