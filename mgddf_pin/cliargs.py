@@ -292,10 +292,46 @@ def limit_exit(traj, velocity=None, prog: str = "mgddf", **tolerances: float) ->
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose usage errors are one line on stderr and exit code 2."""
+    """An ArgumentParser whose usage errors are one line on stderr and exit code 2; a
+    mistyped flag gets the close flags of its command (``--kapa`` -> ``--kappa``)."""
 
     def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        message = " ".join(message.split())
+        self.exit(2, f"{self.prog}: error: {message}{self._suggestion(message)} "
+                     f"(see {self.prog} --help)\n")
+
+    def parse_args(self, args=None, namespace=None):  # type: ignore[override]
+        """As argparse's, but an unknown flag is reported by the sub-command that was given
+        (``mgddf run: error: ...``), with that command's close flags."""
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            parser: argparse.ArgumentParser = self
+            for a in self._actions:
+                if isinstance(a, argparse._SubParsersAction):
+                    parser = a.choices.get(getattr(ns, a.dest, None), self)
+            parser.error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns
+
+    def _options(self) -> list[str]:
+        return list(dict.fromkeys(o for a in self._actions for o in a.option_strings
+                                  if o.startswith("--")))
+
+    def _suggestion(self, message: str) -> str:
+        if not message.startswith("unrecognized arguments:"):
+            return ""
+        from .names import close_matches
+
+        hints = []
+        for token in message.split(":", 1)[1].split():
+            flag = token.split("=", 1)[0]
+            if flag.startswith("--") and len(flag) > 2:
+                close = close_matches(flag, self._options(), n=1, cutoff=0.75)
+                if close:
+                    hints.append((flag, close[0]))
+        if len(hints) == 1:
+            return f"; did you mean {hints[0][1]}?"
+        return ("; did you mean " + ", ".join(f"{c} (for {f})" for f, c in hints) + "?"
+                if hints else "")
 
 
 def add_task_args(p: argparse.ArgumentParser) -> None:

@@ -12,7 +12,6 @@ this package is tested on; any other URDF of example-robot-data resolves by its 
 
 from __future__ import annotations
 
-import difflib
 import importlib.metadata
 import sysconfig
 from dataclasses import dataclass, field
@@ -20,6 +19,7 @@ from functools import cache
 from pathlib import Path
 
 from .exceptions import RobotModelError
+from .names import close_matches
 
 _SUBDIR = Path("share") / "example-robot-data" / "robots"
 
@@ -138,7 +138,7 @@ def resolve(name: str) -> ResolvedRobot:
     if stem in urdfs:
         return ResolvedRobot(stem, urdfs[stem], None, None, {}, package_dirs())
     options = list(PRESETS) + list(urdfs)
-    close = difflib.get_close_matches(key, options, n=5, cutoff=0.4)
+    close = close_matches(key, options)
     raise RobotModelError(
         f"unknown robot {name!r}; presets: {', '.join(PRESETS)}"
         + (f"; close names: {', '.join(close)}" if close else "")

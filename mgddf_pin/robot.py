@@ -19,7 +19,6 @@ A URDF velocity limit that is missing or 0 becomes :data:`DEFAULT_VELOCITY_LIMIT
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
 import tempfile
@@ -32,6 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import FrameError, JointError, RobotModelError
+from .names import close_names
 
 DEFAULT_VELOCITY_LIMIT = 2.0  # [rad/s or m/s] for joints whose URDF gives none (or 0)
 START_MARGIN = 0.1  # default start posture: neutral clipped into the middle 80% of each range
@@ -40,9 +40,10 @@ _HERE = Path(__file__).resolve().parent
 ROBOTS_DIR = _HERE / "robots" if (_HERE / "robots").is_dir() else _HERE.parent / "robots"
 
 
-def _close(name: str, options: Sequence[str]) -> str:
-    close = difflib.get_close_matches(name, options, n=5, cutoff=0.4)
-    return ", ".join(close) if close else ", ".join(list(options)[:10])
+def _close(name: str, options: Sequence[str], what: str = "names") -> str:
+    """``close frames: ...`` or ``none of the N frames is close``
+    (:func:`mgddf_pin.names.close_names`)."""
+    return close_names(name, options, what)
 
 
 class DualArm:
@@ -85,8 +86,8 @@ class DualArm:
             if not fm.existFrame(frame):
                 names = [f.name for f in fm.frames]
                 raise FrameError(
-                    f"unknown frame {frame!r} in {self.urdf_path.name}; close names: "
-                    f"{_close(frame, names)}")
+                    f"unknown frame {frame!r} in {self.urdf_path.name}; "
+                    f"{_close(frame, names, 'frames')}")
         self._check_chains(fm, left_frame, right_frame)
         # a mimic joint (Pinocchio mimic support) has nv = 0 and follows its primary joint
         primary = self._mimic_primaries(fm)
@@ -272,7 +273,7 @@ class DualArm:
         for name, value in posture.items():
             if name not in names:
                 raise JointError(
-                    f"unknown joint {name!r} in the posture; close names: {_close(name, names)}")
+                    f"unknown joint {name!r} in the posture; {_close(name, names, 'joints')}")
             if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
                 raise JointError(f"posture value of joint {name!r} is {value!r}; give a number "
                                  f"[rad or m]")

@@ -376,7 +376,7 @@ def build_model(robot: DualArm, sim: SimConfig | None = None, force_scale: float
     missing = [n for n in robot.joint_names if n not in joints]
     if missing:
         raise SimError(f"arm joints {missing} are not in MuJoCo's model of "
-                       f"{robot.urdf_path.name} (its joints: {_close(missing[0], list(joints))})")
+                       f"{robot.urdf_path.name} ({_close(missing[0], list(joints), 'joints')})")
     arm = set(robot.joint_names)
     follows_arm = {n for n, info in urdf_joints.items()
                    if info["mimic"] is not None and info["mimic"][0] in arm}
@@ -627,8 +627,8 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
                 T_d / sim.timestep, MAX_PHYSICS_STEPS, "shorten the run or raise --timestep")
     for p in faults.pushes:
         if p.joint not in robot.joint_names:
-            raise JointError(f"push joint {p.joint!r} is not an arm joint; close names: "
-                             f"{_close(p.joint, robot.joint_names)}")
+            raise JointError(f"push joint {p.joint!r} is not an arm joint; "
+                             f"{_close(p.joint, robot.joint_names, 'arm joints')}")
     if check_reach:  # as Task.plan: one ReachWarning line if part of the path is out of reach
         task.check_reach(setup)
     ctrl = Controller(robot, gl, gu, cfg, duration=T_d)

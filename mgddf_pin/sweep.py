@@ -1085,8 +1085,18 @@ def _client(scheduler: str | None, workers: int | None, threads: bool) -> tuple[
                              f"the address (e.g. tcp://host:8786)") from None
     n = workers or os.cpu_count() or 1
     check_count("--workers", n, max_workers(), f"give at most {max_workers()} (4 per CPU)")
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=not threads,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    # Ctrl-C reaches every process of the terminal's group: the worker processes start with
+    # SIGINT ignored (a disposition they inherit through exec, unlike a handler or, here, the
+    # signal mask), so only this process sees it and ends the sweep in one line. A Ctrl-C in
+    # the seconds the workers take to start is lost (ignored here too): press it again.
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=not threads,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, old)
     return Client(cluster), cluster
 
 

@@ -93,7 +93,7 @@ import pinocchio as pin
 from . import erd
 from .bounds import BoundParams, validate_goal_band, validate_safe_margin
 from .config import TASK_MODES
-from .exceptions import JointError, ParameterError, TaskError
+from .exceptions import JointError, ParameterError, RobotModelError, TaskError
 from .objectives.orientation import (
     OrientationPath,
     hand_rotations,
@@ -206,6 +206,9 @@ class Task:
         else:
             raise TaskError(f"{self.source}: [robot] needs `urdf` (a path) or `name` (an "
                             f"example-robot-data robot: {', '.join(erd.PRESETS)}, ...)")
+        if not Path(urdf).is_file():  # the file first, before what is missing beside it
+            why = "is a folder" if Path(urdf).is_dir() else "does not exist"
+            raise RobotModelError(f"URDF file {str(urdf)!r} {why}; check the path")
         for side, frame in (("left_frame", left), ("right_frame", right)):
             if not frame:
                 raise TaskError(f"{self.source}: [robot] has no `{side}`; name the hand frame "
@@ -231,7 +234,7 @@ class Task:
             if name not in robot.joint_names:
                 where = ("is not an arm joint (it is locked); give bands for arm joints: "
                          + ", ".join(robot.joint_names)) if name in all_names else \
-                    f"is not a joint of the robot; close names: {_close(name, robot.joint_names)}"
+                    f"is not a joint of the robot; {_close(name, robot.joint_names, 'arm joints')}"
                 raise JointError(f"{self.source}: gesture joint {name!r} {where}")
             i = robot.joint_names.index(name)
             gl[i], gu[i] = (lo, hi) if prismatic[i] else (np.radians(lo), np.radians(hi))

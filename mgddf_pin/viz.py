@@ -47,11 +47,13 @@ from __future__ import annotations
 
 import argparse
 import base64
+import contextlib
 import math
 import signal
 import sys
 import threading
 import time
+import webbrowser
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -59,7 +61,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .cliargs import positive
+from .cliargs import number, positive
 from .counts import MAX_FRAMES, check_count
 from .exceptions import MGDDFError, ParameterError, RobotModelError
 from .outputs import check_output, writing
@@ -714,11 +716,13 @@ def _compress_animation(anim) -> None:
 # --------------------------------------------------------------------------- live viewer
 def play_live(robot: DualArm, traj: Trajectory, speed: float = 1.0, loop: bool = False, *,
               package_dirs: Sequence[str | Path] = (), vis: Any = None, fps: float = 30.0,
-              open_browser: bool = False, wait: bool = False) -> None:
+              open_browser: bool = False, wait: bool = False,
+              connect_timeout: float | None = None) -> None:
     """Play ``traj`` in a live Meshcat viewer (a local zmq server unless ``vis`` is given) at
     ``speed`` times real time, updating it ``fps`` times a second; repeat until interrupted if
-    ``loop``. ``open_browser`` opens the viewer's page; ``wait`` (or ``open_browser``) waits
-    for a browser to connect before playing."""
+    ``loop``. ``open_browser`` opens the viewer's page (:class:`VizError` when no browser can
+    be started here: no display and no console browser); ``wait`` (or ``open_browser``) waits
+    for a browser to connect before playing, at most ``connect_timeout`` [s] (None: no limit)."""
     import meshcat
 
     if not math.isfinite(speed) or speed <= 0:
@@ -731,15 +735,36 @@ def play_live(robot: DualArm, traj: Trajectory, speed: float = 1.0, loop: bool =
             raise VizError(f"cannot start the Meshcat server ({exc}); use --html OUT.html "
                            f"to write a page instead") from exc
     try:
-        if own and open_browser:
-            vis.open()
+        url = getattr(getattr(vis, "window", None), "web_url", None)
+        if own and open_browser and not webbrowser.open(url or ""):
+            raise VizError(f"no browser can be started here (no display, no console browser); "
+                           f"open {url} yourself (replay --wait), or write a page with --html")
         if wait or open_browser:
-            print("waiting for a browser to open the viewer's page ...", flush=True)
-            vis.wait()
+            print(f"waiting for a browser to open the viewer's page {url or ''} ...",
+                  flush=True)
+            _wait_for_browser(vis, connect_timeout)
         _play(vis, robot, traj, speed, loop, package_dirs, fps)
     finally:
         if own:
             _stop_server(vis)
+
+
+def _wait_for_browser(vis: Any, timeout: float | None) -> None:
+    """``vis.wait()`` (until a browser connects), at most ``timeout`` [s]."""
+    if timeout is None:
+        vis.wait()
+        return
+    done = threading.Event()
+
+    def wait() -> None:
+        with contextlib.suppress(Exception):  # the server stopped under it: the thread ends
+            vis.wait()
+        done.set()
+
+    threading.Thread(target=wait, daemon=True).start()
+    if not done.wait(timeout):
+        raise VizError(f"no browser connected to the viewer within {timeout:g} s; open its "
+                       f"page yourself (replay --wait), or write a page with --html")
 
 
 def _stop_server(vis: Any) -> None:
@@ -833,7 +858,8 @@ def replay(args: argparse.Namespace, robot: DualArm | None = None,
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     try:
         play_live(robot, traj, speed=args.speed, loop=args.loop, package_dirs=args.package_dir,
-                  open_browser=args.open, wait=args.wait)
+                  open_browser=args.open, wait=args.wait,
+                  connect_timeout=_connect_timeout(args) or None)
     except KeyboardInterrupt:
         pass
     return 0
@@ -841,6 +867,16 @@ def replay(args: argparse.Namespace, robot: DualArm | None = None,
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     return replay(args)
+
+
+def _connect_timeout(args: argparse.Namespace) -> float:
+    """The wait for a browser [s] (0: no limit): --connect-timeout, or 60 s with --open."""
+    t = getattr(args, "connect_timeout", None)
+    if t is None:
+        return 60.0 if getattr(args, "open", False) else 0.0
+    if not math.isfinite(t) or t <= 0:
+        raise ParameterError(f"--connect-timeout = {t} must be a finite time > 0 s")
+    return float(t)
 
 
 def add_replay_args(p: argparse.ArgumentParser) -> None:
@@ -858,6 +894,9 @@ def add_replay_args(p: argparse.ArgumentParser) -> None:
                    help="open the live viewer in a browser (implies --wait)")
     p.add_argument("--wait", action="store_true",
                    help="start playing when a browser has connected to the live viewer")
+    p.add_argument("--connect-timeout", dest="connect_timeout", type=number, default=None,
+                   metavar="SEC", help="with --open or --wait: give up (exit 2) when no browser "
+                   "has connected after SEC s (default: 60 with --open, none with --wait)")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

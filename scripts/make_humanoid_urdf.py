@@ -17,6 +17,7 @@ torso is a box 6 cm narrower than its visual (the shoulders sit on its edge: wit
 width the upper arms would touch it in every posture), the head a sphere, the pelvis a box.
 
     python scripts/make_humanoid_urdf.py            # writes robots/humanoid_upper_body.urdf
+    python scripts/make_humanoid_urdf.py --check    # exit 1 if the committed file is stale
 """
 
 from __future__ import annotations
@@ -226,11 +227,26 @@ def urdf() -> str:
     return head + arm_xml("L") + arm_xml("R") + "</robot>\n"
 
 
-def main() -> None:
-    out = Path(__file__).resolve().parents[1] / "robots" / "humanoid_upper_body.urdf"
-    out.write_text(urdf())
-    print(f"wrote {out}")
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    default = Path(__file__).resolve().parents[1] / "robots" / "humanoid_upper_body.urdf"
+    p = argparse.ArgumentParser(prog="make_humanoid_urdf.py",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, default=default,
+                   help=f"the URDF to write (default {default.relative_to(default.parents[1])})")
+    p.add_argument("--check", action="store_true",
+                   help="write nothing; exit 1 if the file differs from what this script makes")
+    args = p.parse_args(argv)
+    text = urdf()
+    if args.check:
+        same = args.out.is_file() and args.out.read_text() == text
+        print(f"{args.out} is {'up to date' if same else 'out of date'}")
+        return 0 if same else 1
+    args.out.write_text(text)
+    print(f"wrote {args.out}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

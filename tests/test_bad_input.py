@@ -80,7 +80,7 @@ def test_task_file_not_toml(tmp_path):
 
 # --------------------------------------------------------------------- robot structure
 def test_unknown_frame_lists_close_names(urdf):
-    with pytest.raises(FrameError, match="unknown frame 'l_hnd'.*close names: l_hand"):
+    with pytest.raises(FrameError, match="unknown frame 'l_hnd'.*close frames: l_hand"):
         DualArm(urdf, "l_hnd", "r_hand")
 
 
@@ -128,7 +128,7 @@ def test_goal_band_outside_limits_in_task_file(tmp_path):
 # --------------------------------------------------------------------- joint names
 def test_unknown_joint_in_gesture(tmp_path):
     task = load_task(task_file(tmp_path, "[gesture]\nl_elbw = { goal = 10.0 }\n"))
-    with pytest.raises(JointError, match="gesture joint 'l_elbw'.*close names: l_elbow"):
+    with pytest.raises(JointError, match="gesture joint 'l_elbw'.*close arm joints: l_elbow"):
         task.goal_band(task.build_robot())
 
 
