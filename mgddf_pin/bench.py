@@ -54,7 +54,6 @@ from __future__ import annotations
 
 import argparse
 import importlib.metadata
-import json
 import math
 import platform
 import subprocess
@@ -68,6 +67,8 @@ import numpy as np
 import pinocchio as pin
 
 from . import humanoid, placo_row
+from .cliargs import dumps_json
+from .counts import MAX_ROUNDS, MAX_STEPS, check_count
 from .exceptions import MGDDFError, ParameterError
 from .planner import Planner, PlannerConfig, solver_options
 from .robot import DualArm, embedded_urdf
@@ -802,9 +803,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                              f"two steps ({2 * dt:g} s)")
     if args.rounds < 1 or args.warmup < 0:
         raise ParameterError("need --rounds >= 1 and --warmup >= 0")
+    check_count(f"--duration {args.duration:g} s in steps of {dt:g} s", args.duration / dt,
+                MAX_STEPS, "shorten --duration")
+    check_count("--rounds", args.rounds, MAX_ROUNDS, f"give at most {MAX_ROUNDS}")
     if getattr(args, "collision", False):
         res = run_collision_bench(args.rounds, args.warmup, pink=not args.no_pink)
-        print(json.dumps(res) if args.json else format_collision_table(res))
+        print(dumps_json(res) if args.json else format_collision_table(res))
         return 0
     steps = int(round(args.duration / dt))
     warmup = min(args.warmup, max(steps - 2, 0))
@@ -812,7 +816,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                     log=None if args.json else sys.stderr,
                     placo=not getattr(args, "no_placo", False), placo_python=placo_python)
     if args.json:
-        print(json.dumps(res))
+        print(dumps_json(res))
     else:
         print(format_table(res))
     return 0

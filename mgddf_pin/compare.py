@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import os
 import sys
 import time
@@ -38,8 +37,10 @@ from typing import IO
 
 from . import humanoid
 from .bounds import METHODS, BoundParams
-from .cliargs import add_planner_args, config_from_args, json_default, number
+from .cliargs import add_planner_args, config_from_args, dumps_json, number
+from .counts import check_count, max_workers
 from .exceptions import ParameterError
+from .outputs import check_output
 from .planner import PlannerConfig
 from .study import RunResult, RunSpec, run_one
 
@@ -270,11 +271,15 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         methods = list(COMPARE_METHODS)
     if args.jobs is not None and args.jobs < 1:
         raise ParameterError(f"--jobs = {args.jobs} must be a whole number >= 1")
+    if args.jobs is not None:
+        check_count("--jobs", args.jobs, max_workers(),
+                    f"give at most {max_workers()} (4 per CPU on this machine)")
+    check_output(args.out, "--out", folder=True)
     rows = compare(args.out, config, groups, methods, args.duration, args.amplitude,
                    int(args.jobs) if args.jobs else None, figures=not args.no_figures,
                    progress=not args.quiet)
     if args.json:
-        print(json.dumps(rows, default=json_default))
+        print(dumps_json(rows))
     else:
         print(markdown_table(rows), end="")
     return 0

@@ -20,6 +20,7 @@ limit                 value                          why
 ``MAX_WORKERS``       4 x the CPU count (>= 8)       more processes than cores only add memory
 ``MAX_RECORD_BYTES``  4 GiB (and half the memory     a record read by ``replay`` / ``export``
                       available)
+``MAX_ROUNDS``        1000 bench rounds              every round runs every row of the bench
 ====================  =============================  ==========================================
 
 A count over its limit (or NaN) is a :class:`~mgddf_pin.exceptions.ParameterError` naming the
@@ -39,6 +40,7 @@ MAX_FRAMES = 20_000
 MAX_RUNS = 100_000
 MAX_AXIS_VALUES = 100_000
 MAX_RECORD_BYTES = 4 << 30
+MAX_ROUNDS = 1000  # mgddf bench --rounds: each round runs every row once
 
 
 def max_workers() -> int:

@@ -8,7 +8,8 @@ One rule for every command (``run --out/--html/--export``, ``sim --out``, ``repl
   itself (``sweep --out DIR``), and never its parents;
 * a **file** output is not an existing folder, nor a device, pipe or socket (an existing
   regular file is replaced, as before); its name fits the file system (``NAME_MAX``);
-* a **folder** output is a folder when it exists, else its parent is writable;
+* a **folder** output is a folder when it exists (not the file system's root ``/``), else
+  its parent is writable;
 * a probe file is created and removed in the folder that will receive the output, so a
   read-only, full-permission-less or otherwise unwritable place fails now, in one line, not
   after the run.
@@ -81,6 +82,9 @@ def check_output(path: str | Path, flag: str, folder: bool = False) -> Path:
             if q == Path(root) or Path(root) in q.parents:
                 raise OutputError(f"{flag} {text!r} is on the pseudo file system {root}, where "
                                   f"no {what} can be written; choose a path on a disk")
+    if folder and absolute == Path(absolute.anchor):
+        raise OutputError(f"{flag} {text!r} is the root of the file system; give a folder of "
+                          f"the output's own")
     parent = absolute.parent
     if not parent.exists():
         raise OutputError(f"{flag} {text!r}: folder {str(parent)!r} does not exist; create it "

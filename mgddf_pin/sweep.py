@@ -1092,8 +1092,9 @@ def _client(scheduler: str | None, workers: int | None, threads: bool) -> tuple[
     main = threading.current_thread() is threading.main_thread()
     old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
+        # ":0": any free port (None still binds 8787, and a second sweep warns in 4 lines)
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=not threads,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+                               dashboard_address=":0", silence_logs=logging.ERROR)
     finally:
         if main:
             signal.signal(signal.SIGINT, old)

@@ -840,7 +840,7 @@ def replay(args: argparse.Namespace, robot: DualArm | None = None,
            traj: Trajectory | None = None) -> int:
     """Run ``mgddf replay`` with parsed ``args`` (see :func:`add_replay_args`); ``robot`` and
     ``traj`` default to those of ``args.trajectory``. Returns the exit code."""
-    if args.html:  # before the record is read and the robot built
+    if args.html is not None:  # before the record is read and the robot built ("" refused)
         check_output(args.html, "--html")
     if traj is None:
         traj = Trajectory.load(args.trajectory)
