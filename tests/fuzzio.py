@@ -241,7 +241,19 @@ def record_with_member(path: Path, name: str, data: bytes, compress: bool = Fals
 
 
 def zip_bomb(path: Path, member: str = "q", gib: float = 1.7) -> None:
-    """A record whose ``member`` is ``gib`` GiB of zeros deflated to a few MB."""
+    """A record whose ``member`` is ``gib`` GiB of zeros deflated to a few MB (made once, then
+    copied)."""
+    import shutil
+
+    cache = Path(os.environ.get("TMPDIR", "/tmp")) / f"mgddf-fuzzio-bomb-{os.getuid()}-{gib}.npz"
+    if not cache.exists():
+        tmp = cache.with_suffix(f".{os.getpid()}.npz")
+        _zip_bomb(tmp, member, gib)
+        os.replace(tmp, cache)
+    shutil.copyfile(cache, path)
+
+
+def _zip_bomb(path: Path, member: str, gib: float) -> None:
     n = int(gib * 2**30) // 8 // 14 * 14
     header = npy_bytes_claiming((n // 14, 14))
     arrays = base_record()

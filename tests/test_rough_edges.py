@@ -118,9 +118,9 @@ def test_ctrl_c_in_a_sweep_is_one_line(tmp_path):
     """SIGINT to the whole process group (what a terminal's Ctrl-C does) once the worker
     processes run: one line, exit 130, no worker traceback."""
     pytest.importorskip("dask.distributed")
-    (tmp_path / "s.toml").write_text(fuzzio.SWEEP_SMALL.replace("starts = 0", "starts = 6")
+    (tmp_path / "s.toml").write_text(fuzzio.SWEEP_SMALL.replace("starts = 0", "starts = 40")
                                      .replace("duration = 0.02", "duration = 1.0")
-                                     .format(extra=""))
+                                     .format(extra=""))  # 40 runs: the interrupt comes first
     proc = subprocess.Popen([sys.executable, "-m", "mgddf_pin.cli", "sweep", "s.toml", "--out",
                              "out", "--workers", "2", "--batch", "1", "--no-progress"],
                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
