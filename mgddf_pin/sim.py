@@ -742,7 +742,7 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
               "package_dirs": list(robot.package_dirs), "duration": T_d, "record_every": 1,
               "steps": K, "relaxed_steps": ctrl.counters.relaxed_steps,
               "budget_hits": ctrl.counters.budget_hits,
-              "limit_conflicts": int(getattr(ctrl.counters, "limit_conflicts", 0)),
+              "limit_conflicts": ctrl.counters.limit_conflicts,
               **cfg.to_dict(), **collision, "task": task.source, "start": setup.start_mode,
               "source": "mujoco", "sim": sim_meta},
         budget_hit=budget)
