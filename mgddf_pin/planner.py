@@ -226,8 +226,8 @@ def collision_metrics(robot: DualArm, cfg: PlannerConfig, ctrl: Controller, Q: n
     None without collision geometry), ``start_collision_distance_m`` (the same at ``q0``),
     ``collision_pairs`` (pairs checked) and ``collision_active_steps`` (steps with a damper row
     active; 0 without ``collision``). When collision avoidance is on and the smallest distance
-    is below ``d_s`` (a crossing, :func:`~mgddf_pin.trajectory.limit_crossing`), the samples
-    are searched for the first one below it: ``min_collision_pair`` (``"link_a|link_b"``) and
+    is below ``d_s`` (a crossing, :func:`~mgddf_pin.trajectory.limit_crossing`), every sample
+    is searched for the closest one: ``min_collision_pair`` (``"link_a|link_b"``) and
     ``min_collision_time_s`` (``t`` [s] of the sample times).
 
     Measured whether collision avoidance is on or off, on the same pairs (the structural ones
@@ -246,12 +246,11 @@ def collision_metrics(robot: DualArm, cfg: PlannerConfig, ctrl: Controller, Q: n
            "collision_pairs": pairs,
            "collision_active_steps": lim.active_steps if lim is not None else 0}
     if lim is not None and pairs and d < min(cfg.security_distance, d0):
-        floor = min(cfg.security_distance, d0)
-        data = robot.model.createData()
-        for s in range(len(Q)):  # the failure path only: the first sample below the floor
+        data = robot.model.createData()  # the failure path only: where the minimum was
+        best = (math.inf, "", None)
+        for s in range(len(Q)):
             ds, _a, _b, name = cm.closest(Q[s], data)
-            if ds < floor:
-                out["min_collision_pair"] = name
-                out["min_collision_time_s"] = float(t[s]) if t is not None else None
-                break
+            if ds < best[0]:
+                best = (ds, name, float(t[s]) if t is not None else None)
+        out["min_collision_pair"], out["min_collision_time_s"] = best[1], best[2]
     return out

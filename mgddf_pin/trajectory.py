@@ -542,7 +542,7 @@ def limit_crossing(traj: Trajectory, *, velocity: tuple[float, int, float] | Non
             where = meta.get("min_collision_pair") or "a pair"
             when = meta.get("min_collision_time_s")
             at = f" at t = {when:.4g} s" if when is not None else ""
-            return (f"collision pair {where} came to {d * 1e3:.4g} mm, {(floor - d) * 1e3:.3g} mm "
-                    f"inside the security distance d_s = {float(d_s) * 1e3:g} mm{at} "
-                    f"(tolerance {distance_tol * 1e3:g} mm)")
+            return (f"collision pair {where} came to {d * 1e3:.4g} mm{at}, "
+                    f"{(floor - d) * 1e3:.3g} mm inside the security distance d_s = "
+                    f"{float(d_s) * 1e3:g} mm (tolerance {distance_tol * 1e3:g} mm)")
     return None

@@ -143,7 +143,7 @@ def test_limit_crossing_measured_on_the_state(record_file):
             "min_collision_distance_m": 0.005, "min_collision_pair": "a|b",
             "min_collision_time_s": 0.25, "start_collision_distance_m": 0.05}
     line = limit_crossing(Trajectory(**{**traj.__dict__, "meta": meta}))
-    assert "collision pair a|b came to 5 mm, 5 mm inside" in line and "0.25 s" in line
+    assert "collision pair a|b came to 5 mm at t = 0.25 s, 5 mm inside" in line
     meta["collision"] = False
     assert limit_crossing(Trajectory(**{**traj.__dict__, "meta": meta})) is None
 
