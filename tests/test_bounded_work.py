@@ -69,8 +69,12 @@ def _run(argv: list[str], out: Path, busy: int = 0) -> np.ndarray:
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
                for _ in range(busy)]
     try:
-        subprocess.run([sys.executable, "-m", "mgddf_pin.cli", "run", *argv, "--out", str(out)],
-                       check=True, capture_output=True, timeout=600)
+        res = subprocess.run([sys.executable, "-m", "mgddf_pin.cli", "run", *argv, "--out",
+                              str(out)], capture_output=True, text=True, timeout=600)
+        # exit 1 is a run that crossed a hard limit (hands_cross --accel-max 5 comes to
+        # 9.886 mm of the 10 mm d_s): its record is written all the same
+        assert res.returncode == 0 or (res.returncode == 1 and res.stderr.count(
+            "limit crossed") == 1), res.stderr
     finally:
         for p in burners:
             p.kill()

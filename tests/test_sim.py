@@ -76,8 +76,13 @@ def test_saved_record_replays(clean_run, tmp_path):
 def test_faults_through_the_cli(capsys):
     rc = main(["sim", "--duration", str(DURATION), "--noise", "2e-4", "--delay", "2",
                "--drop", "0.01", "--push", "1.5:L_elbow:10", "--seed", "3", "--json"])
-    assert rc == 0
-    s = json.loads(capsys.readouterr().out)
+    cap = capsys.readouterr()
+    s = json.loads(cap.out)
+    # exit 1 (one line) exactly when the simulated joints crossed a limit (sim's tolerances)
+    crossed = (s["max_limit_excess_deg"] > np.degrees(sim.POSITION_TOL)
+               or s["max_velocity_excess_rad_s"] > sim.VELOCITY_TOL)
+    assert rc == (1 if crossed else 0), cap.err
+    assert cap.err.count("limit crossed") == int(crossed)
     assert s["steps"] == round(DURATION / 1e-3)  # the run ends
     assert s["max_limit_excess_deg"] <= 0.2
     assert s["dropped_commands"] > 0
