@@ -248,3 +248,49 @@ def test_resume_retries_a_lost_run(tmp_path):
 def test_every_new_error_is_an_mgddf_error():
     assert issubclass(OutputError, MGDDFError) and issubclass(RecordError, MGDDFError)
     assert os.path.exists(fuzzio.URDF)
+
+
+# ----------------------------------------------------------------------------- properties
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from mgddf_pin.trajectory import RECORD_LAYOUT  # noqa: E402
+
+_DTYPES = ["<f8", "<f4", "<i8", "|u1", "|b1", "<c16", "<U8", "|S4", "<M8[s]"]
+
+
+@settings(max_examples=30, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=st.sampled_from(sorted(RECORD_LAYOUT)),
+       shape=st.lists(st.integers(0, 30), max_size=4), dtype=st.sampled_from(_DTYPES),
+       fill=st.sampled_from([0.0, 1.0, float("nan"), float("inf"), -1e300]))
+def test_any_damaged_array_is_loaded_right_or_refused(tmp_path, name, shape, dtype, fill):
+    """One array of a real record replaced by one of any shape, dtype and value: the reader
+    returns arrays of the layout's shapes, finite where they must be, or raises RecordError;
+    never another exception."""
+    arrays = fuzzio.base_record()
+    try:
+        with np.errstate(invalid="ignore", over="ignore"):
+            arrays[name] = np.full(shape, fill).astype(dtype) if name != "meta" else \
+                np.array(str(fill))
+    except (ValueError, TypeError, OverflowError):
+        arrays[name] = np.zeros(shape, dtype)
+    path = tmp_path / f"{name}.npz"
+    fuzzio.write_npz(path, arrays)
+    try:
+        a, names, meta = read_record(path)
+    except RecordError:
+        return
+    S, n = len(a["t"]), len(names)
+    assert a["q"].shape == (S, n) and a["qd"].shape == (S - 1, n)
+    assert np.isfinite(a["q"]).all() and (np.diff(a["t"]) > 0).all()
+    assert isinstance(meta, dict)
+
+
+@settings(max_examples=100, deadline=None, derandomize=True)
+@given(st.recursive(st.floats() | st.integers() | st.text(max_size=5) | st.none(),
+                    lambda c: st.lists(c, max_size=4)
+                    | st.dictionaries(st.text(max_size=4), c, max_size=4), max_leaves=20))
+def test_json_is_always_strict(value):
+    text = dumps_json(value)
+    fuzzio.strict_json(text)  # no NaN, Infinity
