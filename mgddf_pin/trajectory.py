@@ -513,8 +513,10 @@ def limit_crossing(traj: Trajectory, *, velocity: tuple[float, int, float] | Non
       distance (``meta['min_collision_distance_m']``) below ``min(d_s, d(0)) - tol`` (a pair
       that starts inside ``d_s`` is held from getting closer, not pushed out).
 
-    The acceleration limit is reported (``max_accel_excess``) but not failed on: the
-    acceleration box is soft against the other limits (it gives way first when they conflict).
+    The acceleration limit is reported (``max_accel_excess``) but not failed on: it is no
+    URDF limit, the commands keep it by construction (the controller's box), and a simulated
+    servo's own transient passes it in a clean run (5.46 rad/s^2 executed under a 5 rad/s^2
+    limit, ``mgddf sim --accel-max 5``).
     """
     names = traj.joint_names
     lim = excess(traj.q, traj.q_min, traj.q_max)
