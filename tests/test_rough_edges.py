@@ -114,6 +114,12 @@ def test_a_csv_given_to_replay_is_one_line(record, capsys):
     assert "pickle" not in err
 
 
+def _default_sigint() -> None:
+    """The child as a terminal starts it: SIGINT not ignored (a shell's background job, e.g.
+    ``pytest &``, passes SIGINT ignored to its children)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_in_a_sweep_is_one_line(tmp_path):
     """SIGINT to the whole process group (what a terminal's Ctrl-C does) once the worker
     processes run: one line, exit 130, no worker traceback."""
@@ -124,7 +130,7 @@ def test_ctrl_c_in_a_sweep_is_one_line(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "mgddf_pin.cli", "sweep", "s.toml", "--out",
                              "out", "--workers", "2", "--batch", "1", "--no-progress"],
                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, preexec_fn=_default_sigint)
     try:
         deadline = time.monotonic() + 120
         while not list((tmp_path / "out").glob("parts/*")):  # the workers run
@@ -137,7 +143,5 @@ def test_ctrl_c_in_a_sweep_is_one_line(tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    if proc.returncode == 0:
-        pytest.skip("the sweep finished before the interrupt arrived")
     assert proc.returncode == 130, err
     assert err.count("\n") == 1 and err.startswith("mgddf: interrupted:"), err
