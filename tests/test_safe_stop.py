@@ -228,7 +228,10 @@ def test_the_work_budget_is_not_the_clock(setup):
 
 def test_relaxed_steps_are_repeatable_for_every_solver(setup):
     """Relaxed steps (DAQP's exact active set, whatever the main solver) give the same
-    commands in a second controller, bit for bit (no clock, no memory-layout dependence)."""
+    commands in a second controller: bit for bit with DAQP; with ProxSuite to 1e-12 rad/s
+    (ProxQP's vectorised arithmetic rounds by where its own buffers sit in memory, which differs
+    between two controllers of one process; the same program in two processes repeats bit for
+    bit, tests/test_bounded_work.py)."""
     robot, q0, path, gl, gu = setup
     for solver in ("proxsuite", "daqp"):
         runs = []
@@ -244,7 +247,10 @@ def test_relaxed_steps_are_repeatable_for_every_solver(setup):
                 q = q + DT * qd
             assert ctrl.counters.relaxed_steps > 100
             runs.append(np.array(out))
-        assert np.array_equal(runs[0], runs[1]), solver
+        if solver == "daqp":
+            assert np.array_equal(runs[0], runs[1])
+        else:
+            assert np.abs(runs[0] - runs[1]).max() <= 1e-12
 
 
 @pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
