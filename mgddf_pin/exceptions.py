@@ -57,6 +57,16 @@ class StepInputError(MGDDFError, ValueError):
     """
 
 
+class RecordError(MGDDFError, ValueError):
+    """A run record (``.npz``) is malformed: a missing array, a wrong shape or dtype, a
+    truncated or forged member, values that are not finite, time that does not increase."""
+
+
+class OutputError(MGDDFError):
+    """An output path cannot be written (missing folder, a folder where a file is wanted,
+    /proc, no permission, the disk full)."""
+
+
 class ControllerUseError(MGDDFError, RuntimeError):
     """A :class:`~mgddf_pin.controller.Controller` is used in a way it does not support:
     stepped from two threads at once (or two controllers on one ``DualArm`` at once), copied

@@ -19,7 +19,6 @@ over the kept samples, plus the final one).
 from __future__ import annotations
 
 import math
-import os
 import time
 import warnings
 from collections import Counter
@@ -29,6 +28,7 @@ import numpy as np
 from .bounds import gesture_band, validate_goal_band, validate_safe_margin
 from .config import SOLVER_OPTIONS, PlannerConfig, solver_options
 from .controller import Controller
+from .counts import MAX_STEPS, available_memory, check_count
 from .exceptions import ParameterError
 from .objectives import OrientationPath
 from .robot import DualArm
@@ -39,7 +39,6 @@ from .trajectory import Trajectory, relaxed_task_bits
 __all__ = ["SOLVER_OPTIONS", "Planner", "PlannerConfig", "record_bytes", "solver_options"]
 
 CHUNK = 4096  # steps whose targets are sampled at once
-MAX_STEPS = 1e9  # a longer run is refused (about 8 h of planning at 30 us a step)
 BIG_LIMIT = 1e299  # |L| above this is the controller's stand-in for an unbounded limit
 
 
@@ -47,22 +46,7 @@ def record_bytes(steps: int, n: int, record_every: int = 1) -> int:
     """Bytes of the record of a run of ``steps`` steps on ``n`` joints (see ``Trajectory``)."""
     samples = steps // max(1, record_every) + 2
     per_sample = 8 * (9 * n + 50) + 3  # q, qd, box, limits, band (2n each), hands, R, flags
-    return samples * per_sample
-
-
-def available_memory() -> int:
-    """Bytes of memory available to a new allocation (``MemAvailable``), or 8 GiB if unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):
-        return 8 << 30
+    return samples * per_sample + 8 * steps  # + every step's wall time (int64 ns)
 
 
 class Planner:
@@ -107,12 +91,9 @@ class Planner:
                                  self.goal_upper, robot.qd_max, cfg.dt,
                                  names=robot.joint_names, q0=q0, duration=T_d)
         make_solver(cfg.solver, **solver_options(cfg))  # an unknown name: a one-line error
-        steps = T_d / cfg.dt
-        if not steps <= MAX_STEPS:
-            raise ParameterError(
-                f"the run would take {steps:.3g} steps (duration {T_d:g} s / dt {cfg.dt:g} s), "
-                f"more than {MAX_STEPS:.0e}; shorten the run or raise dt")
-        K = int(round(steps))
+        check_count(f"the run's number of steps (duration {T_d:g} s / dt {cfg.dt:g} s)",
+                    T_d / cfg.dt, MAX_STEPS, "shorten the run or raise dt")
+        K = int(round(T_d / cfg.dt))
         need, have = record_bytes(K, robot.n, record_every), available_memory()
         if need > have // 2:
             every = math.ceil(need / max(have // 4, 1) * record_every)
@@ -196,7 +177,7 @@ class Planner:
                 else np.repeat(RACT[:1], S, axis=0))
         LIM[...] = ctrl.gesture.limits_over(t_kept)  # L(t) of every kept sample, at once
         LIM[np.abs(LIM) >= BIG_LIMIT] = np.copysign(np.inf, LIM[np.abs(LIM) >= BIG_LIMIT])
-        collision = collision_metrics(robot, cfg, ctrl, Q, q0)
+        collision = collision_metrics(robot, cfg, ctrl, Q, q0, t_kept)
         if gave_way:
             warn_limit_conflicts(ctrl.counters.limit_conflicts, K, gave_way)
         band = gesture_band(t_kept, robot.q_min, robot.q_max, self.goal_lower, self.goal_upper,
@@ -239,11 +220,15 @@ def warn_limit_conflicts(steps: int, total: int, gave_way: Counter[str]) -> None
 
 
 def collision_metrics(robot: DualArm, cfg: PlannerConfig, ctrl: Controller, Q: np.ndarray,
-                      q0: np.ndarray) -> dict:
+                      q0: np.ndarray, t: np.ndarray | None = None) -> dict:
     """The run's collision figures for its record: ``min_collision_distance_m`` (the smallest
     signed distance [m] over the samples ``Q`` and the checked pairs; negative: penetration;
-    None without collision geometry), ``collision_pairs`` (pairs checked) and
-    ``collision_active_steps`` (steps with a damper row active; 0 without ``collision``).
+    None without collision geometry), ``start_collision_distance_m`` (the same at ``q0``),
+    ``collision_pairs`` (pairs checked) and ``collision_active_steps`` (steps with a damper row
+    active; 0 without ``collision``). When collision avoidance is on and the smallest distance
+    is below ``d_s`` (a crossing, :func:`~mgddf_pin.trajectory.limit_crossing`), every sample
+    is searched for the closest one: ``min_collision_pair`` (``"link_a|link_b"``) and
+    ``min_collision_time_s`` (``t`` [s] of the sample times).
 
     Measured whether collision avoidance is on or off, on the same pairs (the structural ones
     of the start posture left out, :class:`~mgddf_pin.collision.CollisionModel`)."""
@@ -255,6 +240,17 @@ def collision_metrics(robot: DualArm, cfg: PlannerConfig, ctrl: Controller, Q: n
     d = cm.min_distance(Q) if pairs else math.inf
     if lim is not None:
         d = min(d, lim.min_distance)
-    return {"min_collision_distance_m": None if math.isinf(d) else float(d),
-            "collision_pairs": pairs,
-            "collision_active_steps": lim.active_steps if lim is not None else 0}
+    d0 = cm.closest(q0)[0] if pairs else math.inf
+    out = {"min_collision_distance_m": None if math.isinf(d) else float(d),
+           "start_collision_distance_m": None if math.isinf(d0) else float(d0),
+           "collision_pairs": pairs,
+           "collision_active_steps": lim.active_steps if lim is not None else 0}
+    if lim is not None and pairs and d < min(cfg.security_distance, d0):
+        data = robot.model.createData()  # the failure path only: where the minimum was
+        best = (math.inf, "", None)
+        for s in range(len(Q)):
+            ds, _a, _b, name = cm.closest(Q[s], data)
+            if ds < best[0]:
+                best = (ds, name, float(t[s]) if t is not None else None)
+        out["min_collision_pair"], out["min_collision_time_s"] = best[1], best[2]
+    return out
