@@ -1,4 +1,4 @@
-"""Command line: ``mgddf run | compare | replay | bench | export | sim | sweep``.
+"""Command line: ``mgddf run | compare | replay | bench | export | sim | sweep | serve``.
 
 Every :class:`~mgddf_pin.exceptions.MGDDFError` becomes one line on stderr and exit code 2.
 Subcommands live in their own modules; each exposes ``register(subparsers)`` which adds its
@@ -29,7 +29,7 @@ from .trajectory import summary
 __all__ = ["build_parser", "main", "run_embedded", "summary"]
 
 # modules that add subcommands beside `run`, each with register(subparsers)
-SUBCOMMAND_MODULES = ("compare", "viz", "bench", "export", "sim", "sweep")
+SUBCOMMAND_MODULES = ("compare", "viz", "bench", "export", "sim", "sweep", "ros2.serve")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

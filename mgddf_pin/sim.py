@@ -571,12 +571,18 @@ def command_lag(qd: np.ndarray, qvel: np.ndarray, dt: float, window: float = 0.0
 
 
 def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | None = None,
-             faults: Faults | None = None, check_reach: bool = True) -> SimRun:
+             faults: Faults | None = None, check_reach: bool = True,
+             command: Any = None) -> SimRun:
     """Run ``task`` in closed loop with MuJoCo (see the module doc).
 
     The robot, goal band, start posture, hand path and task time are built as
     :meth:`Task.plan` builds them; ``config`` default: the task's ``[planner]``. With
-    ``check_reach`` the path's reach is checked first, as by ``mgddf run``.
+    ``check_reach`` the path's reach is checked first, as by ``mgddf run``. ``command``: where
+    the commands come from; None: the controller in this process; else an object that is
+    bound once (``command.bind(robot, sim_model)``) and writes each period's command into
+    ``out`` (``command(t, q_meas, out)``), e.g. ``mgddf serve`` over DDS
+    (:class:`mgddf_pin.ros2.sim_bridge.DdsCommands`); the record's boxes and relaxed flags are
+    then those of the idle local controller (empty), its step times the round trips.
     """
     sim, faults = sim or SimConfig(), faults or Faults()
     cfg = config or task.planner_config()
@@ -596,6 +602,8 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
         task.check_reach(setup)
     ctrl = Controller(robot, gl, gu, cfg, duration=T_d)
     sm = build_model(robot, sim, faults.force_scale, q0)
+    if command is not None:
+        command.bind(robot, sm)
     # ---- the loop
     n, dt, h = robot.n, cfg.dt, sim.timestep
     sub = sim.substeps(dt)
@@ -638,7 +646,10 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
             noise = rng_noise.normal(0.0, faults.noise, n)
         q_meas = q + noise
         t0 = clock()
-        step(t, q_meas, P[c], V[c], out=qd)
+        if command is None:
+            step(t, q_meas, P[c], V[c], out=qd)
+        else:
+            command(t, q_meas, qd)
         step_ns[k] = clock() - t0
         QD[k], PDES[k] = qd, P[c]
         PACT[k] = robot.hand_positions(Q[k])
@@ -753,6 +764,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(mgddf run) and report each figure's difference")
     p.add_argument("--out", default=None, help="write the simulated trajectory (.npz)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    from .ros2.serve import add_sim_arguments
+
+    add_sim_arguments(p)  # --ros and its DDS options
 
 
 def settings_from_args(args: argparse.Namespace) -> tuple[SimConfig, Faults]:
@@ -780,7 +794,12 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     config = config_from_args(args, task.planner_config())
     sim.validate(config.dt)
     require_mujoco()
-    run = simulate(task, config, sim, faults)
+    if args.ros:  # the controller in its own process, over DDS (mgddf serve)
+        from .ros2.serve import simulate_over_dds
+
+        run = simulate_over_dds(task, config, sim, faults, args)
+    else:
+        run = simulate(task, config, sim, faults)
     if args.out:
         run.traj.save(args.out)
     s = summary(run.traj)
