@@ -11,8 +11,8 @@ order, with the types ROS 2's IDL generator gives them (``rosidl_generator_dds_i
 
 Each class's DDS type name is ROS 2's, ``<package>::msg::dds_::<Message>_`` (the name a ROS 2
 node matches a topic's type by), and each serialises to ROS 2's wire format, plain CDR (XCDR1,
-little-endian): ``tests/test_ros2_wire.py`` checks every type's fields against the definitions that
-``rosbags`` ships and its bytes against ``rosbags``' CDR serialiser, for random messages.
+little-endian): ``tests/test_ros2_wire.py`` checks every type's fields against the definitions
+that ``rosbags`` ships and its bytes against ``rosbags``' CDR serialiser, for random messages.
 Units are the messages' own: positions [rad or m], velocities [rad/s, m/s], stamps
 ``sec`` + ``nanosec`` [s, ns].
 

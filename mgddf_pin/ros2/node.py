@@ -94,6 +94,7 @@ class Node:
         self._states_mark = 0
         self._counts_mark: dict[str, int] = {}
         self._first_state = self._last_state = 0  # arrival [ns] of the first / last state
+        self._first_cpu = self._last_cpu = 0.0  # the process's CPU time then [s]
         self.written = 0
         self.problems: list[str] = []  # the notes printed (each once)
         self.on_note: Callable[[str], None] = lambda message: None
@@ -102,16 +103,16 @@ class Node:
     def spin(self, stop: Callable[[], bool], max_turns: int | None = None) -> None:
         """Run turns (module doc) until ``stop()`` is true (or ``max_turns`` turns)."""
         live, clock, turns = self.live, self.clock, 0
-        take = self.joint_states.take
+        take, js_cond = self.joint_states.take, self._js_cond
         while not stop() and (max_turns is None or turns < max_turns):
             turns += 1
             now = clock()
             wait = min(live.deadline(now), self._next_status, now + MAX_WAIT_NS) - now
-            if wait > 0:
-                self.ws.wait(wait)
-            for cond, reader, handle, hand in self._targets:
-                if cond.triggered:
-                    self._take_targets(reader, handle, hand)
+            triggered = self.ws.wait(wait) if wait > 0 else len(self._targets) + 1
+            if triggered > 1 or not js_cond.triggered:  # a target (checked only then)
+                for cond, reader, handle, hand in self._targets:
+                    if cond.triggered:
+                        self._take_targets(reader, handle, hand)
             try:
                 samples = take(N=dds.DEPTH)
             except Exception as exc:  # bytes that do not decode as a JointState
@@ -127,8 +128,8 @@ class Node:
                     stamp = None
                 cmd = live.joint_state(stamp, s.name, s.position, s.velocity, now)
                 if not self._first_state:
-                    self._first_state = now
-                self._last_state = now
+                    self._first_state, self._first_cpu = now, time.process_time()
+                self._last_state, self._last_cpu = now, time.process_time()
                 if cmd is not None:
                     if cmd.cause == "step":
                         self._steps_ns[self._n_steps % RING] = live.step_ns
@@ -202,13 +203,16 @@ class Node:
 
     def summary(self) -> dict:
         """The run's figures: the counters, joint states per second between the first and the
-        last, the step's median, 99th percentile and maximum [us] (over the last
+        last, the process's CPU time per joint state between them (all its threads, DDS's
+        included) [us], the step's median, 99th percentile and maximum [us] (over the last
         :data:`RING` steps), commands written."""
         s = self.live.status()
         span = (self._last_state - self._first_state) / 1e9
         recent = self._recent(max(0, self._n_steps - RING), self._n_steps)
         pct = (np.percentile(recent, [50, 99]) / 1e3 if recent.size else (0.0, 0.0))
+        per = max(s["states"] - 1, 1)
         return {**s, "states_per_s": (s["states"] - 1) / span if span > 0 else 0.0,
+                "cpu_us_per_state": (self._last_cpu - self._first_cpu) / per * 1e6,
                 "step_us_median": float(pct[0]), "step_us_p99": float(pct[1]),
                 "step_us_max": float(recent.max()) / 1e3 if recent.size else 0.0,
                 "commands_written": self.written, "domain_id": self.domain}

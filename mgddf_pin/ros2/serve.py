@@ -178,7 +178,8 @@ def _print_summary(s: dict) -> None:
           f"{s['limit_conflicts']}, budget hits {s['budget_hits']}")
     print(f"  targets             {s['targets']} ({s['targets_rejected']} rejected)")
     print(f"  step                median {s['step_us_median']:.1f} us, p99 "
-          f"{s['step_us_p99']:.1f} us, max {s['step_us_max']:.1f} us", flush=True)
+          f"{s['step_us_p99']:.1f} us, max {s['step_us_max']:.1f} us; CPU "
+          f"{s['cpu_us_per_state']:.0f} us per joint state (all threads)", flush=True)
 
 
 def simulate_over_dds(task, config, sim, faults, args: argparse.Namespace):
