@@ -5,7 +5,8 @@
 Starts ``mgddf serve`` (the embedded humanoid's ball catch, targets held) on a domain of its
 own with ``robots/cyclonedds-loopback.xml`` as ``CYCLONEDDS_URI`` (every packet on ``lo``), then
 acts as the robot: for each rate it writes joint states (the start posture, stamped at the
-nominal tick) at that rate for ``--seconds``, busy-waiting each tick, and reads the commands
+nominal tick) at that rate for ``--seconds`` (waiting on the commands until 0.3 ms before each
+tick, then spinning), and reads the commands
 back, matching each to its state by the DDS source timestamp (``mgddf_pin.ros2.node``). Per
 rate: states written, commands answered (a step's), safe stops (none expected), and the
 latency from writing a state to reading its command (median, 99th percentile, max) [us]. A
@@ -90,8 +91,11 @@ def stream(rates: list[float], seconds: float, domain: int) -> list[dict]:
                                 got[ts] = time.perf_counter_ns()
                             else:
                                 other += 1
-                    if time.perf_counter() >= tick:
+                    left = tick - time.perf_counter()
+                    if left <= 0:
                         break
+                    if left > 6e-4:  # sleep on the commands' wait set, spin the last 0.3 ms
+                        ws.wait(int((left - 3e-4) * 1e9))
                 stamp = stamp0 + int(round((tick - begin) * 1e9))  # the nominal tick
                 msg.header.stamp = dds.time_msg(stamp)
                 sent[stamp] = time.perf_counter_ns()
