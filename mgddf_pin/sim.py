@@ -602,8 +602,6 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
         task.check_reach(setup)
     ctrl = Controller(robot, gl, gu, cfg, duration=T_d)
     sm = build_model(robot, sim, faults.force_scale, q0)
-    if command is not None:
-        command.bind(robot, sm)
     # ---- the loop
     n, dt, h = robot.n, cfg.dt, sim.timestep
     sub = sim.substeps(dt)
@@ -622,6 +620,8 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
     PDES, PACT = np.empty((K + 1, 2, 3)), np.empty((K + 1, 2, 3))
     relaxed, budget = np.zeros(K, bool), np.zeros(K, bool)
     step_ns = np.empty(K, np.int64)
+    if command is not None:  # the commands come from elsewhere (bound to this model)
+        command.bind(robot, sm)
     ctrl.reset(q0)
     orientation = getattr(setup, "orientation", None)
     if orientation is not None and ctrl.orientation is not None:  # waypoint orientations

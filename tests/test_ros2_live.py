@@ -224,6 +224,11 @@ def test_targets_frames_velocities_and_command_order(ball):
     late = live.joint_state(STAMP0 + 5 * MS, bot.names, state, [], 4 * MS + 51 * MS).qd
     late2 = live2.joint_state(STAMP0 + 5 * MS, bot2.names, state, [], 4 * MS + 51 * MS).qd
     assert np.abs(late - late2).max() < 1e-5 < np.abs(fed - plain).max()
+    # a target far out of reach: tracked as far as the limits allow (relaxed, counted)
+    assert live.target(1, "", p[1] + [5.0, 0.0, 0.0], (0, 0, 0, 1))
+    far = _run(live, bot, 20, k0=10)
+    assert live.ctrl.counters.relaxed_steps > 0 and np.isfinite(far.qd).all()
+    assert (np.abs(far.qd) <= robot.qd_max).all()
     # the command's joint order
     order = list(reversed(robot.joint_names))
     rev = LiveController(Controller(robot, gl, gu, cfg, duration=18.0), command_joints=order)

@@ -19,7 +19,8 @@ enough that the controller's time never goes back. The first good state starts t
 the last good state itself again, same stamp and positions, is ignored as a resend),
 *incomplete* (a controlled joint missing or named twice, positions not one per name, a stamp
 that is not a time, bytes that do not decode) or *NaN* (a controlled joint's position not
-finite), a step the controller *rejects* (:class:`StepInputError`), and no joint state at all
+finite), a step the controller *rejects* (:class:`StepInputError`, or any other
+:class:`MGDDFError` of the step), and no joint state at all
 for ``timeout`` (*stale*: then once per control period ``dt`` until one comes) each give
 :meth:`Controller.brake` instead: the braking command nearest rest inside every hard limit
 (the controller's contract, C3), at the time::
@@ -63,7 +64,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..controller import Controller
-from ..exceptions import MGDDFError, StepInputError
+from ..exceptions import MGDDFError
 from ..objectives.orientation import OrientationPath, hand_rotations, rotation_from_quat
 from ..tasks import HandPath
 from . import Ros2Error
@@ -213,7 +214,7 @@ class LiveController:
         t0 = time.perf_counter_ns()
         try:
             self.ctrl.step(t, q, p_des, v_des, out=self._qd)
-        except StepInputError as exc:
+        except MGDDFError as exc:  # StepInputError; any other error of the step, the same
             c.rejected += 1
             self.note(f"the controller rejected a step: {exc}")
             return self._brake(now_ns, "rejected")
@@ -446,7 +447,7 @@ class LiveController:
         self._q_hat += self._qd * (t_b - self._t)  # the last command, held until now
         try:
             self.ctrl.brake(t_b, self._q_hat, out=self._qd)
-        except StepInputError as exc:  # not reachable with a finite q_hat and t_b >= t
+        except MGDDFError as exc:  # not reachable with a finite q_hat and t_b >= t
             self.counters.rejected += 1
             self.note(f"the controller rejected a safe stop: {exc}")
             return None

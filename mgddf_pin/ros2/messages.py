@@ -25,9 +25,8 @@ import struct
 from dataclasses import dataclass, field
 
 import numpy as np
-from cyclonedds.idl import IdlStruct
+from cyclonedds.idl import Endianness, IdlStruct
 from cyclonedds.idl import types as t
-from cyclonedds.idl._support import Endianness
 
 _NATIVE = Endianness.native()
 

@@ -198,7 +198,9 @@ class Node:
         self.status_writer.write(msg)
         self._period_mark, self._states_mark = k1, s["states"]
         self._counts_mark = {k: s[k] for k in s}
-        self._next_status = max(self._next_status + self._period_ns, now)
+        self._next_status += self._period_ns
+        if self._next_status <= now:  # late by more than a period: the next one a period on
+            self._next_status = now + self._period_ns
         return values
 
     def summary(self) -> dict:
