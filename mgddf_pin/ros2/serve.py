@@ -13,8 +13,14 @@ import argparse
 import json
 import signal
 import sys
+from typing import TYPE_CHECKING
 
 from ..cliargs import add_task_args, number, task_from_args
+
+if TYPE_CHECKING:  # the simulation's types, without importing MuJoCo's module here
+    from ..config import PlannerConfig
+    from ..sim import Faults, SimConfig, SimRun
+    from ..taskfile import Task
 
 DEFAULTS = {"joint_states": "/joint_states", "commands": "/velocity_controller/commands",
             "namespace": "/mgddf"}
@@ -182,7 +188,8 @@ def _print_summary(s: dict) -> None:
           f"{s['cpu_us_per_state']:.0f} us per joint state (all threads)", flush=True)
 
 
-def simulate_over_dds(task, config, sim, faults, args: argparse.Namespace):
+def simulate_over_dds(task: Task, config: PlannerConfig, sim: SimConfig, faults: Faults,
+                      args: argparse.Namespace) -> SimRun:
     """``mgddf sim --ros``: :func:`mgddf_pin.sim.simulate` with the commands of ``mgddf serve``
     over DDS (:class:`~mgddf_pin.ros2.sim_bridge.DdsCommands`; ``args``: its options)."""
     from . import require_cyclonedds
