@@ -47,7 +47,8 @@ pair closer than the influence distance ``d_i`` gets the row::
 above the aim. Each pair's *slip* ``sigma`` [m/s] is measured: how much faster its distance
 fell over the last step than its row predicted (``(d_k + dt g_k qd_k - d_(k+1)) / dt``, the
 larger of the last one and 0.9 times the previous slip); the braking rows use it (below). Asking
-it back in the damper row (tried) made the Talos swap stop safely 1484 times instead of 87.
+it back in the damper row (tried) made the Talos swap stop safely 1484 times instead of 87 (with
+28 rows; the 24 rows kept now, fewer pairs have rows there: 1234 safe stops of 4000 steps).
 
 **Choice of xi (discrete time).** With ``d_(k+1) ~ d_k + dt d_dot_k`` the row gives ``d_(k+1) -
 d_s >= (d_k - d_s)(1 - dt xi / (d_i - d_s))``, which stays >= 0 when ``xi <= (d_i - d_s) /
