@@ -137,7 +137,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
+from numba import float64, njit, types
 
 from .exceptions import ParameterError
 from .robot import DualArm
@@ -167,7 +167,10 @@ def _warn(text: str) -> None:
     warnings.warn_explicit(text, CollisionWarning, "mgddf", 0, module="mgddf_pin.collision")
 
 
-@njit(cache=True)
+_RV = types.Array(float64, 1, "A", readonly=True)  # any strides, read-only accepted
+
+
+@njit(float64(_RV, _RV), cache=True)  # compiled at import: never inside a control step
 def _dot(a, b):
     """``sum_i a_i b_i`` in index order: the same rounding wherever the arrays lie in memory
     (BLAS's ``ddot`` peels to an aligned address first, so two controllers rounded apart)."""

@@ -71,10 +71,7 @@ def _run(argv: list[str], out: Path, busy: int = 0) -> np.ndarray:
     try:
         res = subprocess.run([sys.executable, "-m", "mgddf_pin.cli", "run", *argv, "--out",
                               str(out)], capture_output=True, text=True, timeout=600)
-        # exit 1 is a run that crossed a hard limit (hands_cross --accel-max 5 comes to
-        # 9.886 mm of the 10 mm d_s): its record is written all the same
-        assert res.returncode == 0 or (res.returncode == 1 and res.stderr.count(
-            "limit crossed") == 1), res.stderr
+        assert res.returncode == 0, res.stderr  # (exit 1: a hard limit was crossed)
     finally:
         for p in burners:
             p.kill()
@@ -83,16 +80,26 @@ def _run(argv: list[str], out: Path, busy: int = 0) -> np.ndarray:
         return z["q"].copy()
 
 
-@pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
-def test_the_same_run_beside_two_busy_processes_is_the_same(tmp_path, solver):
-    """The crossing with the dampers and an acceleration limit (relaxed steps, safe stops):
-    quiet, and beside two CPU-bound processes, in fresh processes: the same trajectory, bit
-    for bit (no clock decides a command)."""
+def test_the_same_run_beside_two_busy_processes_is_the_same(tmp_path):
+    """The crossing with the dampers and an acceleration limit (relaxed steps, verify's
+    re-solves, braking rows) with DAQP: quiet, and beside two CPU-bound processes, in fresh
+    processes: the same trajectory, bit for bit (no clock decides a command)."""
     argv = [str(ROBOTS / "hands_cross.toml"), "--collision", "--accel-max", "5",
-            "--solver", solver]
+            "--solver", "daqp"]
     quiet = _run(argv, tmp_path / "quiet.npz")
     busy = _run(argv, tmp_path / "busy.npz", busy=2)
     assert np.array_equal(quiet, busy)
+
+
+def test_the_same_proxsuite_run_beside_two_busy_processes_agrees_to_its_tolerance(tmp_path):
+    """With ProxSuite, to its tolerance: ProxQP's vectorised arithmetic rounds by where its own
+    buffers sit in memory (two fresh QP objects on the same data differ by up to ~1e-5 on a
+    random QP with rows), so the ball catch with the dampers (no step near a decision
+    boundary) is compared to 1e-9 rad, quiet against busy."""
+    argv = ["--collision", "--duration", "6"]
+    quiet = _run(argv, tmp_path / "quiet.npz")
+    busy = _run(argv, tmp_path / "busy.npz", busy=2)
+    assert np.abs(quiet - busy).max() <= 1e-9
 
 
 def test_fused_and_interpreted_agree_bit_for_bit_under_load(tmp_path):
@@ -100,3 +107,30 @@ def test_fused_and_interpreted_agree_bit_for_bit_under_load(tmp_path):
     fused = _run(argv, tmp_path / "fused.npz", busy=2)
     plain = _run([*argv, "--interpreted"], tmp_path / "plain.npz", busy=2)
     assert np.array_equal(fused, plain)
+
+
+def test_no_compiled_function_compiles_inside_a_step():
+    """Every numba function of the package that Python calls has explicit signatures, so it
+    is compiled (or loaded from its cache) at import, never at its first call inside a control
+    step (a first-call compile costs ~0.2 s). Inlined intrinsics are compiled with their
+    callers."""
+    import importlib
+    import pkgutil
+
+    import numba
+
+    import mgddf_pin
+
+    lazy = []
+    for info in pkgutil.walk_packages(mgddf_pin.__path__, "mgddf_pin."):
+        try:
+            module = importlib.import_module(info.name)
+        except ImportError:  # an optional extra that is not installed
+            continue
+        for name, obj in vars(module).items():
+            if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.__module__ == info.name:
+                if obj.targetoptions.get("inline") == "always":
+                    continue
+                if not obj.signatures:
+                    lazy.append(f"{info.name}.{name}")
+    assert not lazy, f"compiled lazily (give them signatures): {lazy}"

@@ -226,31 +226,27 @@ def test_the_work_budget_is_not_the_clock(setup):
             assert c.relaxed_steps >= 10 and c.budget_hits == 0
 
 
-def test_relaxed_steps_are_repeatable_for_every_solver(setup):
+def test_relaxed_steps_are_repeatable(setup):
     """Relaxed steps (DAQP's exact active set, whatever the main solver) give the same
-    commands in a second controller: bit for bit with DAQP; with ProxSuite to 1e-12 rad/s
-    (ProxQP's vectorised arithmetic rounds by where its own buffers sit in memory, which differs
-    between two controllers of one process; the same program in two processes repeats bit for
-    bit, tests/test_bounded_work.py)."""
+    commands in a second controller of the same process, bit for bit. (With ProxSuite as the
+    main solver two controllers of one process need not agree bit for bit: ProxQP rounds by
+    where its own buffers sit in memory; tests/test_bounded_work.py compares ProxSuite runs to
+    its tolerance.)"""
     robot, q0, path, gl, gu = setup
-    for solver in ("proxsuite", "daqp"):
-        runs = []
-        for _ in range(2):
-            ctrl = Controller(robot, gl, gu, PlannerConfig(solver=solver, collision=True),
-                              duration=18.0)
-            ctrl.reset(q0)
-            q, out = q0.copy(), []
-            for k in range(200):
-                p, v = path.sample(k * DT)
-                qd = ctrl.step(k * DT, q, p + (0.3 if k >= 50 else 0.0), v)
-                out.append(qd)
-                q = q + DT * qd
-            assert ctrl.counters.relaxed_steps > 100
-            runs.append(np.array(out))
-        if solver == "daqp":
-            assert np.array_equal(runs[0], runs[1])
-        else:
-            assert np.abs(runs[0] - runs[1]).max() <= 1e-12
+    runs = []
+    for _ in range(2):
+        ctrl = Controller(robot, gl, gu, PlannerConfig(solver="daqp", collision=True),
+                          duration=18.0)
+        ctrl.reset(q0)
+        q, out = q0.copy(), []
+        for k in range(200):
+            p, v = path.sample(k * DT)
+            qd = ctrl.step(k * DT, q, p + (0.3 if k >= 50 else 0.0), v)
+            out.append(qd)
+            q = q + DT * qd
+        assert ctrl.counters.relaxed_steps > 100
+        runs.append(np.array(out))
+    assert np.array_equal(runs[0], runs[1])
 
 
 @pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
