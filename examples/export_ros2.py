@@ -11,8 +11,8 @@ from pathlib import Path
 from rosbags.highlevel import AnyReader
 
 from mgddf_pin import PlannerConfig
-from mgddf_pin.export import export_trajectory
-from mgddf_pin.taskfile import run_embedded
+from mgddf_pin.io.export import export_trajectory
+from mgddf_pin.loops.planner import run_embedded
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else tempfile.mkdtemp())
 robot, traj = run_embedded(PlannerConfig(solver="daqp"), 1.0, 0.03)  # duration [s], amplitude [m]

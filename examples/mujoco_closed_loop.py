@@ -7,8 +7,8 @@ measured on the simulated joints.
 
 from dataclasses import replace
 
-from mgddf_pin.sim import Faults, simulate
-from mgddf_pin.taskfile import DEFAULT_TASK, load_task, override_trajectory
+from mgddf_pin.io.taskfile import DEFAULT_TASK, load_task, override_trajectory
+from mgddf_pin.loops.sim import Faults, simulate
 
 task = load_task(DEFAULT_TASK)                     # robots/ball_catch.toml
 override_trajectory(task, duration=2.0, amplitude=None)  # a shorter run [s]

@@ -10,7 +10,8 @@ largest excess over the URDF limits [deg] (0: no limit crossed).
 
 import numpy as np
 
-from mgddf_pin import Controller, PlannerConfig, ball_catch, humanoid, load_humanoid
+from mgddf_pin import Controller, PlannerConfig, ball_catch, load_humanoid
+from mgddf_pin.io import humanoid
 
 robot = load_humanoid()                              # a DualArm: URDF -> Pinocchio, two arms
 q0 = humanoid.start_posture()                        # (14,) rad

@@ -9,7 +9,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from mgddf_pin.sweep import parse_spec, run_sweep
+from mgddf_pin.commands.sweep import parse_spec, run_sweep
 
 spec = parse_spec({
     "robots": ["humanoid"],

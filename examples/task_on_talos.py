@@ -6,11 +6,12 @@ wrists turning to a goal (robots/talos_task.toml), planned offline and summarise
 
 from pathlib import Path
 
-from mgddf_pin.taskfile import load_task
-from mgddf_pin.trajectory import summary
+from mgddf_pin.io.record import summary
+from mgddf_pin.io.taskfile import load_task
+from mgddf_pin.loops.planner import plan_task
 
 task = load_task(Path(__file__).resolve().parent.parent / "robots" / "talos_task.toml")
-robot, traj = task.plan()                          # the robot, the start, the band, the path
+robot, traj = plan_task(task)                          # the robot, the start, the band, the path
 s = summary(traj)
 print(f"{s['robot']}: {s['steps']} steps, URDF-limit excess {s['max_limit_excess_deg']} deg, "
       f"tracking error {s['max_tracking_error_m'] * 1e3:.3g} mm, "

@@ -4,9 +4,6 @@ The method of Zhang et al., "Modification of Gesture-Determined-Dynamic Function
 Consideration of Margins for Motion Planning of Humanoid Robots", on Pinocchio and ProxSuite.
 """
 
-from .bounds import BoundParams, gesture_band, margined_band, moving_limits, velocity_bounds
-from .config import PlannerConfig
-from .controller import Controller, StepInfo
 from .exceptions import (
     ControllerUseError,
     FrameError,
@@ -19,10 +16,14 @@ from .exceptions import (
     StepInputError,
     TaskError,
 )
-from .planner import Planner
-from .robot import DualArm, embedded_urdf, load_humanoid
-from .tasks import HandPath, ball_catch
-from .trajectory import Metrics, Trajectory
+from .io import humanoid
+from .io.record import Metrics, Trajectory
+from .loops.planner import Planner
+from .maths.bounds import BoundParams, gesture_band, margined_band, moving_limits, velocity_bounds
+from .maths.hand_paths import HandPath, ball_catch
+from .model.robot import DualArm, embedded_urdf, load_humanoid
+from .step.config import PlannerConfig
+from .step.controller import Controller, StepInfo
 
 __version__ = "0.1.0"
 
@@ -31,6 +32,6 @@ __all__ = [
     "HandPath", "JointError",
     "MGDDFError", "Metrics", "ParameterError", "Planner", "PlannerConfig", "RobotModelError",
     "SolverError", "StepInfo", "StepInputError", "TaskError", "Trajectory", "ball_catch",
-    "embedded_urdf", "gesture_band",
+    "embedded_urdf", "gesture_band", "humanoid",
     "load_humanoid", "margined_band", "moving_limits", "velocity_bounds",
 ]

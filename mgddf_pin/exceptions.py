@@ -68,7 +68,7 @@ class OutputError(MGDDFError):
 
 
 class ControllerUseError(MGDDFError, RuntimeError):
-    """A :class:`~mgddf_pin.controller.Controller` is used in a way it does not support:
+    """A :class:`~mgddf_pin.step.controller.Controller` is used in a way it does not support:
     stepped from two threads at once (or two controllers on one ``DualArm`` at once), copied
     or pickled. Build one controller (and one ``DualArm``) per thread instead."""
 

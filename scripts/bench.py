@@ -5,7 +5,7 @@
 
 import sys
 
-from mgddf_pin.bench import main
+from mgddf_pin.commands.bench import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -29,8 +29,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from mgddf_pin.solvers import StepProblem, make_solver  # noqa: E402
-from mgddf_pin.solvers.proxsuite_ import ProxSuiteSolver  # noqa: E402
+from mgddf_pin.step.solvers import StepProblem, make_solver
+from mgddf_pin.step.solvers.proxsuite_ import ProxSuiteSolver
 
 SOLVERS = ("proxsuite", "lvi", "rnn")
 
@@ -50,7 +50,8 @@ def load_problems(n: int, consecutive: bool = False) -> list[StepProblem]:
     if consecutive:
         log = tests._planner_problems()
         if log is None:
-            raise SystemExit("--consecutive needs the planner's problem log (mgddf_pin.planner)")
+            raise SystemExit("--consecutive needs the planner's problem log "
+                             "(mgddf_pin.loops.planner)")
         start = max(0, (len(log) - n) // 2)
         return list(log[start:start + n])
     return tests._ball_catch_problems(n)

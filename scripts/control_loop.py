@@ -54,17 +54,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from mgddf_pin import Controller, MGDDFError, ParameterError  # noqa: E402
-from mgddf_pin.bounds import gesture_band  # noqa: E402
-from mgddf_pin.cliargs import (  # noqa: E402
+from mgddf_pin import Controller, MGDDFError, ParameterError
+from mgddf_pin.commands.cliargs import (
     OneLineParser,
     add_planner_args,
     config_from_args,
     number,
     whole,
 )
-from mgddf_pin.taskfile import DEFAULT_TASK, load_task, override_trajectory  # noqa: E402
-from mgddf_pin.trajectory import excess  # noqa: E402
+from mgddf_pin.io.record import excess
+from mgddf_pin.io.taskfile import DEFAULT_TASK, load_task, override_trajectory
+from mgddf_pin.maths.bounds import gesture_band
 
 RT_RUNTIME = Path("/proc/sys/kernel/sched_rt_runtime_us")
 

@@ -8,7 +8,8 @@ section V.A, which are written in the paper's own joint conventions, are mirror 
 other on this robot.  Run it again after editing; the URDF is committed.
 
 Collision geometry (``<collision>``, for the self-collision avoidance of
-``mgddf_pin.collision``; the kinematics, inertias and visuals do not depend on it): each arm is
+``mgddf_pin.step.limits.collision``; the kinematics, inertias and visuals do not depend on it):
+each arm is
 a chain of capsules written as cylinders capped by spheres at the joints (shoulder sphere,
 upper arm, elbow sphere, elbow and forearm cylinders, wrist sphere) and two spheres for the
 hand (a box's flat faces make the distance non-smooth when two hands face each other: the

@@ -19,10 +19,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from mgddf_pin import viz  # noqa: I001
-from mgddf_pin.taskfile import run_embedded
+from mgddf_pin.commands import replay as viz
 from mgddf_pin.exceptions import MGDDFError
-from mgddf_pin.planner import PlannerConfig
+from mgddf_pin.loops.planner import PlannerConfig, run_embedded
 
 
 def main(argv: Sequence[str] | None = None) -> int:

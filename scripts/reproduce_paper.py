@@ -18,7 +18,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from mgddf_pin.compare import compare, markdown_table  # noqa: I001
+from mgddf_pin.commands.compare import compare, markdown_table
 
 # the figures the README shows (its Results section links them)
 README_FIGURES = ("group_rho2_N2.png", "fig5_adjustment.png", "fig11_ball_catch.png")

@@ -7,7 +7,7 @@ own with ``robots/cyclonedds-loopback.xml`` as ``CYCLONEDDS_URI`` (every packet 
 acts as the robot: for each rate it writes joint states (the start posture, stamped at the
 nominal tick) at that rate for ``--seconds`` (waiting on the commands until 0.3 ms before each
 tick, then spinning), and reads the commands
-back, matching each to its state by the DDS source timestamp (``mgddf_pin.ros2.node``). Per
+back, matching each to its state by the DDS source timestamp (``mgddf_pin.loops.ros2.node``). Per
 rate: states written, commands answered (a step's), safe stops (none expected), and the
 latency from writing a state to reading its command (median, 99th percentile, max) [us]. A
 rate is *held* when every state is answered and the latency stays below one period at the
@@ -43,13 +43,13 @@ from cyclonedds.core import (  # noqa: E402
     WaitSet,
 )
 
-from mgddf_pin.ros2 import dds  # noqa: E402
-from mgddf_pin.ros2 import messages as m  # noqa: E402
-from mgddf_pin.taskfile import DEFAULT_TASK, load_task  # noqa: E402
+from mgddf_pin.io.ros2 import dds
+from mgddf_pin.io.ros2 import messages as m
+from mgddf_pin.io.taskfile import DEFAULT_TASK, load_task
 
 
 def _mgddf(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "mgddf_pin.cli", *args],
+    return subprocess.Popen([sys.executable, "-m", "mgddf_pin.commands.cli", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -129,14 +129,14 @@ def lockstep(duration: float, domain: int) -> dict:
         common = ["--duration", str(duration), "--domain-id", str(domain)]
         serve = _mgddf("serve", "--play", "--timeout", "600", "--json", *common)
         try:
-            simp = subprocess.run([sys.executable, "-m", "mgddf_pin.cli", "sim", "--ros",
+            simp = subprocess.run([sys.executable, "-m", "mgddf_pin.commands.cli", "sim", "--ros",
                                    "--out", str(out), "--json", *common],
                                   capture_output=True, text=True, timeout=3600)
         finally:
             serve.send_signal(signal.SIGINT)
             served, _ = serve.communicate(timeout=60)
         s = json.loads(simp.stdout)
-        from mgddf_pin.trajectory import Trajectory
+        from mgddf_pin.io.record import Trajectory
 
         us = Trajectory.load(out).step_us
     return {"duration_s": duration, "periods": int(us.size),

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from mgddf_pin import humanoid
-from mgddf_pin.robot import DualArm, embedded_urdf
-from mgddf_pin.tasks import ball_catch
+from mgddf_pin.io import humanoid
+from mgddf_pin.maths.hand_paths import ball_catch
+from mgddf_pin.model.robot import DualArm, embedded_urdf
 
 
 @pytest.fixture(scope="session")

@@ -90,7 +90,7 @@ def run_case(case: Case, folder: Path, timeout: float = TIMEOUT_S) -> Outcome:
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "MGDDF_NO_BROWSER": "1",
            "BROWSER": "/bin/false"}
     env.pop("DISPLAY", None)
-    argv = [sys.executable, "-m", "mgddf_pin.cli", *case.argv]
+    argv = [sys.executable, "-m", "mgddf_pin.commands.cli", *case.argv]
     t0 = time.monotonic()
     with open(out, "wb") as fo, open(err, "wb") as fe:
         proc = subprocess.Popen(argv, cwd=folder, stdout=fo, stderr=fe,
@@ -181,7 +181,7 @@ def check_file(name: str) -> Callable[[Path, str], str | None]:
 
 def check_record(name: str) -> Callable[[Path, str], str | None]:
     def check(folder: Path, stdout: str) -> str | None:
-        from mgddf_pin.trajectory import Trajectory
+        from mgddf_pin.io.record import Trajectory
         p = folder / name
         try:
             Trajectory.load(p)
@@ -212,7 +212,8 @@ def base_record() -> dict[str, np.ndarray]:
         cache = Path(os.environ.get("TMPDIR", "/tmp")) / f"mgddf-fuzzio-base-{os.getuid()}.npz"
         if not cache.exists():
             tmp = cache.with_suffix(f".{os.getpid()}.npz")
-            subprocess.run([sys.executable, "-m", "mgddf_pin.cli", "run", "--duration", "0.02",
+            subprocess.run([sys.executable, "-m", "mgddf_pin.commands.cli", "run",
+                            "--duration", "0.02",
                             "--out", str(tmp)], check=True, capture_output=True, cwd=ROOT)
             os.replace(tmp, cache)
         with np.load(cache, allow_pickle=False) as z:

@@ -8,11 +8,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mgddf_pin import Controller, ParameterError, humanoid
-from mgddf_pin.cli import main
-from mgddf_pin.config import PlannerConfig
-from mgddf_pin.taskfile import run_embedded
-from mgddf_pin.viability import braking_distance, max_viable_speed
+from mgddf_pin import Controller, ParameterError
+from mgddf_pin.commands.cli import main
+from mgddf_pin.io import humanoid
+from mgddf_pin.loops.planner import run_embedded
+from mgddf_pin.maths.viability import braking_distance, max_viable_speed
+from mgddf_pin.step.config import PlannerConfig
 
 DT = 1e-3
 

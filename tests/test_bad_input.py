@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from test_robots import BENT, two_arm_urdf  # tests/ is on sys.path under pytest
 
-from mgddf_pin.cli import main
+from mgddf_pin.commands.cli import main
 from mgddf_pin.exceptions import (
     FrameError,
     GestureError,
@@ -18,9 +18,9 @@ from mgddf_pin.exceptions import (
     RobotModelError,
     TaskError,
 )
-from mgddf_pin.planner import Planner, PlannerConfig
-from mgddf_pin.robot import DualArm
-from mgddf_pin.taskfile import load_gesture, load_task
+from mgddf_pin.io.taskfile import load_gesture, load_task
+from mgddf_pin.loops.planner import Planner, PlannerConfig
+from mgddf_pin.model.robot import DualArm
 
 
 @pytest.fixture

@@ -3,7 +3,7 @@ timing is asserted: speed is measured in the bench, not tested)."""
 
 from __future__ import annotations
 
-from mgddf_pin.bench import format_table, run_bench
+from mgddf_pin.commands.bench import format_table, run_bench
 
 
 def test_bench_smoke():
@@ -34,7 +34,7 @@ def test_bench_smoke():
 def test_row_best_round_is_the_fastest_rounds_median():
     import numpy as np
 
-    from mgddf_pin.bench import Row
+    from mgddf_pin.commands.bench import Row
 
     row = Row("r", step_us=[np.array([10.0, 20.0, 30.0]), np.array([1.0, 2.0, 3.0, 4.0])])
     st = row.stats()

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mgddf_pin import controller as controller_module
-from mgddf_pin.cli import main
-from mgddf_pin.config import PROXQP_MAX_ITER, PROXQP_MAX_ITER_IN, REFERENCE_MAX_ITER
-from mgddf_pin.controller import DAQP_ITER_LIMIT, MAX_VERIFY
+from mgddf_pin.commands.cli import main
+from mgddf_pin.step import controller as controller_module
+from mgddf_pin.step.config import PROXQP_MAX_ITER, PROXQP_MAX_ITER_IN, REFERENCE_MAX_ITER
+from mgddf_pin.step.controller import DAQP_ITER_LIMIT, MAX_VERIFY
 
 ROBOTS = Path(__file__).parent.parent / "robots"
 CPU_MAX_S = 0.02  # a step's CPU time (time.thread_time), issue 26 item 4
@@ -69,7 +69,7 @@ def _run(argv: list[str], out: Path, busy: int = 0) -> np.ndarray:
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
                for _ in range(busy)]
     try:
-        res = subprocess.run([sys.executable, "-m", "mgddf_pin.cli", "run", *argv, "--out",
+        res = subprocess.run([sys.executable, "-m", "mgddf_pin.commands.cli", "run", *argv, "--out",
                               str(out)], capture_output=True, text=True, timeout=600)
         assert res.returncode == 0, res.stderr  # (exit 1: a hard limit was crossed)
     finally:

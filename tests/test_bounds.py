@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mgddf_pin.bounds import (
+from mgddf_pin.exceptions import GestureError, ParameterError
+from mgddf_pin.maths.bounds import (
     BoundParams,
     gesture_band,
     margined_band,
@@ -18,7 +19,6 @@ from mgddf_pin.bounds import (
     validate_goal_band,
     velocity_bounds,
 )
-from mgddf_pin.exceptions import GestureError, ParameterError
 
 
 def test_sigmoid_midpoint_and_ends():

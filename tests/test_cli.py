@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from mgddf_pin.cli import main
+from mgddf_pin.commands.cli import main
 
 RUN_KEYS = {
     "robot", "urdf", "left_frame", "right_frame", "method", "scheme", "steps",
@@ -67,7 +67,7 @@ def test_bad_values_exit_2_with_one_line(capsys, args, word):
 
 
 def test_console_script_exit_code_and_no_traceback():
-    proc = subprocess.run([sys.executable, "-m", "mgddf_pin.cli", "run", "--kappa", "1.5"],
+    proc = subprocess.run([sys.executable, "-m", "mgddf_pin.commands.cli", "run", "--kappa", "1.5"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1

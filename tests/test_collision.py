@@ -1,4 +1,5 @@
-"""Self-collision avoidance (mgddf_pin.collision): the damper rows, the xi bound, the runs."""
+"""Self-collision avoidance (mgddf_pin.step.limits.collision): the damper rows, the xi bound,
+the runs."""
 
 from __future__ import annotations
 
@@ -13,14 +14,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mgddf_pin.cli import main
-from mgddf_pin.collision import ROW_MARGIN, CollisionLimit, CollisionModel, CollisionWarning
-from mgddf_pin.config import PlannerConfig
-from mgddf_pin.controller import Controller
+from mgddf_pin.commands.cli import main
 from mgddf_pin.exceptions import ParameterError, SolverError, TaskError
-from mgddf_pin.robot import ROBOTS_DIR, DualArm
-from mgddf_pin.solvers import StepProblem, make_solver
-from mgddf_pin.taskfile import load_task, parse_task
+from mgddf_pin.io.taskfile import load_task, parse_task
+from mgddf_pin.model.robot import ROBOTS_DIR, DualArm
+from mgddf_pin.step.config import PlannerConfig
+from mgddf_pin.step.controller import Controller
+from mgddf_pin.step.limits.collision import (
+    ROW_MARGIN,
+    CollisionLimit,
+    CollisionModel,
+    CollisionWarning,
+)
+from mgddf_pin.step.solvers import StepProblem, make_solver
 
 HANDS_CROSS = str(ROBOTS_DIR / "hands_cross.toml")
 D_S = 0.01
@@ -130,7 +136,7 @@ def test_xi_bound_one_step_cannot_cross_security_distance(humanoid_robot, capsys
     robot = humanoid_robot
     setup = load_task(HANDS_CROSS).setup()
     # the postures of the run without avoidance, where the hands approach each other
-    from mgddf_pin.planner import Planner
+    from mgddf_pin.loops.planner import Planner
 
     traj = Planner(robot, setup.goal_lower, setup.goal_upper, setup.config).run(
         setup.path, setup.q0, duration=setup.duration)
@@ -241,8 +247,8 @@ def test_task_file_collision_table(tmp_path):
 
 
 def test_cli_flags(capsys):
-    from mgddf_pin.cli import build_parser
-    from mgddf_pin.cliargs import config_from_args
+    from mgddf_pin.commands.cli import build_parser
+    from mgddf_pin.commands.cliargs import config_from_args
 
     args = build_parser().parse_args(["run", "--collision", "--security-distance", "0.02",
                                       "--influence-distance", "0.08", "--collision-gain", "2"])
@@ -262,7 +268,7 @@ def test_default_config_has_no_rows(humanoid_robot, setup):
 
 
 def test_collision_bench_smoke():
-    from mgddf_pin.bench import format_collision_table, run_collision_bench
+    from mgddf_pin.commands.bench import format_collision_table, run_collision_bench
 
     res = run_collision_bench(rounds=1, warmup=200, pink=False)
     rows = res["rows"]
@@ -278,7 +284,7 @@ def test_min_distance_metric_equals_every_sample(path):
     """The run's ``min_collision_distance_m`` search (coarse samples, then around the lowest)
     against the distance at every sample: a sharp dip (the hands crossing) and a long flat
     minimum (the ball catch's shoulder beside the torso)."""
-    from mgddf_pin.planner import Planner
+    from mgddf_pin.loops.planner import Planner
 
     task = load_task(path)
     cfg = task.planner_config()

@@ -1,4 +1,5 @@
-"""The collision limit's guarantee (mgddf_pin.collision): no kept pair comes below ``d_s`` at
+"""The collision limit's guarantee (mgddf_pin.step.limits.collision): no kept pair comes below
+``d_s`` at
 any step of a run, on capsules and on real robots' meshes (convex hulls), and under
 acceleration limits (the braking rows), with no URDF limit crossed.
 
@@ -18,13 +19,13 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from mgddf_pin import erd
-from mgddf_pin.collision import checked_pairs_model
-from mgddf_pin.planner import Planner
-from mgddf_pin.robot import ROBOTS_DIR
-from mgddf_pin.start import chest_frame
-from mgddf_pin.taskfile import load_task, parse_task
-from mgddf_pin.tasks import HandPath
+from mgddf_pin.io.taskfile import load_task, parse_task
+from mgddf_pin.loops.planner import Planner
+from mgddf_pin.maths.hand_paths import HandPath
+from mgddf_pin.model import presets as erd
+from mgddf_pin.model.robot import ROBOTS_DIR
+from mgddf_pin.model.start_posture import chest_frame
+from mgddf_pin.step.limits.collision import checked_pairs_model
 
 D_S = 0.01
 TOL = 1e-6  # [m] the guarantee is exact up to coal's precision

@@ -7,13 +7,13 @@ import json
 
 import pytest
 
-from mgddf_pin import compare, humanoid
-from mgddf_pin.bounds import BoundParams
-from mgddf_pin.cli import main
+from mgddf_pin.commands import compare
+from mgddf_pin.commands.cli import main
 from mgddf_pin.exceptions import ParameterError
-from mgddf_pin.planner import PlannerConfig
-from mgddf_pin.taskfile import run_embedded
-from mgddf_pin.trajectory import summary
+from mgddf_pin.io import humanoid
+from mgddf_pin.io.record import summary
+from mgddf_pin.loops.planner import PlannerConfig, run_embedded
+from mgddf_pin.maths.bounds import BoundParams
 
 DURATION = 2.0
 GROUP = (2.0, 2.0)

@@ -9,13 +9,14 @@ import numpy as np
 import proxsuite
 import pytest
 
-from mgddf_pin import Controller, StepInputError, humanoid
-from mgddf_pin.bounds import BoundParams, moving_limits, velocity_bounds
-from mgddf_pin.config import solver_options
-from mgddf_pin.planner import Planner, PlannerConfig
-from mgddf_pin.robot import DualArm
-from mgddf_pin.schemes import MKE, make_scheme, objective
-from mgddf_pin.tasks import HandPath
+from mgddf_pin import Controller, StepInputError
+from mgddf_pin.io import humanoid
+from mgddf_pin.loops.planner import Planner, PlannerConfig
+from mgddf_pin.maths.bounds import BoundParams, moving_limits, velocity_bounds
+from mgddf_pin.maths.hand_paths import HandPath
+from mgddf_pin.model.robot import DualArm
+from mgddf_pin.step.config import solver_options
+from mgddf_pin.step.schemes import MKE, make_scheme, objective
 
 DATA = Path(__file__).parent / "data" / "ball_catch_v1.npz"  # saved by the planner of v0.1
 

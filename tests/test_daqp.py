@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mgddf_pin.planner import Planner, PlannerConfig
-from mgddf_pin.solvers import StepProblem, make_solver
-from mgddf_pin.tasks import HandPath
+from mgddf_pin.loops.planner import Planner, PlannerConfig
+from mgddf_pin.maths.hand_paths import HandPath
+from mgddf_pin.step.solvers import StepProblem, make_solver
 
 
 @pytest.mark.parametrize("scheme", ["mvn", "rmp"])
@@ -108,7 +108,7 @@ def test_daqp_workspace_solves_what_daqp_model_solves():
     multipliers and iteration counts."""
     import daqp
 
-    from mgddf_pin.solvers.daqp_workspace import (
+    from mgddf_pin.step.solvers.daqp_workspace import (
         UPDATE_D,
         UPDATE_M,
         UPDATE_RINV,
@@ -150,7 +150,7 @@ def test_daqp_workspace_solves_what_daqp_model_solves():
 
 def test_daqp_workspace_refuses_arrays_it_cannot_read():
     from mgddf_pin.exceptions import SolverError
-    from mgddf_pin.solvers.daqp_workspace import DAQPWorkspace
+    from mgddf_pin.step.solvers.daqp_workspace import DAQPWorkspace
 
     H, f, A, upper, lower, sense = _qp(np.random.default_rng(0))
     for bad, needle in ((dict(A=np.asfortranarray(A)), "A must be a C-contiguous"),
@@ -218,7 +218,7 @@ def test_daqp_refused_setup_is_not_converged():
     res = make_solver("daqp").solve(p)
     assert not res.converged and np.isnan(res.x).all()
     from mgddf_pin.exceptions import SolverError
-    from mgddf_pin.solvers.daqp_workspace import DAQPWorkspace
+    from mgddf_pin.step.solvers.daqp_workspace import DAQPWorkspace
 
     ws = DAQPWorkspace(-np.eye(n), np.zeros(n), np.zeros((0, n)), np.ones(n), -np.ones(n),
                        np.zeros(n, np.intc))
@@ -233,7 +233,7 @@ def test_daqp_workspace_settings_reach_the_solver():
     cap of 1 stops a solve that needs more, with DAQP's own flag for it (as daqp.Model's)."""
     import daqp
 
-    from mgddf_pin.solvers.daqp_workspace import DAQPWorkspace
+    from mgddf_pin.step.solvers.daqp_workspace import DAQPWorkspace
 
     H, f, A, upper, lower, sense = _qp(np.random.default_rng(5))
     lower[:14], upper[:14] = -0.05, 0.05  # many active bounds: several iterations

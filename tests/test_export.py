@@ -1,4 +1,4 @@
-"""Tests of ``mgddf_pin.export`` / ``mgddf export``: a real 0.2 s run of the embedded humanoid
+"""Tests of ``mgddf_pin.io.export`` / ``mgddf export``: a real 0.2 s run of the embedded humanoid
 exported to a ROS 2 bag (sqlite3), an MCAP file, an MCAP-storage bag and CSV, read back with
 rosbags' own reader and numpy; sub-sampling, locked joints, start time, accelerations, and the
 one-line errors (exit 2, nothing half-written left behind)."""
@@ -12,12 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mgddf_pin import export
-from mgddf_pin.cli import main
+from mgddf_pin.commands.cli import main
 from mgddf_pin.exceptions import ExportError, MGDDFError
-from mgddf_pin.planner import PlannerConfig
-from mgddf_pin.taskfile import run_embedded
-from mgddf_pin.trajectory import Trajectory
+from mgddf_pin.io import export
+from mgddf_pin.io.record import Trajectory
+from mgddf_pin.loops.planner import PlannerConfig, run_embedded
 
 rosbag2 = pytest.importorskip("rosbags.rosbag2")
 typesys = pytest.importorskip("rosbags.typesys")

@@ -1,4 +1,5 @@
-"""The fused step (``mgddf_pin.compiled.fused``) gives the interpreted step's commands bit for bit,
+"""The fused step (``mgddf_pin.step.compiled.fused``) gives the interpreted step's commands bit for
+bit,
 on the ball catch and under faults, and hands back every case it does not cover; the compiled
 kinematics equal Pinocchio's frame Jacobians."""
 
@@ -12,10 +13,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mgddf_pin import Controller, StepInputError
-from mgddf_pin.bounds import BoundParams
-from mgddf_pin.compiled.fused import NOT_SOLVED, PREPARED, REDO, UPDATE_FAILED
-from mgddf_pin.planner import PlannerConfig
-from mgddf_pin.tasks import HandPath
+from mgddf_pin.loops.planner import PlannerConfig
+from mgddf_pin.maths.bounds import BoundParams
+from mgddf_pin.maths.hand_paths import HandPath
+from mgddf_pin.step.compiled.fused import NOT_SOLVED, PREPARED, REDO, UPDATE_FAILED
 
 # [rad/s] fused against interpreted on runs with relaxed steps. The relaxed QPs' products
 # (numpy, ProxQP) differ in the last bit with the buffers' memory alignment, fused or not, and
@@ -264,7 +265,7 @@ def test_other_compositions_run_the_interpreted_step(setup, config):
 
 def test_a_user_box_limit_runs_the_interpreted_step(setup):
     """A box limit of the user's (here a second, tighter velocity box) is not in the kernel."""
-    from mgddf_pin.limits import VelocityLimit
+    from mgddf_pin.step.limits import VelocityLimit
 
     robot, q0, path, gl, gu = setup
     ctrl = Controller(robot, gl, gu, PlannerConfig(solver="daqp"), duration=18.0,
@@ -346,7 +347,7 @@ def test_an_unreachable_hand_path_is_relaxed_alike(setup):
 @given(st.lists(st.floats(0.0, 1.0), min_size=14, max_size=14))
 def test_compiled_inertia_and_rmp_cost_equal_their_numpy_formulas(humanoid_robot, u):
     """The kernels behind MKE's ``M`` (CRBA's upper triangle mirrored) and RMP's ``c``."""
-    from mgddf_pin.compiled.kernels import rmp_linear
+    from mgddf_pin.maths.kernels import rmp_linear
 
     r = humanoid_robot
     q = r.q_min + (r.q_max - r.q_min) * np.array(u)
@@ -364,7 +365,7 @@ def test_compiled_inertia_and_rmp_cost_equal_their_numpy_formulas(humanoid_robot
 def test_fused_step_on_other_robots_gives_the_interpreted_commands(tmp_path, name, cross):
     """example-robot-data presets (their arms reduced from the full model): the fused step
     applies and gives the interpreted step's commands on a crossing task."""
-    from mgddf_pin.taskfile import load_task
+    from mgddf_pin.io.taskfile import load_task
 
     path = tmp_path / f"{name}.toml"
     path.write_text(f"""
@@ -415,7 +416,7 @@ def test_fused_daqp_step_on_hands_cross_with_collision_relaxes_alike():
     from dataclasses import replace
     from pathlib import Path
 
-    from mgddf_pin.taskfile import load_task
+    from mgddf_pin.io.taskfile import load_task
 
     task = load_task(Path(__file__).parent.parent / "robots" / "hands_cross.toml")
     s = task.setup()

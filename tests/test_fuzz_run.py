@@ -1,7 +1,8 @@
 """Fuzz test of `mgddf run` (issue 19, "Bounded cost"): no input makes a step slow or a run run
 out of memory, and no input gives a traceback.
 
-Random task files and flag values are thrown at ``mgddf_pin.cli.main`` in-process. Every case
+Random task files and flag values are thrown at ``mgddf_pin.commands.cli.main`` in-process. Every
+case
 must end
 
 * with exit code 0, one JSON object on stdout, the URDF limits held
@@ -54,10 +55,10 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from mgddf_pin import controller as controller_module
-from mgddf_pin.cli import main
-from mgddf_pin.robot import embedded_urdf
-from mgddf_pin.taskfile import DEFAULT_TASK
+from mgddf_pin.commands.cli import main
+from mgddf_pin.io.taskfile import DEFAULT_TASK
+from mgddf_pin.model.robot import embedded_urdf
+from mgddf_pin.step import controller as controller_module
 
 BASE_S = 1.0  # fixed cost of a case: argument and file checks, URDF, start search, reach check
 PER_STEP_S = 0.02  # CPU time allowed per planned step, on average

@@ -17,12 +17,12 @@ import fuzzio
 import numpy as np
 import pytest
 
-from mgddf_pin import counts
-from mgddf_pin.cli import main
-from mgddf_pin.cliargs import dumps_json
+from mgddf_pin.checks import counts
+from mgddf_pin.checks.outputs import check_npz_output, check_output
+from mgddf_pin.commands.cli import main
+from mgddf_pin.commands.cliargs import dumps_json
 from mgddf_pin.exceptions import MGDDFError, OutputError, ParameterError, RecordError
-from mgddf_pin.outputs import check_npz_output, check_output
-from mgddf_pin.trajectory import Trajectory, limit_crossing, read_record
+from mgddf_pin.io.record import Trajectory, limit_crossing, read_record
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROL_LOOP = ROOT / "scripts" / "control_loop.py"
@@ -157,7 +157,7 @@ def test_run_json_has_the_new_figures(capsys):
         s["min_collision_distance_m"] - 0.01)
 
 
-sim = pytest.importorskip("mujoco") and __import__("mgddf_pin.sim", fromlist=["sim"])
+sim = pytest.importorskip("mujoco") and __import__("mgddf_pin.loops.sim", fromlist=["sim"])
 
 
 def test_sim_push_beyond_effort_warns_and_exits_1(capsys):
@@ -176,7 +176,7 @@ def test_sim_push_beyond_effort_warns_and_exits_1(capsys):
 
 
 def test_sim_accelerations_are_the_executed_ones():
-    from mgddf_pin.taskfile import DEFAULT_TASK, load_task
+    from mgddf_pin.io.taskfile import DEFAULT_TASK, load_task
 
     task = load_task(DEFAULT_TASK)
     task.trajectory.duration = 0.5
@@ -224,7 +224,7 @@ def test_control_loop_velocity_excess_can_fail():
 # ----------------------------------------------------------------------------- sweep
 def test_resume_retries_a_lost_run(tmp_path):
     pytest.importorskip("dask.distributed")
-    from mgddf_pin import sweep
+    from mgddf_pin.commands import sweep
 
     spec_path = tmp_path / "s.toml"
     spec_path.write_text(fuzzio.SWEEP_SMALL.format(extra="kappa = [0.8, 0.9]"))
@@ -254,7 +254,7 @@ def test_every_new_error_is_an_mgddf_error():
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from mgddf_pin.trajectory import RECORD_LAYOUT  # noqa: E402
+from mgddf_pin.io.record import RECORD_LAYOUT  # noqa: E402
 
 _DTYPES = ["<f8", "<f4", "<i8", "|u1", "|b1", "<c16", "<U8", "|S4", "<M8[s]"]
 

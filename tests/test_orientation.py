@@ -17,20 +17,23 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from mgddf_pin import Controller, erd, humanoid
-from mgddf_pin.cli import main
-from mgddf_pin.config import PlannerConfig
+from mgddf_pin import Controller
+from mgddf_pin.commands.cli import main
 from mgddf_pin.exceptions import ParameterError, TaskError
-from mgddf_pin.objectives import HandOrientationTask, OrientationPath, RelativePoseTask
-from mgddf_pin.objectives.orientation import (
+from mgddf_pin.io import humanoid
+from mgddf_pin.io.record import Trajectory
+from mgddf_pin.io.taskfile import load_task, parse_task
+from mgddf_pin.loops.planner import plan_task, run_embedded
+from mgddf_pin.model import presets as erd
+from mgddf_pin.step.config import PlannerConfig
+from mgddf_pin.step.tasks import HandOrientationTask, OrientationPath, RelativePoseTask
+from mgddf_pin.step.tasks.orientation import (
     hand_rotations,
     rotation_angle_deg,
     rotation_from_quat,
     rotation_from_rpy_deg,
 )
-from mgddf_pin.objectives.relative import relative_pose
-from mgddf_pin.taskfile import load_task, parse_task, run_embedded
-from mgddf_pin.trajectory import Trajectory
+from mgddf_pin.step.tasks.relative import relative_pose
 
 needs_erd = pytest.mark.skipif(erd.prefix() is None, reason="example-robot-data not installed")
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -123,7 +126,7 @@ def test_jacobians_on_a_robot_with_a_continuous_joint(tmp_path):
     (a continuous joint stores cos, sin): the rows still match finite differences."""
     from test_robots import BENT, two_arm_urdf  # tests/ is on sys.path under pytest
 
-    from mgddf_pin.robot import DualArm
+    from mgddf_pin.model.robot import DualArm
 
     robot = DualArm(two_arm_urdf(tmp_path / "c.urdf", kinds={"yaw": "continuous"}),
                     "l_hand", "r_hand", posture=BENT)
@@ -298,7 +301,7 @@ def test_waypoint_orientations_in_a_task_file(tmp_path):
         path.write_text(WAYPOINTS.format(mode=mode))
         task = load_task(path)
         assert task.planner_config().orientation == mode
-        robot, traj = task.plan()
+        robot, traj = plan_task(task)
         results[mode] = traj
     hard, off = results["hard"], results["off"]
     # the targets: the start rotated about world z by 20 deg (left), world x by 10 deg (right)
@@ -390,7 +393,7 @@ def axes_run():
 
 @pytest.fixture(scope="module")
 def axes_page(axes_run, tmp_path_factory):
-    from mgddf_pin import viz
+    from mgddf_pin.commands import replay as viz
 
     robot, traj = axes_run
     return viz.write_html(robot, traj, tmp_path_factory.mktemp("axes") / "axes.html")
@@ -399,7 +402,7 @@ def axes_page(axes_run, tmp_path_factory):
 def test_scene_has_hand_axes_at_the_recorded_placements(axes_run, axes_page):
     import meshcat
 
-    from mgddf_pin import viz
+    from mgddf_pin.commands import replay as viz
 
     robot, traj = axes_run
     vis = meshcat.Visualizer(window=viz._RecordingWindow())
@@ -443,7 +446,7 @@ def test_page_draws_hand_axes_that_move(axes_page, tmp_path):
 
 # ------------------------------------------------------------------------ bench
 def test_bench_has_the_orientation_rows():
-    from mgddf_pin.bench import format_table, pink_version, run_bench
+    from mgddf_pin.commands.bench import format_table, pink_version, run_bench
 
     res = run_bench(duration=1.0, rounds=1, warmup=10)
     rows = res["rows"]

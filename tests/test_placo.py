@@ -15,9 +15,9 @@ import sys
 import numpy as np
 import pytest
 
-from mgddf_pin import placo_row
-from mgddf_pin.bench import format_table, make_setup, run_bench
-from mgddf_pin.placo_row import PlacoError, find_placo_python, run_placo, run_worker
+from mgddf_pin.commands import placo_row
+from mgddf_pin.commands.bench import format_table, make_setup, run_bench
+from mgddf_pin.commands.placo_row import PlacoError, find_placo_python, run_placo, run_worker
 
 # A whole ball catch in 2 s (2000 steps): the hands go 0.06 m up, left, down and back, at up to
 # a quarter of the joints' velocity limits. PlaCo's hard tasks are met to ~6e-8 m (measured;
@@ -118,7 +118,7 @@ def test_bench_json_keys_without_placo():
 
 
 def test_bench_bad_placo_python_is_one_line():
-    out = subprocess.run([sys.executable, "-m", "mgddf_pin.cli", "bench", "--placo-python",
+    out = subprocess.run([sys.executable, "-m", "mgddf_pin.commands.cli", "bench", "--placo-python",
                           "/nonexistent/python"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()

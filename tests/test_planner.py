@@ -7,12 +7,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mgddf_pin import humanoid
-from mgddf_pin.bounds import BoundParams
-from mgddf_pin.planner import Planner, PlannerConfig
-from mgddf_pin.schemes import MKE, objective
-from mgddf_pin.tasks import ball_catch
-from mgddf_pin.trajectory import Trajectory
+from mgddf_pin.io import humanoid
+from mgddf_pin.io.record import Trajectory
+from mgddf_pin.loops.planner import Planner, PlannerConfig
+from mgddf_pin.maths.bounds import BoundParams
+from mgddf_pin.maths.hand_paths import ball_catch
+from mgddf_pin.step.schemes import MKE, objective
 
 
 def plan(robot, config, q0=None, duration=humanoid.BALL_CATCH_DURATION,

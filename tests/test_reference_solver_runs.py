@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mgddf_pin import humanoid
-from mgddf_pin.planner import Planner, PlannerConfig
-from mgddf_pin.tasks import ball_catch
+from mgddf_pin.io import humanoid
+from mgddf_pin.loops.planner import Planner, PlannerConfig
+from mgddf_pin.maths.hand_paths import ball_catch
 
 
 @pytest.mark.parametrize("solver", ["lvi", "rnn"])

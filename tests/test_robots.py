@@ -10,10 +10,10 @@ import pinocchio as pin
 import pytest
 import yourdfpy
 
-from mgddf_pin import erd
-from mgddf_pin.planner import Planner, PlannerConfig
-from mgddf_pin.robot import DEFAULT_VELOCITY_LIMIT, DualArm, embedded_urdf
-from mgddf_pin.tasks import HandPath, ball_catch
+from mgddf_pin.loops.planner import Planner, PlannerConfig
+from mgddf_pin.maths.hand_paths import HandPath, ball_catch
+from mgddf_pin.model import presets as erd
+from mgddf_pin.model.robot import DEFAULT_VELOCITY_LIMIT, DualArm, embedded_urdf
 
 INERTIAL = ('<inertial><mass value="1"/><origin xyz="0.15 0 0"/><inertia ixx="0.01" ixy="0" '
             'ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>')

@@ -1,4 +1,4 @@
-"""The controller driven by a robot's messages (mgddf_pin.ros2.live), without DDS: a real
+"""The controller driven by a robot's messages (mgddf_pin.loops.ros2.live), without DDS: a real
 Controller on the embedded humanoid, a robot that executes each command until the next
 (Euler), joint states in another order with extra joints, a clock the test advances."""
 
@@ -12,10 +12,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mgddf_pin.controller import Controller
-from mgddf_pin.ros2 import Ros2Error
-from mgddf_pin.ros2.live import START_TOL, LiveController
-from mgddf_pin.taskfile import DEFAULT_TASK, load_task
+from mgddf_pin.io.ros2 import Ros2Error
+from mgddf_pin.io.taskfile import DEFAULT_TASK, load_task
+from mgddf_pin.loops.ros2.live import START_TOL, LiveController
+from mgddf_pin.step.controller import Controller
 
 MS = 1_000_000  # [ns]
 STAMP0 = 1_734_000_000 * 10**9  # the robot's clock at the start [ns]

@@ -35,11 +35,11 @@ from cyclonedds.core import (  # noqa: E402
     WaitSet,
 )
 
-from mgddf_pin import sim  # noqa: E402
-from mgddf_pin.ros2 import dds  # noqa: E402
-from mgddf_pin.ros2 import messages as m  # noqa: E402
-from mgddf_pin.taskfile import DEFAULT_TASK, load_task  # noqa: E402
-from mgddf_pin.trajectory import Trajectory  # noqa: E402
+from mgddf_pin.io.record import Trajectory  # noqa: E402
+from mgddf_pin.io.ros2 import dds  # noqa: E402
+from mgddf_pin.io.ros2 import messages as m  # noqa: E402
+from mgddf_pin.io.taskfile import DEFAULT_TASK, load_task  # noqa: E402
+from mgddf_pin.loops import sim  # noqa: E402
 
 DURATION = 3.0  # [s] the ball catch of tests/test_sim.py: the whole gesture and path
 HANG = 300  # [s] limits that only catch a hang
@@ -58,7 +58,7 @@ def _env() -> dict:
 
 
 def _mgddf(*args: str, **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "mgddf_pin.cli", *args], env=_env(),
+    return subprocess.Popen([sys.executable, "-m", "mgddf_pin.commands.cli", *args], env=_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
@@ -171,7 +171,7 @@ def test_faults_over_dds_brake_are_counted_and_stepping_resumes():
     serve = _mgddf("serve", "--domain-id", str(d), "--json")
     try:
         bot = Robot(d)
-        from mgddf_pin.robot import load_humanoid
+        from mgddf_pin.model.robot import load_humanoid
 
         robot = load_humanoid()
         names = ["head_yaw"] + list(reversed(robot.joint_names))  # another order, an extra joint
@@ -225,7 +225,7 @@ def test_faults_over_dds_brake_are_counted_and_stepping_resumes():
     (["sim", "--ros", "--duration", "0.2", "--ros-wait", "0.5"], "no controller on DDS"),
 ])
 def test_bad_use_is_one_line_and_exit_2(capsys, args, words):
-    from mgddf_pin.cli import main
+    from mgddf_pin.commands.cli import main
 
     if "--domain-id" not in args:
         args = [*args, "--domain-id", str(_domain())]

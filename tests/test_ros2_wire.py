@@ -15,8 +15,8 @@ rosbags_typesys = pytest.importorskip("rosbags.typesys")
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from mgddf_pin.ros2 import Ros2Error, dds  # noqa: E402
-from mgddf_pin.ros2 import messages as m  # noqa: E402
+from mgddf_pin.io.ros2 import Ros2Error, dds  # noqa: E402
+from mgddf_pin.io.ros2 import messages as m  # noqa: E402
 
 STORES = [rosbags_typesys.Stores.ROS2_HUMBLE, rosbags_typesys.Stores.ROS2_JAZZY]
 BASE = {m.t.int32: "int32", m.t.uint32: "uint32", m.t.float64: "float64", m.t.byte: "byte",

@@ -15,9 +15,9 @@ from pathlib import Path
 import fuzzio
 import pytest
 
-from mgddf_pin import erd
-from mgddf_pin.cli import main
-from mgddf_pin.names import close_matches, close_names
+from mgddf_pin.checks.names import close_matches, close_names
+from mgddf_pin.commands.cli import main
+from mgddf_pin.model import presets as erd
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted((ROOT / "scripts").glob("*.py"))
@@ -25,7 +25,7 @@ URDF = ROOT / "robots" / "humanoid_upper_body.urdf"
 
 
 def _cli(args: list[str], cwd: Path, env: dict | None = None, timeout: float = 120):
-    return subprocess.run([sys.executable, "-m", "mgddf_pin.cli", *args], cwd=cwd,
+    return subprocess.run([sys.executable, "-m", "mgddf_pin.commands.cli", *args], cwd=cwd,
                           capture_output=True, text=True, timeout=timeout,
                           env=env or os.environ.copy(), stdin=subprocess.DEVNULL)
 
@@ -127,7 +127,8 @@ def test_ctrl_c_in_a_sweep_is_one_line(tmp_path):
     (tmp_path / "s.toml").write_text(fuzzio.SWEEP_SMALL.replace("starts = 0", "starts = 40")
                                      .replace("duration = 0.02", "duration = 1.0")
                                      .format(extra=""))  # 40 runs: the interrupt comes first
-    proc = subprocess.Popen([sys.executable, "-m", "mgddf_pin.cli", "sweep", "s.toml", "--out",
+    proc = subprocess.Popen([sys.executable, "-m", "mgddf_pin.commands.cli", "sweep", "s.toml",
+                             "--out",
                              "out", "--workers", "2", "--batch", "1", "--no-progress"],
                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True, start_new_session=True, preexec_fn=_default_sigint)

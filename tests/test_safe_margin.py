@@ -1,5 +1,5 @@
 """MGDDF-safe: the joint never leaves the GDDF band Theta_set(t) of eq. (18) when the conditions
-(S0)-(S3) of :func:`mgddf_pin.bounds.safe_band` hold, and a violated condition is refused.
+(S0)-(S3) of :func:`mgddf_pin.maths.bounds.safe_band` hold, and a violated condition is refused.
 
 Two levels: a pure-numpy simulation of the velocity-bound loop (eq. 34, Euler steps) with random
 joint-velocity demands inside the box -- the QP may pick anything there -- and short planner
@@ -15,8 +15,11 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from mgddf_pin import humanoid
-from mgddf_pin.bounds import (
+from mgddf_pin.exceptions import ParameterError
+from mgddf_pin.io import humanoid
+from mgddf_pin.io.record import excess
+from mgddf_pin.loops.planner import PlannerConfig, run_embedded
+from mgddf_pin.maths.bounds import (
     METHODS,
     BoundParams,
     gesture_band,
@@ -26,10 +29,6 @@ from mgddf_pin.bounds import (
     validate_safe_margin,
     velocity_bounds,
 )
-from mgddf_pin.exceptions import ParameterError
-from mgddf_pin.planner import PlannerConfig
-from mgddf_pin.taskfile import run_embedded
-from mgddf_pin.trajectory import excess
 
 TOL_RAD = math.radians(1e-6)  # 1e-6 deg
 

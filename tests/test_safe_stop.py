@@ -13,13 +13,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mgddf_pin import Controller, StepInputError, humanoid
-from mgddf_pin.bounds import BoundParams, velocity_bounds
-from mgddf_pin.config import PlannerConfig
-from mgddf_pin.controller import DAQP_ITER_LIMIT, MAX_VERIFY, ROW_TOL
+from mgddf_pin import Controller, StepInputError
 from mgddf_pin.exceptions import ParameterError
-from mgddf_pin.solvers import make_solver
-from mgddf_pin.viability import ViableBox, max_viable_speed
+from mgddf_pin.io import humanoid
+from mgddf_pin.maths.bounds import BoundParams, velocity_bounds
+from mgddf_pin.maths.viability import ViableBox, max_viable_speed
+from mgddf_pin.step.config import PlannerConfig
+from mgddf_pin.step.controller import DAQP_ITER_LIMIT, MAX_VERIFY, ROW_TOL
+from mgddf_pin.step.solvers import make_solver
 
 DT = 1e-3
 

@@ -10,11 +10,11 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from mgddf_pin import sim  # noqa: E402
-from mgddf_pin.cli import main  # noqa: E402
-from mgddf_pin.robot import load_humanoid  # noqa: E402
-from mgddf_pin.taskfile import DEFAULT_TASK, load_task  # noqa: E402
-from mgddf_pin.trajectory import Trajectory  # noqa: E402
+from mgddf_pin.commands.cli import main
+from mgddf_pin.io.record import Trajectory
+from mgddf_pin.io.taskfile import DEFAULT_TASK, load_task
+from mgddf_pin.loops import sim
+from mgddf_pin.model.robot import load_humanoid
 
 DURATION = 3.0  # [s] a short ball catch: the whole gesture and path, 3000 control periods
 
@@ -140,11 +140,11 @@ def test_missing_mujoco_names_the_extra(monkeypatch, capsys):
 
 
 def test_an_example_robot_data_preset():
-    from mgddf_pin import erd
+    from mgddf_pin.model import presets as erd
 
     if erd.prefix() is None:
         pytest.skip("example-robot-data is not installed")
-    from mgddf_pin.taskfile import RobotSpec, Task, TrajectorySpec
+    from mgddf_pin.io.taskfile import RobotSpec, Task, TrajectorySpec
 
     task = Task(robot=RobotSpec(name="baxter"), trajectory=TrajectorySpec(duration=DURATION),
                 source="test")

@@ -1,6 +1,6 @@
 """Tests of the step-QP solvers: ``lvi`` and ``rnn`` against the ProxSuite reference.
 
-The derived primal-dual form (see ``mgddf_pin/solvers/lvi.py``): ``d = [x; lam]``,
+The derived primal-dual form (see ``mgddf_pin/step/solvers/lvi.py``): ``d = [x; lam]``,
 ``Gamma = [[M, -A^T], [A, 0]]``, ``q = [c; -b]``, ``y = -lam`` in the ``base`` convention
 ``M x + c + A^T y + z = 0``.
 
@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from mgddf_pin.exceptions import SolverError
-from mgddf_pin.solvers import SolverResult, StepProblem, available_solvers, make_solver
-from mgddf_pin.solvers.lvi import LVISolver, lvi_system, projection_residual
-from mgddf_pin.solvers.proxsuite_ import ProxSuiteSolver
-from mgddf_pin.solvers.rnn import RNNSolver
+from mgddf_pin.step.solvers import SolverResult, StepProblem, available_solvers, make_solver
+from mgddf_pin.step.solvers.lvi import LVISolver, lvi_system, projection_residual
+from mgddf_pin.step.solvers.proxsuite_ import ProxSuiteSolver
+from mgddf_pin.step.solvers.rnn import RNNSolver
 
 N = 14
 REL_TOL = 1e-6  # ||x - x_ref|| <= REL_TOL * max(1, ||x_ref||)
@@ -77,10 +77,10 @@ def _complementarity(p: StepProblem, x: np.ndarray, z: np.ndarray, tol: float = 
 @functools.lru_cache(maxsize=4)
 def _planner_problems() -> tuple[StepProblem, ...]:
     """Every step problem of the planner's ball-catch run on the embedded humanoid."""
-    from mgddf_pin import humanoid
-    from mgddf_pin.planner import Planner
-    from mgddf_pin.robot import load_humanoid
-    from mgddf_pin.tasks import ball_catch
+    from mgddf_pin.io import humanoid
+    from mgddf_pin.loops.planner import Planner
+    from mgddf_pin.maths.hand_paths import ball_catch
+    from mgddf_pin.model.robot import load_humanoid
 
     robot = load_humanoid()
     q0 = humanoid.start_posture()
@@ -389,7 +389,7 @@ def test_pinocchio_fallback_problems() -> None:
 
 
 def test_proxsuite_results_are_not_overwritten_by_the_next_solve():
-    from mgddf_pin.solvers import StepProblem, make_solver
+    from mgddf_pin.step.solvers import StepProblem, make_solver
 
     rng = np.random.default_rng(7)
     s = make_solver("proxsuite")

@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 from test_robots import BENT, two_arm_urdf  # tests/ is on sys.path under pytest
 
-from mgddf_pin import erd
-from mgddf_pin.cli import main
+from mgddf_pin.commands.cli import main
 from mgddf_pin.exceptions import TaskError
-from mgddf_pin.planner import Planner, PlannerConfig
-from mgddf_pin.preflight import ReachWarning, check_reach
-from mgddf_pin.robot import DualArm
-from mgddf_pin.start import auto_start, auto_start_posture, chest_frame, start_box
-from mgddf_pin.taskfile import DEFAULT_TASK, load_task, parse_task
-from mgddf_pin.tasks import HandPath, ball_catch
+from mgddf_pin.io.taskfile import DEFAULT_TASK, load_task, parse_task
+from mgddf_pin.loops.planner import Planner, PlannerConfig, plan_task
+from mgddf_pin.maths.hand_paths import HandPath, ball_catch
+from mgddf_pin.model import presets as erd
+from mgddf_pin.model.reach import ReachWarning, check_reach
+from mgddf_pin.model.robot import DualArm
+from mgddf_pin.model.start_posture import auto_start, auto_start_posture, chest_frame, start_box
 
 needs_erd = pytest.mark.skipif(erd.prefix() is None, reason="example-robot-data not installed")
 
@@ -160,7 +160,7 @@ def test_absolute_waypoints_start_at_the_first_waypoint(tmp_path):
     path.write_text(text)
     with warnings.catch_warnings():
         warnings.simplefilter("error", ReachWarning)
-        _, traj = load_task(path).plan()
+        _, traj = plan_task(load_task(path))
     assert traj.meta["start"] == "auto"
     assert np.linalg.norm(traj.p_act[0] - first, axis=1).max() < 0.01
     m = traj.metrics()
@@ -179,7 +179,7 @@ def _planner_inputs(task, monkeypatch) -> tuple[DualArm, dict]:
         return run(self, path, q0, duration=duration, **kwargs)
 
     monkeypatch.setattr(Planner, "run", spy)
-    robot, traj = task.plan()
+    robot, traj = plan_task(task)
     got["meta"] = traj.meta
     return robot, got
 
@@ -223,7 +223,7 @@ def test_start_modes_default_and_explicit(tmp_path, capsys):
                         (["--posture", "l_elbow=0.9", "--start", "auto"], "auto")):
         out = tmp_path / f"{mode}{len(extra)}.npz"
         assert main(["run", *base, str(out), *extra]) == 0
-        from mgddf_pin.trajectory import Trajectory
+        from mgddf_pin.io.record import Trajectory
         traj = Trajectory.load(out)
         assert traj.meta["start"] == mode, extra
         robot = DualArm(urdf, "l_hand", "r_hand", {"l_elbow": 0.9} if "--posture" in extra
@@ -270,7 +270,7 @@ def test_waypoint_5m_away_warns_once_before_the_run(tmp_path, monkeypatch):
     monkeypatch.setattr(Planner, "run", spy)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        _, traj = task.plan()
+        _, traj = plan_task(task)
     reach = [w for w in caught if issubclass(w.category, ReachWarning)]
     assert seen == [len(caught)] and len(reach) == 1  # emitted before the planner ran
     text = str(reach[0].message)
@@ -286,7 +286,7 @@ def test_waypoint_5m_away_warns_once_before_the_run(tmp_path, monkeypatch):
 
 def test_waypoint_5m_away_is_one_stderr_line(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "PYTHONWARNINGS"}  # Python's defaults
-    proc = subprocess.run([sys.executable, "-m", "mgddf_pin.cli", "run",
+    proc = subprocess.run([sys.executable, "-m", "mgddf_pin.commands.cli", "run",
                            str(_far_task(tmp_path)), "--json"], capture_output=True, text=True,
                           env=env, cwd=tmp_path, timeout=120)
     assert proc.returncode == 0, proc.stderr

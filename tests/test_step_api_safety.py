@@ -16,9 +16,10 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from mgddf_pin import Controller, ControllerUseError, StepInputError, humanoid
-from mgddf_pin.config import PlannerConfig
-from mgddf_pin.robot import DualArm, embedded_urdf
+from mgddf_pin import Controller, ControllerUseError, StepInputError
+from mgddf_pin.io import humanoid
+from mgddf_pin.model.robot import DualArm, embedded_urdf
+from mgddf_pin.step.config import PlannerConfig
 
 DT = 1e-3
 
@@ -187,9 +188,9 @@ ABUSE = textwrap.dedent("""
     import copy, pickle, threading
     import numpy as np
     from mgddf_pin import Controller, ControllerUseError, StepInputError, humanoid
-    from mgddf_pin.config import PlannerConfig
-    from mgddf_pin.robot import DualArm, embedded_urdf
-    from mgddf_pin.tasks import ball_catch
+    from mgddf_pin.step.config import PlannerConfig
+    from mgddf_pin.model.robot import DualArm, embedded_urdf
+    from mgddf_pin.maths.hand_paths import ball_catch
 
     robot = DualArm(embedded_urdf(), humanoid.LEFT_FRAME, humanoid.RIGHT_FRAME)
     q0 = humanoid.start_posture()

@@ -19,12 +19,12 @@ if os.environ.get("CI") == "true":  # the [test] extra brings Dask: missing it i
 else:
     pytest.importorskip("dask.distributed")
 
-from mgddf_pin import sweep
-from mgddf_pin.cli import main
-from mgddf_pin.config import PlannerConfig
+from mgddf_pin.commands import sweep
+from mgddf_pin.commands.cli import main
 from mgddf_pin.exceptions import ParameterError, TaskError
-from mgddf_pin.taskfile import run_embedded
-from mgddf_pin.trajectory import summary
+from mgddf_pin.io.record import summary
+from mgddf_pin.loops.planner import run_embedded
+from mgddf_pin.step.config import PlannerConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -228,7 +228,7 @@ def test_killed_sweep_resumes_to_the_same_table(tmp_path):
     out = tmp_path / "killed"
     # the process path: `mgddf sweep` with one worker process, killed once rows are on disk
     proc = subprocess.Popen(
-        [sys.executable, "-m", "mgddf_pin.cli", "sweep", str(spec_path), "--out", str(out),
+        [sys.executable, "-m", "mgddf_pin.commands.cli", "sweep", str(spec_path), "--out", str(out),
          "--workers", "1", "--batch", "2", "--no-progress"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True, cwd=ROOT)
     try:

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from test_robots import two_arm_urdf  # tests/ is on sys.path under pytest
 
-from mgddf_pin import humanoid
-from mgddf_pin.cli import main
+from mgddf_pin.commands.cli import main
 from mgddf_pin.exceptions import TaskError
-from mgddf_pin.planner import PlannerConfig
-from mgddf_pin.taskfile import DEFAULT_TASK, load_gesture, load_task, parse_task
+from mgddf_pin.io import humanoid
+from mgddf_pin.io.taskfile import DEFAULT_TASK, load_gesture, load_task, parse_task
+from mgddf_pin.loops.planner import PlannerConfig, plan_task
 
 BENT_TOML = """
 [robot.posture]
@@ -90,7 +90,7 @@ def test_waypoints_relative_or_absolute(tmp_path, relative):
             f"{'true' if relative else 'false'}\nduration = 1.0\n"
             f"left = {pts[:, 0].tolist()}\nright = {pts[:, 1].tolist()}\n")
     task = load_task(write_task(tmp_path, body))
-    robot, traj = task.plan()
+    robot, traj = plan_task(task)
     assert traj.steps == 1000  # duration 1.0 s: the last waypoint is held after 0.8 s
     assert np.allclose(traj.p_des[-1], start + offs[-1])
     m = traj.metrics()
@@ -126,7 +126,7 @@ amplitude = 0.02
 def test_erd_robot_by_name_in_task_file(tmp_path):
     path = tmp_path / "baxter.toml"
     path.write_text('[robot]\nname = "baxter"\n[trajectory]\namplitude = 0.05\nduration = 1.0\n')
-    robot, traj = load_task(path).plan()
+    robot, traj = plan_task(load_task(path))
     assert robot.left_frame == "left_gripper"
     m = traj.metrics()
     assert m.max_limit_excess_deg == 0.0 and m.max_tracking_error_m < 1e-3
@@ -161,7 +161,7 @@ def test_readme_task_file_runs(tmp_path):
     block = next(b for b in blocks if "[robot]" in b)  # the task file (not the sweep spec)
     path = tmp_path / "talos_task.toml"
     path.write_text(block)
-    robot, traj = load_task(path).plan()
+    robot, traj = plan_task(load_task(path))
     m = traj.metrics()
     assert m.max_limit_excess_deg == 0.0 and m.budget_hits == 0
     assert m.max_tracking_error_m < 1e-3 and m.relaxed_steps == 0

@@ -1,4 +1,4 @@
-"""Acceleration limits with viable position bounds (mgddf_pin.viability, issue 14).
+"""Acceleration limits with viable position bounds (mgddf_pin.maths.viability, issue 14).
 
 The closed forms against brute force, then long Euler simulations (thousands of steps, real
 numpy) in which *any* command inside the box is taken -- a random point or either end, per
@@ -17,9 +17,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mgddf_pin.bounds import velocity_bounds
 from mgddf_pin.exceptions import ParameterError
-from mgddf_pin.viability import (
+from mgddf_pin.maths.bounds import velocity_bounds
+from mgddf_pin.maths.viability import (
     ViableBox,
     braking_distance,
     check_viable,

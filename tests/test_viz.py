@@ -1,4 +1,5 @@
-"""Tests of ``mgddf_pin.viz``: the replay page (rendered in headless Chromium), its size for the
+"""Tests of ``mgddf_pin.commands.replay``: the replay page (rendered in headless Chromium), its
+size for the
 embedded humanoid and for Talos (meshes), the live viewer and ``mgddf replay``.
 
 Screenshots: the page takes ``?t=SEC`` (pause at SEC s), ``gui=0`` (no controls) and
@@ -18,13 +19,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mgddf_pin import viz
-from mgddf_pin.cli import main
-from mgddf_pin.planner import Planner, PlannerConfig
-from mgddf_pin.robot import DualArm
-from mgddf_pin.taskfile import run_embedded
-from mgddf_pin.tasks import ball_catch
-from mgddf_pin.trajectory import Trajectory
+from mgddf_pin.commands import replay as viz
+from mgddf_pin.commands.cli import main
+from mgddf_pin.exceptions import RecordError
+from mgddf_pin.io.record import Trajectory
+from mgddf_pin.loops.planner import Planner, PlannerConfig, run_embedded
+from mgddf_pin.maths.hand_paths import ball_catch
+from mgddf_pin.model.robot import DualArm
 
 MAX_PAGE_BYTES = 10_000_000
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -156,7 +157,7 @@ def test_talos_page_draws_meshes(talos_run, tmp_path):
 
 def test_dae_robot_page_converts_meshes_to_fit(tmp_path):
     """Romeo's .dae meshes (8 MB of files) are converted so that an 18 s page stays small."""
-    from mgddf_pin import erd
+    from mgddf_pin.model import presets as erd
 
     try:
         r = erd.resolve("romeo")
@@ -223,10 +224,10 @@ def test_robot_from_trajectory(short_run):
     again = viz.robot_from_trajectory(traj)
     assert again.joint_names == robot.joint_names
     bad = dataclasses.replace(traj, meta={k: v for k, v in traj.meta.items() if k != "urdf"})
-    with pytest.raises(viz.VizError, match="urdf"):
+    with pytest.raises(RecordError, match="urdf"):
         viz.robot_from_trajectory(bad)
     other = dataclasses.replace(traj, joint_names=list(reversed(traj.joint_names)))
-    with pytest.raises(viz.VizError, match="same URDF"):
+    with pytest.raises(RecordError, match="same URDF"):
         viz.robot_from_trajectory(other)
 
 
@@ -276,7 +277,7 @@ def test_live_viewer_plays_and_stops_its_server():
 @pytest.fixture(scope="module")
 def crossing_run(tmp_path_factory) -> tuple[DualArm, Trajectory, Path]:
     """``robots/hands_cross.toml --collision`` (5.5 s) and its page."""
-    from mgddf_pin.robot import ROBOTS_DIR
+    from mgddf_pin.model.robot import ROBOTS_DIR
 
     out = tmp_path_factory.mktemp("cross") / "cross.npz"
     assert main(["run", str(ROBOTS_DIR / "hands_cross.toml"), "--collision",

@@ -1,0 +1,3 @@
+"""The command line and what it draws: mgddf's sub-commands, the study's figures, the replay page,
+sweeps, the benchmark.
+"""

@@ -1,0 +1,111 @@
+"""The step's arithmetic as compiled (numba) functions on arrays: pure, no allocation.
+
+Each is the one implementation of its formula. The interpreted step calls them from the task
+and limit objects (:class:`~mgddf_pin.step.tasks.HandPositionTask`, :class:`~mgddf_pin.step.limits.
+GestureLimit`, :meth:`~mgddf_pin.model.robot.DualArm.kinematics_into`); the fused step
+(:mod:`mgddf_pin.step.compiled.fused`) calls the same functions inside one compiled call. Compiled
+once, at import, for arrays of any strides, and cached on disk (numba ``cache=True``): a
+control loop never waits for the compiler.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import boolean, float64, njit, types, void
+
+# explicit signatures (any strides; inputs read-only, so a read-only array is accepted too):
+# compiled (or read from the cache) at import, never again in a control loop, whatever arrays
+# a caller passes
+_V, _M = float64[:], float64[:, :]
+_RV, _RM = types.Array(float64, 1, "A", readonly=True), types.Array(float64, 2, "A", readonly=True)
+
+
+@njit(void(_RM, _RV, _RV, _RM, _V, _M), cache=True)
+def hand_kinematics(Jt, p_left, p_right, support, p_out, J_out):
+    """Both hands' positions and LOCAL_WORLD_ALIGNED translation Jacobians from Pinocchio's
+    joint Jacobians.
+
+    Jt (n, 6): ``data.J`` transposed (column k of ``data.J``: joint k's spatial velocity
+    ``[v; w]`` at the world origin per rad/s); p_left, p_right (3,) [m]: the hand frames'
+    positions (``data.oMf[...].translation``); support (2, n): 1 where joint k moves that hand,
+    else 0. Writes ``p_out`` (6,) = [p_left | p_right] and ``J_out`` (6, n) [m/rad], three rows
+    per hand::
+
+        J_out[3h:3h+3, k] = support[h, k] (v_k + w_k x p_h)
+
+    (the velocity of the point p_h moved with the body: ``v + w x p`` for a twist at the
+    origin), which is Pinocchio's ``getFrameJacobian(..., LOCAL_WORLD_ALIGNED)[:3]``.
+    """
+    n = Jt.shape[0]
+    for h in range(2):
+        p = p_left if h == 0 else p_right
+        px, py, pz = p[0], p[1], p[2]
+        r = 3 * h
+        p_out[r], p_out[r + 1], p_out[r + 2] = px, py, pz
+        for k in range(n):
+            if support[h, k] != 0.0:
+                vx, vy, vz, wx, wy, wz = Jt[k, 0], Jt[k, 1], Jt[k, 2], Jt[k, 3], Jt[k, 4], Jt[k, 5]
+                J_out[r, k] = vx + (wy * pz - wz * py)
+                J_out[r + 1, k] = vy + (wz * px - wx * pz)
+                J_out[r + 2, k] = vz + (wx * py - wy * px)
+            else:
+                J_out[r, k] = J_out[r + 1, k] = J_out[r + 2, k] = 0.0
+
+
+@njit(void(_RV, float64, _V), cache=True)
+def hand_rhs(y, gain, b):
+    """The hands' right-hand side of eq. (32): ``b = pd_dot + K (p_d - f)`` (6,) [m/s], from
+    ``y = [p_d | pd_dot | f]`` (18,) [m, m/s, m] and the gain ``K`` [1/s]."""
+    for i in range(6):
+        b[i] = y[6 + i] + gain * (y[i] - y[12 + i])
+
+
+@njit(float64(float64, float64, float64, float64, boolean, _V), cache=True)
+def sigmoid_phi(t, tau, two_rho, dt, safe, phi):
+    """``phi(t)`` into ``phi`` (4,) and ``sigma(t)`` returned, for GDDF's sigmoid
+    ``sigma(t) = 1 / (1 + exp(-(t - tau) / rho)) = (1 + tanh((t - tau) / (2 rho))) / 2``::
+
+        phi = [sigma(t), sigma(t + dt) - sigma(t), 1 - sigma(t), 1]
+
+    ``t``, ``tau``, ``dt`` [s], ``two_rho`` = 2 rho [s]. Only MGDDF-safe (``safe``) reads the
+    middle two (the lag term and the cushion); otherwise they are left as they are (zeros).
+    """
+    x = (t - tau) / two_rho  # +-inf for a tiny rho: tanh is then +-1, no NaN
+    s = 0.5 * (1.0 + math.tanh(x))
+    phi[0] = s
+    if safe:
+        phi[1] = 0.5 * (1.0 + math.tanh((t + dt - tau) / two_rho)) - s
+        phi[2] = 0.5 * (1.0 - math.tanh(x))
+    return s
+
+
+@njit(void(_RM, _RV, _V), cache=True)
+def affine_into(G, x, out):
+    """``out = G @ x``: (r, c) by (c,) into (r,)."""
+    r, c = G.shape
+    for i in range(r):
+        v = 0.0
+        for j in range(c):
+            v += G[i, j] * x[j]
+        out[i] = v
+
+
+@njit(void(_RV, _RV, float64, _V), cache=True)
+def rmp_linear(q, q0, lam, c):
+    """RMP's linear term ``c = lambda (q - q0)`` (n,) [rad/s] for posture ``q``, start ``q0``
+    [rad] and ``lambda`` [1/s]."""
+    for i in range(q.shape[0]):
+        c[i] = lam * (q[i] - q0[i])
+
+
+@njit(void(_RM, _M), cache=True)
+def symmetric_from_upper(M, H):
+    """``H = triu(M) + triu(M, 1)^T`` (n, n): the symmetric matrix of ``M``'s upper triangle
+    (Pinocchio's CRBA fills the upper triangle of the joint-space inertia [kg m^2])."""
+    n = M.shape[0]
+    for j in range(n):
+        for i in range(j + 1):
+            v = M[i, j]
+            H[i, j] = v
+            H[j, i] = v

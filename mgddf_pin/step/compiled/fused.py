@@ -1,0 +1,269 @@
+"""The fused step: the control step after Pinocchio in one compiled call.
+
+When the hands' position task (:class:`~mgddf_pin.step.tasks.HandPositionTask`) comes first and
+the box is the default one -- the velocity limits then the moving-limit box
+(:class:`~mgddf_pin.step.limits.VelocityLimit`, :class:`~mgddf_pin.step.limits.GestureLimit`), or
+the
+acceleration limit's box (:class:`~mgddf_pin.step.limits.AccelerationLimit`) -- with MVN, RMP or
+MKE,
+on a model whose joints are the arm joints (``DualArm.plain_jacobian``), :class:`FusedStep`
+runs what :meth:`Controller.step <mgddf_pin.step.controller.Controller.step>` would run after its
+input checks, with the same compiled functions (:mod:`mgddf_pin.maths.kernels`)::
+
+    q and the targets finite, the targets nearer than 1000 km?   else REDO (the interpreted
+                                                 step: its error, or its scaled QP)
+    sigma(t) still on the moving limits' stretch?  else REDO (the interpreted step re-cuts it)
+    [p_d | pd_dot] -> y;  f, J from Pinocchio's joint Jacobians;  b = pd_dot + K (p_d - f)
+    box = clip(nu (L(t) - q), -qd_max, qd_max)       (eq. 34)
+      or, with the acceleration limit, its viable box around L(t) (viability.viable_box_into)
+    RMP: c = lambda (q - q0);  MKE: M = CRBA(q)'s upper triangle, mirrored (CRBA: before)
+      (no cost with soft tasks: the controller writes M + their rows)
+    DAQP: daqp_update_ldp + daqp_solve, warm       (else return PREPARED: see below)
+    qd = clip(x, box)                               solved: its iteration count (>= 0)
+
+PREPARED: the solve is ProxSuite's, or Python work is left before it -- further tasks
+(orientation, relative, user tasks), row limits (the collision dampers), soft costs -- which
+the controller then does in the interpreted step's order (``Controller._after_kernel``) before
+the solver's in-place solve. The kernel's order differs from the interpreted step's only in
+writing the box before those rows, and neither reads the other.
+
+What it does not cover it hands back (REDO before anything is written, NOT_SOLVED after the
+solve): the controller then runs its interpreted code for that step — the error of bad input,
+the scaled QP of a far target, the relaxation, the fallback — so there is one definition of
+each. Only the Python of the step is removed, not a case: ``tests/test_fused.py`` runs both on
+the same inputs and compares every command.
+
+The kernel reads the controller's buffers through a table of addresses (``ip``, int64) and its
+scalars from ``fp`` (float64); :class:`FusedStep` keeps every addressed array referenced, and
+is dropped by the controller's ``reset`` (rebuilt on the first step of the run).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+from numba import float64, int32, int64, njit, types
+
+from ...maths.kernels import (
+    affine_into,
+    hand_kinematics,
+    hand_rhs,
+    rmp_linear,
+    sigmoid_phi,
+    symmetric_from_upper,
+)
+from ...maths.viability import viable_box_into
+from ..solvers.daqp_workspace import UPDATE_D, UPDATE_M, UPDATE_RINV, UPDATE_V
+from .ffi import b_view, call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view
+
+REDO, NOT_SOLVED, PREPARED, UPDATE_FAILED = -2, -1, -3, -4
+# [m^2 + (m/s)^2] targets this far (|p_des|^2 + |v_des|^2) are shortened before the first
+# solve (the interpreted step's scaled QP; the controller reads it from here)
+FAR_TARGETS2 = 1e12
+
+# the address table ip (int64): sizes, then addresses
+(I_N, I_NB, I_Y, I_ROWS, I_BOUNDS, I_JT, I_TL, I_TR, I_SUPPORT, I_G, I_GX, I_VBOX, I_RAW, I_X,
+ I_DAQP, I_UPDATE, I_SOLVE, I_WORK, I_QP, I_RES, I_FLAGS, I_MASK, I_RMP, I_C, I_Q0, I_MKE,
+ I_INERTIA, I_H, I_ACC, I_GL, I_L, I_QDPREV, I_QMIN, I_QMAX, I_QDMAX, I_AMAX, I_HLO, I_HHI,
+ I_SLO, I_SHI, I_CONC, I_SIZE) = range(42)
+# the scalars fp (float64)
+F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_ADT, F_NU, F_SIZE = range(10)
+
+
+_RV = types.Array(float64, 1, "A", readonly=True)  # inputs: any strides, read-only accepted
+_RM = types.Array(float64, 2, "A", readonly=True)
+
+
+@njit(int64(float64, _RV, _RM, _RM, float64[:], int64[::1], float64[::1]), cache=True)
+def fused_step(t, q, p_des, v_des, out, ip, fp):
+    """One step (module docstring) for time ``t`` [s], posture ``q`` (n,) [rad], targets
+    ``p_des`` [m], ``v_des`` [m/s] (2, 3); the command into ``out`` (n,) [rad/s]. Returns the
+    iteration count (solved), or REDO, NOT_SOLVED, UPDATE_FAILED or PREPARED."""
+    n, nb = ip[I_N], ip[I_NB]
+    acc = 0.0
+    for i in range(2):
+        for j in range(3):
+            acc += p_des[i, j] * p_des[i, j] + v_des[i, j] * v_des[i, j]
+    if not acc < FAR_TARGETS2:  # NaN, inf or far: nothing written
+        return REDO
+    qq = 0.0
+    for i in range(n):
+        qq += q[i] * q[i]
+    if not math.isfinite(qq):  # NaN or inf in q: nothing written (the interpreted step's error)
+        return REDO
+    gx = f64_view(ip[I_GX], 4 + n)  # [phi | q] of the moving-limit box
+    s = sigmoid_phi(t, fp[F_TAU], fp[F_TWO_RHO], fp[F_DT], fp[F_SAFE] != 0.0, gx)
+    if s >= fp[F_NEXT]:  # past the stretch's end: GestureLimit._segment, in Python
+        return REDO
+    # the hands' rows: A = J(q), b = pd_dot + K (p_d - f) (twice: DAQP's lower and upper)
+    y = f64_view(ip[I_Y], 18)
+    for j in range(3):
+        y[j], y[3 + j] = p_des[0, j], p_des[1, j]
+        y[6 + j], y[9 + j] = v_des[0, j], v_des[1, j]
+    rows = f64_view2(ip[I_ROWS], 6, n)
+    hand_kinematics(f64_view2(ip[I_JT], n, 6), f64_view(ip[I_TL], 3), f64_view(ip[I_TR], 3),
+                    f64_view2(ip[I_SUPPORT], 2, n), y[12:], rows)
+    bounds = f64_view2(ip[I_BOUNDS], 2, nb)
+    hand_rhs(y, fp[F_GAIN], bounds[1, n:n + 6])
+    for i in range(6):
+        bounds[0, n + i] = bounds[1, n + i]
+    if ip[I_ACC] == 0:  # the box: nu (L(t) - q) projected onto the velocity limits
+        for i in range(n):
+            gx[4 + i] = q[i]
+        raw = f64_view2(ip[I_RAW], 2, n)
+        affine_into(f64_view2(ip[I_G], 2 * n, 4 + n), gx, raw.reshape(2 * n))
+        vbox = f64_view2(ip[I_VBOX], 2, n)
+        for r in range(2):
+            for i in range(n):
+                bounds[r, i] = min(max(raw[r, i], vbox[0, i]), vbox[1, i])
+    else:  # the acceleration limit's viable box, around L(t) = P_segment @ phi
+        L = f64_view(ip[I_L], 2 * n)
+        affine_into(f64_view2(ip[I_GL], 2 * n, 4), gx[:4], L)
+        viable_box_into(q, f64_view(ip[I_QDPREV], n), L[:n], L[n:], f64_view(ip[I_QMIN], n),
+                        f64_view(ip[I_QMAX], n), f64_view(ip[I_QDMAX], n),
+                        f64_view(ip[I_AMAX], n), fp[F_ADT], fp[F_NU], bounds[0, :n],
+                        bounds[1, :n], f64_view(ip[I_HLO], n), f64_view(ip[I_HHI], n),
+                        f64_view(ip[I_SLO], n), f64_view(ip[I_SHI], n), b_view(ip[I_CONC], n))
+    if ip[I_RMP] != 0:  # RMP's cost: c = lambda (q - q0)
+        rmp_linear(q, f64_view(ip[I_Q0], n), fp[F_LAM], f64_view(ip[I_C], n))
+    if ip[I_MKE] != 0:  # MKE's cost: M from CRBA's upper triangle (data.M, column-major)
+        symmetric_from_upper(f64_view2(ip[I_INERTIA], n, n).T, f64_view2(ip[I_H], n, n))
+    if ip[I_DAQP] == 0:
+        return PREPARED
+    if call_i_ipp(ip[I_UPDATE], int32(ip[I_MASK]), ip[I_WORK], ip[I_QP]) < 0:
+        return UPDATE_FAILED  # inconsistent bounds (lo > hi)
+    call_v_pp(ip[I_SOLVE], ip[I_RES], ip[I_WORK])
+    flags = i32_view(ip[I_FLAGS], 2)  # DAQPResult's exitflag, iter
+    if flags[0] <= 0:
+        return NOT_SOLVED
+    x = f64_view(ip[I_X], n)
+    for i in range(n):
+        out[i] = min(max(x[i], bounds[0, i]), bounds[1, i])
+    return flags[1]
+
+
+def _address(a: np.ndarray, shape: tuple[int, ...], dtype: type = np.float64,
+             order: str = "C") -> int:
+    """The data address of ``a`` after checking it is the array the kernel reads there: of
+    ``shape`` and ``dtype``, contiguous in ``order`` ("C", or "F" for Pinocchio's matrices)."""
+    contiguous = a.flags.c_contiguous if order == "C" else a.flags.f_contiguous
+    if a.shape != shape or a.dtype != dtype or not contiguous:
+        raise ValueError(f"fused step: buffer {a.shape} {a.dtype} is not an {order}-contiguous "
+                         f"{np.dtype(dtype)} array of shape {shape}")
+    return a.ctypes.data
+
+
+class FusedStep:
+    """The fused step of controller ``ctrl`` (``Controller._fuse`` checks it applies): ``call(t, q,
+    p_des, v_des, out) -> code`` runs Pinocchio's two calls and :func:`fused_step`.
+
+    ``workspace``: the DAQP workspace the solver bound to the controller's buffers, or None
+    (ProxSuite, or work left for Python before the solve: the kernel stops at PREPARED).
+    ``H_new``, ``g_new``: whether the kernel's cost changes H, g each step (the solver's
+    update flags); with soft tasks the kernel writes no cost. Holds every array whose address
+    it passes.
+    """
+
+    def __init__(self, ctrl, workspace=None) -> None:
+        robot, n = ctrl.robot, ctrl.n
+        gesture, position = ctrl.gesture, ctrl.position
+        m, d = robot.model, robot.data
+        Jt = d.J.T
+        tl = d.oMf[robot.left_frame_id].translation
+        tr = d.oMf[robot.right_frame_id].translation
+        self._gesture = gesture
+        acc = ctrl.acceleration
+        first = ctrl._first_lo_hi  # the velocity box (none with the acceleration limit)
+        self._vbox = (np.stack([first[0][0], first[1][0]]) if acc is None
+                      else np.zeros((2, n)))
+        self._support = robot.hand_support()
+        nb = ctrl._bounds.shape[1]
+        self._keep = [ctrl._rows, ctrl._bounds, ctrl._raw, position._y, gesture._G, gesture._x,
+                      Jt, tl, tr, self._vbox, self._support, workspace]
+        ip = np.zeros(I_SIZE, np.int64)
+        ip[I_N], ip[I_NB] = n, nb
+        ip[I_Y] = _address(position._y, (18,))
+        ip[I_ROWS] = _address(ctrl._rows, ctrl._rows.shape)
+        ip[I_BOUNDS] = _address(ctrl._bounds, (2, nb))
+        ip[I_JT] = _address(Jt, (n, 6))
+        ip[I_TL], ip[I_TR] = _address(tl, (3,)), _address(tr, (3,))
+        ip[I_SUPPORT] = _address(self._support, (2, n))
+        ip[I_G] = _address(gesture._G, (2 * n, 4 + n))
+        ip[I_GX] = _address(gesture._x, (4 + n,))
+        ip[I_VBOX] = _address(self._vbox, (2, n))
+        ip[I_RAW] = _address(ctrl._raw, (2, n))
+        if acc is not None:  # its box replaces the velocity and moving-limit boxes
+            b = acc._box
+            ip[I_ACC], ip[I_GL], ip[I_L] = 1, _address(gesture._Gl, (2 * n, 4)), _address(
+                acc._L, (2, n))
+            for i, a in ((I_QDPREV, acc._qd_prev), (I_QMIN, acc.q_min), (I_QMAX, acc.q_max),
+                         (I_QDMAX, acc.qd_max), (I_AMAX, acc.a_max), (I_HLO, b.hard_lo),
+                         (I_HHI, b.hard_hi), (I_SLO, b.soft_lo), (I_SHI, b.soft_hi)):
+                ip[i] = _address(a, (n,))
+            conc = b.band_conceded
+            ip[I_CONC] = _address(conc, (n,), np.bool_)
+            self._keep += [gesture._Gl, acc._L, acc._qd_prev, acc.q_min, acc.q_max, acc.qd_max,
+                           acc.a_max, b.hard_lo, b.hard_hi, b.soft_lo, b.soft_hi, conc]
+        self.result = self.x = None
+        if workspace is not None:
+            update, solve, work, qp, res = workspace.addresses()
+            ip[I_DAQP], ip[I_UPDATE], ip[I_SOLVE] = 1, update, solve
+            ip[I_WORK], ip[I_QP], ip[I_RES] = work, qp, res
+            ip[I_FLAGS] = res + workspace.result_offset("exitflag")
+            ip[I_MASK] = UPDATE_D | UPDATE_M  # the bounds and the rows, as DAQPSolver.bind
+            ip[I_X] = _address(workspace.x, (n,))
+            self.x, self.result = workspace.x, workspace.result
+        fp = np.zeros(F_SIZE)
+        fp[F_TAU], fp[F_TWO_RHO], fp[F_DT] = gesture.tau, 2.0 * gesture.rho, gesture.dt
+        fp[F_SAFE], fp[F_GAIN] = float(gesture._safe), position.gain
+        if acc is not None:
+            fp[F_ADT], fp[F_NU] = acc.dt, acc.nu
+        # the scheme's cost: MVN's never changes; RMP's c is written by the kernel; MKE's M
+        # is Pinocchio's CRBA, called before the kernel (it leaves data.J to the next call)
+        # (with soft tasks the controller writes the cost, M + their rows, in Python)
+        scheme = "" if ctrl._soft else ctrl._scheme.name
+        self.H_new, self.g_new = scheme == "mke", scheme == "rmp"
+        if scheme == "rmp":
+            q0 = ctrl._scheme.q0
+            ip[I_RMP], ip[I_C], ip[I_Q0] = 1, _address(ctrl.g, (n,)), _address(q0, (n,))
+            fp[F_LAM] = ctrl._scheme.lam
+            self._keep += [ctrl.g, q0]
+        if workspace is not None:
+            ip[I_MASK] |= (UPDATE_V if self.g_new else 0) | (UPDATE_RINV if self.H_new else 0)
+        self.ip, self.fp = ip, fp
+        self.sync()
+        cjj, ufp, kernel = pin.computeJointJacobians, pin.updateFramePlacements, fused_step
+
+        def call(t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
+                 out: np.ndarray) -> int:
+            cjj(m, d, q)
+            ufp(m, d)
+            return kernel(t, q, p_des, v_des, out, ip, fp)
+
+        if scheme == "mke":
+            crba, M = pin.crba, d.M  # d.M: a view, refreshed in place by crba
+            ip[I_MKE], ip[I_INERTIA] = 1, _address(M, (n, n), order="F")
+            ip[I_H] = _address(ctrl.H, (n, n))
+            self._keep += [M, ctrl.H]
+
+            def call_mke(t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
+                         out: np.ndarray) -> int:
+                crba(m, d, q)  # M(q) into data.M: before the joint Jacobians the kernel reads
+                return call(t, q, p_des, v_des, out)
+
+            self.call = call_mke
+        else:
+            self.call = call
+
+    def sync(self) -> None:
+        """Read the moving limits' stretch end after the interpreted step re-cut it."""
+        self.fp[F_NEXT] = self._gesture._next
+
+    def iterations(self) -> int:
+        """The last DAQP solve's iteration count (after NOT_SOLVED)."""
+        return int(self.result.iter) if self.result is not None else 0
+
+
+__all__ = ["FusedStep", "fused_step", "REDO", "NOT_SOLVED", "PREPARED", "UPDATE_FAILED"]

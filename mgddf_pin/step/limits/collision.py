@@ -1,0 +1,931 @@
+"""Self-collision avoidance between the arms and the body, as inequality rows of the step QP.
+
+**Geometry.** The URDF's ``<collision>`` elements are loaded with Pinocchio
+(``pin.buildGeomFromUrdf(full_model, urdf, COLLISION)``) on the full model and reduced with the
+geometry-aware ``pin.buildReducedModel(full_model, [geom], locked, q_ref)``, so a geometry on a
+locked link (torso, head, a gripper finger) is fixed to the body it is locked to. Meshes are
+replaced by their convex hulls. Distances, witness points and normals come from coal through
+``pin.computeDistance`` (signed: negative when two objects penetrate).
+
+**Pairs.** Every pair of geometries on different arms, and every arm geometry against every
+body geometry (a geometry that no arm joint moves: torso, head, pelvis, ...). Left out: pairs of
+*adjacent* bodies (the same joint of the full model, or a joint and its parent: a link and the
+link it hangs from, through fixed joints too), the pairs a task file lists
+(``[collision] ignore = [["a", "b"], ...]``, link or geometry names) and the pairs that
+penetrate at the start posture (structural: reported in one warning line).
+
+**The guarantee** (:meth:`CollisionLimit.verify`). Write ``d_k`` for a pair's distance at the
+posture ``q_k`` of step k, ``qd_k`` the command and ``q_(k+1) = q_k + dt qd_k`` (the planner
+integrates exactly this). The controller accepts a command only when every row limit's
+``verify`` accepts it (``Controller._accept``), else it re-solves with the corrective rows
+``verify`` wrote, then stops safely, also verified, or names the conflict
+(``info.limit_conflicts``). ``verify`` computes, with coal, the distance at ``q + dt qd`` of
+every pair whose lower bound ``d_low - R_p |dt qd| < d_s`` (``d_low``: the distance computed
+this step, or the broad phase's bound; ``R_p`` the pair's reach, below: ``|d(q') - d(q)| <=
+R_p |q' - q|`` for any two postures), and accepts iff each is ``>= min(d_s, d_k) - 1e-9 m``.
+*Claim:* in a run without a collision conflict, a kept pair with ``d_0 >= d_s`` has ``d_k >=
+d_s - 1e-9 m`` at every step, on any geometry coal computes (capsules, boxes, convex hulls), and
+a pair that started closer than ``d_s`` never gets closer. *Proof:* induction on k; the pairs
+not checked have ``d_(k+1) >= d_low - R_p |dt qd_k| >= d_s`` by the reach bound, the others
+were checked at exactly ``q_(k+1)``. (1e-9 m: coal's GJK tolerance.) The rows below make the
+first solve pass ``verify`` almost always; they carry no proof of their own beyond first order.
+
+**The velocity damper** (Faverjon & Tournassoud 1987; Kanoun 2011). For a pair ``(a, b)`` at
+distance ``d`` [m] with witness points ``p_a``, ``p_b`` and unit normal ``n`` (from ``a`` to
+``b``), ``d_dot = g qd`` with the gradient ``g = n^T (J_b(p_b) - J_a(p_a))`` [m/rad], where
+``J_x(p)`` is the translation Jacobian of the point ``p`` fixed to body ``x`` (the joint's
+LOCAL_WORLD_ALIGNED Jacobian shifted to ``p``: ``J_v + [r]_x^T J_w``, ``r = p - p_joint``). A
+pair closer than the influence distance ``d_i`` gets the row::
+
+    g qd >= -xi (d - d_s - m) / (d_i - d_s)          d < d_i
+    g qd >= 0                                         a pair that started closer than d_s,
+                                                      until it is out
+
+``d_s`` the security distance [m], ``xi`` the convergence gain [m/s], ``m`` the aim above
+``d_s`` (:data:`ROW_MARGIN`, 1 um: room for the distance's curvature; with acceleration limits
+:data:`BRAKING_RESERVE`). Without acceleration limits ``qd = 0`` meets every row of a pair
+above the aim. Each pair's *slip* ``sigma`` [m/s] is measured: how much faster its distance
+fell over the last step than its row predicted (``(d_k + dt g_k qd_k - d_(k+1)) / dt``, the
+larger of the last one and 0.9 times the previous slip); the braking rows use it (below). Asking
+it back in the damper row (tried) made the Talos swap stop safely 1484 times instead of 87 (with
+28 rows; the 24 rows kept now, fewer pairs have rows there: 1234 safe stops of 4000 steps).
+
+**Choice of xi (discrete time).** With ``d_(k+1) ~ d_k + dt d_dot_k`` the row gives ``d_(k+1) -
+d_s >= (d_k - d_s)(1 - dt xi / (d_i - d_s))``, which stays >= 0 when ``xi <= (d_i - d_s) /
+dt``; we keep a factor 2 (``xi dt <= (d_i - d_s) / 2``, checked, a one-line
+:class:`~mgddf_pin.exceptions.ParameterError`). Defaults ``d_s = 0.01 m``, ``d_i = 0.05 m``,
+``xi = 1 m/s``.
+
+**Why the meshes slipped** (issue 33; ``robots`` Talos, the hands swapped at 3 s, DAQP, before
+``verify``: 9.153 mm). Measured per step for each pair with a row, the distance at ``q_(k+1)``
+against the row's first-order prediction ``d_k + dt g_k qd_k``: median error 5e-10 m, 1st
+percentile -27 um, worst -76 um; 6172 pair-steps ended under ``d_s`` in 1817 steps, on
+``arm_left_5|arm_right_5`` (1723), ``torso_2|arm_right_2`` (1550), ``torso_2|arm_left_2``
+(1489), ``gripper_left_base|arm_right_4`` (1264). Of the 60 worst, 38 had both witness points
+on hull *edges*, the rest a vertex against a face; halving the step halved the error (order 1.0
+to 1.8 in ``h``, not 2): the convex hulls (37 to 953 vertices, triangulated) make the distance
+a minimum of smooth pieces, whose gradient jumps when the nearest features change, and the
+witness gradient over-predicts ``d`` by a first-order amount. A damper that pushes back at
+``xi (d_s - d) / (d_i - d_s)`` balances a slip ``e`` per step at ``d_s - d = e (d_i - d_s) /
+(xi dt)``: 0.8 mm for the median slip there. The embedded humanoid (capsules, spheres, a box
+torso) slips by second-order amounts only (under 0.1 um). Since then: ``verify`` makes every
+step exact and its corrective row cuts the candidate back (below).
+
+**Corrective rows** (``verify``). For a pair at ``d0 = d_low`` (>= the target ``t``) whose
+candidate lands at ``d1 < t``: across the hulls' kinks the distance along the segment from
+``q`` to ``q + dt qd`` is concave, so it stays above the secant ``d0 + s (d1 - d0)``, which
+meets ``t + m`` at ``s* = (d0 - t - m) / (d0 - d1)``. The row ``g+ qd' >= s* g+ qd`` (``g+``
+the gradient at ``q + dt qd``, used when ``g+ qd < 0``; else the candidate's own direction,
+``-qd / |qd|``) cuts the candidate back to ``s*`` along the pair's gradient and contains
+``qd' = 0``, so without acceleration limits the re-solve stays feasible. With them it asks at
+most half of what the acceleration box can push the pair apart (``c qd_(k-1) + |c| delta / 2``):
+relaxed to the braking command instead, a pair sliding along ``d_s`` (curvature) was refused
+three times and stopped in 108 steps of ``hands_cross --accel-max 5`` (9.9968 mm); so, none
+(10.000 mm). :data:`VERIFY_ROWS` rows are kept free for them (then free damper rows; then the
+pair's own damper row, or the farthest pair's).
+
+**Braking rows (acceleration limits, issue 26).** With ``|qd_k - qd_(k-1)| <= delta = a_max
+dt`` per joint, a pair that approaches fast cannot stop at once: as the joints' viable box does
+(:mod:`mgddf_pin.maths.viability`: the discrete braking distance ``D``, the stopping distance
+``F(u) = dt u + D(max(u, 0))`` of a command ``u``), the row accounts for the distance the pair
+needs to brake. Let ``v = qd_(k-1)``, ``s_i = sign(g_i)`` and ``u_i = -s_i qd_i`` joint i's
+*approach component* (>0: it closes the pair). The *braking command* ``v*_i = sign(v_i)
+max(|v_i| - delta_i, 0)`` (every joint towards rest as fast as allowed) lies in the viable box's
+hard part (acceleration, velocity, URDF viability; ``ViableBox`` proof (iii)). Continued, it
+moves joint i monotonically by at most its stopping distance, so to first order (``g``
+constant) the pair's distance along the whole stop stays above ``d_(k+1) - sum_i |g_i|
+D_i(max(u_i, 0))``. Call the state *viable* when ``sum_i |g_i| D_i(max(u_i(v), 0)) <= d_k -
+d_s``. The row asks::
+
+    sum_i |g_i| F_i(u_i(qd)) <= d - d_s - r          (braking row; r: the reserve, below)
+
+*Claim (first order):* (a) a command meeting it leaves a viable state; (b) from a viable state
+``v*`` meets it; so a run started viable (e.g. at rest) never needs more deceleration than the
+box has and never comes under ``d_s``. *Proof:* (a) ``sum |g_i| F_i(u_i) = -dt g qd + sum
+|g_i| D_i(u_i^+)`` and ``d_(k+1) = d_k + dt g qd``. (b) ``F(u - delta) = D(u)`` for ``u >=
+delta`` and ``F(u*) <= 0 = D(u)`` otherwise (viability's module doc), term by term. QED. ``F``
+is convex, so the row is written with its chord over each joint's interval ``[u_i(v) -
+delta_i, u_i(v) + delta_i]`` (the acceleration box), which lies above ``F`` there (so (a)
+holds for the linear row) and equals it at ``u_i(v*)``, an end of the interval (so (b) holds),
+except for a joint within ``delta`` of rest, whose line ``dt u`` misses ``F`` by at most ``dt
+(u - delta)`` for ``u > delta``. Every damper and braking row is finally relaxed to ``v*``
+(``l <- min(l, c v* - eps)``, ``eps <= 1e-7 m/s`` and never past ``d_s``): a no-op from a viable
+state, and otherwise the rows still admit the braking command, so they never leave the QP
+without a solution where ``v*`` is in the step's box.
+
+The first-order model is the proof's limit: the gradient changes over a stop of ``T_b = max_i
+(|v_i| + delta_i) / a_i`` seconds. Measured on ``hands_cross --accel-max 2``, the states it left
+non-viable missed by up to 53 um (median 0.8 um), so the braking rows keep a reserve ``r =``
+:data:`BRAKING_RESERVE` ``+ sigma T_b^2 / dt`` (``sigma``: the pair's measured slip, the
+curvature's share of a step, grown over the plan). Pairs within braking reach are *due* in the
+broad phase: ``d_low - d_s < R_p F(|v| + delta)`` (``|g_i| <= R_p,i``).
+
+Pairs farther than ``d_i`` (and out of braking reach) write a trivially satisfied row (zero
+row, lower bound ``-1e30``). A broad phase skips them without a distance call: a point of
+geometry ``g`` moves at most ``R_g |q_k - q_(k-1)|`` between two steps (``R_g`` (n,): its reach
+from each joint, an upper bound over all postures, :meth:`CollisionModel.reach`), so ``d - d_i``
+of a pair is bounded below by its last computed value minus the motions of both geometries
+since; coal is called only when that bound goes negative. The bound uses the measured postures,
+so it holds however the robot moved between steps.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+import pinocchio as pin
+from numba import float64, njit, types
+
+from ...exceptions import ParameterError
+from ...maths.viability import stopping_distance
+from ...model.robot import DualArm
+
+INACTIVE = -1e30  # lower bound of a row that constrains nothing
+DEFAULT_SECURITY = 0.01  # [m]
+DEFAULT_INFLUENCE = 0.05  # [m]
+DEFAULT_GAIN = 1.0  # [m/s]
+SAFETY_FACTOR = 2.0  # xi dt <= (d_i - d_s) / SAFETY_FACTOR
+GJK_TOLERANCE = 1e-9  # [m] coal's GJK tolerance (its default 1e-6 is a 1e-6 m noise)
+MAX_ROWS = 24  # rows of the collision limit: dampers, braking rows and VERIFY_ROWS
+VERIFY_ROWS = 4  # rows kept free for CollisionLimit.verify's corrective rows
+VERIFY_TOL = 1e-9  # [m] a predicted distance this far under d_s is coal's noise (accepted)
+ROW_MARGIN = 1e-6  # [m] the rows aim this far above d_s (room for the distance's curvature)
+BRAKING_RESERVE = 3e-5  # [m] the braking rows stop the pair this far above d_s
+BRAKING_SLACK = 1e-7  # [m/s] a row relaxed to the braking command leaves it this much room
+SLIP_DECAY = 0.9  # per step, of a pair's slip (how much faster d fell than its row predicted)
+
+
+class CollisionWarning(UserWarning):
+    """A one-line notice about the collision model (no geometry, structural pairs)."""
+
+
+def _warn(text: str) -> None:
+    # warn_explicit with no source line: Python prints the warning as one line
+    warnings.warn_explicit(text, CollisionWarning, "mgddf", 0,
+                           module="mgddf_pin.step.limits.collision")
+
+
+_RV = types.Array(float64, 1, "A", readonly=True)  # any strides, read-only accepted
+
+
+@njit(float64(_RV, _RV), cache=True)  # compiled at import: never inside a control step
+def _dot(a, b):
+    """``sum_i a_i b_i`` in index order: the same rounding wherever the arrays lie in memory
+    (BLAS's ``ddot`` peels to an aligned address first, so two controllers rounded apart)."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
+def _bounding_radius(geometry) -> float:
+    """Radius [m] of a sphere about the geometry's origin that holds it."""
+    kind = type(geometry).__name__
+    if kind == "Sphere":
+        return float(geometry.radius)
+    if kind in ("Cylinder", "Capsule", "Cone"):
+        return math.hypot(float(geometry.radius), float(geometry.halfLength)) + (
+            float(geometry.radius) if kind == "Capsule" else 0.0)
+    if kind == "Box":
+        return float(np.linalg.norm(np.asarray(geometry.halfSide)))
+    try:  # meshes, convex hulls: the AABB of the geometry in its own frame
+        geometry.computeLocalAABB()
+        box = geometry.aabb_local
+        corners = np.abs(np.stack([np.asarray(box.min_), np.asarray(box.max_)]))
+        return float(np.linalg.norm(corners.max(axis=0)))
+    except Exception:  # pragma: no cover - an exotic coal geometry
+        return math.inf
+
+
+class CollisionModel:
+    """The collision geometries of ``robot``'s URDF on its reduced model, and the pairs.
+
+    ignore: pairs of link (or geometry) names to leave out. Attributes: ``geom_model``,
+    ``geom_data`` (Pinocchio), ``pairs`` (K, 2) geometry indices, ``names`` the K pairs as
+    ``"a|b"`` strings, ``joints`` (K, 2) parent joints in the reduced model, ``radius`` (G,)
+    bounding radii [m]. ``empty``: no collision geometry (or no pair).
+    """
+
+    def __init__(self, robot: DualArm, ignore: Iterable[Sequence[str]] = ()) -> None:
+        self.robot = robot
+        fm = robot.full_model
+        try:
+            geom_full = pin.buildGeomFromUrdf(fm, str(robot.urdf_path), pin.GeometryType.COLLISION,
+                                              package_dirs=list(robot.package_dirs) or None)
+        except (RuntimeError, ValueError, TypeError):
+            try:
+                geom_full = pin.buildGeomFromUrdf(fm, str(robot.urdf_path),
+                                                  pin.GeometryType.COLLISION)
+            except (RuntimeError, ValueError):
+                geom_full = pin.GeometryModel()
+        full_joint = [o.parentJoint for o in geom_full.geometryObjects]
+        if robot.locked_joint_ids:
+            _, (gm,) = pin.buildReducedModel(fm, [geom_full], robot.locked_joint_ids,
+                                             robot.reference_configuration)
+        else:
+            gm = geom_full.copy()
+        self.geom_model = gm
+        for o in gm.geometryObjects:  # meshes: their convex hulls (GJK, conservative)
+            if type(o.geometry).__name__.startswith("BVHModel"):
+                try:
+                    o.geometry.buildConvexHull(True, "Qt")
+                    o.geometry = o.geometry.convex
+                except Exception:  # pragma: no cover - a mesh coal cannot hull: kept
+                    pass
+        objs = list(gm.geometryObjects)
+        G = len(objs)
+        m = robot.model
+        links = [m.frames[o.parentFrame].name if o.parentFrame < m.nframes else o.name
+                 for o in objs]
+        self.geometry_names = [o.name for o in objs]
+        self.link_names = links
+        left = {m.getJointId(n) for n in robot.joint_names[:robot.n_left]}
+        right = {m.getJointId(n) for n in robot.joint_names[robot.n_left:]}
+        side = []
+        for o in objs:
+            j = o.parentJoint
+            side.append("left" if self._on(m, j, left) else "right" if self._on(m, j, right)
+                        else "body" if j == 0 else "other")
+        ignored = set()
+        for pair in ignore:
+            a, b = (str(x) for x in pair)
+            ignored.add(frozenset((a, b)))
+        parents = list(fm.parents)
+
+        def adjacent(i: int, k: int) -> bool:
+            ja, jb = full_joint[i], full_joint[k]
+            return ja == jb or parents[ja] == jb or parents[jb] == ja
+
+        pairs = []
+        for i in range(G):
+            for k in range(i + 1, G):
+                si, sk = side[i], side[k]
+                if not ({si, sk} == {"left", "right"} or (
+                        "body" in (si, sk) and {si, sk} & {"left", "right"})):
+                    continue
+                if adjacent(i, k):
+                    continue
+                names = ((links[i], links[k]), (self.geometry_names[i], self.geometry_names[k]),
+                         (links[i], self.geometry_names[k]), (self.geometry_names[i], links[k]))
+                if any(frozenset(p) in ignored for p in names):
+                    continue
+                pairs.append((i, k))
+        self.all_pairs = np.array(pairs, int).reshape(-1, 2)
+        for i, k in pairs:
+            gm.addCollisionPair(pin.CollisionPair(int(i), int(k)))
+        self.geom_data = pin.GeometryData(gm)
+        for req in self.geom_data.distanceRequests:  # coal's 1e-6 default: 1e-6 m of noise
+            req.gjk_tolerance = GJK_TOLERANCE  # (EPA keeps its 1e-6: tighter, it fails)
+        self.radius = np.array([_bounding_radius(o.geometry) for o in objs])
+        self.empty = G == 0 or not pairs
+        self.structural: list[str] = []
+        self.set_active(np.ones(len(pairs), bool))
+
+    def reach(self) -> np.ndarray:
+        """``R`` (G, n) [m/rad, or 1 for a prismatic joint]: an upper bound, over all
+        postures, of how far a point of geometry ``g`` moves per unit of arm joint ``i``
+        (its distance from the joint: the chain's link lengths plus the geometry's origin
+        offset and bounding radius), so that every point of ``g`` moves at most
+        ``R[g] @ |q - q_prev|`` between two postures."""
+        robot, m = self.robot, self.robot.model
+        col = {m.getJointId(name): i for i, name in enumerate(robot.joint_names)}
+        objs = self.geom_model.geometryObjects
+        R = np.zeros((len(objs), robot.n))
+        for g, o in enumerate(objs):
+            length = float(np.linalg.norm(o.placement.translation)) + self.radius[g]
+            j = o.parentJoint
+            while j > 0:
+                i = col.get(j)
+                if i is not None:
+                    prismatic = m.joints[j].shortname().startswith("JointModelP")
+                    R[g, i] = 1.0 if prismatic else length
+                length += float(np.linalg.norm(m.jointPlacements[j].translation))
+                j = m.parents[j]
+        return R
+
+    @staticmethod
+    def _on(m: pin.Model, j: int, arm: set[int]) -> bool:
+        while j > 0:
+            if j in arm:
+                return True
+            j = m.parents[j]
+        return False
+
+    def set_active(self, mask: np.ndarray) -> None:
+        """Keep the pairs of ``all_pairs`` where ``mask`` is True (``pairs``, ``index``)."""
+        self.index = np.flatnonzero(mask)  # pair indices in the geometry model
+        self.pairs = self.all_pairs[self.index]
+        objs = self.geom_model.geometryObjects
+        self.joints = np.array([[objs[int(i)].parentJoint, objs[int(k)].parentJoint]
+                                for i, k in self.pairs], int).reshape(-1, 2)
+        self.names = [f"{self.link_names[i]}|{self.link_names[k]}" for i, k in self.pairs]
+
+    # ---------------------------------------------------------------- distances
+    def placements(self, data: pin.Data) -> None:
+        """Geometry placements from ``data.oMi`` (forward kinematics done)."""
+        pin.updateGeometryPlacements(self.robot.model, data, self.geom_model, self.geom_data)
+
+    def distances(self, q: np.ndarray, data: pin.Data | None = None,
+                  pairs: np.ndarray | None = None) -> np.ndarray:
+        """Signed distances [m] of the pairs ``pairs`` (indices into ``all_pairs``; default the
+        kept ones) at posture ``q`` (n,) [rad]; negative: penetration depth."""
+        robot = self.robot
+        data = data or robot.model.createData()
+        pin.forwardKinematics(robot.model, data, robot.configuration(np.asarray(q, float)))
+        self.placements(data)
+        idx = self.index if pairs is None else pairs
+        gm, gd, dist = self.geom_model, self.geom_data, pin.computeDistance
+        return np.array([dist(gm, gd, int(p)).min_distance for p in idx])
+
+    def start_check(self, q0: np.ndarray, warn: bool = True) -> np.ndarray:
+        """Leave out the pairs that penetrate at ``q0`` (structural), with one warning line
+        (when ``warn``). Returns the kept pairs' signed distances at ``q0`` [m]."""
+        self.set_active(np.ones(len(self.all_pairs), bool))
+        if self.empty:
+            return np.zeros(0)
+        d = self.distances(q0)
+        bad = d < 0
+        self.structural = [self.names[i] for i in np.flatnonzero(bad)]
+        gd = self.geom_data
+        for k in range(len(self.all_pairs)):
+            if bad[k]:
+                gd.deactivateCollisionPair(k)
+            else:
+                gd.activateCollisionPair(k)
+        if bad.any() and warn:
+            _warn(f"collision: {int(bad.sum())} pair(s) already penetrate at the start posture "
+                  f"and are left out as structural: {', '.join(self.structural[:6])}"
+                  f"{', ...' if bad.sum() > 6 else ''} (list them in [collision] ignore to "
+                  f"silence this)")
+        self.set_active(~bad)
+        return d[~bad]
+
+    def closest(self, q: np.ndarray, data: pin.Data | None = None
+                ) -> tuple[float, np.ndarray, np.ndarray, str]:
+        """The kept pair nearest at posture ``q`` (n,) [rad]: its signed distance [m]
+        (negative: penetration), the witness points on its two bodies (3,), (3,) [m, world
+        frame] and its name ``"link_a|link_b"``; ``(inf, nan, nan, "")`` without pairs."""
+        nan = np.full(3, np.nan)
+        if self.empty or not len(self.index):
+            return math.inf, nan, nan, ""
+        k, res = self._nearest(q, data or self.robot.model.createData())
+        if res is None:
+            return math.inf, nan, nan, ""
+        name = self.names[int(np.searchsorted(self.index, k))]
+        return (float(res.min_distance), np.array(res.getNearestPoint1()),
+                np.array(res.getNearestPoint2()), name)
+
+    def _nearest(self, q: np.ndarray, data: pin.Data):
+        """``(pair index, coal result)`` of the kept pair nearest at ``q`` (all active pairs
+        in one C++ call); ``(-1, None)`` when coal's EPA failed on every pair."""
+        robot, gm, gd = self.robot, self.geom_model, self.geom_data
+        k = int(pin.computeDistances(robot.model, data, gm, gd, robot.configuration(q)))
+        res = gd.distanceResults[k]
+        if not res.min_distance > -1.0:  # coal's EPA failed on it: the nearest sane pair
+            best = None
+            for p in self.index.tolist():
+                r = pin.computeDistance(gm, gd, p)
+                if r.min_distance > -1.0 and (best is None or r.min_distance < best[1]):
+                    best = (p, r.min_distance)
+            if best is None:
+                return -1, None
+            k = best[0]
+            res = pin.computeDistance(gm, gd, k)
+        return k, res
+
+    def min_distance(self, Q: np.ndarray, coarse: int = 1000,
+                     window: float = 0.02, refine: int = 20) -> float:
+        """Minimum signed distance [m] over the samples ``Q`` (S, n) and the kept pairs.
+
+        At most ``coarse`` samples are checked first (evenly spaced); then every sample next to
+        a coarse one whose distance is within ``window`` [m] of the coarse minimum (a hand moves
+        well under ``window`` between two coarse samples at the usual speeds), around at most
+        the ``refine`` lowest coarse samples (a distance that stays near its minimum for long,
+        like the ball catch's shoulder against the torso, does not refine everywhere)."""
+        if self.empty or not len(self.index) or not len(Q):
+            return math.inf
+        S, refine_max = len(Q), refine
+        stride = max(1, math.ceil(S / coarse))
+        data = self.robot.model.createData()
+
+        def nearest(q: np.ndarray) -> float:  # the distance alone (no witness points, name)
+            res = self._nearest(q, data)[1]
+            return math.inf if res is None else res.min_distance
+
+        at = np.arange(0, S, stride)
+        d = np.array([nearest(Q[s]) for s in at])
+        best = float(d.min())
+        if stride > 1:
+            around = at[d <= best + window]
+            if around.size > refine_max:  # near everywhere: around the lowest coarse samples
+                around = at[np.argsort(d, kind="stable")[:refine_max]]
+            for s in around:
+                for r in range(max(0, s - stride + 1), min(S, s + stride)):
+                    if r != s:
+                        best = min(best, nearest(Q[r]))
+        return best
+
+
+def checked_pairs_model(robot: DualArm, ignore: Iterable[Sequence[str]], q0: np.ndarray
+                        ) -> CollisionModel | None:
+    """The :class:`CollisionModel` of ``robot`` whose pairs a run's collision figures are
+    measured on: ``ignore`` left out, then the pairs penetrating at the start posture ``q0``
+    [rad] (structural, no warning); None when the geometry cannot be loaded or no pair is
+    left. For the planner's ``min_collision_distance_m`` and the replay's nearest pair."""
+    try:
+        cm = CollisionModel(robot, ignore)
+    except Exception:  # noqa: BLE001 - geometry that coal cannot load: no figure
+        return None
+    if cm.empty:
+        return None
+    cm.start_check(q0, warn=False)
+    return cm if len(cm.index) else None
+
+
+class CollisionLimit:
+    """Inequality rows ``C qd >= l``: the dampers, the braking rows and the verified next step
+    (module doc: the rows, the guarantees and their proofs).
+
+    model: the :class:`CollisionModel`; security, influence: ``d_s < d_i`` [m]; gain: ``xi``
+    [m/s]; dt: control period [s] (checks ``xi dt <= (d_i - d_s) / 2``); max_rows: the number
+    of rows in all (default :data:`MAX_ROWS`), :data:`VERIFY_ROWS` of them kept for
+    :meth:`verify`, the others at most one damper and one braking row per pair; a_max: the
+    joints' acceleration limits (n,) [rad/s^2], or None (no acceleration limit: no braking
+    rows).
+
+    **Rows.** ``rows`` is fixed: ``max_rows - VERIFY_ROWS`` rows for the dampers and braking
+    rows, then :data:`VERIFY_ROWS` rows kept free for :meth:`verify`'s corrective rows. A pair
+    that needs a row takes a free one (nearest pairs first) and keeps it while it needs it, so the
+    solver's warm start sees the same constraint in the same row from step to step; a free row
+    is a zero row with ``l = -1e30``. Each ProxQP iteration costs more with every row (89
+    candidate rows on the embedded humanoid took 4 iterations of ~25 us where 16 rows take 2.4
+    of ~12 us), hence the cap. When more rows are needed than there are, the nearest pairs get
+    them and the farther ones are not constrained that step (counted in ``dropped_steps``: 0
+    on ``robots/hands_cross.toml``, at most 18 pairs at once; Baxter's crossing had up to 34).
+
+    Reads the joint Jacobians and placements of ``robot.data`` that the hands' kinematics
+    computed in the same step; :meth:`verify` works on its own ``pin.Data`` and
+    ``pin.GeometryData``. Records per run: ``active_steps`` (steps with at least one row),
+    ``max_active`` (most pairs needing a row at once), ``min_distance`` [m] (over the pairs the
+    broad phase passed to coal), ``braking_steps`` (steps with a braking row),
+    ``verify_checks`` (candidate commands checked), ``verify_rejections`` (rejected ones: a
+    pair would have gone below ``d_s``) and ``verify_min`` [m] (the smallest predicted
+    distance of an accepted command).
+    """
+
+    name = "collision"
+
+    def __init__(self, model: CollisionModel, security: float = DEFAULT_SECURITY,
+                 influence: float = DEFAULT_INFLUENCE, gain: float = DEFAULT_GAIN,
+                 dt: float = 1e-3, max_rows: int | None = None,
+                 a_max: np.ndarray | None = None) -> None:
+        validate_collision_params(security, influence, gain, dt)
+        self.model = model
+        self.robot = model.robot
+        n = self.robot.n
+        self.d_s, self.d_i, self.xi = float(security), float(influence), float(gain)
+        self.dt = float(dt)
+        if a_max is not None:
+            a_max = np.broadcast_to(np.asarray(a_max, float), (n,)).copy()
+            if not (np.isfinite(a_max).all() and (a_max > 0).all()):
+                raise ParameterError(f"collision: acceleration limits {a_max} must be finite "
+                                     f"and > 0 rad/s^2 (one per arm joint)")
+        self.a_max = a_max
+        # rows in all: at most max_rows (the QP's size, as before verify: ProxQP's results
+        # depended on memory layout with 28 or 32 rows, not with 24), VERIFY_ROWS of them kept
+        cap = (MAX_ROWS if max_rows is None else int(max_rows)) - VERIFY_ROWS
+        self.main_rows = max(1, min(len(model.all_pairs) * (1 if a_max is None else 2), cap))
+        self.rows = self.main_rows + VERIFY_ROWS
+        # where the dampers settle above d_s [m]: with braking rows, where those stop the pair
+        self._aim = ROW_MARGIN if a_max is None else BRAKING_RESERVE
+        self._qd_prev = np.zeros(n)
+        self._clear_counts()
+        self._prepare()
+
+    def _clear_counts(self) -> None:
+        self.active_steps = self.dropped_steps = self.max_active = self.braking_steps = 0
+        self.verify_checks = self.verify_rejections = 0
+        self.min_distance = self.verify_min = math.inf
+
+    def _prepare(self) -> None:
+        cm, robot = self.model, self.robot
+        pa, pb = cm.pairs[:, 0], cm.pairs[:, 1]
+        P, n = len(pa), robot.n
+        # the pairs' motion bound: |d(q) - d(q_prev)| <= (R_a + R_b) |q - q_prev| (reach);
+        # its products by einsum, not BLAS: OpenBLAS's threaded gemv rounded differently
+        # beside busy processes (a pair due or not: a different trajectory)
+        R = self.model.reach()
+        self._Rp = np.ascontiguousarray(R[pa] + R[pb])  # (P, n)
+        self._slack = np.full(P, -1.0)  # lower bound of d - d_i; < 0: compute d
+        self._lower = np.full(P, -math.inf)  # lower bound of d at this step's q [m]
+        self._due = np.zeros(P, bool)
+        self._q_prev = np.zeros(n)
+        self._dq = np.zeros(n)
+        self._move = np.zeros(P)
+        self._fresh = True
+        self._idx_v = None if robot._identity else robot._idx_v
+        self._row_of = cm.index.copy()  # kept pair -> its index in the geometry model
+        # per kept pair, its bodies that move: (parent joint, sign, 0 for a / 1 for b); the
+        # world (joint 0) contributes nothing to a row
+        self._movers = [tuple((int(j), sign, side) for j, sign, side in
+                              ((a, -1.0, 0), (b, 1.0, 1)) if int(j) != 0)
+                        for a, b in cm.joints]
+        self._slot: dict[int, int] = {}   # kept pair -> its damper row
+        self._bslot: dict[int, int] = {}  # kept pair -> its braking row
+        self._free = list(range(self.main_rows))[::-1]
+        self._vfree = list(range(self.main_rows, self.rows))[::-1]
+        self._vused: list[int] = []  # rows written by verify this step (cleared by write)
+        self._w = np.zeros(6)             # [n | r x n] of one body, signed
+        self._wJ = np.zeros(robot.model.nv)  # its product with the body's Jacobian
+        self._row = np.zeros(robot.model.nv)  # the pair's gradient, all joints of the model
+        self._g = np.zeros(n)                 # the pair's gradient (n,) [m/rad]
+        self._started_inside: set[int] = set()  # kept pairs closer than d_s at the start
+        self._steps_active = False
+        self._slip = np.zeros(P)  # per pair: how fast d fell below its row's prediction [m/s]
+        self._pred: list[tuple[int, float, int]] = []  # (pair, d, damper row) of this step
+        self._pred_d: dict[int, float] = {}  # pair -> its predicted d at this step's q [m]
+        self._C: np.ndarray | None = None  # the rows written (read back by commit)
+        data = robot.data
+        self._jt = [data.oMi[j].translation for j in range(robot.model.njoints)]  # views
+        # verify's own kinematics and geometry data (robot.data holds this step's kinematics)
+        self._vdata = robot.model.createData()
+        self._vjt = [self._vdata.oMi[j].translation for j in range(robot.model.njoints)]
+        self._vgd = pin.GeometryData(cm.geom_model)
+        for req in self._vgd.distanceRequests:
+            req.gjk_tolerance = GJK_TOLERANCE
+        active = np.zeros(len(cm.all_pairs), bool)
+        active[cm.index] = True
+        for p in range(len(cm.all_pairs)):
+            if not active[p]:
+                self._vgd.deactivateCollisionPair(p)
+        self._qplus = np.zeros(n)
+        self._step_q = np.zeros(n)
+        if self.a_max is not None:
+            self._delta = self.a_max * self.dt  # [rad/s] the most a command changes a step
+            self._vstar = np.zeros(n)           # the braking command of this step
+            self._reach = np.zeros(n)           # per joint: F(|qd_prev| + delta) [rad]
+
+    def reset(self, q0: np.ndarray, qd0: np.ndarray) -> None:
+        d0 = self.model.start_check(q0)  # the kept pairs' distances at q0
+        self._prepare()
+        self._qd_prev[...] = qd0
+        if len(self.model.index):
+            self._started_inside = set(np.flatnonzero(d0 < self.d_s).tolist())
+        self._clear_counts()
+
+    # ------------------------------------------------------------------ the rows
+    def _gradient(self, data: pin.Data, jt: list, res, k: int, d: float) -> np.ndarray:
+        """The pair ``k``'s distance gradient ``n^T (J_b(p_b) - J_a(p_a))`` (n,) [m/rad] into
+        ``self._g`` from coal's result ``res`` (distance ``d`` [m]) and the joint Jacobians of
+        ``data`` (``jt``: its joints' origins)."""
+        m = self.robot.model
+        jac, lwa, w, wJ = pin.getJointJacobian, pin.LOCAL_WORLD_ALIGNED, self._w, self._wJ
+        # witness points; the normal (from body a to b) is (p_b - p_a) / d away from contact
+        points = (res.getNearestPoint1().tolist(), res.getNearestPoint2().tolist())
+        (ax, ay, az), (bx, by, bz) = points
+        if d > 1e-6 or d < -1e-6:
+            n0, n1, n2 = (bx - ax) / d, (by - ay) / d, (bz - az) / d
+        else:
+            n0, n1, n2 = res.normal.tolist()
+        # row = n^T (J_b(p_b) - J_a(p_a)), each J(p) = J_v + [r]_x^T J_w at the joint's
+        # Jacobian: n^T J(p) = [n | r x n]^T [J_v; J_w], one (6,) @ (6, nv) product per
+        # body that moves
+        idx_v = self._idx_v
+        g = self._g
+        row = g if idx_v is None else self._row
+        first = True
+        for j, sign, side in self._movers[k]:
+            p0, p1, p2 = points[side]
+            o0, o1, o2 = jt[j].tolist()
+            r0, r1, r2 = p0 - o0, p1 - o1, p2 - o2
+            w[:] = (sign * n0, sign * n1, sign * n2, sign * (r1 * n2 - r2 * n1),
+                    sign * (r2 * n0 - r0 * n2), sign * (r0 * n1 - r1 * n0))
+            if first:
+                w.dot(jac(m, data, j, lwa), out=row)
+                first = False
+            else:
+                w.dot(jac(m, data, j, lwa), out=wJ)
+                row += wJ
+        if first:  # both bodies fixed (kept pairs move, but do not rely on it)
+            row[...] = 0.0
+        if idx_v is not None:
+            g[...] = row[idx_v]
+        return g
+
+    def _braking_row(self, g: np.ndarray, gap: float) -> tuple[np.ndarray, float] | None:
+        """The braking row ``(c, l)`` of a pair with gradient ``g`` (n,) [m/rad] and
+        ``gap = d - d_s`` [m] (module doc, *braking rows*): ``c qd >= l`` [m/s] implies that
+        the pair, braking with every joint after this step, stays at ``d >= d_s`` (first order);
+        None when no command of the acceleration box can break it."""
+        dt, delta = self.dt, self._delta
+        a_max = self.a_max
+        s = np.sign(g)
+        u0 = -s * self._qd_prev  # each joint's approach component of the last command
+        lo, hi = u0 - delta, u0 + delta
+        F_lo = stopping_distance(lo, a_max, dt)
+        F_hi = stopping_distance(hi, a_max, dt)
+        ag = np.abs(g)
+        if _dot(ag, F_hi) <= gap:  # the fastest approach of the box still stops in time
+            return None
+        # the chord of F over [lo, hi] (>= F there, = F at the braking command lo); a joint
+        # near rest (|u0| < delta) brakes to 0, inside: the line dt u through F(0) = 0
+        slope = (F_hi - F_lo) / (hi - lo)
+        near = np.abs(u0) < delta
+        slope[near] = dt
+        cut = F_lo - slope * lo
+        cut[near] = 0.0
+        # sum |g_i| (slope_i u_i + cut_i) <= gap with u_i = -s_i qd_i, divided by dt
+        c = g * slope * (1.0 / dt)
+        return c, (_dot(ag, cut) - gap) / dt
+
+    def write(self, t: float, q: np.ndarray, C: np.ndarray, l: np.ndarray) -> None:
+        """Rows ``C`` (rows, n) [m/rad] and lower bounds ``l`` (rows,) [m/s] at posture ``q``."""
+        cm, robot = self.model, self.robot
+        m, data = robot.model, robot.data
+        gm, gd = cm.geom_model, cm.geom_data
+        pin.updateGeometryPlacements(m, data, gm, gd)
+        for r in self._vused:  # the corrective rows of the last step's verify
+            C[r] = 0.0
+            l[r] = INACTIVE
+            (self._vfree if r >= self.main_rows else self._free).append(r)
+        self._vused.clear()
+        # broad phase: a pair's d - d_i bound, lowered by how far q moved since the last step
+        slack, dq, lower = self._slack, self._dq, self._lower
+        if self._fresh:
+            slack[...] = -1.0
+            self._fresh = False
+        else:
+            np.subtract(q, self._q_prev, out=dq)
+            np.abs(dq, out=dq)
+            np.einsum("ij,j->i", self._Rp, dq, out=self._move)  # (not BLAS: _prepare)
+            slack -= self._move
+        self._q_prev[...] = q
+        d_i, d_s = self.d_i, self.d_s
+        accel = self.a_max is not None
+        if accel:  # the pairs within braking reach of d_s are due too (module doc)
+            v = self._qd_prev
+            np.abs(v, out=self._reach)
+            self._reach += self._delta
+            reach = np.einsum("ij,j->i", self._Rp,
+                              stopping_distance(self._reach, self.a_max, self.dt))
+            extra = reach - (d_i - d_s)
+            np.less(slack, extra, out=self._due)
+            vs = self._vstar  # the braking command: each joint towards rest
+            np.abs(v, out=vs)
+            vs -= self._delta
+            np.maximum(vs, 0.0, out=vs)
+            vs *= np.sign(v)
+        else:
+            np.less(slack, 0.0, out=self._due)
+        np.add(slack, d_i, out=lower)
+        due = self._due.nonzero()[0]
+        inside = []
+        d_min = math.inf
+        pred, slip = self._pred_d, self._slip
+        self._C = C
+        if due.size:
+            dist = pin.computeDistance
+            row_of = self._row_of
+            for k in due.tolist():
+                res = dist(gm, gd, int(row_of[k]))
+                d = res.min_distance
+                if d <= -1.0:  # (coal reports -1.8e308 when its EPA fails: no row)
+                    slack[k] = -1.0
+                    continue
+                lower[k] = d
+                p = pred.get(k)
+                if p is not None:  # the last step's first-order prediction against d
+                    e = (p - d) / self.dt
+                    slip[k] = e if e > SLIP_DECAY * slip[k] else SLIP_DECAY * slip[k]
+                if d < d_i or (accel and d - d_s < reach[k]):
+                    inside.append((d, k, res))
+                    slack[k] = min(d - d_i, -1e-12) if d < d_i else d - d_i
+                    if d < d_min:
+                        d_min = d
+                else:
+                    slack[k] = d - d_i
+        pred.clear()
+        self._write_rows(inside, C, l, d_min)
+
+    def _write_rows(self, inside: list, C: np.ndarray, l: np.ndarray, d_min: float) -> None:
+        """The damper (and braking) rows of the pairs ``inside`` (``(d, k, coal result)``):
+        the rows of the pairs that no longer need them freed first, then the nearest pairs'
+        rows written, at most ``main_rows``."""
+        slot, bslot, free = self._slot, self._bslot, self._free
+        d_i, d_s, rows = self.d_i, self.d_s, self.main_rows
+        count = len(inside)
+        if count > self.max_active:
+            self.max_active = count
+        inside.sort(key=lambda e: e[0])
+        data, jt = self.robot.data, self._jt
+        dropped = braking = False
+        if self.a_max is None:  # a damper row per pair (all of them inside d_i)
+            dropped = count > rows
+            del inside[rows:]
+            wanted = None
+            keep, bkeep = {e[1] for e in inside}, set()
+        else:  # the damper inside d_i, and a braking row where one can bind
+            wanted = []
+            # a pair whose distance fell faster than its row predicted (the distance's
+            # curvature, measured) falls faster still over a braking plan of T_b seconds made
+            # with a constant gradient: its braking rows keep slip T_b^2 / dt more room
+            v = self._reach  # |qd_prev| + delta (write)
+            t_b = float((v / self.a_max).max())
+            curve, slip = t_b * t_b / self.dt, self._slip
+            for d, k, res in inside:
+                if len(wanted) >= rows:
+                    dropped = True
+                    break
+                g = self._gradient(data, jt, res, k, d)
+                if d < d_i:
+                    wanted.append((0, k, d, g.copy()))
+                if d >= d_s or k not in self._started_inside:
+                    b = self._braking_row(g, d - d_s - BRAKING_RESERVE - curve * slip[k])
+                    if b is not None:
+                        if len(wanted) < rows:
+                            wanted.append((1, k, d, (*b, _dot(g, self._vstar))))
+                            braking = True
+                        else:
+                            dropped = True
+            keep = {e[1] for e in wanted if e[0] == 0}
+            bkeep = {e[1] for e in wanted if e[0] == 1}
+        for table, kept in ((slot, keep), (bslot, bkeep)):
+            if table and kept != table.keys():  # most steps: the same pairs stay
+                for k in [k for k in table if k not in kept]:
+                    r = table.pop(k)
+                    C[r] = 0.0
+                    l[r] = INACTIVE
+                    free.append(r)
+        if wanted is None:
+            for d, k, res in inside:
+                self._write_damper(k, d, self._gradient(data, jt, res, k, d), C, l)
+        else:
+            vstar = self._vstar
+            for kind, k, d, x in wanted:
+                if kind == 0:
+                    self._write_damper(k, d, x, C, l)
+                    continue
+                c, lb, rate = x
+                r = bslot.get(k)
+                if r is None:
+                    r = bslot[k] = free.pop()
+                C[r] = c
+                l[r] = min(lb, _dot(c, vstar) - self._room(d, rate))  # (a no-op when viable)
+        self._steps_active = bool(slot or bslot)
+        if not count:
+            return
+        if d_min < self.min_distance:
+            self.min_distance = d_min
+        self.braking_steps += braking
+        self.dropped_steps += dropped
+
+    def _room(self, d: float, rate: float) -> float:
+        """How far [m/s] a row relaxed to the braking command lets the pair (at ``d`` [m],
+        whose distance changes at ``rate`` [m/s] under that command) approach beyond it:
+        :data:`BRAKING_SLACK` (a solver's room around a single point), at most half of what
+        the braking command leaves above ``d_s`` after the step."""
+        return min(BRAKING_SLACK, max(d - self.d_s + self.dt * rate, 0.0) * (0.5 / self.dt))
+
+    def _write_damper(self, k: int, d: float, g: np.ndarray, C: np.ndarray,
+                      l: np.ndarray) -> None:
+        """The damper row of pair ``k`` at distance ``d`` [m] with gradient ``g`` (n,)."""
+        r = self._slot.get(k)
+        if r is None:
+            r = self._slot[k] = self._free.pop()
+        C[r] = g
+        d_s = self.d_s
+        if d < d_s and k in self._started_inside:
+            lb = 0.0
+        else:
+            lb = -self.xi / (self.d_i - d_s) * (d - d_s - self._aim)
+            if d >= d_s and self._started_inside:
+                self._started_inside.discard(k)
+        if self.a_max is not None:  # never more braking than the braking command gives
+            rate = _dot(g, self._vstar)
+            lb = min(lb, rate - self._room(d, rate))
+        l[r] = lb
+        self._pred.append((k, d, r))
+
+    # ------------------------------------------------------------------ the check
+    def verify(self, q: np.ndarray, qd: np.ndarray, C_rows: np.ndarray,
+               l_rows: np.ndarray) -> bool:
+        """Accept the candidate command ``qd`` (n,) [rad/s] at posture ``q`` (n,) [rad] iff
+        no pair comes below ``d_s`` at ``q + dt qd`` (coal's distance there; the pairs the
+        motion bound cannot exclude). Otherwise write, for each pair that would, a corrective
+        row (its distance linearised at ``q + dt qd``: module doc) into free rows of
+        ``C_rows``, ``l_rows`` (the views :meth:`write` got this step) and return False."""
+        self.verify_checks += 1
+        dt, d_s = self.dt, self.d_s
+        step = self._step_q
+        np.multiply(qd, dt, out=step)
+        qplus = self._qplus
+        np.add(q, step, out=qplus)
+        np.abs(step, out=step)
+        bound = self._lower - np.einsum("ij,j->i", self._Rp, step)  # d(q + dt qd) >= it
+        cand = np.flatnonzero(bound < d_s)
+        if not cand.size:
+            return True
+        robot, cm = self.robot, self.model
+        m, vdata, gm, vgd = robot.model, self._vdata, cm.geom_model, self._vgd
+        config = robot.configuration(qplus)
+        pin.forwardKinematics(m, vdata, config)
+        pin.updateGeometryPlacements(m, vdata, gm, vgd)
+        dist, row_of = pin.computeDistance, self._row_of
+        failed = []
+        lowest = math.inf
+        for k in cand.tolist():
+            res = dist(gm, vgd, int(row_of[k]))
+            d = res.min_distance
+            if d <= -1.0:  # coal's EPA failed: no figure, no row
+                continue
+            # a pair above d_s stays above it; one below it (a start inside, a conceded
+            # step) may not get closer (the lower bound is d itself for the pairs near d_s)
+            target = min(d_s, self._lower[k])
+            if d < target - VERIFY_TOL:
+                failed.append((d, k, res, target))
+            elif d < lowest:
+                lowest = d
+        if not failed:
+            if lowest < self.verify_min:
+                self.verify_min = lowest
+            return True
+        self.verify_rejections += 1
+        pin.computeJointJacobians(m, vdata, config)  # (its forward kinematics: the same oMi)
+        failed.sort(key=lambda e: e[0])
+        accel = self.a_max is not None
+        for d, k, res, target in failed:
+            r = self._corrective_row()
+            if r is None:  # no row left: the pair's own damper row gives way, else the
+                r = self._slot.get(k)  # farthest pair's (write rewrites both next step)
+                if r is None:
+                    taken = {int(row) for row in self._vused}
+                    rest = [(self._lower[j], row) for j, row in self._slot.items()
+                            if row not in taken]
+                    if not rest:
+                        break
+                    r = max(rest)[1]
+            g = self._gradient(vdata, self._vjt, res, k, d)
+            # the secant along the candidate: d(q + s dt qd) >= d0 + s (d - d0) on [0, 1]
+            # where d is concave (the kinks of convex polytopes are); it meets the target
+            # at s* below, so the row lets the pair come that far along g (at q + dt qd)
+            d0 = self._lower[k]
+            s = min(max((d0 - target - ROW_MARGIN) / (d0 - d), 0.0), 1.0)
+            gq = _dot(g, qd)
+            if gq < 0.0:
+                C_rows[r] = g
+                lb = s * gq
+            else:  # g sees no approach (a kink): the candidate's own direction, shortened
+                norm = math.sqrt(_dot(qd, qd))
+                np.multiply(qd, -1.0 / norm, out=C_rows[r])
+                g = C_rows[r]
+                lb = -s * norm
+            if accel:  # at most half of what the acceleration box can push the pair apart
+                rate = _dot(g, self._qd_prev) + 0.5 * _dot(np.abs(g), self._delta)
+                lb = min(lb, rate)
+            l_rows[r] = lb
+        return False
+
+    def _corrective_row(self) -> int | None:
+        """A row for verify: a reserved one, else a free damper row; None when none is left."""
+        pool = self._vfree or self._free
+        if not pool:
+            return None
+        r = pool.pop()
+        self._vused.append(r)
+        return r
+
+    def commit(self, qd: np.ndarray) -> None:
+        self._qd_prev[...] = qd
+        if self._pred:  # each damper row's prediction of its pair's next distance
+            C, dt, pred, vused = self._C, self.dt, self._pred_d, self._vused
+            for k, d, r in self._pred:
+                if r not in vused:
+                    pred[k] = d + dt * _dot(C[r], qd)
+            self._pred.clear()
+        self.active_steps += self._steps_active
+
+
+def validate_collision_params(security: float, influence: float, gain: float,
+                              dt: float) -> None:
+    """Raise :class:`ParameterError` unless ``0 <= d_s < d_i``, ``xi > 0`` and
+    ``xi dt <= (d_i - d_s) / 2`` (the module doc's one-step condition)."""
+    for name, v in (("security_distance", security), ("influence_distance", influence),
+                    ("collision_gain", gain)):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ParameterError(f"{name} = {v!r} must be a finite number")
+    if security < 0:
+        raise ParameterError(f"security_distance = {security:g} m must be >= 0")
+    if not influence > security:
+        raise ParameterError(f"influence_distance = {influence:g} m must be larger than "
+                             f"security_distance = {security:g} m")
+    if gain <= 0:
+        raise ParameterError(f"collision_gain = {gain:g} m/s must be > 0")
+    bound = (influence - security) / (SAFETY_FACTOR * dt)
+    if gain > bound:
+        raise ParameterError(
+            f"collision_gain = {gain:g} m/s is too large for dt = {dt:g} s: one Euler step "
+            f"could cross the security distance (need xi dt <= (d_i - d_s) / 2); lower it to "
+            f"<= {bound:g} m/s or widen influence_distance - security_distance")
