@@ -8,14 +8,13 @@ section V.A, which are written in the paper's own joint conventions, are mirror 
 other on this robot.  Run it again after editing; the URDF is committed.
 
 Collision geometry (``<collision>``, for the self-collision avoidance of
-``mgddf_pin.step.limits.collision``; the kinematics, inertias and visuals do not depend on it):
-each arm is
-a chain of capsules written as cylinders capped by spheres at the joints (shoulder sphere,
-upper arm, elbow sphere, elbow and forearm cylinders, wrist sphere) and two spheres for the
-hand (a box's flat faces make the distance non-smooth when two hands face each other: the
-velocity damper's witness points then miss the corner that approaches); the
-torso is a box 6 cm narrower than its visual (the shoulders sit on its edge: with the full
-width the upper arms would touch it in every posture), the head a sphere, the pelvis a box.
+``mgddf_pin.step.limits.collision``; the kinematics, inertias and visuals do not depend on it): each
+arm is a chain of capsules written as cylinders capped by spheres at the joints (shoulder sphere,
+upper arm, elbow sphere, elbow and forearm cylinders, wrist sphere) and two spheres for the hand (a
+box's flat faces make the distance non-smooth when two hands face each other: the velocity damper's
+witness points then miss the corner that approaches); the torso is a box 6 cm narrower than its
+visual (the shoulders sit on its edge: with the full width the upper arms would touch it in every
+posture), the head a sphere, the pelvis a box.
 
     python scripts/make_humanoid_urdf.py            # writes robots/humanoid_upper_body.urdf
     python scripts/make_humanoid_urdf.py --check    # exit 1 if the committed file is stale

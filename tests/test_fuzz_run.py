@@ -2,8 +2,7 @@
 out of memory, and no input gives a traceback.
 
 Random task files and flag values are thrown at ``mgddf_pin.commands.cli.main`` in-process. Every
-case
-must end
+case must end
 
 * with exit code 0, one JSON object on stdout, the URDF limits held
   (``max_limit_excess_deg == 0``) and a ``budget_hits`` metric, or

@@ -155,12 +155,9 @@ def test_unknown_keys_are_named_with_the_valid_ones(table, key):
         parse_task(tomllib.loads(table), Path("."), "t.toml")
 
 
-def test_readme_task_file_runs(tmp_path):
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    blocks = [b.split("```", 1)[0] for b in text.split("```toml\n")[1:]]
-    block = next(b for b in blocks if "[robot]" in b)  # the task file (not the sweep spec)
-    path = tmp_path / "talos_task.toml"
-    path.write_text(block)
+def test_shipped_talos_task_file_runs():
+    """robots/talos_task.toml, the task file the docs show (docs/commands/run.md includes it)."""
+    path = Path(__file__).resolve().parents[1] / "robots" / "talos_task.toml"
     robot, traj = plan_task(load_task(path))
     m = traj.metrics()
     assert m.max_limit_excess_deg == 0.0 and m.budget_hits == 0

@@ -5,23 +5,23 @@ turns into a count of steps, substeps, frames, sweep runs or processes, and the 
 the time and memory a command takes. Every such count goes through :func:`check_count` with its
 limit below, before any list or array of that size is built or any loop starts:
 
-====================  =============================  ==========================================
-limit                 value                          why
-====================  =============================  ==========================================
-``MAX_STEPS``         1e8 control steps              about an hour of planning at 30 us a step;
-                                                     the step-time record is 0.8 GB
-``MAX_SUBSTEPS``      1000 physics steps per period  MuJoCo's step is ~5-20 us: <= 20 ms of
-                                                     physics per control period
-``MAX_PHYSICS_STEPS`` 1e8 physics steps in a run     about half an hour of MuJoCo
-``MAX_FRAMES``        20 000 animation frames        a page of ~200 MB; 13 min at 25 frames/s
-``MAX_RUNS``          1e5 sweep runs                 their plans (~100 MB) are built at once;
-                                                     ~80 CPU-hours at 3 s a run
-``MAX_AXIS_VALUES``   1e5 values on one sweep axis   a range is built as an array
-``MAX_WORKERS``       4 x the CPU count (>= 8)       more processes than cores only add memory
-``MAX_RECORD_BYTES``  4 GiB (and half the memory     a record read by ``replay`` / ``export``
-                      available)
-``MAX_ROUNDS``        1000 bench rounds              every round runs every row of the bench
-====================  =============================  ==========================================
+======================  =============================  ==========================================
+limit                   value                          why
+======================  =============================  ==========================================
+``MAX_STEPS``           1e8 control steps              about an hour of planning at 30 us a step;
+                                                       the step-time record is 0.8 GB
+``MAX_SUBSTEPS``        1000 physics steps per period  MuJoCo's step is ~5-20 us: <= 20 ms of
+                                                       physics per control period
+``MAX_PHYSICS_STEPS``   1e8 physics steps in a run     about half an hour of MuJoCo
+``MAX_FRAMES``          20 000 animation frames        a page of ~200 MB; 13 min at 25 frames/s
+``MAX_RUNS``            1e5 sweep runs                 their plans (~100 MB) are built at once;
+                                                       ~80 CPU-hours at 3 s a run
+``MAX_AXIS_VALUES``     1e5 values on one sweep axis   a range is built as an array
+``MAX_WORKERS``         4 x the CPU count (>= 8)       more processes than cores only add memory
+``MAX_RECORD_BYTES``    4 GiB (and half the memory     a record read by ``replay`` / ``export``
+                        available)
+``MAX_ROUNDS``          1000 bench rounds              every round runs every row of the bench
+======================  =============================  ==========================================
 
 A count over its limit (or NaN) is a :class:`~mgddf_pin.exceptions.ParameterError` naming the
 count, the numbers it came from, the limit and the fix.

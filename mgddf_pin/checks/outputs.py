@@ -68,7 +68,7 @@ def check_output(path: str | Path, flag: str, folder: bool = False) -> Path:
 
     flag: the option that named it (``--out``), for the message.
     folder: the output is a folder (created by the caller if missing), not a file.
-    Raises :class:`OutputError`.
+    Raises :class:`.OutputError`.
     """
     text = os.fspath(path)
     if not str(text).strip():
@@ -133,7 +133,7 @@ def check_output(path: str | Path, flag: str, folder: bool = False) -> Path:
 
 @contextlib.contextmanager
 def writing(path: str | Path, flag: str) -> Iterator[None]:
-    """Turn an ``OSError`` raised while writing ``path`` into :class:`OutputError`."""
+    """Turn an ``OSError`` raised while writing ``path`` into :class:`.OutputError`."""
     try:
         yield
     except OSError as exc:

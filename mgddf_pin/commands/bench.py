@@ -3,7 +3,7 @@
 All in one process and one run, on the same 14-DOF ball-catch task (embedded humanoid,
 dt = 1 ms, 18 s by default):
 
-* **ours**: the time of one :meth:`Controller.step` as the planner calls it
+* **ours**: the time of one :meth:`.Controller.step` as the planner calls it
   (``Trajectory.step_us``: input checks, kinematics, moving limits, box, QP, relaxation if
   needed, clip; the planner's Euler step and record are outside it) for MVN, RMP and MKE;
 * **Pink** (``pin-pink``, optional): the same task the way a Pink user writes it:
@@ -15,7 +15,7 @@ dt = 1 ms, 18 s by default):
   same task the way a PlaCo user writes it: ``KinematicsSolver`` with two hard position tasks
   whose targets move along the path, joint and velocity limits enabled (``dt`` and our
   ``qd_max``), floating base, torso and head masked, ``solve(True)`` then
-  ``update_kinematics()`` per step. :mod:`mgddf_pin.commands.placo_worker` runs it in a child
+  ``update_kinematics()`` per step. ``mgddf_pin.commands.placo_worker`` runs it in a child
   process
   (one per round, between our rows) and returns the joint trajectory; its metrics are computed
   here with our code (:mod:`mgddf_pin.commands.placo_row`). ``mgddf bench --placo-setup`` makes the
@@ -148,7 +148,7 @@ def make_setup(duration: float = humanoid.BALL_CATCH_DURATION) -> Setup:
 # ------------------------------------------------------------------------------------ ours
 def run_ours(setup: Setup, scheme: str, problem_log: list[StepProblem] | None = None,
              solver: str = "proxsuite", **config: Any):
-    """One planner run (``config``: more :class:`PlannerConfig` fields, e.g.
+    """One planner run (``config``: more :class:`.PlannerConfig` fields, e.g.
     ``orientation="soft"``); returns ``(trajectory, wall seconds)``."""
     planner = Planner(setup.robot, setup.goal_lower, setup.goal_upper,
                       PlannerConfig(scheme=scheme, solver=solver, **config))

@@ -110,7 +110,7 @@ def add_planner_args(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
                      ) -> PlannerConfig:
-    """A :class:`PlannerConfig` from ``base`` overridden by the options that were given."""
+    """A :class:`.PlannerConfig` from ``base`` overridden by the options that were given."""
     base = base or PlannerConfig()
     b = base.bounds
 

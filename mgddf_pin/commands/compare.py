@@ -4,7 +4,7 @@ For every parameter group ``(rho, N)`` of section V.B -- (2, 1), (2, 2), (2, 3),
 (4, 1) -- and every method (``gddf``, ``mgddf``, ``mgddf-safe``) the ball-catch task of section
 V.C is planned on the embedded humanoid (kappa = 0.85, nu = 2 by default, the goal bands of
 section V.A). Runs go in parallel processes; each worker receives plain parameters (a
-:class:`~mgddf_pin.loops.planner.PlannerConfig`, the duration and the amplitude), builds its own
+:class:`~.PlannerConfig`, the duration and the amplitude), builds its own
 robot and returns the :func:`~mgddf_pin.io.record.summary` of its run plus down-sampled arrays for
 the figures.
 
@@ -93,7 +93,7 @@ def parse_groups(text: str) -> list[tuple[float, float]]:
 def make_specs(config: PlannerConfig, groups: Sequence[tuple[float, float]],
                methods: Sequence[str], duration: float | None = None,
                amplitude: float | None = None) -> list[RunSpec]:
-    """One :class:`RunSpec` per (group, method), each validated before any run starts."""
+    """One :class:`.RunSpec` per (group, method), each validated before any run starts."""
     if not methods:
         raise ParameterError(f"--methods is empty; give some of: {', '.join(METHODS)}")
     for m in methods:
@@ -159,7 +159,7 @@ CSV_COLUMNS = (["rho", "N", "method"]
 
 
 def table_row(row: dict) -> dict:
-    """A study row (see :attr:`RunResult.row`) -> the columns of ``table.csv``."""
+    """A study row (see :attr:`.RunResult.row`) -> the columns of ``table.csv``."""
     by_joint = row["band_excess_deg_by_joint"]
     worst = max(by_joint, key=by_joint.get) if row["max_band_excess_deg"] > 0 else ""
     out = {"rho": row["rho"], "N": row["N"], "method": row["method"]}

@@ -2,10 +2,9 @@
 
 PlaCo 0.10.2 pins ``pin==3.8.0`` and cannot share an environment with ``mgddf_pin``
 (Pinocchio 4), so it runs in its own virtual environment, in a child process:
-:mod:`mgddf_pin.commands.placo_worker` (by file path, standard library + numpy + placo only) gets
-the
-task in an ``.npz`` file, runs and times it, and returns the arm joint trajectory; the metrics
-are computed here, with our code and the definitions the Pink rows use: URDF-limit excess
+``mgddf_pin.commands.placo_worker`` (by file path, standard library + numpy + placo only) gets the
+task in an ``.npz`` file, runs and times it, and returns the arm joint trajectory; the metrics are
+computed here, with our code and the definitions the Pink rows use: URDF-limit excess
 (:func:`~mgddf_pin.io.record.excess`, [deg]), tracking error (our
 :meth:`~mgddf_pin.model.robot.DualArm.hand_positions` against the path, max norm [m]) and the
 hands' orientation drift [deg].
@@ -60,7 +59,7 @@ def _check_python(path: str, origin: str) -> str:
 def find_placo_python(explicit: str | None = None) -> str | None:
     """PlaCo's Python: ``explicit`` (``--placo-python``), else ``$MGDDF_PLACO_PYTHON``, else the
     cached venv when it was set up; None when there is none. A given path that is not an
-    executable file raises :class:`PlacoError`."""
+    executable file raises :class:`.PlacoError`."""
     if explicit is not None:
         return _check_python(explicit, "--placo-python")
     env = os.environ.get(ENV_VAR)
@@ -84,7 +83,7 @@ def setup_placo(target: Path | None = None, log: TextIO | None = sys.stderr,
     then ``pip install``) at ``target`` (default :func:`cache_dir`); return its python.
 
     Nothing is done when it is there already. One line of progress on ``log``; a failure
-    removes the half-made environment and raises :class:`PlacoError` with pip's last line.
+    removes the half-made environment and raises :class:`.PlacoError` with pip's last line.
     ``timeout`` [s] per command.
     """
     target = Path(target) if target is not None else cache_dir()
@@ -116,7 +115,7 @@ def setup_placo(target: Path | None = None, log: TextIO | None = sys.stderr,
 
 
 def worker_input(setup: Setup, rounds: int) -> dict[str, np.ndarray]:
-    """The ``IN.npz`` arrays of :mod:`mgddf_pin.commands.placo_worker` for ``setup``'s task."""
+    """The ``IN.npz`` arrays of ``mgddf_pin.commands.placo_worker`` for ``setup``'s task."""
     robot = setup.robot
     fm = robot.full_model
     arm = list(robot.joint_names)
@@ -145,10 +144,10 @@ def worker_input(setup: Setup, rounds: int) -> dict[str, np.ndarray]:
 
 
 def run_worker(python: str, inp: dict[str, np.ndarray], timeout: float) -> dict[str, Any]:
-    """Run :mod:`mgddf_pin.commands.placo_worker` with ``python`` on ``inp``; its ``OUT.npz``
+    """Run ``mgddf_pin.commands.placo_worker`` with ``python`` on ``inp``; its ``OUT.npz``
     arrays.
 
-    ``timeout`` [s]. A worker that fails or times out raises :class:`PlacoError` with the last
+    ``timeout`` [s]. A worker that fails or times out raises :class:`.PlacoError` with the last
     line it wrote on stderr.
     """
     with tempfile.TemporaryDirectory(prefix="mgddf-placo-") as tmp:
@@ -195,7 +194,7 @@ def run_placo(setup: Setup, python: str, rounds: int = 1,
     [rad] (the floating base's and the torso's and head's motion), ``version``, ``pin_version``,
     ``wall_s`` (the worker's wall time [s], process start included).
 
-    Raises :class:`PlacoError` if the worker fails, if PlaCo's world frame differs from ours
+    Raises :class:`.PlacoError` if the worker fails, if PlaCo's world frame differs from ours
     (by more than 1e-9 m at ``q0``) or if its velocity limits are not our ``qd_max``.
     """
     robot = setup.robot

@@ -2,7 +2,7 @@
 
 The scene: the robot's visual geometry (Pinocchio's ``MeshcatVisualizer``; URDF primitives and
 ``.dae``/``.stl``/``.obj`` meshes), the ball between the hands (a sphere at the midpoint of the
-two hands, diameter = hand distance minus :data:`BALL_MARGIN`; ball-catch runs only: a record
+two hands, diameter = hand distance minus ``BALL_MARGIN``; ball-catch runs only: a record
 whose ``path_kind`` is ``waypoints`` has none), the desired hand paths
 ``p_des`` as green dots and the actual paths ``p_act`` as larger blue dots that appear as the
 hands draw them (dots, because WebGL draws lines 1 pixel wide).
@@ -18,7 +18,7 @@ scale (absent when ``s = 0``, full size at ``s = 1``). The live viewer recolours
 
 Meshes: ``.stl``/``.obj`` visuals are re-sent as indexed float32 triangle meshes (about a third
 of an STL file's size); ``.dae`` visuals too, coloured with the file's first diffuse colour,
-when the page's meshes would exceed :data:`MESH_BUDGET`, and simplified by vertex clustering if
+when the page's meshes would exceed ``MESH_BUDGET``, and simplified by vertex clustering if
 still too big, so that pages stay under ~10 MB (e.g. Baxter's 30 MB of COLLADA files).
 
 The HTML page is built without a Meshcat server: the commands are recorded in memory and
@@ -37,7 +37,7 @@ coincide at contact and cross over when the bodies penetrate), under ``closest``
 the robot (no depth test) so that links in front do not hide it.
 
 Hand frames: each hand's frame axes (x, y, z as red, green, blue bars from the frame's origin,
-:data:`AXIS_FRACTION` of the hands' start distance long, at least :data:`AXIS_LENGTH`) move
+``AXIS_FRACTION`` of the hands' start distance long, at least ``AXIS_LENGTH``) move
 with the animation, at the recorded hand
 placements (``p_act`` and ``R_act``; a record without ``R_act`` gets them from ``q`` by forward
 kinematics), so the hands' orientation, and its drift when no orientation task holds it, is
@@ -240,21 +240,11 @@ class _RecordingWindow:
 
 
 _PAGE = """<!DOCTYPE html>
-<html>
-<head><meta charset="utf-8"><title>mgddf replay</title>
-<style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-</style></head>
-<body>
-<div id="meshcat-pane"></div>
-<script>
-{mainjs}
-</script>
-<script>
-var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
-var commands = [
-{blobs}
-];
-for (const c of commands) {{
+<html> <head><meta charset="utf-8"><title>mgddf replay</title> <style>body {{ margin: 0; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }} </style></head> <body> <div
+id="meshcat-pane"></div> <script> {mainjs} </script> <script> var viewer = new
+MeshCat.Viewer(document.getElementById("meshcat-pane")); var commands = [ {blobs} ]; for (const c of
+commands) {{
   const s = atob(c);
   const b = new Uint8Array(s.length);
   for (let i = 0; i < s.length; i++) b[i] = s.charCodeAt(i);

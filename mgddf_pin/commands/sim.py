@@ -3,7 +3,7 @@
 The command line of :mod:`mgddf_pin.loops.sim` (the loop, the model, the faults and their
 figures live there): its options, the summary it prints, exit code 1 when the simulated state
 crossed a hard limit (:func:`~mgddf_pin.commands.cliargs.limit_exit`, with the simulation's
-tolerances :data:`~mgddf_pin.loops.sim.POSITION_TOL`, :data:`~mgddf_pin.loops.sim.VELOCITY_TOL`).
+tolerances ``mgddf_pin.loops.sim.POSITION_TOL``, ``mgddf_pin.loops.sim.VELOCITY_TOL``).
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def settings_from_args(args: argparse.Namespace) -> tuple[SimConfig, Faults]:
-    """The :class:`SimConfig` and :class:`Faults` of the parsed options."""
+    """The :class:`.SimConfig` and :class:`.Faults` of the parsed options."""
     sim = SimConfig(timestep=args.timestep, bandwidth=args.bandwidth,
                     damping_ratio=args.damping_ratio, armature=args.armature,
                     damping=args.joint_damping, gravcomp=args.gravcomp,

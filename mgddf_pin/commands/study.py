@@ -2,8 +2,7 @@
 
 Below the commands: ``mgddf compare`` (:mod:`mgddf_pin.commands.compare`) runs these in worker
 processes and :mod:`mgddf_pin.commands.figures` plots their results; neither imports the other's
-module
-for it.
+module for it.
 """
 
 from __future__ import annotations

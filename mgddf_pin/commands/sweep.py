@@ -60,13 +60,13 @@ per batch in ``DIR/parts/`` (with pyarrow; else ``DIR/parts/rows.csv``, flushed 
 an interrupted sweep loses at most the batch in flight and ``--resume`` runs only the run ids
 not yet written (run ids are a hash of the run's parameters, robot and seed). At the end: the
 consolidated ``DIR/results.parquet`` (or ``results.csv``), in spec order, and the summary,
-printed and written to ``DIR/summary.md``. Columns: :data:`PLAN_COLUMNS` (the run's parameters),
+printed and written to ``DIR/summary.md``. Columns: ``PLAN_COLUMNS`` (the run's parameters),
 ``status`` (``ok`` | ``conditions_failed`` | ``error`` | ``lost``: the task was lost with
 its worker, and ``--resume`` runs it again), ``conditions``, ``message``, every
 metric of ``mgddf run --json`` (``band_excess_deg_by_joint`` becomes ``worst_joint`` and
 ``worst_time_s``: the joint and time of the largest band excess), ``seconds`` and
 ``cpu_seconds`` (the run's wall time and the CPU time its worker thread got [s]; their ratio
-shows how much of a core the run had on a shared machine); :data:`TIMING_COLUMNS` are the
+shows how much of a core the run had on a shared machine); ``TIMING_COLUMNS`` are the
 columns that depend on the machine.
 
 Reproducibility: the control step's budget is counted in solver iterations, never in wall
@@ -157,7 +157,7 @@ COLUMNS: dict[str, str] = {**PLAN_COLUMNS, **RESULT_COLUMNS}
 @dataclass(frozen=True)
 class RobotEntry:
     """A robot of the sweep. label: its name in the ``robot`` column. task: a task-file path
-    (absolute) or :data:`EMBEDDED`; robot: else a ``[robot]`` table of a task file (paths
+    (absolute) or ``EMBEDDED``; robot: else a ``[robot]`` table of a task file (paths
     absolute), JSON-able. Paths must be valid on the workers too."""
 
     label: str
@@ -166,7 +166,7 @@ class RobotEntry:
 
     @property
     def key(self) -> str:
-        """Canonical JSON of the entry: the per-worker cache key and part of the run id."""
+        """The entry as canonical JSON, the per-worker cache key and part of the run id."""
         return json.dumps(asdict(self), sort_keys=True)
 
 
@@ -205,7 +205,7 @@ class RunPlan:
     random: RandomSpec = field(default_factory=RandomSpec)
 
     def row(self) -> dict[str, Any]:
-        """The :data:`PLAN_COLUMNS` of this run."""
+        """The ``PLAN_COLUMNS`` of this run."""
         out = {k: getattr(self, k) for k in PLAN_COLUMNS if k != "robot"}
         out["robot"] = self.robot.label
         return out
@@ -268,8 +268,8 @@ class SweepSpec:
 
 
 def load_spec(path: str | Path) -> SweepSpec:
-    """Read and check a sweep spec (module doc); :class:`TaskError` or
-    :class:`ParameterError` (one line, naming the key) when it is bad."""
+    """Read and check a sweep spec (module doc); :class:`.TaskError` or
+    :class:`.ParameterError` (one line, naming the key) when it is bad."""
     from ..io.taskfile import read_toml
 
     path = Path(path)
@@ -550,7 +550,7 @@ def _integer(value: Any, source: str, key: str) -> int:
 class RobotContext:
     """A robot built on a worker, with what every run on it shares.
 
-    task: its task; robot: the :class:`DualArm`; q0 (n,) the task's own start posture [rad];
+    task: its task; robot: the :class:`.DualArm`; q0 (n,) the task's own start posture [rad];
     goal_lower, goal_upper (n,) the task's own goal band [rad]; config: the task's planner
     parameters (the base of every run).
     """
@@ -579,7 +579,7 @@ def _entry_task(entry: RobotEntry) -> Any:
 
 def robot_context(entry: RobotEntry) -> RobotContext:
     """The :class:`RobotContext` of ``entry``, built once per worker thread and kept (a
-    :class:`DualArm` holds Pinocchio data that one thread at a time may use)."""
+    :class:`.DualArm` holds Pinocchio data that one thread at a time may use)."""
     cache: dict[str, RobotContext] | None = getattr(_LOCAL, "robots", None)
     if cache is None:
         cache = _LOCAL.robots = {}
@@ -698,7 +698,7 @@ def find_plan(spec: SweepSpec, run_id: str) -> RunPlan:
 
 
 def execute(plan: RunPlan) -> dict[str, Any]:
-    """Run ``plan`` (a Dask task) and return its row (:data:`COLUMNS`); never raises for a bad
+    """Run ``plan`` (a Dask task) and return its row (``COLUMNS``); never raises for a bad
     run: an MGDDF-safe run whose conditions fail is ``conditions_failed``, any other failure
     ``error`` with the message."""
     from ..loops.planner import Planner
@@ -742,7 +742,7 @@ WORST_FLOOR = 1e-10  # [rad] a band excess below this names no worst joint (roun
 def flat_summary(traj: Any) -> dict[str, Any]:
     """The keys of ``mgddf run --json`` as flat columns: ``robot`` becomes ``model``, the
     per-joint band excess becomes ``worst_joint`` and ``worst_time_s`` (None when it is below
-    :data:`WORST_FLOOR`: which joint is "worst" at 1e-16 rad is round-off)."""
+    ``WORST_FLOOR``: which joint is "worst" at 1e-16 rad is round-off)."""
     s = summary(traj)
     out = {k: v for k, v in s.items() if k in RESULT_COLUMNS and not isinstance(v, dict)}
     out["model"] = s.get("robot")

@@ -119,7 +119,7 @@ class ExportSamples:
 # --------------------------------------------------------------------------- inputs
 def load_trajectory(path: str | Path) -> Trajectory:
     """Read a run record (``.npz`` of ``mgddf run --out``); a truncated or corrupt file raises
-    :class:`ExportError` (one line, naming the file and the fix)."""
+    :class:`.ExportError` (one line, naming the file and the fix)."""
     path = Path(path)
     try:
         return Trajectory.load(path)
@@ -514,7 +514,7 @@ def export_trajectory(traj: Trajectory | str | Path, path: str | Path, fmt: str 
                       overwrite: bool = False) -> Path:
     """Export a run record to ``path`` and return ``path``.
 
-    traj: a :class:`Trajectory` in memory or the path of its ``.npz`` file.
+    traj: a :class:`.Trajectory` in memory or the path of its ``.npz`` file.
     path: output: ``NAME.csv``, ``NAME.mcap`` or a bag folder ``NAME`` (see the module doc).
     fmt: "csv", "mcap" or "bag"; None takes it from the suffix of ``path``.
     rate: sub-sample to about this many samples per second [Hz]; None keeps every sample.

@@ -2,28 +2,28 @@
 
 Arrays (K steps, n joints; ``t`` has K + 1 samples, the last one after the final step):
 
-=================  ===========  ========================================================
-name               shape        meaning
-=================  ===========  ========================================================
-``t``              (K+1,)       time [s]
-``q``              (K+1, n)     joint positions [rad]
-``qd``             (K, n)       joint velocities commanded at step k [rad/s]
-``qd_lower/upper`` (K, n)       velocity box zeta-, zeta+ handed to the QP [rad/s]
-``limit_lower/..`` (K+1, n)     moving limits L-(t), L+(t) of the method [rad]
-``band_lower/..``  (K+1, n)     GDDF gesture band Theta_set(t) of eq. (18) [rad]
-``p_des``          (K+1, 2, 3)  desired hand positions (left, right) [m]
-``p_act``          (K+1, 2, 3)  actual hand positions [m]
-``relaxed``        (K,)         True where the tracking equality was relaxed
-``budget_hit``     (K,)         True where the step returned its fallback command (optional)
-``step_us``        (K,)         wall time of each step [us]
-``R_des``          (K+1,2,3,3)  the hands' target rotations, world frame (optional)
-``R_act``          (K+1,2,3,3)  the hands' actual rotations, world frame (optional)
-``relaxed_tasks``  (K,)         bits of the relaxed tasks (:data:`RELAXED_TASK_BITS`; optional)
-``q_min/q_max``    (n,)         URDF position limits [rad]
-``qd_max``         (n,)         URDF velocity limits [rad/s]
-``joint_names``    (n,)         joint names, left arm first
-``meta``           ()           JSON string: robot, urdf, frames, method, scheme, params
-=================  ===========  ========================================================
+==================  ===========  ========================================================
+name                shape        meaning
+==================  ===========  ========================================================
+``t``               (K+1,)       time [s]
+``q``               (K+1, n)     joint positions [rad]
+``qd``              (K, n)       joint velocities commanded at step k [rad/s]
+``qd_lower/upper``  (K, n)       velocity box zeta-, zeta+ handed to the QP [rad/s]
+``limit_lower/..``  (K+1, n)     moving limits L-(t), L+(t) of the method [rad]
+``band_lower/..``   (K+1, n)     GDDF gesture band Theta_set(t) of eq. (18) [rad]
+``p_des``           (K+1, 2, 3)  desired hand positions (left, right) [m]
+``p_act``           (K+1, 2, 3)  actual hand positions [m]
+``relaxed``         (K,)         True where the tracking equality was relaxed
+``budget_hit``      (K,)         True where the step returned its safe stop (optional)
+``step_us``         (K,)         wall time of each step [us]
+``R_des``           (K+1,2,3,3)  the hands' target rotations, world frame (optional)
+``R_act``           (K+1,2,3,3)  the hands' actual rotations, world frame (optional)
+``relaxed_tasks``   (K,)         bits of the relaxed tasks (``RELAXED_TASK_BITS``; optional)
+``q_min/q_max``     (n,)         URDF position limits [rad]
+``qd_max``          (n,)         URDF velocity limits [rad/s]
+``joint_names``     (n,)         joint names, left arm first
+``meta``            ()           JSON string: robot, urdf, frames, method, scheme, params
+==================  ===========  ========================================================
 """
 
 from __future__ import annotations
@@ -107,33 +107,36 @@ class Trajectory:
 class Metrics:
     """Run metrics. Angles in degrees, positions in metres, velocities in rad/s.
 
-    max_limit_excess_deg: max over time and joints of how far ``q`` went outside the URDF limits.
-    max_band_excess_deg: the same against the GDDF band ``Theta_set(t)`` of eq. (18), which is
-        the reference for every method so that methods compare on one scale.
-    band_excess_deg_by_joint: joint name -> its band excess.
-    max_margin_excess_deg: the same against the method's own moving limits ``L(t)`` (for MGDDF
-        the margined band): how far the joints trail the limit they are steered towards.
-    max_tracking_error_m, rms_tracking_error_m: over time and both hands.
-    relaxed_steps: steps whose tracking equality was relaxed to keep the bounds.
-    budget_hits: steps that returned the fallback command (time or iteration budget used up).
-    relaxed_position_steps, relaxed_relative_steps, relaxed_orientation_steps: steps in which
-        that task's equality was relaxed (None for a record without ``relaxed_tasks``).
-    max_orientation_error_deg: max over time and both hands of the angle of ``R_des R_act^T``,
-        the hand's rotation away from its target (start orientation or waypoints) [deg];
-        measured whether the orientation task is on or off (off: the drift).
-    max_relative_error_m, max_relative_error_deg: max over time of how far the left hand's
-        pose in the right hand's frame (``p_rel = R_r^T (p_l - p_r)``, ``R_rel = R_r^T R_l``)
-        moved from its start value: ``|p_rel - p_rel(0)|`` [m] and the angle of
-        ``R_rel R_rel(0)^T`` [deg]. The three are None for a record without ``R_act``.
-    max_accel: max over steps and joints of the executed command's change ``|qd_k - qd_{k-1}|
-        / dt`` [rad/s^2] (``qd_{-1} = 0``: the run starts at rest); None for a record that
-        keeps every k-th sample only.
-    max_accel_excess: how far that went past the run's acceleration limit [rad/s^2] (0 when
-        it has none).
-    median_step_us, p99_step_us, max_step_us: median, 99th percentile and largest wall time
-        of a controller step [us] (machine-dependent: measured, never asserted).
-    limit_conflicts: steps in which hard limits could not all be met and some gave way
-        (the controller's ``counters.limit_conflicts``; 0 for a record without it).
+    * ``max_limit_excess_deg``: max over time and joints of how far ``q`` went outside the URDF
+      limits.
+    * ``max_band_excess_deg``: the same against the GDDF band ``Theta_set(t)`` of eq. (18), which is
+      the reference for every method so that methods compare on one scale.
+    * ``band_excess_deg_by_joint``: joint name -> its band excess.
+    * ``max_margin_excess_deg``: the same against the method's own moving limits ``L(t)`` (for MGDDF
+      the margined band): how far the joints trail the limit they are steered towards.
+    * ``max_tracking_error_m``, ``rms_tracking_error_m``: over time and both hands.
+    * ``relaxed_steps``: steps whose tracking equality was relaxed to keep the bounds.
+    * ``budget_hits``: steps that returned the fallback command (time or iteration budget used up).
+    * ``relaxed_position_steps``, ``relaxed_relative_steps``, ``relaxed_orientation_steps``: steps
+      in which
+      that task's equality was relaxed (None for a record without ``relaxed_tasks``).
+    * ``max_orientation_error_deg``: max over time and both hands of the angle of ``R_des R_act^T``,
+      the hand's rotation away from its target (start orientation or waypoints) [deg];
+      measured whether the orientation task is on or off (off: the drift).
+    * ``max_relative_error_m``, ``max_relative_error_deg``: max over time of how far the left hand's
+      pose in the right hand's frame (``p_rel = R_r^T (p_l - p_r)``, ``R_rel = R_r^T R_l``)
+      moved from its start value: ``|p_rel - p_rel(0)|`` [m] and the angle of
+      ``R_rel R_rel(0)^T`` [deg]. The three are None for a record without ``R_act``.
+    * ``max_accel``: max over steps and joints of the executed command's change
+      ``|qd_k - qd_{k-1}| / dt`` [rad/s^2] (``qd_{-1} = 0``: the run starts at rest); None for a
+      record that keeps every k-th sample only.
+    * ``max_accel_excess``: how far that went past the run's acceleration limit [rad/s^2] (0 when
+      it has none).
+    * ``median_step_us``, ``p99_step_us``, ``max_step_us``: median, 99th percentile and largest
+      wall time
+      of a controller step [us] (machine-dependent: measured, never asserted).
+    * ``limit_conflicts``: steps in which hard limits could not all be met and some gave way
+      (the controller's ``counters.limit_conflicts``; 0 for a record without it).
     """
 
     steps: int
@@ -420,7 +423,7 @@ def read_record(path: str | Path) -> tuple[dict[str, np.ndarray], list[str], dic
     One reader for every command (``replay``, ``export``, ``Trajectory.load``), in two passes:
 
     1. the ``.npy`` headers of the zip's members, before any array is read: each array present
-       that the format needs, of its declared rank and sizes (:data:`RECORD_LAYOUT`: S samples
+       that the format needs, of its declared rank and sizes (``RECORD_LAYOUT``: S samples
        from ``t``, n joints from ``joint_names``), of a numeric (text, flag) dtype, the zip
        entry's size equal to the header's (a truncated or forged member), and the total at
        most ``MAX_RECORD_BYTES`` and half the memory available (a zip bomb or a header that
@@ -550,7 +553,7 @@ def limit_crossing(traj: Trajectory, *, velocity: tuple[float, int, float] | Non
 
 def robot_from_trajectory(traj: Trajectory, package_dirs: Sequence[str | Path] = (),
                           base: str | Path | None = None) -> DualArm:
-    """Rebuild the :class:`DualArm` of a recorded run from its meta (urdf, frames, posture).
+    """Rebuild the :class:`.DualArm` of a recorded run from its meta (urdf, frames, posture).
 
     Locked joints take ``meta["posture"]`` (joint name -> value) when the record has one, else
     their neutral value. A relative URDF path that does not exist is also tried relative to

@@ -60,14 +60,14 @@ entry per time): roll, pitch, yaw [deg] about the fixed x, y, z axes (``R = Rz R
 quaternion ``[w, x, y, z]``. With ``relative = true`` each is a rotation of the hand's start
 orientation about the world axes (``R_k = R_given R_start``; ``[0, 0, 0]`` keeps the start),
 with ``false`` the hand's world orientation. The targets are slerped between the waypoint
-times with the positions' minimum-jerk timing (:class:`~mgddf_pin.step.tasks.OrientationPath`);
+times with the positions' minimum-jerk timing (:class:`~.OrientationPath`);
 a hand without them holds its start orientation, the target whenever none is given.
 The hand path of ``waypoints`` starts at the hands' start positions at t = 0 and moves through
 the waypoints with minimum-jerk segments.
 
 Start posture (``start``): arm joints given in the posture keep their values. ``"neutral"``:
 every other arm joint starts at its neutral value clipped into the middle 80% of its range
-(:meth:`DualArm.start_posture`). ``"auto"``: the others are searched so that the hands are in
+(:meth:`.DualArm.start_posture`). ``"auto"``: the others are searched so that the hands are in
 front of the chest (at the first waypoint of an absolute ``waypoints`` path), away from
 singularity and inside the limits and the gesture band at t = 0
 (:func:`mgddf_pin.model.start_posture.auto_start`). Without ``start`` the mode is ``"auto"`` when
@@ -75,7 +75,7 @@ no arm
 joint has a start value (and no preset gives one) and ``"neutral"`` otherwise, so a hand-made
 start posture (the shipped ball catch, the presets) is used as it is. Before the run a reach
 check (:mod:`mgddf_pin.model.reach`) warns, in one line, when part of the path is out of reach.
-Unknown keys, non-numbers, NaN and inf are :class:`TaskError`; bad joints, frames and bands
+Unknown keys, non-numbers, NaN and inf are :class:`.TaskError`; bad joints, frames and bands
 raise the errors of :mod:`mgddf_pin.model.robot` and :mod:`mgddf_pin.maths.bounds`.
 """
 
@@ -190,7 +190,7 @@ class Task:
 
     # ------------------------------------------------------------------ building
     def build_robot(self) -> DualArm:
-        """The :class:`DualArm` of the task (example-robot-data presets resolved)."""
+        """The :class:`.DualArm` of the task (example-robot-data presets resolved)."""
         r = self.robot
         posture: dict[str, float] = {}
         left, right, dirs = r.left_frame, r.right_frame, list(r.package_dirs)
@@ -271,7 +271,7 @@ class Task:
         return OrientationPath([0.0] + list(tr.times), R)
 
     def planner_config(self, base: PlannerConfig | None = None) -> PlannerConfig:
-        """The :class:`PlannerConfig` of ``[planner]`` over ``base`` (default: defaults)."""
+        """The :class:`.PlannerConfig` of ``[planner]`` over ``base`` (default: defaults)."""
         base = base or PlannerConfig()
         p, b = self.planner, base.bounds
         bounds = BoundParams(p.get("method", b.method), p.get("rho", b.rho), p.get("N", b.N),
@@ -310,7 +310,7 @@ class Task:
     def setup(self, config: PlannerConfig | None = None) -> TaskSetup:
         """Everything a loop needs to run the task (robot, start, band, path, horizon, config).
 
-        The one set-up of a task: :meth:`plan`, ``mgddf sim`` and ``scripts/control_loop.py``
+        The one set-up of a task: ``plan``, ``mgddf sim`` and ``scripts/control_loop.py``
         all use it. ``config`` default: :meth:`planner_config`.
         """
         robot = self.build_robot()
@@ -372,8 +372,8 @@ MAX_TOML_BYTES = 1 << 20  # a task file, gesture file or sweep spec larger than 
 
 def read_toml(path: str | Path, what: str) -> dict:
     """The one TOML reader of task files, gesture files and sweep specs: the file exists, is at
-    most :data:`MAX_TOML_BYTES`, is UTF-8 TOML and nests no deeper than Python's parser can go
-    (``tomllib`` is recursive: a file of 5000 nested arrays is a :class:`TaskError` here, not a
+    most ``MAX_TOML_BYTES``, is UTF-8 TOML and nests no deeper than Python's parser can go
+    (``tomllib`` is recursive: a file of 5000 nested arrays is a :class:`.TaskError` here, not a
     RecursionError)."""
     path = Path(path)
     if not path.is_file():

@@ -1,4 +1,4 @@
-"""The offline planner: a loop over :meth:`Controller.step`, Euler integration and the record.
+"""The offline planner: a loop over :meth:`.Controller.step`, Euler integration and the record.
 
 Each step k at time ``t_k = k dt`` asks the controller (:mod:`mgddf_pin.step.controller`) for the
 command at the planned posture ``q_k`` and the path's target, then integrates it::
@@ -51,7 +51,7 @@ def record_bytes(steps: int, n: int, record_every: int = 1) -> int:
 
 
 class Planner:
-    """MGDDF/GDDF planner for a :class:`DualArm` and a goal band.
+    """MGDDF/GDDF planner for a :class:`.DualArm` and a goal band.
 
     goal_lower, goal_upper: goal ("gesture") band per arm joint (n,) [rad]; a joint whose band
     equals its URDF limits is unconstrained by the gesture.
@@ -70,14 +70,14 @@ class Planner:
                            robot.joint_names)
 
     def controller(self, duration: float) -> Controller:
-        """The :class:`Controller` this planner steps, for a task time ``duration`` [s]."""
+        """The :class:`.Controller` this planner steps, for a task time ``duration`` [s]."""
         return Controller(self.robot, self.goal_lower, self.goal_upper, self.config,
                           duration=duration)
 
     def check(self, path: HandPath, q0: np.ndarray, duration: float | None = None,
               record_every: int = 1) -> tuple[float, int]:
         """Every check of :meth:`run` before it plans: the parameters, the start posture, the
-        solver's name, the number of steps (at most :data:`MAX_STEPS`) and the record's size
+        solver's name, the number of steps (at most ``MAX_STEPS``) and the record's size
         against the memory available. Returns ``(T_d, steps)``; raises the package's errors."""
         cfg, robot = self.config, self.robot
         T_d = path.duration if duration is None else float(duration)
@@ -262,8 +262,8 @@ def plan_task(task: Task, config: PlannerConfig | None = None, check_reach: bool
     """Build ``task``'s robot and plan it (what ``mgddf run TASK`` does); ``config`` default:
     the task's ``[planner]`` (:meth:`~mgddf_pin.io.taskfile.Task.planner_config`).
 
-    With ``check_reach`` the path is checked first (:meth:`~mgddf_pin.io.taskfile.Task.
-    check_reach`: one warning line when part of it is out of reach). ``record_every``: keep
+    With ``check_reach`` the path is checked first (:meth:`~.Task.check_reach`: one warning line
+    when part of it is out of reach). ``record_every``: keep
     every k-th sample of the record (:meth:`Planner.run`). Returns the robot and the record.
     """
     s = task.setup(config)

@@ -40,7 +40,7 @@ dropped commands, torque pulses (``data.qfrc_applied``) and weaker actuators.
 
 The run is recorded as a :class:`~mgddf_pin.io.record.Trajectory` of the *simulated* joint
 positions (``q``), the controller's commands (``qd``), boxes, moving limits, GDDF band and the
-hands at the simulated posture, so that :meth:`Trajectory.metrics`, ``mgddf replay`` and
+hands at the simulated posture, so that :meth:`~.metrics`, ``mgddf replay`` and
 ``mgddf export`` apply to it as to a planner run. :class:`SimRun` adds the executed joint
 velocities and the figures only a simulation has (velocity excess, command-to-motion lag).
 
@@ -151,7 +151,7 @@ class Faults:
     seed: int = 0
 
     def validate(self) -> None:
-        """Raise :class:`ParameterError` naming the first bad value."""
+        """Raise :class:`.ParameterError` naming the first bad value."""
         if not (_finite(self.noise) and self.noise >= 0):
             raise ParameterError(f"noise = {self.noise!r} rad must be a finite number >= 0")
         if isinstance(self.delay, bool) or not isinstance(self.delay, int | np.integer) \
@@ -194,7 +194,7 @@ class SimConfig:
     contacts: bool = False
 
     def substeps(self, dt: float) -> int:
-        """Physics steps per control period ``dt`` [s]; :class:`ParameterError` if not whole."""
+        """Physics steps per control period ``dt`` [s]; :class:`.ParameterError` if not whole."""
         h = self.timestep
         if not (_finite(h) and 0 < h <= dt):
             raise ParameterError(f"timestep = {h!r} s must be a finite time in (0, dt = {dt} s]")
@@ -207,7 +207,7 @@ class SimConfig:
         return s
 
     def validate(self, dt: float) -> None:
-        """Raise :class:`ParameterError` naming the first bad value."""
+        """Raise :class:`.ParameterError` naming the first bad value."""
         self.substeps(dt)
         for name, low in (("bandwidth", "> 0"), ("damping_ratio", "> 0"),
                           ("armature", ">= 0"), ("damping", ">= 0")):
@@ -230,7 +230,7 @@ def _finite(v: Any) -> bool:
 # ---------------------------------------------------------------------- the model
 @dataclass
 class SimModel:
-    """A compiled MuJoCo model of a :class:`DualArm` with servos on its arm joints.
+    """A compiled MuJoCo model of a :class:`.DualArm` with servos on its arm joints.
 
     model, data: MuJoCo's. qpos_adr, dof_adr: (n,) addresses of the arm joints (order of
     ``robot.joint_names``) in ``qpos`` / ``qvel``. actuators: (n,) actuator ids. kp [N m/rad],
@@ -350,7 +350,7 @@ def build_model(robot: DualArm, sim: SimConfig | None = None, force_scale: float
 
     ``q0`` (default: ``robot.start_posture()``) is where the servo gains are computed from
     the joint-space inertia and where MuJoCo's and Pinocchio's kinematics are compared
-    (:class:`RobotModelError` if a body origin differs by more than 1 um).
+    (:class:`.RobotModelError` if a body origin differs by more than 1 um).
     """
     mujoco = require_mujoco()
     sim = sim or SimConfig()
@@ -499,7 +499,7 @@ def _check_kinematics(mujoco: Any, robot: DualArm, sm: SimModel, q0: np.ndarray)
 class SimRun:
     """A simulated run.
 
-    robot: the :class:`DualArm`; traj: the record (simulated ``q``, see the module doc);
+    robot: the :class:`.DualArm`; traj: the record (simulated ``q``, see the module doc);
     qvel: (K+1, n) simulated joint velocities at the samples [rad/s]; applied: (K, n) the
     command the actuators used during each period [rad/s]; max_velocity_excess: max over the
     physics steps of ``|qdot| - qd_max`` [rad/s] (0 inside); max_force_ratio: max over the
@@ -546,7 +546,7 @@ class SimRun:
         return (self.max_velocity_excess, *self.velocity_at)
 
     def metrics(self) -> dict[str, Any]:
-        """:meth:`Trajectory.metrics` of the simulated record plus the simulation's figures:
+        """:meth:`~.metrics` of the simulated record plus the simulation's figures:
         ``max_velocity_excess_rad_s``, ``lag_ms``, ``max_force_ratio``, ``saturated_steps``
         (physics steps with an actuator at its force limit), ``dropped_commands``.
 
@@ -609,7 +609,7 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
     """Run ``task`` in closed loop with MuJoCo (see the module doc).
 
     The robot, goal band, start posture, hand path and task time are built as
-    :meth:`Task.plan` builds them; ``config`` default: the task's ``[planner]``. With
+    ``Task.plan`` builds them; ``config`` default: the task's ``[planner]``. With
     ``check_reach`` the path's reach is checked first, as by ``mgddf run``. ``command``: where
     the commands come from; None: the controller in this process; else an object that is
     bound once (``command.bind(robot, sim_model)``) and writes each period's command into

@@ -65,7 +65,7 @@ class BoundParams:
     nu: float = 2.0
 
     def validate(self, dt: float | None = None, duration: float | None = None) -> None:
-        """Raise :class:`ParameterError` naming the first bad parameter and its valid range."""
+        """Raise :class:`.ParameterError` naming the first bad parameter and its valid range."""
         if self.method not in METHODS:
             raise ParameterError(
                 f"unknown method {self.method!r}; choose one of: {', '.join(METHODS)}")
@@ -116,7 +116,7 @@ def validate_goal_band(
     goal_upper: np.ndarray,
     names: list[str] | None = None,
 ) -> None:
-    """Check a goal band against the URDF limits; raise :class:`GestureError` if it is bad.
+    """Check a goal band against the URDF limits; raise :class:`.GestureError` if it is bad.
 
     Each goal bound must be a number (not NaN), ``goal_lower <= goal_upper``, and the band must
     lie inside ``[lower, upper]`` (touching a limit is allowed: a joint whose goal band equals its
@@ -539,7 +539,7 @@ def validate_safe_margin(
     q0: np.ndarray | None = None,
     duration: float | None = None,
 ) -> None:
-    """Check the conditions (S0)-(S3) of :func:`safe_band`; raise :class:`ParameterError`.
+    """Check the conditions (S0)-(S3) of :func:`safe_band`; raise :class:`.ParameterError`.
 
     qd_max: velocity limits (n,) [rad/s]; dt: control period [s]; names: joint names (default
     ``joint 1`` ... ``joint n``, the paper's numbering). q0 (n,) [rad] and duration [s]: when

@@ -1,8 +1,8 @@
 """The step's arithmetic as compiled (numba) functions on arrays: pure, no allocation.
 
 Each is the one implementation of its formula. The interpreted step calls them from the task
-and limit objects (:class:`~mgddf_pin.step.tasks.HandPositionTask`, :class:`~mgddf_pin.step.limits.
-GestureLimit`, :meth:`~mgddf_pin.model.robot.DualArm.kinematics_into`); the fused step
+and limit objects (:class:`~.HandPositionTask`, :class:`~.GestureLimit`,
+:meth:`~.DualArm.kinematics_into`); the fused step
 (:mod:`mgddf_pin.step.compiled.fused`) calls the same functions inside one compiled call. Compiled
 once, at import, for arrays of any strides, and cached on disk (numba ``cache=True``): a
 control loop never waits for the compiler.

@@ -1,11 +1,11 @@
 """Acceleration limits with joint-position bounds that stay viable in discrete time (issue 14).
 
 Pure maths, vectorised over joints (last axis); the step's box and ``G`` are compiled (numba)
-loops over the joints, one implementation each (:func:`viable_box_into`, :func:`_stoppable`).
+loops over the joints, one implementation each (:func:`viable_box_into`, ``_stoppable``).
 Angles in rad (metres for prismatic joints), velocities in rad/s, accelerations in rad/s^2,
 times in s.
 
-Model (per joint, control period ``dt``): the command ``qd_k`` is held over one period,
+Model (per joint, control period ``dt``): the command ``qd_k`` is held over one period::
 
     q_{k+1} = q_k + dt qd_k,        |qd_k - qd_{k-1}| <= a_max dt,        |qd_k| <= qd_max,
 
@@ -220,7 +220,7 @@ def check_viable(
     names: Sequence[str] | None = None,
     tol: float = 1e-12,
 ) -> None:
-    """Raise :class:`ParameterError` for the first joint whose start state is not viable
+    """Raise :class:`.ParameterError` for the first joint whose start state is not viable
     (:func:`is_viable`): one line naming the joint, how far it needs to stop and how far it has,
     and what to do (the largest start speed that can stop, or the smallest a_max that can)."""
     q, qd = np.atleast_1d(np.asarray(q, float)), np.atleast_1d(np.asarray(qd, float))
@@ -260,7 +260,7 @@ def validate_viability_params(
     names: Sequence[str] | None = None,
 ) -> None:
     """Check condition (H0) of :class:`ViableBox` (and ``nu dt <= 1`` of eq. 34 when ``nu`` is
-    given); raise :class:`ParameterError` naming the first bad joint or parameter."""
+    given); raise :class:`.ParameterError` naming the first bad joint or parameter."""
     if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
         raise ParameterError(f"dt = {dt!r} must be a finite control period > 0 s")
     if nu is not None and not (math.isfinite(nu) and nu > 0 and nu * dt <= 1.0 + 1e-12):

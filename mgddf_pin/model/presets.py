@@ -5,7 +5,7 @@ example-robot-data 6 ships no Python loader; its files sit under
 ``package://example-robot-data/robots/...``, so the package dir to hand to Pinocchio is
 ``.../cmeel.prefix/share``.
 
-Presets (:data:`PRESETS`) give the hand frames and locked-joint values of the dual-arm robots
+Presets (``PRESETS``) give the hand frames and locked-joint values of the dual-arm robots
 this package is tested on; any other URDF of example-robot-data resolves by its file stem
 (e.g. ``ur5_robot``), with the hand frames to be given by the user.
 """
@@ -95,7 +95,7 @@ def prefix() -> Path | None:
 
 
 def robots_dir() -> Path:
-    """The ``example-robot-data/robots`` folder; :class:`RobotModelError` if not installed."""
+    """The ``example-robot-data/robots`` folder; :class:`.RobotModelError` if not installed."""
     p = prefix()
     if p is None:
         raise RobotModelError(

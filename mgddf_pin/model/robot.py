@@ -14,7 +14,7 @@ are ``-inf/+inf``, the velocity limit holds), mimic joints (loaded with Pinocchi
 support: a mimic joint follows its primary joint and is not a decision variable; it is locked
 with its primary, and its URDF limits, mapped through ``multiplier``/``offset``, tighten the
 primary's), a fixed root or any Pinocchio root joint (e.g. a free flyer), which is locked.
-A URDF velocity limit that is missing or 0 becomes :data:`DEFAULT_VELOCITY_LIMIT` with a warning.
+A URDF velocity limit that is missing or 0 becomes ``DEFAULT_VELOCITY_LIMIT`` with a warning.
 """
 
 from __future__ import annotations
@@ -52,21 +52,30 @@ class DualArm:
 
     Parameters
     ----------
-    urdf: path to the URDF file.
-    left_frame, right_frame: names of the two hand frames (any Pinocchio frame: link, joint or
-        fixed-joint frame).
-    posture: joint name -> value [rad or m] for locked joints (their locked value) and for arm
+    urdf : str or Path
+        The URDF file.
+    left_frame, right_frame : str
+        The two hand frames (any Pinocchio frame: link, joint or fixed-joint frame).
+    posture : Mapping[str, float], optional
+        Joint name -> value [rad or m], for locked joints (their locked value) and for arm
         joints (nothing: the start posture is given to the planner); unknown names are errors.
-    package_dirs: folders to resolve ``package://`` mesh paths (visuals only).
-    root_joint: optional Pinocchio root joint, e.g. ``pin.JointModelFreeFlyer()``; it is locked.
+    package_dirs : sequence of str or Path
+        Folders to resolve ``package://`` mesh paths (visuals only).
+    root_joint : pinocchio.JointModel, optional
+        A Pinocchio root joint, e.g. ``pin.JointModelFreeFlyer()``; it is locked.
 
     Attributes
     ----------
-    model, data: the reduced Pinocchio model (arm joints only) and its data.
-    joint_names: list of the n arm joint names, left arm first.
-    n_left, n_right: number of joints of each arm.
-    q_min, q_max: position limits (n,) [rad or m], ``-inf/+inf`` for continuous joints.
-    qd_max: velocity limits (n,) [rad/s or m/s]; the box is ``[-qd_max, qd_max]``.
+    model, data
+        The reduced Pinocchio model (arm joints only) and its data.
+    joint_names : list of str
+        The n arm joint names, left arm first.
+    n_left, n_right : int
+        The number of joints of each arm.
+    q_min, q_max : numpy.ndarray
+        Position limits (n,) [rad or m], ``-inf/+inf`` for continuous joints.
+    qd_max : numpy.ndarray
+        Velocity limits (n,) [rad/s or m/s]; the box is ``[-qd_max, qd_max]``.
     """
 
     def __init__(
@@ -322,9 +331,8 @@ class DualArm:
         An arm joint named in ``posture`` takes that value (checked against its limits by
         :meth:`check_posture`); every other one the neutral value 0 clipped into the middle
         ``1 - 2 margin`` of its range (the middle 80% by default), so no joint starts on a limit.
-        This is the ``neutral`` start; the ``auto`` start (:mod:`mgddf_pin.model.start_posture`,
-        the default
-        of a task without arm start values) keeps the given values and searches the others.
+        This is the ``neutral`` start; the ``auto`` start (:mod:`mgddf_pin.model.start_posture`, the
+        default of a task without arm start values) keeps the given values and searches the others.
         """
         span = np.where(np.isfinite(self.q_max - self.q_min), self.q_max - self.q_min, 0.0)
         lo = np.where(np.isfinite(self.q_min), self.q_min + margin * span, -np.inf)
@@ -350,7 +358,7 @@ class DualArm:
         return qp
 
     def check_posture(self, q: np.ndarray) -> None:
-        """Raise :class:`JointError` if ``q`` is not finite or outside the position limits."""
+        """Raise :class:`.JointError` if ``q`` is not finite or outside the position limits."""
         q = np.asarray(q, float)
         if q.shape != (self.n,):
             raise JointError(f"posture has shape {q.shape}; expected ({self.n},) for joints "

@@ -80,7 +80,7 @@ _UP = np.array([0.0, 0.0, 1.0])
 
 
 def check_start_mode(mode: str, source: str = "start") -> str:
-    """``mode`` if it is one of :data:`START_MODES`, else :class:`TaskError` (one line)."""
+    """``mode`` if it is one of ``START_MODES``, else :class:`.TaskError` (one line)."""
     if mode not in START_MODES:
         raise TaskError(f"{source} = {mode!r} is not a start mode; choose one of: "
                         f"{', '.join(START_MODES)}")
@@ -351,7 +351,7 @@ def auto_start(robot: DualArm, goal_lower: np.ndarray, goal_upper: np.ndarray,
     goal_lower, goal_upper: (n,) goal band [rad or m]; bound_params, duration [s], dt [s]: the
     planner's, for the GDDF band and moving limits at t = 0. targets: (2, 3) hand targets [m]
     (default :func:`chest_targets`; given targets, e.g. an absolute first waypoint, weigh
-    :data:`WAYPOINT_WEIGHT` times more). Arm joints named in ``robot.posture`` keep their values.
+    ``WAYPOINT_WEIGHT`` times more). Arm joints named in ``robot.posture`` keep their values.
     starts: number of starting points (the neutral posture and ``starts - 1`` seeded samples of
     the box); max_iter: Levenberg-Marquardt iterations per start.
     """
@@ -407,7 +407,7 @@ def auto_start_posture(robot: DualArm, goal_lower: np.ndarray, goal_upper: np.nd
     """The start posture (n,) [rad or m] of :func:`auto_start` (same arguments).
 
     If every arm joint is given in ``robot.posture`` this is exactly
-    :meth:`DualArm.start_posture` (no search).
+    :meth:`.DualArm.start_posture` (no search).
     """
     if given_mask(robot).all():
         return robot.start_posture()

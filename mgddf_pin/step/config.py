@@ -19,33 +19,34 @@ NO_ACCEL_LIMIT = 1e12  # [rad/s^2] a joint without an acceleration limit (finite
 class PlannerConfig:
     """Planner parameters.
 
-    bounds: the gesture-bound parameters (method, rho, N, kappa, nu).
-    scheme: ``mvn``, ``rmp`` or ``mke``.
-    dt: control period [s]. gain: position feedback gain K [1/s].
-    rmp_lambda: RMP's lambda [1/s]. solver: solver name (see ``mgddf_pin.step.solvers``).
-    relax_weight: weight w of the relaxed equality penalty [dimensionless, relative to M].
-    watchdog: an optional wall-clock limit of one control step [s] (default None: off). The
-        step's budget is counted in solver work, never in time: every solve is capped in
-        iterations (:data:`SOLVER_OPTIONS`, :data:`REFERENCE_MAX_ITER`, the controller's DAQP
-        caps), so the command depends on the state, the inputs and the configuration alone.
-        With a watchdog, a step whose solves have used it up skips the relaxation and returns
-        its safe stop (which still obeys every hard limit, ``Controller._safe_stop``): the
-        commands then depend on how fast the machine is. Off in every shipped run.
-    accel_max: acceleration limits [rad/s^2]: one number for every arm joint, a mapping joint
-        name -> limit (joints left out: none), or None (default: no acceleration limit). See
-        :class:`~mgddf_pin.step.limits.AccelerationLimit`.
-    orientation: the hands' orientation task, ``off`` | ``soft`` | ``hard``
-        (:mod:`mgddf_pin.step.tasks.orientation`); orientation_weight: its cost weight when
-        ``soft`` [dimensionless, relative to the scheme's M; rows in rad/s].
-    relative: the two-hand relative-pose task, ``off`` | ``soft`` | ``hard``
-        (:mod:`mgddf_pin.step.tasks.relative`); relative_weight: its cost weight when ``soft``.
-    collision: self-collision avoidance between the arms and the body, as velocity-damper
-        inequality rows of the step QP (:mod:`mgddf_pin.step.limits.collision`); security_distance
-        ``d_s`` [m], influence_distance ``d_i`` [m], collision_gain ``xi`` [m/s] (needs
-        ``xi dt <= (d_i - d_s) / 2``); collision_ignore: pairs of link names left out.
-    compiled: run the fused step (:mod:`mgddf_pin.step.compiled.fused`: the step after Pinocchio
-        in one compiled call) where the step's objects are the default ones; False: always the
-        interpreted step (the same commands, for comparison).
+    * ``bounds``: the gesture-bound parameters (method, rho, N, kappa, nu).
+    * ``scheme``: ``mvn``, ``rmp`` or ``mke``.
+    * ``dt``: control period [s]. gain: position feedback gain K [1/s].
+    * ``rmp_lambda``: RMP's lambda [1/s]. solver: solver name (see ``mgddf_pin.step.solvers``).
+    * ``relax_weight``: weight w of the relaxed equality penalty [dimensionless, relative to M].
+    * ``watchdog``: an optional wall-clock limit of one control step [s] (default None: off). The
+      step's budget is counted in solver work, never in time: every solve is capped in
+      iterations (``SOLVER_OPTIONS``, ``REFERENCE_MAX_ITER``, the controller's DAQP
+      caps), so the command depends on the state, the inputs and the configuration alone.
+      With a watchdog, a step whose solves have used it up skips the relaxation and returns
+      its safe stop (which still obeys every hard limit, ``Controller._safe_stop``): the
+      commands then depend on how fast the machine is. Off in every shipped run.
+    * ``accel_max``: acceleration limits [rad/s^2]: one number for every arm joint, a mapping joint
+      name -> limit (joints left out: none), or None (default: no acceleration limit). See
+      :class:`~.AccelerationLimit`.
+    * ``orientation``: the hands' orientation task, ``off`` | ``soft`` | ``hard``
+      (:mod:`mgddf_pin.step.tasks.orientation`); orientation_weight: its cost weight when
+      ``soft`` [dimensionless, relative to the scheme's M; rows in rad/s].
+    * ``relative``: the two-hand relative-pose task, ``off`` | ``soft`` | ``hard``
+      (:mod:`mgddf_pin.step.tasks.relative`); relative_weight: its cost weight when ``soft``.
+    * ``collision``: self-collision avoidance between the arms and the body, as velocity-damper
+      inequality rows of the step QP (:mod:`mgddf_pin.step.limits.collision`); security_distance
+      ``d_s`` [m], influence_distance ``d_i`` [m], collision_gain ``xi`` [m/s] (needs
+      ``xi dt <= (d_i - d_s) / 2``); collision_ignore: pairs of link names left out.
+    * ``compiled``: run the fused step (:mod:`mgddf_pin.step.compiled.fused`: the step after
+      Pinocchio
+      in one compiled call) where the step's objects are the default ones; False: always the
+      interpreted step (the same commands, for comparison).
     """
 
     bounds: BoundParams = field(default_factory=BoundParams)
@@ -69,7 +70,7 @@ class PlannerConfig:
     compiled: bool = True
 
     def validate(self, duration: float | None = None) -> None:
-        """Raise :class:`ParameterError` naming the first bad parameter."""
+        """Raise :class:`.ParameterError` naming the first bad parameter."""
         self.bounds.validate(self.dt, duration)
         if duration is not None and duration < self.dt:
             raise ParameterError(f"duration = {duration} s is shorter than one step "
@@ -118,7 +119,7 @@ class PlannerConfig:
     def accel_limits(self, joint_names: list[str]) -> np.ndarray | None:
         """``accel_max`` per joint (n,) [rad/s^2] in ``joint_names`` order, or None.
 
-        A joint a mapping leaves out gets :data:`NO_ACCEL_LIMIT`; an unknown name is an error.
+        A joint a mapping leaves out gets ``NO_ACCEL_LIMIT``; an unknown name is an error.
         """
         a = self.accel_max
         if a is None:
@@ -170,7 +171,7 @@ REFERENCE_MAX_ITER = 15_000
 
 
 def solver_options(config: PlannerConfig) -> dict[str, Any]:
-    """Keyword options :meth:`Planner.run` passes to ``make_solver`` for ``config``."""
+    """Keyword options :meth:`.Planner.run` passes to ``make_solver`` for ``config``."""
     opts = dict(SOLVER_OPTIONS.get((config.solver, config.scheme), {}))
     if config.solver == "proxsuite":
         opts.update(_CAPS)  # every scheme's solve is capped (the table has the known ones)

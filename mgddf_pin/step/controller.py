@@ -23,7 +23,7 @@ When the equality rows cannot all be met inside the box (the QP is not solved), 
 *relaxes* them, lowest priority first: the task's rows become the penalty
 ``w/2 ||A_i qd - b_i||^2`` of a QP with the remaining rows; the box and the inequality rows
 (collision dampers) stay hard, so an unreachable target degrades tracking, never a limit. When
-no relaxed QP is solved either, the step returns its *safe stop* (:meth:`Controller._safe_stop`:
+no relaxed QP is solved either, the step returns its *safe stop* (``Controller._safe_stop``:
 the braking command nearest rest inside every hard limit at once), counted as a *budget hit*.
 
 **What every command obeys** (the step's contract; each part is proved where it is built):
@@ -33,21 +33,20 @@ the braking command nearest rest inside every hard limit at once), counted as a 
   stretch) and the configuration. No clock is read (unless ``PlannerConfig.watchdog`` is set,
   which is off by default and documented as making runs depend on the machine).
 * (C2) *Bounded work.* Every solve is capped in iterations: the main solve by its solver's caps
-  (ProxQP :data:`~mgddf_pin.step.config.PROXQP_MAX_ITER` x (:data:`~mgddf_pin.step.config.
-  PROXQP_MAX_ITER_IN` + 1) inner iterations, DAQP :data:`DAQP_ITER_LIMIT`, LVI / RNN
-  :data:`~mgddf_pin.step.config.REFERENCE_MAX_ITER`); the verification's re-solves
-  (:data:`MAX_VERIFY` per stage), the relaxed QPs (one per task priority) and the safe stop
-  (two QPs) are DAQP's, each capped at :data:`DAQP_ITER_LIMIT`. ``info.work`` counts a step's
-  iterations.
+  (ProxQP ``PROXQP_MAX_ITER`` x (``PROXQP_MAX_ITER_IN`` + 1) inner iterations, of
+  :mod:`mgddf_pin.step.config`; DAQP ``DAQP_ITER_LIMIT``; LVI / RNN ``REFERENCE_MAX_ITER``);
+  the verification's re-solves (``MAX_VERIFY`` per stage), the relaxed QPs (one per task
+  priority) and the safe stop (two QPs) are DAQP's, each capped at ``DAQP_ITER_LIMIT``.
+  ``info.work`` counts a step's iterations.
 * (C3) *Hard limits.* The command always lies in the *hard box* H (the velocity limits, and
   either eq. (34)'s box on the URDF limits or, with ``accel_max``, the viable box's hard part:
   acceleration, velocity and URDF viability), so no URDF, velocity or acceleration limit is
   ever crossed (``bounds.velocity_bounds``, ``viability.ViableBox``). It lies in the step's
   box B (the moving limits as well) and meets every row limit's rows ``C qd >= l`` (to
-  :data:`ROW_TOL`) and its ``verify`` -- unless ``info.limit_conflicts`` names the limits that
+  ``ROW_TOL``) and its ``verify`` -- unless ``info.limit_conflicts`` names the limits that
   gave way, in this order: first the moving limits (``"gesture"``), then the row limits (their
-  names, e.g. ``"collision"``). Proof: :meth:`Controller._safe_stop` and :meth:`Controller.
-  _accept`; ``tests/test_safe_stop.py`` tries to break it.
+  names, e.g. ``"collision"``). Proof: ``Controller._safe_stop`` and ``Controller._accept``;
+  ``tests/test_safe_stop.py`` tries to break it.
 
 Where the objects are the default ones (hand positions; velocity limits then the moving-limit
 box, or the acceleration limit; MVN, RMP or MKE; any row limits; ProxSuite or DAQP), the step
@@ -153,11 +152,10 @@ class Controller:
     two-hand relative task (``self.relative``, priority 1) and the hands' orientation task
     (``self.orientation``, priority 2; ``set_target`` for moving targets), hard or soft
     (:mod:`mgddf_pin.step.tasks.relative`, :mod:`mgddf_pin.step.tasks.orientation`).
-    row_limits: limits that write inequality rows ``C qd >= l`` (:class:`~mgddf_pin.step.limits.
-    RowLimit`), after the collision limit that ``config.collision`` adds (``self.collision``,
-    :class:`~mgddf_pin.step.limits.collision.CollisionLimit`; None when off or the URDF has no
-    collision
-    geometry, which is a one-line warning).
+    row_limits: limits that write inequality rows ``C qd >= l`` (:class:`~.RowLimit`), after
+    the collision limit that ``config.collision`` adds (``self.collision``,
+    :class:`~.CollisionLimit`; None when off or the URDF has no collision geometry, which is a
+    one-line warning).
 
     Use::
 
@@ -376,8 +374,8 @@ class Controller:
         the hands' targets ``p_des`` [m], ``v_des`` [m/s] (each (2, 3), left hand first).
 
         Written into ``out`` (a writeable float64 (n,) array) when given (and returned), else
-        a new array. Raises :class:`StepInputError` (controller unchanged) on bad input, and
-        :class:`ControllerUseError` when another thread is stepping a controller on the same
+        a new array. Raises :class:`.StepInputError` (controller unchanged) on bad input, and
+        :class:`.ControllerUseError` when another thread is stepping a controller on the same
         robot at the same time. The command obeys the module docstring's contract (C1)-(C3).
         """
         lock = self._lock
@@ -466,7 +464,7 @@ class Controller:
     def brake(self, t: float, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The safe stop at time ``t`` [s] and measured posture ``q`` (n,) [rad]: the braking
         command (n,) [rad/s] nearest rest inside every hard limit at once, the command a step
-        returns when its QPs are not solved (:meth:`_safe_stop`), without tracking anything.
+        returns when its QPs are not solved (``_safe_stop``), without tracking anything.
 
         For a loop that must command something but has no valid input this period (a stale,
         missing or out-of-order measurement: use the last good ``q``): with an acceleration
@@ -534,7 +532,7 @@ class Controller:
     def _repair(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, qd: np.ndarray
                 ) -> tuple[np.ndarray, bool, int]:
         """Re-solve the step's QP (its tasks' rows kept) after a row limit's ``verify``
-        tightened its rows, up to :data:`MAX_VERIFY` times, by DAQP (exact, capped);
+        tightened its rows, up to ``MAX_VERIFY`` times, by DAQP (exact, capped);
         ``(x, accepted, iterations)``."""
         work = 0
         p = self._problem  # a fresh Hessian object: DAQP re-reads it (MKE's and soft H change)
@@ -714,7 +712,7 @@ class Controller:
     def _relax(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, qd: np.ndarray
                ) -> tuple[bool, int, tuple[str, ...]]:
         """Relax the equality tasks, lowest priority first, until a QP is solved and its
-        command accepted (:meth:`_accept`, with up to :data:`MAX_VERIFY` re-solves when a row
+        command accepted (:meth:`_accept`, with up to ``MAX_VERIFY`` re-solves when a row
         limit's ``verify`` tightens its rows); the command into ``qd``.
         ``(accepted, iterations, relaxed task names)``. The box and the rows stay hard."""
         w = self.config.relax_weight
@@ -778,7 +776,7 @@ class Controller:
            allows). Without row limits that is the command (it meets every limit).
            With rows it is taken when it meets them (:meth:`_accept`); else
            ``min 1/2 ||qd||^2 s.t. qd in B, C qd >= l`` (DAQP, capped), accepted the same way,
-           with up to :data:`MAX_VERIFY` re-solves when a ``verify`` tightens its rows.
+           with up to ``MAX_VERIFY`` re-solves when a ``verify`` tightens its rows.
         2. None found (B ∩ R empty, or not within the caps): the moving limits give way
            (``"gesture"``), and 1. is repeated in H instead of B; ``info.box`` becomes H.
         3. None found: the row limits give way as well; ``qd = clip(0, H)``.
@@ -786,19 +784,18 @@ class Controller:
         **Guarantee** (the module docstring's C3 for the safe stop). Every exit's command is
         ``clip(., B)`` or ``clip(., H)`` of something, so it lies in B in 1. and in H always
         (B ⊆ H); 1. and 2. return only commands that :meth:`_accept` accepted (finite, each
-        row met to :data:`ROW_TOL`, every ``verify`` true). Hence: the command lies in H;
+        row met to ``ROW_TOL``, every ``verify`` true). Hence: the command lies in H;
         unless ``"gesture"`` is returned it lies in B; unless the row limits' names are
         returned it meets their rows and checks. That is, the moving limits give way first,
         the row limits second, and the velocity, acceleration and URDF limits (H) never.
         When does 2. or 3. happen? Without an acceleration limit and with ``q`` inside its
         URDF limits, H contains 0, and 0 meets every damper row of a pair at or above ``d_s``
         (``l <= 0``) and keeps every distance (the posture does not move): a conflict needs
-        a row with ``l > 0`` (a pair pushed back from below ``d_s``) that B and H cannot
-        meet. With an acceleration limit, 0 is within reach only at ``|qd_prev| <= a_max dt``;
-        the dampers then keep their pairs able to brake (:mod:`mgddf_pin.step.limits.collision`),
-        and a
-        conflict is what remains, counted (``limit_conflicts``). The work is at most two
-        DAQP solves (plus the re-solves), each capped at :data:`DAQP_ITER_LIMIT` (C2).
+        a row with ``l > 0`` (a pair pushed back from below ``d_s``) that B and H cannot meet. With
+        an acceleration limit, 0 is within reach only at ``|qd_prev| <= a_max dt``; the dampers then
+        keep their pairs able to brake (:mod:`mgddf_pin.step.limits.collision`), and a conflict is
+        what remains, counted (``limit_conflicts``). The work is at most two DAQP solves (plus the
+        re-solves), each capped at ``DAQP_ITER_LIMIT`` (C2).
         """
         lo, hi = self._lo, self._hi
         _clip(self._zero, lo, hi, qd)
@@ -929,7 +926,7 @@ class Controller:
 
 
 def _real_array(x: object, name: str, hint: str) -> np.ndarray:
-    """``x`` as a float64 array, or :class:`StepInputError` naming ``name`` (text, objects,
+    """``x`` as a float64 array, or :class:`.StepInputError` naming ``name`` (text, objects,
     complex numbers: numpy would drop an imaginary part with only a warning)."""
     try:
         a = np.asarray(x)

@@ -47,7 +47,7 @@ def ros_topic(name: str, what: str = "topic") -> str:
 
     ROS 2's rules (``rcl``'s name validation, for a fully qualified name): starts with ``/``,
     segments of letters, digits and ``_`` separated by single ``/``, no segment starting with a
-    digit, no trailing ``/``. :class:`Ros2Error` naming the rule otherwise."""
+    digit, no trailing ``/``. :class:`.Ros2Error` naming the rule otherwise."""
     if not isinstance(name, str) or not name.startswith("/") or name == "/":
         raise Ros2Error(f"{what} {name!r} is not an absolute ROS 2 topic name; give one that "
                         f"starts with '/', e.g. /joint_states")
@@ -61,7 +61,7 @@ def ros_topic(name: str, what: str = "topic") -> str:
 
 def domain_id(value: int | None) -> int:
     """``value``, or ``ROS_DOMAIN_ID`` from the environment, or 0; checked to lie in
-    [0, :data:`MAX_DOMAIN_ID`]."""
+    [0, ``MAX_DOMAIN_ID``]."""
     source = "--domain-id"
     if value is None:
         env = os.environ.get("ROS_DOMAIN_ID", "").strip()
@@ -91,7 +91,7 @@ def qos(reliable: bool, depth: int = DEPTH) -> Qos:
 
 def participant(domain: int) -> DomainParticipant:
     """A DDS participant on ``domain`` (checked by :func:`domain_id`), configured by
-    ``CYCLONEDDS_URI``; :class:`Ros2Error` when Cyclone cannot start (e.g. a bad
+    ``CYCLONEDDS_URI``; :class:`.Ros2Error` when Cyclone cannot start (e.g. a bad
     configuration file)."""
     try:
         return DomainParticipant(domain)

@@ -4,25 +4,25 @@ decoded messages and its clock, a test feeds it the same with a clock of its own
 
 **The step.** A joint state (stamp ``s`` [ns], names, positions [rad or m]) whose joints
 include every controlled joint (by name, any order, others ignored), all finite, with a stamp
-after the last good one, gives one :meth:`Controller.step` at::
+after the last good one, gives one :meth:`.Controller.step` at::
 
     t = (s - s_0) / 1e9 + offset        [s]   (s_0: the first good state's stamp)
 
 and its command (n,) [rad/s] in the command's joint order. ``offset`` is 0 unless safe stops
 ran the controller's clock past the robot's (below): then the robot's times are shifted just
 enough that the controller's time never goes back. The first good state starts the run
-(:meth:`Controller.reset` at its posture, clipped into the URDF limits when it is within
-:data:`START_TOL` outside them; further out the run does not start and the state is counted in
+(:meth:`.Controller.reset` at its posture, clipped into the URDF limits when it is within
+``START_TOL`` outside them; further out the run does not start and the state is counted in
 ``not_started``).
 
 **The safe stop.** A joint state that is *out of order* (stamp not after the last good one;
 the last good state itself again, same stamp and positions, is ignored as a resend),
 *incomplete* (a controlled joint missing or named twice, positions not one per name, a stamp
 that is not a time, bytes that do not decode) or *NaN* (a controlled joint's position not
-finite), a step the controller *rejects* (:class:`StepInputError`, or any other
-:class:`MGDDFError` of the step), and no joint state at all
+finite), a step the controller *rejects* (:class:`.StepInputError`, or any other
+:class:`.MGDDFError` of the step), and no joint state at all
 for ``timeout`` (*stale*: then once per control period ``dt`` until one comes) each give
-:meth:`Controller.brake` instead: the braking command nearest rest inside every hard limit
+:meth:`.Controller.brake` instead: the braking command nearest rest inside every hard limit
 (the controller's contract, C3), at the time::
 
     t_b = max(t_last, t_good + (now - now_good))      [s]
@@ -117,7 +117,7 @@ class Command:
 
 
 class LiveController:
-    """One :class:`Controller` fed by a robot's joint states and targets (module doc).
+    """One :class:`.Controller` fed by a robot's joint states and targets (module doc).
 
     ctrl: the controller (not yet reset); timeout: seconds without a joint state after which
     the robot is braked; command_joints: the command's joint order (a permutation of

@@ -2,11 +2,11 @@
 commands and status out.
 
 One thread, one DDS participant. Each turn of the loop waits (a Cyclone wait set, at most
-until :meth:`LiveController.deadline`, the next status, or 0.1 s) for a joint state or a
+until :meth:`.LiveController.deadline`, the next status, or 0.1 s) for a joint state or a
 target, takes the targets first (each in turn, the last good one stays; up to 10 per topic
 and turn, ROS 2's depth) and then every joint state in arrival order, each one a step or a
 safe stop whose command is written at once, then the stale check
-(:meth:`LiveController.tick`), then the status once a second. Each command is written
+(:meth:`.LiveController.tick`), then the status once a second. Each command is written
 with the DDS *source timestamp* of the robot time it is for (a step's: its joint state's
 stamp), so a subscriber can tell which state a command answers and how old it is
 (``mgddf sim --ros`` runs in lock-step on it; a ROS 2 subscriber sees it as
@@ -19,8 +19,8 @@ values: the counters of :class:`~mgddf_pin.loops.ros2.live.LiveCounters` and of 
 joint states per second and the step's median and maximum time [us] over the last second.
 
 At the end (:meth:`Node.shutdown`, on SIGINT or SIGTERM) the node stops the robot
-(:meth:`LiveController.shutdown`: a zero command, or a ramp to zero at the acceleration limit,
-at most :data:`SHUTDOWN_S`), so that a ``JointGroupVelocityController``, which holds its last
+(:meth:`.LiveController.shutdown`: a zero command, or a ramp to zero at the acceleration limit,
+at most ``SHUTDOWN_S``), so that a ``JointGroupVelocityController``, which holds its last
 command, is left at rest.
 """
 
@@ -207,7 +207,7 @@ class Node:
         """The run's figures: the counters, joint states per second between the first and the
         last, the process's CPU time per joint state between them (all its threads, DDS's
         included) [us], the step's median, 99th percentile and maximum [us] (over the last
-        :data:`RING` steps), commands written."""
+        ``RING`` steps), commands written."""
         s = self.live.status()
         span = (self._last_state - self._first_state) / 1e9
         recent = self._recent(max(0, self._n_steps - RING), self._n_steps)

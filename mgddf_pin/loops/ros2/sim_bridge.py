@@ -18,8 +18,8 @@ record) with :class:`DdsCommands` as its command source. Each control period ``k
 So the loop runs in lock-step on simulated time: its result does not depend on how fast
 either process runs, only that each command comes within ``wait`` seconds (else
 :class:`~mgddf_pin.io.ros2.Ros2Error`: the controller is gone). Before the first period it waits
-for both endpoints to match ``mgddf serve``'s (then :data:`SETTLE_S` more, for the other side
-to match ours); the first state is written again every :data:`RESEND_S` until answered (a
+for both endpoints to match ``mgddf serve``'s (then ``SETTLE_S`` more, for the other side
+to match ours); the first state is written again every ``RESEND_S`` until answered (a
 best-effort reader may drop what comes before it has matched the writer).
 """
 

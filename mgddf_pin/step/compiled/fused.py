@@ -1,10 +1,10 @@
 """The fused step: the control step after Pinocchio in one compiled call.
 
-When the hands' position task (:class:`~mgddf_pin.step.tasks.HandPositionTask`) comes first and
+When the hands' position task (:class:`~.HandPositionTask`) comes first and
 the box is the default one -- the velocity limits then the moving-limit box
-(:class:`~mgddf_pin.step.limits.VelocityLimit`, :class:`~mgddf_pin.step.limits.GestureLimit`), or
+(:class:`~.VelocityLimit`, :class:`~.GestureLimit`), or
 the
-acceleration limit's box (:class:`~mgddf_pin.step.limits.AccelerationLimit`) -- with MVN, RMP or
+acceleration limit's box (:class:`~.AccelerationLimit`) -- with MVN, RMP or
 MKE,
 on a model whose joints are the arm joints (``DualArm.plain_jacobian``), :class:`FusedStep`
 runs what :meth:`Controller.step <mgddf_pin.step.controller.Controller.step>` would run after its

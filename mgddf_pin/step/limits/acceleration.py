@@ -5,7 +5,7 @@ The box of the step is :class:`mgddf_pin.maths.viability.ViableBox`: the acceler
 brake to a stop before its URDF limit, Del Prete 2018) -- the *hard* part, whose guarantee is
 proved there -- and then eq. (34)'s moving-limit box with its own braking bound, projected onto
 the hard part. Where the moving band closes faster than the joint can brake the band is
-*conceded* for that step (counted in :attr:`AccelerationLimit.conceded_steps`): the command is
+*conceded* for that step (counted in ``AccelerationLimit.conceded_steps``): the command is
 the hard box's point nearest the band, and the URDF limits still hold.
 
 With this limit the controller's box is this one object: it replaces the velocity limit and

@@ -42,8 +42,8 @@ pair closer than the influence distance ``d_i`` gets the row::
                                                       until it is out
 
 ``d_s`` the security distance [m], ``xi`` the convergence gain [m/s], ``m`` the aim above
-``d_s`` (:data:`ROW_MARGIN`, 1 um: room for the distance's curvature; with acceleration limits
-:data:`BRAKING_RESERVE`). Without acceleration limits ``qd = 0`` meets every row of a pair
+``d_s`` (``ROW_MARGIN``, 1 um: room for the distance's curvature; with acceleration limits
+``BRAKING_RESERVE``). Without acceleration limits ``qd = 0`` meets every row of a pair
 above the aim. Each pair's *slip* ``sigma`` [m/s] is measured: how much faster its distance
 fell over the last step than its row predicted (``(d_k + dt g_k qd_k - d_(k+1)) / dt``, the
 larger of the last one and 0.9 times the previous slip); the braking rows use it (below). Asking
@@ -81,7 +81,7 @@ the gradient at ``q + dt qd``, used when ``g+ qd < 0``; else the candidate's own
 most half of what the acceleration box can push the pair apart (``c qd_(k-1) + |c| delta / 2``):
 relaxed to the braking command instead, a pair sliding along ``d_s`` (curvature) was refused
 three times and stopped in 108 steps of ``hands_cross --accel-max 5`` (9.9968 mm); so, none
-(10.000 mm). :data:`VERIFY_ROWS` rows are kept free for them (then free damper rows; then the
+(10.000 mm). ``VERIFY_ROWS`` rows are kept free for them (then free damper rows; then the
 pair's own damper row, or the farthest pair's).
 
 **Braking rows (acceleration limits, issue 26).** With ``|qd_k - qd_(k-1)| <= delta = a_max
@@ -116,7 +116,7 @@ without a solution where ``v*`` is in the step's box.
 The first-order model is the proof's limit: the gradient changes over a stop of ``T_b = max_i
 (|v_i| + delta_i) / a_i`` seconds. Measured on ``hands_cross --accel-max 2``, the states it left
 non-viable missed by up to 53 um (median 0.8 um), so the braking rows keep a reserve ``r =``
-:data:`BRAKING_RESERVE` ``+ sigma T_b^2 / dt`` (``sigma``: the pair's measured slip, the
+``BRAKING_RESERVE`` ``+ sigma T_b^2 / dt`` (``sigma``: the pair's measured slip, the
 curvature's share of a step, grown over the plan). Pairs within braking reach are *due* in the
 broad phase: ``d_low - d_s < R_p F(|v| + delta)`` (``|g_i| <= R_p,i``).
 
@@ -451,13 +451,13 @@ class CollisionLimit:
 
     model: the :class:`CollisionModel`; security, influence: ``d_s < d_i`` [m]; gain: ``xi``
     [m/s]; dt: control period [s] (checks ``xi dt <= (d_i - d_s) / 2``); max_rows: the number
-    of rows in all (default :data:`MAX_ROWS`), :data:`VERIFY_ROWS` of them kept for
+    of rows in all (default ``MAX_ROWS``), ``VERIFY_ROWS`` of them kept for
     :meth:`verify`, the others at most one damper and one braking row per pair; a_max: the
     joints' acceleration limits (n,) [rad/s^2], or None (no acceleration limit: no braking
     rows).
 
     **Rows.** ``rows`` is fixed: ``max_rows - VERIFY_ROWS`` rows for the dampers and braking
-    rows, then :data:`VERIFY_ROWS` rows kept free for :meth:`verify`'s corrective rows. A pair
+    rows, then ``VERIFY_ROWS`` rows kept free for :meth:`verify`'s corrective rows. A pair
     that needs a row takes a free one (nearest pairs first) and keeps it while it needs it, so the
     solver's warm start sees the same constraint in the same row from step to step; a free row
     is a zero row with ``l = -1e30``. Each ProxQP iteration costs more with every row (89
@@ -910,7 +910,7 @@ class CollisionLimit:
 
 def validate_collision_params(security: float, influence: float, gain: float,
                               dt: float) -> None:
-    """Raise :class:`ParameterError` unless ``0 <= d_s < d_i``, ``xi > 0`` and
+    """Raise :class:`.ParameterError` unless ``0 <= d_s < d_i``, ``xi > 0`` and
     ``xi dt <= (d_i - d_s) / 2`` (the module doc's one-step condition)."""
     for name, v in (("security_distance", security), ("influence_distance", influence),
                     ("collision_gain", gain)):

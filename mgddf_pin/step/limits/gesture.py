@@ -16,7 +16,7 @@ margin and hold (:func:`~mgddf_pin.maths.bounds.apply_margin`, ``L = clip(b + s 
 ``b = Theta + Delta sigma``) are piecewise affine in ``sigma``: on a stretch where the sign of
 ``b`` and the hold's state do not change, ``L = (1 + s sgn b)(Theta + Delta sigma)`` or the goal.
 Since ``t`` never goes backwards, ``sigma`` never decreases, and each bound has at most two
-breakpoints (``b = 0``; the margined bound reaching its goal). :meth:`GestureLimit._segment`
+breakpoints (``b = 0``; the margined bound reaching its goal). ``GestureLimit._segment``
 evaluates :func:`~mgddf_pin.maths.bounds.apply_margin` itself at the current ``sigma`` to find the
 stretch, and stores its affine coefficients and the next breakpoint; until ``sigma`` reaches it
 the step is one matrix-vector product ``[nu P | -nu I] @ [phi | q]``. ``tests/test_controller.py``
@@ -140,7 +140,7 @@ class GestureLimit:
         affine_into(self._G, self._x, self._out_flat)
 
     def limits_into(self, t: float, out: np.ndarray) -> np.ndarray:
-        """``L(t)`` (2, n) [rad] into ``out`` the way :meth:`box` evaluates it (its segment),
+        """``L(t)`` (2, n) [rad] into ``out`` the way ``box`` evaluates it (its segment),
         for a limit that needs the moving limits themselves (the acceleration limit)."""
         s = self._basis(t)
         if s >= self._next:
@@ -166,7 +166,7 @@ class GestureLimit:
     def limits_over(self, t: np.ndarray) -> np.ndarray:
         """``L(t_i)`` (S, 2, n) [rad] at the times ``t`` (S,) [s], from the definition:
         ``P @ phi(t_i)`` (:func:`~mgddf_pin.maths.bounds.sigmoid_basis`), then MGDDF's margin and
-        hold (:func:`~mgddf_pin.maths.bounds.apply_margin`). What :meth:`box` steers towards at
+        hold (:func:`~mgddf_pin.maths.bounds.apply_margin`). What ``box`` steers towards at
         ``t_i`` (its piecewise-affine segment) to round-off (``tests/test_controller.py``)."""
         phi = sigmoid_basis(np.asarray(t, float), self.tau, self.rho, self.dt)  # (S, 4)
         if not self._safe:  # the columns only MGDDF-safe's coefficients use (box: zeros)
@@ -178,6 +178,6 @@ class GestureLimit:
         return L
 
     def limits_now(self, out: np.ndarray) -> np.ndarray:
-        """``L`` (2, n) [rad] the last :meth:`box` steered towards (its segment at its time)."""
+        """``L`` (2, n) [rad] the last ``box`` steered towards (its segment at its time)."""
         affine_into(self._Gl, self._phi, out.reshape(-1))
         return out

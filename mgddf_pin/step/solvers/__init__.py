@@ -2,7 +2,7 @@
 
 ``proxsuite`` (default) wraps ProxQP; ``daqp`` the dual active-set solver DAQP; ``lvi`` and
 ``rnn`` are the paper's own reference solvers (section IV.C). Each module exposes one solver
-class with the :class:`Solver` protocol.
+class with the :class:`.Solver` protocol.
 """
 
 from __future__ import annotations

@@ -82,7 +82,7 @@ class DAQPSolver:
         self._models.clear()
 
     def settings(self) -> dict:
-        """The :class:`DAQPWorkspace` settings of this solver's workspaces."""
+        """The :class:`.DAQPWorkspace` settings of this solver's workspaces."""
         return {"primal_tol": self.primal_tol, "iter_limit": self.iter_limit,
                 "time_limit": self.time_limit}
 
@@ -124,7 +124,7 @@ class DAQPSolver:
         return None if own is None or own.own else own.ws
 
     def bind(self, problem: StepProblem):
-        """An in-place solve of ``problem``'s buffers (after a first :meth:`solve` of it):
+        """An in-place solve of ``problem``'s buffers (after a first ``solve`` of it):
         ``f(H_new, g_new) -> (x, solved, iterations)`` re-forms what changed (the bounds and
         the rows every step; H, g when flagged) and solves warm-started.
 
@@ -133,9 +133,9 @@ class DAQPSolver:
         them) the workspace reads them where they are and only ``b`` is copied (into the lower
         row); otherwise each step copies the problem into the workspace's own arrays first.
         ``x`` is the workspace's solution array, overwritten by the next solve. None when no
-        workspace of the problem's shape exists (its first :meth:`solve` was refused by DAQP's
+        workspace of the problem's shape exists (its first ``solve`` was refused by DAQP's
         setup, e.g. linearly dependent equality rows): the caller solves through
-        :meth:`solve` again.
+        ``solve`` again.
         """
         p = problem
         own = self._models.get((p.n, p.m, p.n_in))

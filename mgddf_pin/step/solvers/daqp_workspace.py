@@ -8,8 +8,8 @@ QPs). Here the problem struct points at the caller's arrays once, and a step is:
     daqp_update_ldp(mask, work, qp)    re-form what ``mask`` names from the arrays
     daqp_solve(res, work)              warm-started from the last active set; x into ``x``
 
-with ``mask`` the sum of :data:`UPDATE_RINV` (H changed), :data:`UPDATE_M` (the rows changed),
-:data:`UPDATE_V` (f changed) and :data:`UPDATE_D` (the bounds changed). These are the calls
+with ``mask`` the sum of ``UPDATE_RINV`` (H changed), ``UPDATE_M`` (the rows changed),
+``UPDATE_V`` (f changed) and ``UPDATE_D`` (the bounds changed). These are the calls
 ``daqp.Model`` itself makes (``daqp.pyx``); the rows' working set is kept across an
 ``UPDATE_M`` update as there.
 
@@ -40,7 +40,7 @@ WORK_BYTES = 8192  # the opaque workspace block: sizeof(DAQPWorkspace) is ~0.6 K
 
 def equality_sense(n: int, m_eq: int, m_in: int = 0) -> np.ndarray:
     """DAQP's ``sense`` (n + m_eq + m_in,) int for ``n`` simple bounds, then ``m_eq`` equality
-    rows (:data:`EQUALITY`), then ``m_in`` inequality rows."""
+    rows (``EQUALITY``), then ``m_in`` inequality rows."""
     sense = np.zeros(n + m_eq + m_in, dtype=np.intc)
     sense[n:n + m_eq] = EQUALITY
     return sense
@@ -123,8 +123,8 @@ def _pointer(a: np.ndarray | None, shape: tuple[int, ...], dtype: type, name: st
 class DAQPWorkspace:
     """A set-up DAQP workspace reading ``H`` (n, n), ``f`` (n,), ``A`` (m - n, n), ``bupper``,
     ``blower`` (m,) and ``sense`` (m,) int from the given arrays (kept referenced; the first
-    ``n`` bounds are the simple bounds on x). The solution goes into :attr:`x` (n,), the
-    multipliers into :attr:`lam` (m,).
+    ``n`` bounds are the simple bounds on x). The solution goes into ``x`` (n,), the
+    multipliers into ``lam`` (m,).
 
     ``setup_flag`` is ``setup_daqp``'s flag (< 0: refused, e.g. a singular Hessian; the
     workspace is then not usable). ``primal_tol`` [the bounds' units], ``iter_limit`` and
@@ -212,7 +212,7 @@ class DAQPWorkspace:
         return self._update(mask, self._work_p, self._qp_p)
 
     def solve(self) -> tuple[int, int]:
-        """``daqp_solve`` into :attr:`x`, :attr:`lam`: ``(exitflag, iterations)``, exitflag
+        """``daqp_solve`` into ``x``, ``lam``: ``(exitflag, iterations)``, exitflag
         > 0 solved."""
         self._usable()
         self._solve(self._res_p, self._work_p)

@@ -26,9 +26,9 @@ and equivalently the projection equation ``P_Omega(d - (Gamma d + q)) - d = 0``.
 not symmetric but monotone: ``Gamma + Gamma^T = blkdiag(2 M, 0)`` is positive semidefinite.
 (The paper's eq. nn-1 prints this Gamma with ``I`` for ``M``, i.e. the case ``M = I``; its
 eq. nn-2 flips the off-diagonal signs, ``[[I, J], [-J^T, 0]]``, which is the sign pattern of
-``Gamma^T``, the matrix the recurrent network needs, see below and :mod:`rnn`.)
+``Gamma^T``, the matrix the recurrent network needs, see below and :mod:`.rnn`.)
 
-Conversion to the :mod:`base` convention ``M x + c + A^T y + z = 0``: ``y = -lam`` and
+Conversion to the ``base`` convention ``M x + c + A^T y + z = 0``: ``y = -lam`` and
 ``z = -(M x + c - A^T lam)``, which lies in the normal cone of the box at ``x`` (``z >= 0`` at
 an upper bound, ``<= 0`` at a lower bound, 0 in between).
 
@@ -126,7 +126,7 @@ def projection_residual(gamma: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np
 
 
 def check_problem(problem: StepProblem) -> None:
-    """Raise :class:`SolverError` when the problem's arrays are inconsistent or not finite,
+    """Raise :class:`.SolverError` when the problem's arrays are inconsistent or not finite,
     or when it has general inequality rows (the projection solvers take a box only)."""
     n, m = problem.n, problem.m
     if problem.n_in:
@@ -364,7 +364,7 @@ class LVISolver(WarmStartedLoopSolver):
     (default True),
     ``equality_scale`` a factor ``s > 0`` on the equality rows (default 1: the paper's form;
     see the module docstring), ``time_limit`` a wall-time cap per solve [s] (default
-    :data:`TIME_LIMIT`; reaching it gives ``converged=False``, like the iteration cap).
+    ``TIME_LIMIT``; reaching it gives ``converged=False``, like the iteration cap).
     """
 
     name = "lvi"
@@ -375,7 +375,7 @@ class LVISolver(WarmStartedLoopSolver):
         super().__init__(tol, max_iter, omega, warm_start, equality_scale, time_limit)
 
     def solve(self, problem: StepProblem) -> SolverResult:
-        """Solve one step problem; ``x`` [rad/s], ``y``/``z`` in the :mod:`base` convention."""
+        """Solve one step problem; ``x`` [rad/s], ``y``/``z`` in the ``base`` convention."""
         ws, warm = self._prepare(problem)
         k, res = contraction_loop(ws, self.tol, self.max_iter, time_limit=self.time_limit)
         return self._result(ws, (problem.n, problem.m), k, res, {"warm_started": warm})

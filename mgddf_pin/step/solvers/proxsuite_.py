@@ -72,7 +72,7 @@ class ProxSuiteSolver:
 
     def built_diagonal(self, p: StepProblem) -> bool:
         """Whether the QP object for ``p``'s shape was built in ProxQP's diagonal-Hessian mode
-        (a Hessian that stops being diagonal then needs :meth:`solve` to rebuild it)."""
+        (a Hessian that stops being diagonal then needs ``solve`` to rebuild it)."""
         return bool(self._diagonal.get(self.key(p)))
 
     def _new_qp(self, p: StepProblem) -> proxsuite.proxqp.dense.QP:
@@ -98,10 +98,10 @@ class ProxSuiteSolver:
         return qp
 
     def qp_for(self, problem: StepProblem) -> proxsuite.proxqp.dense.QP:
-        """The ProxQP object that :meth:`solve` uses for problems of ``problem``'s shape.
+        """The ProxQP object that ``solve`` uses for problems of ``problem``'s shape.
 
         For a caller that updates and solves it in place (the planner's fast loop); built from
-        ``problem`` (``init``, no solve) if :meth:`solve` has not met that shape yet.
+        ``problem`` (``init``, no solve) if ``solve`` has not met that shape yet.
         """
         key = self.key(problem)
         qp = self._qps.get(key)
@@ -111,7 +111,7 @@ class ProxSuiteSolver:
         return qp
 
     def bind(self, problem: StepProblem):
-        """An in-place solve of ``problem``'s buffers on its QP (after a first :meth:`solve`):
+        """An in-place solve of ``problem``'s buffers on its QP (after a first ``solve``):
         ``f(H_new, g_new) -> (x, solved, iterations)`` updates A, b and the box (H and g
         only when they changed; no preconditioner update), solves warm-started and reads
         ``x`` and the status through views cached once (``x`` is ProxQP's own array)."""

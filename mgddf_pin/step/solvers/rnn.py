@@ -2,7 +2,7 @@
 
 Primal-dual form (derived in :mod:`mgddf_pin.step.solvers.lvi`): state ``u = [x; lam]`` (``x`` the
 joint velocities [rad/s], ``lam`` the equality multipliers with the paper's sign, ``y = -lam``
-in the :mod:`base` convention ``M x + c + A^T y + z = 0``)::
+in the ``base`` convention ``M x + c + A^T y + z = 0``)::
 
     Gamma = [[M, -A^T], [A, 0]],   q = [c; -b],
     Omega = {lb <= x <= ub, -omega <= lam <= omega},  omega = 1e10.
@@ -12,12 +12,11 @@ The network (inner time ``tau`` [s], unrelated to the planner's control time)::
     du/dtau = H (I + Gamma^T) (P_Omega(u - (Gamma u + q)) - u) = -H (I + Gamma^T) eps(u)
 
 The paper's eq. (nn-2) prints the matrix as ``E + [[I, J], [-J^T, 0]]``: the sign pattern of
-``Gamma^T`` (its ``I`` standing for ``M``; dimensionally the blocks must be ``J^T`` and
-``-J``). ``Gamma^T = [[M, A^T], [-A, 0]]`` is the right one: ``V(u) = ||u - u*||^2`` then
-has ``dV/dtau = -2 H (u - u*)^T (I + Gamma^T) eps(u) <= -2 H ||eps(u)||^2`` (the inequality
-of :mod:`lvi`), so every
-trajectory converges to a solution ``u*``. With ``Gamma`` in place of ``Gamma^T`` that
-inequality fails (Gamma is not symmetric).
+``Gamma^T`` (its ``I`` standing for ``M``; dimensionally the blocks must be ``J^T`` and ``-J``).
+``Gamma^T = [[M, A^T], [-A, 0]]`` is the right one: ``V(u) = ||u - u*||^2`` then has ``dV/dtau = -2
+H (u - u*)^T (I + Gamma^T) eps(u) <= -2 H ||eps(u)||^2`` (the inequality of :mod:`.lvi`), so every
+trajectory converges to a solution ``u*``. With ``Gamma`` in place of ``Gamma^T`` that inequality
+fails (Gamma is not symmetric).
 
 Gain and inner step
 -------------------
@@ -39,7 +38,7 @@ Stopping rule ``||P_Omega(u - (Gamma u + q)) - u||_2 <= tol`` (default ``1e-10``
 meeting it give ``converged=False``, which the planner counts as a fallback (it relaxes the
 step and clips ``x`` into the box). Warm start (``warm_start=True``): the initial state is the
 final state of the last converged solve of the same shape ``(n, m)``, else ``u = 0``;
-``reset()`` forgets it. Returned ``x``, ``y``, ``z`` as in :mod:`lvi` (``x`` inside the box
+``reset()`` forgets it. Returned ``x``, ``y``, ``z`` as in :mod:`.lvi` (``x`` inside the box
 exactly, ``z`` in its normal cone, ``y = -lam``); ``extra`` holds ``dtau`` [s] and the inner
 time at exit ``inner_time`` [s].
 """

@@ -25,7 +25,7 @@ from ...exceptions import TaskError
 
 def is_soft(mode: str, task: str) -> bool:
     """``mode`` of a task that can be hard rows or a soft cost: True for ``"soft"``, False for
-    ``"hard"``; anything else is a :class:`TaskError` naming ``task``."""
+    ``"hard"``; anything else is a :class:`.TaskError` naming ``task``."""
     if mode not in ("soft", "hard"):
         raise TaskError(f"{task} task mode = {mode!r}; choose soft or hard")
     return mode == "soft"

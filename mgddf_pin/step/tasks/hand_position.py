@@ -4,12 +4,12 @@
 
 ``f(q)`` (6,) [m]: left then right hand position in the world frame; ``J(q)`` (6, n) [m/rad]:
 their LOCAL_WORLD_ALIGNED translation Jacobians; ``p_d``, ``pd_dot`` the target position [m]
-and velocity [m/s] set each step (:meth:`HandPositionTask.set_target`); ``K`` the feedback
+and velocity [m/s] set each step (:meth:`~.set_target`); ``K`` the feedback
 gain [1/s]. With ``K dt <= 1`` the discrete feedback ``e_{k+1} = (1 - K dt) e_k`` of an exactly
 met equality shrinks the error without overshoot (``PlannerConfig.validate``).
 
 Our addition: before a relaxed solve (the equality could not be met) each hand's right-hand side
-is shortened to at most ``max_speed`` (default :data:`MAX_HAND_SPEED`, 10 m/s) along its own
+is shortened to at most ``max_speed`` (default ``MAX_HAND_SPEED``, 10 m/s) along its own
 direction (:meth:`HandPositionTask.shorten`). No arm of ours moves a hand that fast, so a
 reachable target is unaffected (the ball catch's ``b`` is a few cm/s); an absurd target (1e9 m
 away) then gives a relaxed QP with a fast but finite target velocity, well scaled, whose solve

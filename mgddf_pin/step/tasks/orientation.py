@@ -21,8 +21,8 @@ equalities cannot all be met inside the box); with the hands' positions it is ea
 step's cost instead (``PlannerConfig.orientation_weight``, relative to the scheme's
 ``1/2 qd^T M qd``); it never makes a step fail. ``"off"``: no task (the default).
 
-Targets: by default each hand holds its start orientation (stored at :meth:`reset`). A target
-function ``f(t) -> (R_d (2, 3, 3), omega_d (2, 3) [rad/s])`` (:meth:`set_target`; e.g.
+Targets: by default each hand holds its start orientation (stored at ``reset``). A target
+function ``f(t) -> (R_d (2, 3, 3), omega_d (2, 3) [rad/s])`` (:meth:`.set_target`; e.g.
 :meth:`OrientationPath.sample`) gives moving targets. :class:`OrientationPath` interpolates
 waypoint orientations with slerp, timed by the minimum-jerk blend of the position path
 (:class:`~mgddf_pin.maths.hand_paths.HandPath`), so both move together and stop at every waypoint.
@@ -148,7 +148,7 @@ class HandOrientationTask:
 
     robot; gain: K [1/s]; mode: ``"hard"`` (equality rows, priority 2) or ``"soft"`` (cost
     rows, ``weight``); target: optional target function (see the module doc); without it each
-    hand holds its orientation at :meth:`reset`.
+    hand holds its orientation at ``reset``.
     """
 
     name = "orientation"
