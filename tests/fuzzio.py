@@ -243,12 +243,15 @@ def record_with_member(path: Path, name: str, data: bytes, compress: bool = Fals
 
 def zip_bomb(path: Path, member: str = "q", gib: float = 1.7) -> None:
     """A record whose ``member`` is ``gib`` GiB of zeros deflated to a few MB (made once, then
-    copied)."""
+    copied). The cache is written under a name of this process and thread, then renamed: two
+    cases of one run may make it at once (the fuzz test runs cases on two threads)."""
     import shutil
+    import threading
 
-    cache = Path(os.environ.get("TMPDIR", "/tmp")) / f"mgddf-fuzzio-bomb-{os.getuid()}-{gib}.npz"
+    cache = (Path(os.environ.get("TMPDIR", "/tmp"))
+             / f"mgddf-fuzzio-bomb-{os.getuid()}-{member}-{gib}.npz")
     if not cache.exists():
-        tmp = cache.with_suffix(f".{os.getpid()}.npz")
+        tmp = cache.with_suffix(f".{os.getpid()}-{threading.get_ident()}.npz")
         _zip_bomb(tmp, member, gib)
         os.replace(tmp, cache)
     shutil.copyfile(cache, path)

@@ -116,10 +116,10 @@ class Metrics:
       the margined band): how far the joints trail the limit they are steered towards.
     * ``max_tracking_error_m``, ``rms_tracking_error_m``: over time and both hands.
     * ``relaxed_steps``: steps whose tracking equality was relaxed to keep the bounds.
-    * ``budget_hits``: steps that returned the fallback command (time or iteration budget used up).
+    * ``budget_hits``: steps that returned the safe stop because no QP was solved within the
+      work caps (iterations; never a clock unless the optional watchdog is on).
     * ``relaxed_position_steps``, ``relaxed_relative_steps``, ``relaxed_orientation_steps``: steps
-      in which
-      that task's equality was relaxed (None for a record without ``relaxed_tasks``).
+      in which that task's equality was relaxed (None for a record without ``relaxed_tasks``).
     * ``max_orientation_error_deg``: max over time and both hands of the angle of ``R_des R_act^T``,
       the hand's rotation away from its target (start orientation or waypoints) [deg];
       measured whether the orientation task is on or off (off: the drift).
