@@ -26,6 +26,7 @@ from ..io.taskfile import (
     load_gesture,
     load_task,
     override_trajectory,
+    parse_torso,
 )
 from ..maths.bounds import BoundParams
 from ..step.config import PlannerConfig
@@ -103,6 +104,10 @@ def add_planner_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--collision-gain", dest="collision_gain", type=number, default=None,
                    metavar="XI", help=f"collision: damper gain xi [m/s] "
                    f"(default {d.collision_gain:g})")
+    g.add_argument("--torso-weight", dest="torso_weight", type=number, default=None,
+                   metavar="W", help=f"cost w/2 |qd_torso|^2 on the torso joints' velocities "
+                   f"(with --torso), so the arms do more of the work (default "
+                   f"{d.torso_weight:g})")
     g.add_argument("--interpreted", dest="compiled", action="store_false", default=None,
                    help="always run the interpreted step, never the fused compiled one (the "
                    "same commands; for comparison)")
@@ -132,6 +137,7 @@ def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
                    security_distance=pick("security_distance", base.security_distance),
                    influence_distance=pick("influence_distance", base.influence_distance),
                    collision_gain=pick("collision_gain", base.collision_gain),
+                   torso_weight=pick("torso_weight", base.torso_weight),
                    compiled=pick("compiled", base.compiled))
 
 
@@ -200,6 +206,8 @@ def task_from_args(args: argparse.Namespace) -> Task:
     for name, value in (getattr(args, "posture", None) or {}).items():
         spec.posture_deg.pop(name, None)
         spec.posture[name] = value
+    if getattr(args, "torso", None) is not None:
+        spec.torso = parse_torso(args.torso, "--torso")
     if getattr(args, "start", None) is not None:
         from ..model.start_posture import check_start_mode
 
@@ -352,6 +360,10 @@ def add_task_args(p: argparse.ArgumentParser) -> None:
                    help="arm start posture: auto (searched: hands in front of the chest, away "
                    "from singularity and limits) or neutral (neutral clipped into the middle "
                    "80%% of each range). Default: auto unless arm start values are given")
+    g.add_argument("--torso", default=None, metavar="auto|off|J1,J2,...",
+                   help="shared torso / waist joints the step controls too: off (locked; the "
+                   "default), auto (every actuated joint on both hands' paths to the root) or "
+                   "their names")
     g.add_argument("--gesture", default=None, metavar="FILE.toml", help="goal bands per joint "
                    "in degrees ({lower, upper} or {goal}); joints left out keep their limits")
     g.add_argument("--package-dir", action="append", default=None, metavar="DIR",

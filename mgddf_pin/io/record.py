@@ -553,7 +553,8 @@ def limit_crossing(traj: Trajectory, *, velocity: tuple[float, int, float] | Non
 
 def robot_from_trajectory(traj: Trajectory, package_dirs: Sequence[str | Path] = (),
                           base: str | Path | None = None) -> DualArm:
-    """Rebuild the :class:`.DualArm` of a recorded run from its meta (urdf, frames, posture).
+    """Rebuild the :class:`.DualArm` of a recorded run from its meta (urdf, frames, posture,
+    torso joints).
 
     Locked joints take ``meta["posture"]`` (joint name -> value) when the record has one, else
     their neutral value. A relative URDF path that does not exist is also tried relative to
@@ -568,8 +569,11 @@ def robot_from_trajectory(traj: Trajectory, package_dirs: Sequence[str | Path] =
     urdf = Path(meta["urdf"])
     if not urdf.is_file() and not urdf.is_absolute() and base is not None:
         urdf = Path(base) / urdf
+    torso = meta.get("torso") or "off"  # the torso joints the run controlled (none: off)
+    if not (isinstance(torso, list) and all(isinstance(j, str) for j in torso)):
+        torso = "off"
     robot = DualArm(urdf, meta["left_frame"], meta["right_frame"],
-                    posture=meta.get("posture") or None, package_dirs=dirs)
+                    posture=meta.get("posture") or None, package_dirs=dirs, torso=torso)
     if list(robot.joint_names) != list(traj.joint_names):
         raise RecordError(f"the robot rebuilt from {meta['urdf']!r} has joints "
                           f"{robot.joint_names}, the trajectory {traj.joint_names}; replay it "

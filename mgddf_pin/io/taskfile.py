@@ -11,6 +11,9 @@ Format (every table and key is optional except the robot's source and frames)::
     package_dirs = ["meshes"]           # for package:// meshes, relative to this file
     root_joint = "fixed"                # or "free_flyer" (locked either way)
     start = "auto"                      # arm start posture: "auto" (searched) or "neutral"
+    torso = "off"                       # shared torso / waist joints the step controls too:
+                                        # "off" (default: locked), "auto" (every actuated joint
+                                        # on both hands' paths) or ["torso_1_joint", ...]
 
     [robot.posture]                     # rad (m for prismatic joints)
     torso_joint = 0.0                   # locked joints: their value; arm joints: start value
@@ -20,6 +23,9 @@ Format (every table and key is optional except the robot's source and frames)::
     [gesture]                           # goal band per arm joint: degrees (m if prismatic)
     L_elbow = { lower = 0.0, upper = 90.0 }
     L_wrist_pitch = { goal = 60.0 }     # a zero-width band; a joint left out keeps its limits
+    torso_lower = -5.0                  # the torso joints' goal band: one number for all of
+    torso_upper = [10.0, 20.0]          # them or one per torso joint (default: URDF range);
+                                        # a torso joint named on its own line takes that
 
     [trajectory]
     kind = "ball_catch"                 # up, left, down, back: each leg `amplitude` m
@@ -36,7 +42,7 @@ Format (every table and key is optional except the robot's source and frames)::
     # right_quat = [[1, 0, 0, 0], [1, 0, 0, 0]] # roll-pitch-yaw [deg] or quaternion [w,x,y,z]
 
     [planner]                           # method, scheme, rho, N, kappa, nu, dt, gain, solver,
-    method = "mgddf"                    # rmp_lambda, relax_weight (see PlannerConfig)
+    method = "mgddf"                    # rmp_lambda, relax_weight, torso_weight (PlannerConfig)
 
     [limits]
     acceleration = 10.0                 # [rad/s^2] every arm joint; or a table per joint:
@@ -115,11 +121,12 @@ TASK_KEYS = ("orientation", "orientation_weight", "relative", "relative_weight")
 ORIENTATION_KEYS = ("left_rpy_deg", "right_rpy_deg", "left_quat", "right_quat")
 LIMITS_KEYS = ("acceleration",)
 ROBOT_KEYS = ("urdf", "name", "left_frame", "right_frame", "package_dirs", "root_joint",
-              "posture", "posture_deg", "start")
+              "posture", "posture_deg", "start", "torso")
+TORSO_BAND_KEYS = ("torso_lower", "torso_upper")  # [gesture]: the torso joints' goal band
 TRAJECTORY_KEYS = ("kind", "amplitude", "duration", "times", "left", "right", "relative",
                    *ORIENTATION_KEYS)
 PLANNER_KEYS = ("method", "scheme", "rho", "N", "kappa", "nu", "dt", "gain", "solver",
-                "rmp_lambda", "relax_weight")
+                "rmp_lambda", "relax_weight", "torso_weight")
 PLANNER_STRINGS = ("method", "scheme", "solver")
 BAND_KEYS = ("lower", "upper", "goal")
 ROOT_JOINTS = ("fixed", "free_flyer")
@@ -139,6 +146,7 @@ class RobotSpec:
     package_dirs: list[Path] = field(default_factory=list)
     root_joint: str = "fixed"
     start: str | None = None  # "auto" | "neutral"; None: auto unless arm start values given
+    torso: str | list[str] = "off"  # "off" | "auto" | torso joint names (DualArm's torso)
 
 
 @dataclass
@@ -179,10 +187,11 @@ class TaskSetup:
 
 @dataclass
 class Task:
-    """A parsed task file. ``gesture``: joint -> (lower, upper) in degrees (m if prismatic)."""
+    """A parsed task file. ``gesture``: joint -> (lower, upper) in degrees (m if prismatic),
+    and ``torso_lower`` / ``torso_upper`` -> their values (one, or one per torso joint)."""
 
     robot: RobotSpec
-    gesture: dict[str, tuple[float, float]] = field(default_factory=dict)
+    gesture: dict[str, tuple[float, ...]] = field(default_factory=dict)
     trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)
     planner: dict[str, Any] = field(default_factory=dict)
     source: str = "<task>"
@@ -215,7 +224,8 @@ class Task:
         posture.update(r.posture)
         posture.update({k: float(np.radians(v)) for k, v in r.posture_deg.items()})
         root = pin.JointModelFreeFlyer() if r.root_joint == "free_flyer" else None
-        robot = DualArm(urdf, left, right, posture=posture, package_dirs=dirs, root_joint=root)
+        robot = DualArm(urdf, left, right, posture=posture, package_dirs=dirs, root_joint=root,
+                        torso=r.torso)
         fm = robot.full_model
         for name in r.posture_deg:
             if fm.joints[fm.getJointId(name)].shortname().startswith("JointModelP"):
@@ -225,14 +235,31 @@ class Task:
         return robot
 
     def goal_band(self, robot: DualArm) -> tuple[np.ndarray, np.ndarray]:
-        """Goal band (n,) [rad or m]: the gesture's joints, URDF limits for the others."""
+        """Goal band (n,) [rad or m]: the gesture's joints, URDF limits for the others; the
+        torso joints take ``torso_lower`` / ``torso_upper`` (default: their URDF range)."""
         gl, gu = robot.q_min.copy(), robot.q_max.copy()
         prismatic = _prismatic(robot)
         all_names = list(robot.full_model.names)
-        for name, (lo, hi) in self.gesture.items():
+        bands = {k: v for k, v in self.gesture.items() if k not in TORSO_BAND_KEYS}
+        for key, out in (("torso_lower", gl), ("torso_upper", gu)):
+            if key not in self.gesture:
+                continue
+            values = np.asarray(self.gesture[key], float)
+            if robot.n_torso == 0:
+                raise TaskError(f"{self.source}: gesture.{key} is given but the robot controls "
+                                f"no torso joint; set [robot] torso = \"auto\" (--torso auto) "
+                                f"or leave {key} out")
+            if values.size not in (1, robot.n_torso):
+                raise TaskError(f"{self.source}: gesture.{key} has {values.size} values; give "
+                                f"one, or one per torso joint ({', '.join(robot.torso_names)})")
+            tp = prismatic[robot.torso_idx]
+            out[robot.torso_idx] = np.where(tp, values, np.radians(values))
+        for name, (lo, hi) in bands.items():
             if name not in robot.joint_names:
-                where = ("is not an arm joint (it is locked); give bands for arm joints: "
-                         + ", ".join(robot.joint_names)) if name in all_names else \
+                torso = "" if robot.n_torso else (
+                    "; a torso joint: set [robot] torso = \"auto\" (--torso auto)")
+                where = ("is not a controlled joint (it is locked); give bands for: "
+                         + ", ".join(robot.joint_names) + torso) if name in all_names else \
                     f"is not a joint of the robot; {_close(name, robot.joint_names, 'arm joints')}"
                 raise JointError(f"{self.source}: gesture joint {name!r} {where}")
             i = robot.joint_names.index(name)
@@ -277,6 +304,7 @@ class Task:
         bounds = BoundParams(p.get("method", b.method), p.get("rho", b.rho), p.get("N", b.N),
                              p.get("kappa", b.kappa), p.get("nu", b.nu))
         kw = {k: p[k] for k in ("scheme", "dt", "gain", "solver", "rmp_lambda", "relax_weight",
+                                "torso_weight",
                                 "accel_max", *TASK_KEYS, "collision", "security_distance",
                                 "influence_distance", "collision_gain", "collision_ignore")
               if k in p}
@@ -439,6 +467,8 @@ def parse_task(data: Mapping[str, Any], base_dir: Path = Path("."),
     if "start" in rob:
         spec.start = check_start_mode(_string(rob["start"], source, "robot.start"),
                                       f"{source}: robot.start")
+    if "torso" in rob:
+        spec.torso = parse_torso(rob["torso"], f"{source}: robot.torso")
 
     task = Task(robot=spec, source=source)
     if "description" in data:
@@ -519,13 +549,40 @@ def parse_limits(table: Mapping[str, Any], source: str = "<task>") -> dict[str, 
     return out
 
 
+def parse_torso(value: Any, where: str = "--torso") -> str | list[str]:
+    """``[robot] torso`` / ``--torso``: ``"off"``, ``"auto"``, a list of joint names or a
+    comma-separated string of them (checked against the robot by :class:`.DualArm`)."""
+    if isinstance(value, str):
+        text = value.strip()
+        if text.lower() in ("off", "auto"):
+            return text.lower()
+        names = [t.strip() for t in text.split(",") if t.strip()]
+    elif isinstance(value, list) and all(isinstance(v, str) for v in value):
+        names = [v.strip() for v in value]
+    else:
+        names = []
+    if not names or not all(names):
+        raise TaskError(f"{where} = {value!r}; give \"off\", \"auto\" or torso joint names "
+                        f"(a list, or J1,J2 on the command line)")
+    return names
+
+
 def parse_gesture(table: Mapping[str, Any], source: str = "<gesture>"
-                  ) -> dict[str, tuple[float, float]]:
+                  ) -> dict[str, tuple[float, ...]]:
     """joint -> (lower, upper) from ``{lower, upper}``, ``{goal}``, ``[lower, upper]`` or a
-    number (the goal), in degrees (metres for prismatic joints). Checks numbers and order."""
-    out = {}
+    number (the goal), in degrees (metres for prismatic joints). Checks numbers and order.
+    ``torso_lower`` / ``torso_upper``: a number or a list (one per torso joint), kept as a
+    tuple of their values (``Task.goal_band`` applies them)."""
+    out: dict[str, tuple[float, ...]] = {}
     for joint, band in table.items():
         where = f"gesture.{joint}"
+        if joint in TORSO_BAND_KEYS:
+            values = band if isinstance(band, list) else [band]
+            if not values:
+                raise TaskError(f"{source}: {where} is empty; give a number or one per torso "
+                                f"joint, in degrees")
+            out[joint] = tuple(_number(v, source, where) for v in values)
+            continue
         if isinstance(band, Mapping):
             _keys(band, BAND_KEYS, source, f"[gesture] {joint}")
             if "goal" in band:

@@ -193,6 +193,7 @@ class Planner:
                 "robot": robot.model.name, "urdf": str(robot.urdf_path),
                 "left_frame": robot.left_frame, "right_frame": robot.right_frame,
                 "posture": {k: float(v) for k, v in robot.posture.items()},
+                "torso": list(robot.torso_names),
                 "package_dirs": list(robot.package_dirs),
                 "duration": T_d, "record_every": record_every, "steps": K,
                 "relaxed_steps": ctrl.counters.relaxed_steps,

@@ -748,6 +748,7 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
         meta={"robot": robot.model.name, "urdf": str(robot.urdf_path),
               "left_frame": robot.left_frame, "right_frame": robot.right_frame,
               "posture": {k: float(v) for k, v in robot.posture.items()},
+              "torso": list(robot.torso_names),
               "package_dirs": list(robot.package_dirs), "duration": T_d, "record_every": 1,
               "steps": K, "relaxed_steps": ctrl.counters.relaxed_steps,
               "budget_hits": ctrl.counters.budget_hits,

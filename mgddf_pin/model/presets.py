@@ -20,6 +20,7 @@ from pathlib import Path
 
 from ..checks.names import close_matches
 from ..exceptions import RobotModelError
+from .robot import DualArm
 
 _SUBDIR = Path("share") / "example-robot-data" / "robots"
 
@@ -43,6 +44,8 @@ PRESETS: dict[str, RobotPreset] = {
     # Locked: every joint not on one arm only (legs, torso, head, grippers), at the values below
     # or neutral. Arm values: a start posture with the elbows bent and the hands in front of the
     # chest (the neutral posture has straight, singular arms); override them with --posture.
+    # Talos's torso (torso_1_joint yaw, torso_2_joint pitch) can be controlled too:
+    # load("talos", torso="auto") or --torso auto (then its posture values are start values).
     "talos": RobotPreset(
         "talos_data/robots/talos_reduced.urdf", "gripper_left_base_link",
         "gripper_right_base_link",
@@ -143,3 +146,17 @@ def resolve(name: str) -> ResolvedRobot:
         f"unknown robot {name!r}; presets: {', '.join(PRESETS)}"
         + (f"; close names: {', '.join(close)}" if close else "")
         + "; or give a URDF path with --urdf")
+
+
+def load(name: str, torso: str | list[str] | None = "off",
+         posture: dict[str, float] | None = None) -> DualArm:
+    """The :class:`.DualArm` of robot ``name`` (a preset, or a URDF stem with its frames known
+    only to presets): its frames, its posture updated by ``posture`` [rad or m], and ``torso``
+    (``"off"`` default, ``"auto"`` or joint names: :class:`.DualArm`'s shared joints)."""
+    res = resolve(name)
+    if res.left_frame is None or res.right_frame is None:
+        raise RobotModelError(f"robot {name!r} is not a preset ({', '.join(PRESETS)}): build it "
+                              f"with DualArm(urdf, left_frame, right_frame)")
+    return DualArm(res.urdf, res.left_frame, res.right_frame,
+                   posture={**res.posture, **(posture or {})}, package_dirs=res.package_dirs,
+                   torso=torso)

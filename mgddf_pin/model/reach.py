@@ -9,7 +9,9 @@ damped least-squares inverse kinematics problem per arm, from the previous sampl
     subject to         lo(t) <= q + dq <= hi(t)
 
 ``lo, hi`` are the URDF limits, the GDDF band ``Theta_set(t)`` and the method's moving limits
-``L(t)`` (:func:`mgddf_pin.model.start_posture.limits_at`); ``lambda`` [m] is adapted
+``L(t)`` (:func:`mgddf_pin.model.start_posture.limits_at`); with the torso controlled, one
+problem for both hands over every joint (``J`` the (6, n) Jacobian: the torso is shared);
+``lambda`` [m] is adapted
 Levenberg-Marquardt
 style (raised when a step does not shorten the error). The distance a hand is left short of
 its target after the iterations is its *missing distance*. This is a geometric check (no
@@ -128,7 +130,10 @@ def check_reach(robot: DualArm, path: HandPath, q0: np.ndarray, goal_lower: np.n
     lo_t, hi_t = limits_at(robot, goal_lower, goal_upper, bound_params, horizon, dt, times)
     lo_t, hi_t = np.atleast_2d(lo_t), np.atleast_2d(hi_t)
     q = np.asarray(q0, float).copy()
-    arms = (np.arange(robot.n_left), np.arange(robot.n_left, robot.n))
+    # per arm (the arms share no joint), or both hands at once over every joint when the
+    # robot controls its torso (a joint both hands' errors depend on)
+    arms = (((0,), robot.left_idx), ((1,), robot.right_idx)) if robot.n_torso == 0 else \
+        (((0, 1), np.arange(robot.n)),)
     box = BoxLeastSquares()
     missing = np.zeros((times.size, 2))
     with np.errstate(over="ignore", invalid="ignore"):  # 1e300 m targets: inf distances
@@ -143,9 +148,9 @@ def _reach_pass(robot, times, targets, lo_t, hi_t, q, arms, box, missing, tolera
         hi = np.where(np.isfinite(hi_t[k]), hi_t[k], q + math.pi)
         lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
         q = np.clip(q, lo, hi)
-        for a, idx in enumerate(arms):
-            q, missing[k, a] = _ik_arm(robot, q, a, idx, targets[k, a], lo, hi, box,
-                                       tolerance, max_iter, damping)
+        for hands, idx in arms:
+            q, missing[k, list(hands)] = _ik_hands(robot, q, hands, idx, targets[k, list(hands)],
+                                                   lo, hi, box, tolerance, max_iter, damping)
     return ReachReport(times, missing, (robot.left_frame, robot.right_frame), float(tolerance),
                        time.perf_counter() - t0)
 
@@ -154,17 +159,24 @@ FAR = 1e3  # [m] a target farther than this from the hand is out of reach withou
 MAX_STEP = 0.5  # [m] the IK aims at most this far along the error in one iteration
 
 
-def _ik_arm(robot: DualArm, q: np.ndarray, a: int, idx: np.ndarray, target: np.ndarray,
-            lo: np.ndarray, hi: np.ndarray, box: BoxLeastSquares, tolerance: float,
-            max_iter: int, damping: float) -> tuple[np.ndarray, float]:
-    rows = slice(3 * a, 3 * a + 3)
+def _ik_hands(robot: DualArm, q: np.ndarray, hands: tuple[int, ...], idx: np.ndarray,
+              target: np.ndarray, lo: np.ndarray, hi: np.ndarray, box: BoxLeastSquares,
+              tolerance: float, max_iter: int, damping: float) -> tuple[np.ndarray, np.ndarray]:
+    """Damped least squares (module doc) of the ``hands`` (0 left, 1 right) over the joints
+    ``idx``; returns the posture and each hand's missing distance [m]."""
+    rows = np.concatenate([np.arange(3 * a, 3 * a + 3) for a in hands])
+    target = np.asarray(target, float).reshape(-1)
     p, J = robot.kinematics(q)
     e = target - p[rows]
     err = float(np.linalg.norm(e))
+
+    def each(e: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(e.reshape(len(hands), 3), axis=1)
+
     if not err < FAR:  # absurdly far (or not finite): out of reach, no IK needed
-        return q, err
+        return q, each(e)
     lam2 = damping * damping
-    Ja = J[rows][:, idx].copy()
+    Ja = J[np.ix_(rows, idx)]
     for _ in range(max_iter):
         if err <= 0.05 * tolerance:
             break
@@ -180,13 +192,13 @@ def _ik_arm(robot: DualArm, q: np.ndarray, a: int, idx: np.ndarray, target: np.n
         err_new = float(np.linalg.norm(e_new))
         if err_new < err:
             q, e, err = q_new, e_new, err_new
-            Ja = J[rows][:, idx].copy()
+            Ja = J[np.ix_(rows, idx)]
             lam2 = max(lam2 / 4.0, 1e-8)
         else:
             lam2 *= 10.0
             if lam2 > 1e4:
                 break
-    return q, err
+    return q, each(e)
 
 
 def preflight(robot: DualArm, path: HandPath, q0: np.ndarray, goal_lower: np.ndarray,

@@ -1,11 +1,19 @@
-"""The dual-arm robot model: a URDF loaded with Pinocchio and reduced to the two arms.
+"""The dual-arm robot model: a URDF loaded with Pinocchio and reduced to the controlled joints.
 
 The arm joints are those on each hand frame's path to the root that the other path does not
-share; every other joint (torso, head, legs, a floating base) is locked at a reference posture,
-by default its neutral value clipped into its limits. The reduced model's velocity vector is
-ordered left arm (root to hand) then right arm; :attr:`DualArm.joint_names` gives that order.
+share. The *torso* joints (``torso=``: ``"off"``, the default, ``"auto"`` or a list of names)
+are shared ones, on both hands' paths between the root and the arms' branching point (a torso,
+waist or trunk), that the step controls too: ``"auto"`` takes every actuated (1-DOF, not mimic)
+joint on both paths. Every other joint (head, legs, grippers, a floating base, and the torso when
+off) is locked at a reference posture, by default its neutral value clipped into its limits.
+The controlled joint vector is ordered torso (root to arms), left arm (root to hand), right arm
+-- Pinocchio's own order on a URDF listing the torso before the arms (Talos, Romeo), so the
+fused step reads its Jacobian as it is -- and :attr:`DualArm.joint_names` gives that order;
+:attr:`DualArm.torso_idx`, :attr:`DualArm.left_idx`, :attr:`DualArm.right_idx` index it. A torso
+joint is in both hands' Jacobian rows; every limit of the step (URDF position and velocity, the
+gesture band, the margins, the acceleration limit) covers it as it covers an arm joint.
 
-Joint coordinates ``q`` of this module are one number per arm joint [rad, or m for prismatic
+Joint coordinates ``q`` of this module are one number per controlled joint [rad, or m for prismatic
 joints], so that ``q + dt * qd`` is the Euler step. For a continuous joint (Pinocchio stores
 ``cos, sin``) the angle is converted by :meth:`DualArm.configuration`.
 
@@ -48,7 +56,7 @@ def _close(name: str, options: Sequence[str], what: str = "names") -> str:
 
 
 class DualArm:
-    """A dual-arm robot reduced to its arm joints.
+    """A dual-arm robot reduced to its arm joints (and, optionally, its torso joints).
 
     Parameters
     ----------
@@ -63,15 +71,23 @@ class DualArm:
         Folders to resolve ``package://`` mesh paths (visuals only).
     root_joint : pinocchio.JointModel, optional
         A Pinocchio root joint, e.g. ``pin.JointModelFreeFlyer()``; it is locked.
+    torso : "off", "auto" or sequence of str
+        The shared joints the step controls besides the arms (module doc): ``"off"`` (default,
+        or None / empty: locked), ``"auto"`` (every actuated joint on both hands' paths to the
+        root) or their names (each on both paths; kept in root-to-arms order).
 
     Attributes
     ----------
     model, data
-        The reduced Pinocchio model (arm joints only) and its data.
+        The reduced Pinocchio model (the controlled joints only) and its data.
     joint_names : list of str
-        The n arm joint names, left arm first.
-    n_left, n_right : int
-        The number of joints of each arm.
+        The n controlled joint names: torso, then left arm, then right arm.
+    n_left, n_right, n_torso : int
+        The number of joints of each arm and of the torso (``n = n_torso + n_left + n_right``).
+    torso_names : list of str
+        The torso joints (empty when off).
+    torso_idx, left_idx, right_idx : numpy.ndarray
+        Their indices (int) in ``joint_names`` / ``q``.
     q_min, q_max : numpy.ndarray
         Position limits (n,) [rad or m], ``-inf/+inf`` for continuous joints.
     qd_max : numpy.ndarray
@@ -86,6 +102,7 @@ class DualArm:
         posture: Mapping[str, float] | None = None,
         package_dirs: Sequence[str | Path] = (),
         root_joint: pin.JointModel | None = None,
+        torso: str | Sequence[str] | None = "off",
     ) -> None:
         self.urdf_path = Path(urdf)
         self.left_frame, self.right_frame = left_frame, right_frame
@@ -120,9 +137,13 @@ class DualArm:
                         f"joint {fm.names[j]!r} on the {side} arm has {fm.joints[j].nv} degrees "
                         f"of freedom; only 1-DOF joints (revolute, continuous, prismatic) are "
                         f"supported in an arm")
+        shared = self._torso_joints(fm, torso, path_l, path_r, primary)
+        self.torso_mode = "off" if not shared else (
+            "auto" if isinstance(torso, str) and torso.strip().lower() == "auto" else "list")
         self.posture = {str(k): v for k, v in (posture or {}).items()}
-        self.reference_configuration = self._reference(fm, self.posture, arm_l + arm_r)
-        arm_set = set(arm_l + arm_r)
+        self.reference_configuration = self._reference(fm, self.posture,
+                                                       shared + arm_l + arm_r)
+        arm_set = set(shared + arm_l + arm_r)
         # a mimic joint is kept iff its primary is kept (it moves with it)
         locked = [j for j in range(1, fm.njoints)
                   if j not in arm_set and primary.get(j) not in arm_set]
@@ -133,9 +154,14 @@ class DualArm:
         m = self.model
         names_l = [fm.names[j] for j in arm_l]
         names_r = [fm.names[j] for j in arm_r]
-        self.joint_names: list[str] = names_l + names_r
-        self.n_left, self.n_right = len(names_l), len(names_r)
+        self.torso_names: list[str] = [fm.names[j] for j in shared]
+        self.joint_names: list[str] = self.torso_names + names_l + names_r
+        self.n_torso, self.n_left, self.n_right = len(shared), len(names_l), len(names_r)
         self.n = len(self.joint_names)
+        nt, nl = self.n_torso, self.n_left
+        self.torso_idx = np.arange(nt)
+        self.left_idx = np.arange(nt, nt + nl)
+        self.right_idx = np.arange(nt + nl, self.n)
         jids = [m.getJointId(name) for name in self.joint_names]
         self._idx_v = np.array([m.joints[j].idx_v for j in jids])
         self._idx_q = np.array([m.joints[j].idx_q for j in jids])
@@ -277,6 +303,51 @@ class DualArm:
         return out
 
     @staticmethod
+    def _torso_joints(fm: pin.Model, torso: str | Sequence[str] | None, path_l: list[int],
+                      path_r: list[int], primary: dict[int, int]) -> list[int]:
+        """Joint ids of the torso (``torso``: the class doc), root to arms; raises
+        :class:`.JointError` for a name that is no joint, or no shared 1-DOF joint."""
+        shared = [j for j in path_l if j in path_r]
+        actuated = [j for j in shared if j not in primary and fm.joints[j].nv == 1]
+        if torso is None:
+            return []
+        if isinstance(torso, str):
+            key = torso.strip()
+            if key.lower() in ("off", ""):
+                return []
+            if key.lower() == "auto":
+                return actuated
+            names = [t.strip() for t in key.split(",") if t.strip()]
+        else:
+            names = [str(t) for t in torso]
+        options = [fm.names[j] for j in actuated]
+        all_names = list(fm.names)[1:]
+        ids, path = [], set(path_l) | set(path_r)
+        for name in names:
+            if name not in all_names:
+                raise JointError(
+                    f"unknown torso joint {name!r}; "
+                    f"{_close(name, options + all_names, 'joints')}; torso joints of this "
+                    f"robot (on both hands' paths): {', '.join(options) or 'none'}; or give "
+                    f"torso = 'auto' or 'off'")
+            j = fm.getJointId(name)
+            if j not in shared:
+                where = ("is on one arm's path only (it is an arm joint already)" if j in path
+                         else "moves neither hand (it is not between the root and the arms)")
+                raise JointError(
+                    f"torso joint {name!r} {where}; torso joints are on both hands' paths to "
+                    f"the root: {', '.join(options) or 'none on this robot'}")
+            if j not in actuated:
+                raise JointError(
+                    f"torso joint {name!r} is not an actuated 1-DOF joint (a mimic joint or "
+                    f"{fm.joints[j].nv} degrees of freedom); choose among: "
+                    f"{', '.join(options) or 'none'}")
+            if j in ids:
+                raise JointError(f"torso joint {name!r} is given twice; name each joint once")
+            ids.append(j)
+        return [j for j in shared if j in ids]  # root-to-arms order
+
+    @staticmethod
     def _path_to_root(model: pin.Model, frame: str) -> list[int]:
         j = model.frames[model.getFrameId(frame)].parentJoint
         path = []
@@ -321,8 +392,18 @@ class DualArm:
         return q
 
     # ---------------------------------------------------------------- coordinates
+    def arm_indices(self, side: int) -> np.ndarray:
+        """Indices (int) in ``q`` of the left (``side = 0``) or right (1) arm's own joints."""
+        return self.left_idx if side == 0 else self.right_idx
+
+    def hand_joints(self, side: int) -> np.ndarray:
+        """Indices (int) in ``q`` of every joint that moves hand ``side`` (0 left, 1 right):
+        the torso's, then that arm's."""
+        return np.concatenate([self.torso_idx, self.arm_indices(side)])
+
     def neutral(self) -> np.ndarray:
-        """Neutral posture of the arm joints (Pinocchio neutral = 0) clipped into the limits."""
+        """Neutral posture of the controlled joints (Pinocchio neutral = 0), clipped into the
+        limits."""
         return np.clip(np.zeros(self.n), self.q_min, self.q_max)
 
     def start_posture(self, margin: float = START_MARGIN) -> np.ndarray:

@@ -26,7 +26,9 @@ For a waypoints task with absolute positions the targets are the first waypoint 
 ``w_p`` below is multiplied by ``WAYPOINT_WEIGHT = 100`` (the hands should start there).
 
 Cost, per arm ``a`` (the two arms do not share a joint, so the problem splits), over the arm
-joints not given explicitly (those keep their values)::
+joints not given explicitly (those keep their values; the torso joints, when the robot controls
+them, are held at their given value, or the neutral one clipped into the middle 80 % of their
+range -- upright on Talos -- so the torso's share of the reach is left to the run)::
 
     C_a(q) = w_p |p_a(q) - p*_a|^2 / L_a^2                       hand at its target
            + w_s (s_ref / s_a(q))^2                              away from singularity/limits
@@ -92,6 +94,14 @@ def given_mask(robot: DualArm) -> np.ndarray:
     return np.array([name in robot.posture for name in robot.joint_names], bool)
 
 
+def _fixed_mask(robot: DualArm) -> np.ndarray:
+    """(n,) bool: the joints :func:`auto_start` does not search: those with a given start
+    value and the torso's (held at its given or neutral value, upright by default)."""
+    fixed = given_mask(robot)
+    fixed[robot.torso_idx] = True
+    return fixed
+
+
 # ---------------------------------------------------------------------- chest frame
 @dataclass(frozen=True)
 class ChestFrame:
@@ -122,7 +132,7 @@ def chest_frame(robot: DualArm, q: np.ndarray | None = None) -> ChestFrame:
     q = robot.neutral() if q is None else np.asarray(q, float)
     pin.forwardKinematics(m, d, robot.configuration(q))
     pin.updateFramePlacements(m, d)
-    arms = (robot.joint_names[:robot.n_left], robot.joint_names[robot.n_left:])
+    arms = tuple([robot.joint_names[i] for i in robot.arm_indices(a)] for a in (0, 1))
     frames = (robot.left_frame_id, robot.right_frame_id)
     origins = [np.array([d.oMi[m.getJointId(n)].translation for n in names]) for names in arms]
     lengths = np.empty(2)
@@ -264,7 +274,7 @@ class _Arm:
                  weights: Sequence[float]) -> None:
         self.robot, self.idx, self.target = robot, idx, target
         self.rows = slice(3 * side, 3 * side + 3)
-        self.arm = np.arange(robot.n_left) if side == 0 else np.arange(robot.n_left, robot.n)
+        self.arm = robot.arm_indices(side)
         self.L = length
         self.lim_lo, self.lim_hi = limits[0][self.arm], limits[1][self.arm]
         self.cap = cap[self.arm]
@@ -361,7 +371,7 @@ def auto_start(robot: DualArm, goal_lower: np.ndarray, goal_upper: np.ndarray,
     lo, hi = limits[0] + margin * span0, limits[1] - margin * span0
     cap = np.minimum(robot.qd_max / bound_params.nu, math.pi)
     final = limits_at(robot, goal_lower, goal_upper, bound_params, duration, dt, duration)
-    given = given_mask(robot)
+    given = _fixed_mask(robot)  # given start values, and the torso (held: module doc)
     q_given = robot.start_posture()  # given values (checked) and neutral for the rest
     lo = np.where(given, q_given, lo)
     hi = np.where(given, q_given, hi)
@@ -378,7 +388,7 @@ def auto_start(robot: DualArm, goal_lower: np.ndarray, goal_upper: np.ndarray,
     q = q_n.copy()
     cost = np.zeros(2)
     for side in (0, 1):
-        arm_idx = np.arange(robot.n_left) if side == 0 else np.arange(robot.n_left, robot.n)
+        arm_idx = robot.arm_indices(side)
         idx = arm_idx[~given[arm_idx]]
         if idx.size == 0:
             continue
@@ -395,8 +405,8 @@ def auto_start(robot: DualArm, goal_lower: np.ndarray, goal_upper: np.ndarray,
         cost[side] = best_cost
     robot.check_posture(q)
     p, J = robot.kinematics(q)
-    sig = np.array([np.linalg.svd(J[:3, :robot.n_left], compute_uv=False)[-1],
-                    np.linalg.svd(J[3:, robot.n_left:], compute_uv=False)[-1]])
+    sig = np.array([np.linalg.svd(J[:3, robot.left_idx], compute_uv=False)[-1],
+                    np.linalg.svd(J[3:, robot.right_idx], compute_uv=False)[-1]])
     return AutoStart(q, tg, p.reshape(2, 3).copy(), sig, cost, (lo, hi), chest,
                      time.perf_counter() - t0)
 
@@ -409,7 +419,7 @@ def auto_start_posture(robot: DualArm, goal_lower: np.ndarray, goal_upper: np.nd
     If every arm joint is given in ``robot.posture`` this is exactly
     :meth:`.DualArm.start_posture` (no search).
     """
-    if given_mask(robot).all():
+    if _fixed_mask(robot).all():
         return robot.start_posture()
     return auto_start(robot, goal_lower, goal_upper, bound_params, duration, dt, targets,
                       **options).q  # type: ignore[arg-type]

@@ -43,6 +43,9 @@ class PlannerConfig:
       inequality rows of the step QP (:mod:`mgddf_pin.step.limits.collision`); security_distance
       ``d_s`` [m], influence_distance ``d_i`` [m], collision_gain ``xi`` [m/s] (needs
       ``xi dt <= (d_i - d_s) / 2``); collision_ignore: pairs of link names left out.
+    * ``torso_weight``: ``w_t >= 0``, the cost ``w_t/2 |qd_torso|^2`` on the torso joints'
+      velocities (:mod:`mgddf_pin.step.schemes`; dimensionless, relative to M), so the arms do
+      more of the work; 0 (default) adds nothing, and it is moot without torso joints.
     * ``compiled``: run the fused step (:mod:`mgddf_pin.step.compiled.fused`: the step after
       Pinocchio
       in one compiled call) where the step's objects are the default ones; False: always the
@@ -67,6 +70,7 @@ class PlannerConfig:
     influence_distance: float = 0.05
     collision_gain: float = 1.0
     collision_ignore: tuple[tuple[str, str], ...] = ()
+    torso_weight: float = 0.0
     compiled: bool = True
 
     def validate(self, duration: float | None = None) -> None:
@@ -80,6 +84,7 @@ class PlannerConfig:
                 f"unknown scheme {self.scheme!r}; choose one of: {', '.join(SCHEMES)}")
         for name, value, low in (("gain", self.gain, ">= 0"),
                                  ("rmp_lambda", self.rmp_lambda, ">= 0"),
+                                 ("torso_weight", self.torso_weight, ">= 0"),
                                  ("relax_weight", self.relax_weight, "> 0")):
             if (not is_finite_number(value)
                     or (value <= 0 if low == "> 0" else value < 0)):

@@ -349,7 +349,8 @@ class Controller:
         qd0 = np.zeros(n) if qd0 is None else self._vector(qd0, "qd0", n)
         self.robot.check_posture(q0)
         cfg = self.config
-        self._scheme = make_scheme(cfg.scheme, self.robot, q0, cfg.rmp_lambda)
+        self._scheme = make_scheme(cfg.scheme, self.robot, q0, cfg.rmp_lambda,
+                                   cfg.torso_weight)
         self._scheme_constant = bool(getattr(self._scheme, "constant", False))
         for task in self.tasks:
             task.reset(q0)

@@ -6,7 +6,8 @@ the box is the default one -- the velocity limits then the moving-limit box
 the
 acceleration limit's box (:class:`~.AccelerationLimit`) -- with MVN, RMP or
 MKE,
-on a model whose joints are the arm joints (``DualArm.plain_jacobian``), :class:`FusedStep`
+on a model whose joints are the controlled joints in Pinocchio's order
+(``DualArm.plain_jacobian``: the arms, or the torso then the arms, as on Talos), :class:`FusedStep`
 runs what :meth:`Controller.step <mgddf_pin.step.controller.Controller.step>` would run after its
 input checks, with the same compiled functions (:mod:`mgddf_pin.maths.kernels`)::
 
@@ -16,7 +17,8 @@ input checks, with the same compiled functions (:mod:`mgddf_pin.maths.kernels`):
     [p_d | pd_dot] -> y;  f, J from Pinocchio's joint Jacobians;  b = pd_dot + K (p_d - f)
     box = clip(nu (L(t) - q), -qd_max, qd_max)       (eq. 34)
       or, with the acceleration limit, its viable box around L(t) (viability.viable_box_into)
-    RMP: c = lambda (q - q0);  MKE: M = CRBA(q)'s upper triangle, mirrored (CRBA: before)
+    RMP: c = lambda (q - q0);  MKE: M = CRBA(q)'s upper triangle, mirrored (CRBA: before),
+      plus the torso weight's diagonal w_t P_t (MVN's and RMP's constant M holds it already)
       (no cost with soft tasks: the controller writes M + their rows)
     DAQP: daqp_update_ldp + daqp_solve, warm       (else return PREPARED: see below)
     qd = clip(x, box)                               solved: its iteration count (>= 0)
@@ -67,7 +69,7 @@ FAR_TARGETS2 = 1e12
 (I_N, I_NB, I_Y, I_ROWS, I_BOUNDS, I_JT, I_TL, I_TR, I_SUPPORT, I_G, I_GX, I_VBOX, I_RAW, I_X,
  I_DAQP, I_UPDATE, I_SOLVE, I_WORK, I_QP, I_RES, I_FLAGS, I_MASK, I_RMP, I_C, I_Q0, I_MKE,
  I_INERTIA, I_H, I_ACC, I_GL, I_L, I_QDPREV, I_QMIN, I_QMAX, I_QDMAX, I_AMAX, I_HLO, I_HHI,
- I_SLO, I_SHI, I_CONC, I_SIZE) = range(42)
+ I_SLO, I_SHI, I_CONC, I_TW, I_SIZE) = range(43)
 # the scalars fp (float64)
 F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_ADT, F_NU, F_SIZE = range(10)
 
@@ -129,7 +131,12 @@ def fused_step(t, q, p_des, v_des, out, ip, fp):
     if ip[I_RMP] != 0:  # RMP's cost: c = lambda (q - q0)
         rmp_linear(q, f64_view(ip[I_Q0], n), fp[F_LAM], f64_view(ip[I_C], n))
     if ip[I_MKE] != 0:  # MKE's cost: M from CRBA's upper triangle (data.M, column-major)
-        symmetric_from_upper(f64_view2(ip[I_INERTIA], n, n).T, f64_view2(ip[I_H], n, n))
+        H = f64_view2(ip[I_H], n, n)
+        symmetric_from_upper(f64_view2(ip[I_INERTIA], n, n).T, H)
+        if ip[I_TW] != 0:  # the torso weight: M + w_t P_t (schemes)
+            tw = f64_view(ip[I_TW], n)
+            for i in range(n):
+                H[i, i] += tw[i]
     if ip[I_DAQP] == 0:
         return PREPARED
     if call_i_ipp(ip[I_UPDATE], int32(ip[I_MASK]), ip[I_WORK], ip[I_QP]) < 0:
@@ -247,6 +254,10 @@ class FusedStep:
             ip[I_MKE], ip[I_INERTIA] = 1, _address(M, (n, n), order="F")
             ip[I_H] = _address(ctrl.H, (n, n))
             self._keep += [M, ctrl.H]
+            extra = ctrl._scheme.extra
+            if extra.any():  # the torso weight's diagonal, added to M(q)
+                ip[I_TW] = _address(extra, (n,))
+                self._keep.append(extra)
 
             def call_mke(t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
                          out: np.ndarray) -> int:

@@ -8,7 +8,10 @@ replaced by their convex hulls. Distances, witness points and normals come from 
 ``pin.computeDistance`` (signed: negative when two objects penetrate).
 
 **Pairs.** Every pair of geometries on different arms, and every arm geometry against every
-body geometry (a geometry that no arm joint moves: torso, head, pelvis, ...). Left out: pairs of
+body geometry (a geometry that no arm joint moves: torso, head, pelvis, ...). When the robot
+controls its torso (``DualArm(torso=...)``) the geometries its joints move (torso, head) are
+moving bodies: paired with both arms and with the fixed body (legs, pelvis), their rows carry
+the torso's columns. Left out: pairs of
 *adjacent* bodies (the same joint of the full model, or a joint and its parent: a link and the
 link it hangs from, through fixed joints too), the pairs a task file lists
 (``[collision] ignore = [["a", "b"], ...]``, link or geometry names) and the pairs that
@@ -242,13 +245,14 @@ class CollisionModel:
                  for o in objs]
         self.geometry_names = [o.name for o in objs]
         self.link_names = links
-        left = {m.getJointId(n) for n in robot.joint_names[:robot.n_left]}
-        right = {m.getJointId(n) for n in robot.joint_names[robot.n_left:]}
+        left, right, torso = ({m.getJointId(robot.joint_names[i]) for i in idx} for idx in
+                              (robot.left_idx, robot.right_idx, robot.torso_idx))
         side = []
         for o in objs:
             j = o.parentJoint
             side.append("left" if self._on(m, j, left) else "right" if self._on(m, j, right)
-                        else "body" if j == 0 else "other")
+                        else "torso" if self._on(m, j, torso) else "body" if j == 0
+                        else "other")
         ignored = set()
         for pair in ignore:
             a, b = (str(x) for x in pair)
@@ -263,8 +267,11 @@ class CollisionModel:
         for i in range(G):
             for k in range(i + 1, G):
                 si, sk = side[i], side[k]
+                # a torso link (moved by a controlled torso joint) is a moving body: against
+                # the arms and against the fixed body (legs, pelvis)
                 if not ({si, sk} == {"left", "right"} or (
-                        "body" in (si, sk) and {si, sk} & {"left", "right"})):
+                        {si, sk} & {"body", "torso"} and {si, sk} & {"left", "right"})
+                        or {si, sk} == {"torso", "body"}):
                     continue
                 if adjacent(i, k):
                     continue
