@@ -25,7 +25,8 @@ Format (every table and key is optional except the robot's source and frames)::
     L_wrist_pitch = { goal = 60.0 }     # a zero-width band; a joint left out keeps its limits
     torso_lower = -5.0                  # the torso joints' goal band: one number for all of
     torso_upper = [10.0, 20.0]          # them or one per torso joint (default: URDF range);
-                                        # a torso joint named on its own line takes that
+                                        # a torso joint named on its own line takes that;
+                                        # without torso joints (torso = "off") they are unused
 
     [trajectory]
     kind = "ball_catch"                 # up, left, down, back: each leg `amplitude` m
@@ -245,10 +246,8 @@ class Task:
             if key not in self.gesture:
                 continue
             values = np.asarray(self.gesture[key], float)
-            if robot.n_torso == 0:
-                raise TaskError(f"{self.source}: gesture.{key} is given but the robot controls "
-                                f"no torso joint; set [robot] torso = \"auto\" (--torso auto) "
-                                f"or leave {key} out")
+            if robot.n_torso == 0:  # the torso locked (--torso off): no band to set
+                continue
             if values.size not in (1, robot.n_torso):
                 raise TaskError(f"{self.source}: gesture.{key} has {values.size} values; give "
                                 f"one, or one per torso joint ({', '.join(robot.torso_names)})")

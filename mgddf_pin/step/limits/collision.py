@@ -8,14 +8,16 @@ replaced by their convex hulls. Distances, witness points and normals come from 
 ``pin.computeDistance`` (signed: negative when two objects penetrate).
 
 **Pairs.** Every pair of geometries on different arms, and every arm geometry against every
-body geometry (a geometry that no arm joint moves: torso, head, pelvis, ...). When the robot
-controls its torso (``DualArm(torso=...)``) the geometries its joints move (torso, head) are
-moving bodies: paired with both arms and with the fixed body (legs, pelvis), their rows carry
-the torso's columns. Left out: pairs of
+body geometry (a geometry that no arm joint moves: torso, head, pelvis, ...). Left out: pairs of
 *adjacent* bodies (the same joint of the full model, or a joint and its parent: a link and the
 link it hangs from, through fixed joints too), the pairs a task file lists
 (``[collision] ignore = [["a", "b"], ...]``, link or geometry names) and the pairs that
 penetrate at the start posture (structural: reported in one warning line).
+
+**Torso.** When the robot controls its torso (``DualArm(torso=...)``) the geometries its joints
+move (torso, head) are moving bodies: paired with both arms and with the fixed body (legs),
+their rows carry the torso's columns; the body the torso is mounted on (the pelvis) counts as
+adjacent to them.
 
 **The guarantee** (:meth:`CollisionLimit.verify`). Write ``d_k`` for a pair's distance at the
 posture ``q_k`` of step k, ``qd_k`` the command and ``q_(k+1) = q_k + dt qd_k`` (the planner
@@ -259,8 +261,13 @@ class CollisionModel:
             ignored.add(frozenset((a, b)))
         parents = list(fm.parents)
 
+        # the body the torso is mounted on (the pelvis): its links touch the torso's by design
+        mount = parents[fm.getJointId(robot.torso_names[0])] if robot.n_torso else -1
+
         def adjacent(i: int, k: int) -> bool:
             ja, jb = full_joint[i], full_joint[k]
+            if {side[i], side[k]} == {"torso", "body"} and mount in (ja, jb):
+                return True
             return ja == jb or parents[ja] == jb or parents[jb] == ja
 
         pairs = []
