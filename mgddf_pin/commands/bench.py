@@ -452,6 +452,90 @@ def format_collision_table(res: dict) -> str:
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------------------------------ torso
+TORSO_TASKS = ("talos_task.toml", "talos_reach.toml")  # the ball catch; the forward reach
+
+
+def run_torso_bench(rounds: int = 3, warmup: int = 200) -> dict:
+    """Talos with its torso on (``--torso auto``: torso_1, torso_2 and the arms, n = 16) beside
+    the arms alone (n = 14), ProxSuite and DAQP, MVN, on the ball catch of
+    ``robots/talos_task.toml`` (both track it: the same work) and the forward reach of
+    ``robots/talos_reach.toml`` (the arms alone relax and miss); interleaved rounds, medians
+    [us]. ``fused``: whether the step ran fused (:mod:`mgddf_pin.step.compiled.fused`) or
+    fell back to the interpreted step. ``torso_over_arms``: the ball catch's step with the
+    torso over the step without, per solver."""
+    from dataclasses import replace
+
+    from ..io.taskfile import load_task
+    from ..model.robot import ROBOTS_DIR
+    from ..step.controller import Controller
+
+    setups = {}
+    for task_name in TORSO_TASKS:
+        for torso in ("off", "auto"):
+            task = load_task(ROBOTS_DIR / task_name)
+            task.robot.torso = torso
+            setups[(task_name, torso)] = task.setup()
+    variants = {}
+    for (task_name, torso), s in setups.items():
+        for solver in ORIENT_SOLVERS:
+            label = (f"{task_name.removesuffix('.toml')}, "
+                     f"{'torso on' if torso == 'auto' else 'arms only'}, {solver}")
+            variants[label] = (s, replace(s.config, solver=solver), task_name, torso, solver)
+    times: dict[str, list[np.ndarray]] = {k: [] for k in variants}
+    info: dict[str, dict] = {}
+    for name, (s, cfg, task_name, _torso, solver) in variants.items():  # fused or not
+        ctrl = Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration)
+        ctrl.reset(s.q0)
+        for k in range(2):
+            p, v = s.path.sample(k * cfg.dt)
+            ctrl.step(k * cfg.dt, s.q0, p, v)
+        info[name] = {"task": task_name, "torso": list(s.robot.torso_names), "solver": solver,
+                      "dof": s.robot.n, "fused": ctrl._fused_step is not None}
+    for _ in range(rounds):
+        for name, (s, cfg, *_rest) in variants.items():
+            traj = Planner(s.robot, s.goal_lower, s.goal_upper, cfg).run(
+                s.path, s.q0, duration=s.duration)
+            times[name].append(traj.step_us[warmup:])
+            m = traj.metrics()
+            info[name].update(tracking_error_m=m.max_tracking_error_m,
+                              limit_excess_deg=m.max_limit_excess_deg,
+                              band_excess_deg=m.max_band_excess_deg,
+                              relaxed=m.relaxed_steps, failures=m.budget_hits)
+    rows = {}
+    for name, ts in times.items():
+        a = np.concatenate(ts)
+        p50, p90 = np.percentile(a, [50, 90])
+        rows[name] = {"median_us": float(p50), "p90_us": float(p90), **info[name]}
+
+    def med(task_name: str, torso: str, solver: str) -> float:
+        return next(r["median_us"] for r in rows.values() if r["task"] == task_name
+                    and bool(r["torso"]) == (torso == "auto") and r["solver"] == solver)
+
+    ratio = {sv: med(TORSO_TASKS[0], "auto", sv) / med(TORSO_TASKS[0], "off", sv)
+             for sv in ORIENT_SOLVERS}
+    return {"robot": "talos", "rounds": rounds, "warmup": warmup, "rows": rows,
+            "torso_over_arms": ratio}
+
+
+def format_torso_table(res: dict) -> str:
+    """The result of :func:`run_torso_bench` as a plain-text table."""
+    lines = [f"Talos, torso on (--torso auto) and arms only; MVN, {res['rounds']} interleaved "
+             f"rounds, first {res['warmup']} steps of each run dropped", "",
+             f"{'step':40s}{'DOF':>4s}{'fused':>6s}{'median':>8s}{'p90':>8s}{'track err':>11s}"
+             f"{'limit exc.':>11s}{'relaxed':>8s}",
+             f"{'':40s}{'':>10s}{'[us]':>8s}{'[us]':>8s}{'[mm]':>11s}{'[deg]':>11s}"]
+    for name, r in res["rows"].items():
+        lines.append(f"{name:40s}{r['dof']:4d}{'yes' if r['fused'] else 'no':>6s}"
+                     f"{r['median_us']:8.1f}{r['p90_us']:8.1f}"
+                     f"{r['tracking_error_m'] * 1e3:11.3g}{r['limit_excess_deg']:11.3g}"
+                     f"{r['relaxed']:8d}")
+    lines.append("")
+    lines.append("torso on / arms only, ball catch (medians): " + ", ".join(
+        f"{sv} {r:.2f}x" for sv, r in res["torso_over_arms"].items()))
+    return "\n".join(lines)
+
+
 # ------------------------------------------------------------------------------------ bench
 def machine() -> dict[str, str | int]:
     """CPU model name (``lscpu``) and core count."""
@@ -790,6 +874,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--collision", action="store_true", help="the self-collision table "
                    "instead: robots/hands_cross.toml with our dampers and Pink's "
                    "SelfCollisionBarrier")
+    p.add_argument("--torso", action="store_true", help="the torso table instead: Talos "
+                   "with its torso on (--torso auto) and arms only, ProxSuite and DAQP, on "
+                   "robots/talos_task.toml and robots/talos_reach.toml")
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -811,6 +898,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if getattr(args, "collision", False):
         res = run_collision_bench(args.rounds, args.warmup, pink=not args.no_pink)
         print(dumps_json(res) if args.json else format_collision_table(res))
+        return 0
+    if getattr(args, "torso", False):
+        res = run_torso_bench(args.rounds, args.warmup)
+        print(dumps_json(res) if args.json else format_torso_table(res))
         return 0
     steps = int(round(args.duration / dt))
     warmup = min(args.warmup, max(steps - 2, 0))
