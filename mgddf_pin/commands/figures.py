@@ -8,6 +8,8 @@
   with the hold at the goal (section V.A).
 * :func:`ball_catch_figure`: the paper's Fig. 11, desired vs actual hand paths in 3-D and the 14
   joint angles over time with their limits.
+* :func:`torso_figure`: Talos's forward reach (``robots/talos_reach.toml``), its torso joints
+  against their bands and the tracking error with and without the torso (issue 29).
 
 Angles are plotted in degrees, times in s, positions in m.
 """
@@ -286,6 +288,63 @@ def acceleration_figure(path: Path, config: PlannerConfig | None = None,
     ax2.set(xlabel="t [ms]", ylabel=f"{traj.joint_names[j]} command [rad/s]",
             title="The first 80 ms: the command ramps instead of jumping")
     ax2.legend(loc="lower right")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def torso_figure(path: Path, task_path: str | Path | None = None) -> Path:
+    """The forward reach with the torso (``robots/talos_reach.toml``): the torso joints against
+    their bands, and the hands' tracking error with and without the torso.
+
+    Two plans of the task, ``--torso auto`` and ``--torso off``. Top: each torso joint's angle
+    [deg] over time [s] with its URDF limits (dotted), GDDF band ``Theta_set(t)`` (black) and
+    the method's moving limits ``L(t)`` (green). Bottom: the larger of the two hands' tracking
+    errors [mm] (log scale) in both runs.
+    """
+    import warnings
+
+    from ..io.taskfile import load_task
+    from ..loops.planner import plan_task
+    from ..model.reach import ReachWarning
+    from ..model.robot import ROBOTS_DIR
+
+    plt = _plt()
+    task_path = Path(task_path) if task_path is not None else ROBOTS_DIR / "talos_reach.toml"
+    runs = {}
+    for torso in ("auto", "off"):
+        task = load_task(task_path)
+        task.robot.torso = torso
+        with warnings.catch_warnings():  # the locked torso's reach warning: expected here
+            warnings.simplefilter("ignore", ReachWarning)
+            runs[torso] = plan_task(task)
+    robot, traj = runs["auto"]
+    nt = robot.n_torso
+    fig = plt.figure(figsize=(10, 6.5), constrained_layout=True)
+    grid = fig.add_gridspec(2, max(nt, 1))
+    deg, t = np.degrees, traj.t
+    for k, j in enumerate(robot.torso_idx):
+        ax = fig.add_subplot(grid[0, k])
+        ax.axhline(deg(robot.q_min[j]), color=URDF, lw=0.8, ls=":")
+        ax.axhline(deg(robot.q_max[j]), color=URDF, lw=0.8, ls=":", label="URDF limit")
+        ax.plot(t, deg(traj.band_lower[:, j]), color=LIMIT, lw=1.2, label="band $\\Theta_{set}$")
+        ax.plot(t, deg(traj.band_upper[:, j]), color=LIMIT, lw=1.2)
+        ax.plot(t, deg(traj.limit_lower[:, j]), color=MARGIN, lw=1.2, label="moving limits L")
+        ax.plot(t, deg(traj.limit_upper[:, j]), color=MARGIN, lw=1.2)
+        ax.plot(t, deg(traj.q[:, j]), color=JOINT, lw=1.6, label="joint angle")
+        ax.set(title=robot.joint_names[j], xlabel="t [s]", ylabel="[deg]")
+        if k == 0:
+            ax.legend(loc="upper right", bbox_to_anchor=(1.0, 0.93), fontsize=7, framealpha=0.9)
+    ax = fig.add_subplot(grid[1, :])
+    for torso, color in (("auto", JOINT), ("off", EXCESS)):
+        tr = runs[torso][1]
+        err = np.linalg.norm(tr.p_des - tr.p_act, axis=-1).max(axis=1) * 1e3
+        label = (f"torso on (max {err.max():.3g} mm)" if torso == "auto"
+                 else f"torso locked (max {err.max():.3g} mm)")
+        ax.semilogy(tr.t, np.maximum(err, 1e-6), color=color, lw=1.2, label=label)
+    ax.set(xlabel="t [s]", ylabel="tracking error [mm]",
+           title="Both hands 46 cm forward: the arms alone stop short, the torso bends")
+    ax.legend(loc="lower right")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
