@@ -306,3 +306,80 @@ def test_torso_links_are_moving_bodies_for_the_dampers(talos):
     # and torso-leg pairs are added; the torso's mount (base_link) is not paired with it
     assert len(on.all_pairs) > len(off.all_pairs)
     assert not any({"base_link", "torso_2_link"} == set(n.split("|")) for n in on.names)
+
+
+# --------------------------------------------------------------------- sim, export, replay
+def test_sim_actuates_the_torso():
+    sim = pytest.importorskip("mgddf_pin.loops.sim")
+    pytest.importorskip("mujoco")
+    task = load_task(ROBOTS_DIR / "talos_task.toml")
+    task.robot.torso = "auto"
+    task.trajectory.duration = 1.5
+    robot = task.build_robot()
+    sm = sim.build_model(robot)  # MuJoCo's kinematics checked against Pinocchio's (1 um)
+    assert sm.model.nu == robot.n == 16
+    assert not set(TORSO) & set(sm.locked)  # the torso joints move, with servos of their own
+    run = sim.simulate(task)
+    m = run.metrics()
+    assert m["max_tracking_error_m"] < 1e-3 and m["max_limit_excess_deg"] == 0.0
+    assert run.traj.joint_names[:2] == TORSO and run.traj.meta["torso"] == TORSO
+
+
+def test_export_writes_the_torso_joints(reach_runs, tmp_path):
+    from mgddf_pin.io.export import export_trajectory
+
+    robot, traj, _, _ = reach_runs["auto"]
+    path = tmp_path / "reach.csv"
+    export_trajectory(traj, path)
+    header = path.read_text().splitlines()[0].split(",")
+    assert header[1:3] == TORSO and "torso_2_joint_vel" in header
+    rows = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert math.degrees(rows[:, 2].max()) > 20.0  # torso_2_joint's column: it bends
+
+
+def test_replay_model_moves_the_torso(reach_runs):
+    import pinocchio as pin
+
+    from mgddf_pin.commands.replay import visual_model
+
+    robot, traj, _, _ = reach_runs["auto"]
+    model, _geom = visual_model(robot)
+    assert model.nq == robot.model.nq  # the replay's check: the torso is a joint of the page
+    data = model.createData()
+    fid = model.getFrameId("head_1_link")
+    where = []
+    for q in (traj.q[0], traj.q[-1]):
+        pin.framesForwardKinematics(model, data, robot.configuration(q))
+        where.append(data.oMf[fid].translation.copy())
+    assert np.linalg.norm(where[1] - where[0]) > 0.1  # the head moves with the torso's bend
+
+
+def test_auto_start_holds_the_torso_and_reach_check_uses_it(talos):
+    data = {"robot": {"name": "talos", "torso": "auto", "start": "auto"},
+            "trajectory": {"kind": "ball_catch", "amplitude": 0.05, "duration": 2.0}}
+    task = parse_task(data, source="t")
+    s = task.setup()
+    assert s.start_mode == "auto" and s.robot.n == 16
+    assert np.all(s.q0[s.robot.torso_idx] == 0.0)  # upright, as given by the preset
+    s.robot.check_posture(s.q0)
+    r = check_reach(s.robot, s.path, s.q0, s.goal_lower, s.goal_upper, s.config.bounds,
+                    s.duration, s.config.dt)
+    assert r.ok
+
+
+def test_bench_torso_rows():
+    """``mgddf bench --torso``: the rows, the fused column, the ratio (no timing asserted)."""
+    from mgddf_pin.commands.bench import format_torso_table, run_torso_bench
+
+    res = run_torso_bench(rounds=1, warmup=10)
+    rows = res["rows"]
+    assert len(rows) == 8 and set(res["torso_over_arms"]) == {"proxsuite", "daqp"}
+    for r in rows.values():
+        assert r["fused"] and r["limit_excess_deg"] == 0.0 and r["median_us"] > 0
+        assert r["dof"] == (16 if r["torso"] else 14)
+        if r["torso"] or r["task"] == "talos_task.toml":
+            assert r["tracking_error_m"] < 1e-3 and r["relaxed"] == 0
+        else:  # the reach without the torso misses
+            assert r["tracking_error_m"] > 0.1 and r["relaxed"] > 0
+    table = format_torso_table(res)
+    assert "talos_reach, torso on, daqp" in table and "torso on / arms only" in table
