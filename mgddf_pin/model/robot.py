@@ -7,15 +7,16 @@ waist or trunk), that the step controls too: ``"auto"`` takes every actuated (1-
 joint on both paths. Every other joint (head, legs, grippers, a floating base, and the torso when
 off) is locked at a reference posture, by default its neutral value clipped into its limits.
 The controlled joint vector is ordered torso (root to arms), left arm (root to hand), right arm
--- Pinocchio's own order on a URDF listing the torso before the arms (Talos, Romeo), so the
-fused step reads its Jacobian as it is -- and :attr:`DualArm.joint_names` gives that order;
-:attr:`DualArm.torso_idx`, :attr:`DualArm.left_idx`, :attr:`DualArm.right_idx` index it. A torso
-joint is in both hands' Jacobian rows; every limit of the step (URDF position and velocity, the
-gesture band, the margins, the acceleration limit) covers it as it covers an arm joint.
+-- Pinocchio's own order (parents first) when its model lists the left arm before the right
+(Talos, Romeo, Baxter), so the fused step reads its Jacobian as it is -- and
+:attr:`DualArm.joint_names` gives that order; ``DualArm.torso_idx``, ``left_idx``,
+``right_idx`` index it. A torso joint is in both hands' Jacobian rows; every limit of the step
+(URDF position and velocity, the gesture band, the margins, the acceleration limit) covers it as
+it covers an arm joint.
 
-Joint coordinates ``q`` of this module are one number per controlled joint [rad, or m for prismatic
-joints], so that ``q + dt * qd`` is the Euler step. For a continuous joint (Pinocchio stores
-``cos, sin``) the angle is converted by :meth:`DualArm.configuration`.
+Joint coordinates ``q`` of this module are one number per controlled joint [rad, or m for
+prismatic joints], so that ``q + dt * qd`` is the Euler step. For a continuous joint
+(Pinocchio stores ``cos, sin``) the angle is converted by :meth:`DualArm.configuration`.
 
 Joint kinds: revolute and prismatic (URDF limits), continuous (no position limit: ``q_min/q_max``
 are ``-inf/+inf``, the velocity limit holds), mimic joints (loaded with Pinocchio's mimic
@@ -71,10 +72,10 @@ class DualArm:
         Folders to resolve ``package://`` mesh paths (visuals only).
     root_joint : pinocchio.JointModel, optional
         A Pinocchio root joint, e.g. ``pin.JointModelFreeFlyer()``; it is locked.
-    torso : "off", "auto" or sequence of str
-        The shared joints the step controls besides the arms (module doc): ``"off"`` (default,
-        or None / empty: locked), ``"auto"`` (every actuated joint on both hands' paths to the
-        root) or their names (each on both paths; kept in root-to-arms order).
+    torso : str or sequence of str
+        The shared joints the step controls besides the arms (module doc): ``"off"``
+        (default, or None / empty: locked), ``"auto"`` (every actuated joint on both hands'
+        paths to the root) or their names (each on both paths; kept in root-to-arms order).
 
     Attributes
     ----------
