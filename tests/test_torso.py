@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -306,6 +307,31 @@ def test_torso_links_are_moving_bodies_for_the_dampers(talos):
     # and torso-leg pairs are added; the torso's mount (base_link) is not paired with it
     assert len(on.all_pairs) > len(off.all_pairs)
     assert not any({"base_link", "torso_2_link"} == set(n.split("|")) for n in on.names)
+    # the reach bound of verify's proof covers the torso: every geometry the torso moves
+    R = on.reach()
+    moved = [g for g, o in enumerate(objs) if o.parentJoint >= torso_joint]
+    assert np.all(R[moved][:, talos.torso_idx[-1]] > 0)
+    # bending the torso moves the arms against the pelvis: those distances change
+    q = talos.start_posture()
+    bent = q.copy()
+    bent[1] = 0.6  # torso_2_joint [rad]
+    d0, d1 = on.distances(q), on.distances(bent)
+    changed = {on.names[k] for k in np.flatnonzero(np.abs(d1 - d0) > 1e-3)}
+    assert "base_link|arm_left_4_link" in changed
+
+
+def test_reach_with_dampers_and_acceleration_limit_on_the_torso():
+    """The reach with the torso under the collision dampers and a 5 rad/s^2 acceleration
+    limit on every joint, torso included (measured: 0.76 mm, 108 relaxed steps, min distance
+    13.8 mm): no URDF, acceleration or collision limit crossed."""
+    task = load_task(REACH)
+    cfg = replace(task.planner_config(), collision=True, accel_max=5.0, solver="daqp")
+    robot, traj = plan_task(task, cfg)
+    m = traj.metrics()
+    assert robot.n_torso == 2
+    assert m.max_limit_excess_deg == 0.0 and m.max_accel_excess <= 1e-9
+    assert traj.meta["min_collision_distance_m"] >= cfg.security_distance - 1e-9
+    assert traj.meta["limit_conflicts"] == 0 and m.max_tracking_error_m < 2e-3
 
 
 # --------------------------------------------------------------------- sim, export, replay
