@@ -94,9 +94,12 @@ def test_bad_torso_names_are_joint_errors_with_close_names(name, words):
         assert w in str(exc.value)
 
 
-def test_torso_given_twice_is_refused():
+def test_torso_given_twice_or_not_names_is_refused():
     with pytest.raises(JointError, match="given twice"):
         presets.load("talos", torso=["torso_1_joint", "torso_1_joint"])
+    with pytest.raises(JointError, match="list of joint names"):
+        presets.load("talos", torso=3)  # type: ignore[arg-type]
+    assert presets.load("talos", torso=[]).n_torso == 0  # empty: off
 
 
 @pytest.mark.parametrize("argv, word", [

@@ -139,8 +139,6 @@ class DualArm:
                         f"of freedom; only 1-DOF joints (revolute, continuous, prismatic) are "
                         f"supported in an arm")
         shared = self._torso_joints(fm, torso, path_l, path_r, primary)
-        self.torso_mode = "off" if not shared else (
-            "auto" if isinstance(torso, str) and torso.strip().lower() == "auto" else "list")
         self.posture = {str(k): v for k, v in (posture or {}).items()}
         self.reference_configuration = self._reference(fm, self.posture,
                                                        shared + arm_l + arm_r)
@@ -319,8 +317,10 @@ class DualArm:
             if key.lower() == "auto":
                 return actuated
             names = [t.strip() for t in key.split(",") if t.strip()]
+        elif isinstance(torso, Sequence) and all(isinstance(t, str) for t in torso):
+            names = [t.strip() for t in torso]
         else:
-            names = [str(t) for t in torso]
+            raise JointError(f"torso = {torso!r}; give 'off', 'auto' or a list of joint names")
         options = [fm.names[j] for j in actuated]
         all_names = list(fm.names)[1:]
         ids, path = [], set(path_l) | set(path_r)
