@@ -14,6 +14,11 @@ link it hangs from, through fixed joints too), the pairs a task file lists
 (``[collision] ignore = [["a", "b"], ...]``, link or geometry names) and the pairs that
 penetrate at the start posture (structural: reported in one warning line).
 
+**Torso.** When the robot controls its torso (``DualArm(torso=...)``) the geometries its joints
+move (torso, head) are moving bodies: paired with both arms and with the fixed body (legs),
+their rows carry the torso's columns; the body the torso is mounted on (the pelvis) counts as
+adjacent to them.
+
 **The guarantee** (:meth:`CollisionLimit.verify`). Write ``d_k`` for a pair's distance at the
 posture ``q_k`` of step k, ``qd_k`` the command and ``q_(k+1) = q_k + dt qd_k`` (the planner
 integrates exactly this). The controller accepts a command only when every row limit's
@@ -242,29 +247,38 @@ class CollisionModel:
                  for o in objs]
         self.geometry_names = [o.name for o in objs]
         self.link_names = links
-        left = {m.getJointId(n) for n in robot.joint_names[:robot.n_left]}
-        right = {m.getJointId(n) for n in robot.joint_names[robot.n_left:]}
+        left, right, torso = ({m.getJointId(robot.joint_names[i]) for i in idx} for idx in
+                              (robot.left_idx, robot.right_idx, robot.torso_idx))
         side = []
         for o in objs:
             j = o.parentJoint
             side.append("left" if self._on(m, j, left) else "right" if self._on(m, j, right)
-                        else "body" if j == 0 else "other")
+                        else "torso" if self._on(m, j, torso) else "body" if j == 0
+                        else "other")
         ignored = set()
         for pair in ignore:
             a, b = (str(x) for x in pair)
             ignored.add(frozenset((a, b)))
         parents = list(fm.parents)
 
+        # the body the torso is mounted on (the pelvis): its links touch the torso's by design
+        mount = parents[fm.getJointId(robot.torso_names[0])] if robot.n_torso else -1
+
         def adjacent(i: int, k: int) -> bool:
             ja, jb = full_joint[i], full_joint[k]
+            if {side[i], side[k]} == {"torso", "body"} and mount in (ja, jb):
+                return True
             return ja == jb or parents[ja] == jb or parents[jb] == ja
 
         pairs = []
         for i in range(G):
             for k in range(i + 1, G):
                 si, sk = side[i], side[k]
+                # a torso link (moved by a controlled torso joint) is a moving body: against
+                # the arms and against the fixed body (legs, pelvis)
                 if not ({si, sk} == {"left", "right"} or (
-                        "body" in (si, sk) and {si, sk} & {"left", "right"})):
+                        {si, sk} & {"body", "torso"} and {si, sk} & {"left", "right"})
+                        or {si, sk} == {"torso", "body"}):
                     continue
                 if adjacent(i, k):
                     continue
