@@ -34,6 +34,7 @@ def _pointer_cast(item: types.Type):
 
 _f64_pointer = _pointer_cast(types.float64)
 _i32_pointer = _pointer_cast(types.int32)
+_i64_pointer = _pointer_cast(types.int64)
 _b_pointer = _pointer_cast(types.boolean)  # numpy's one-byte booleans
 
 
@@ -89,3 +90,15 @@ def call_v_pp(typingctx, function, a, b):
 def f64_view2(address, rows, cols):
     """The ``rows * cols`` float64 values at ``address`` as a C-ordered (rows, cols) array."""
     return carray(_f64_pointer(address), (rows, cols))
+
+
+@njit(cache=True, inline="always")
+def i64_view(address, size):
+    """The ``size`` int64 values at ``address`` as a 1-D array (no copy)."""
+    return carray(_i64_pointer(address), (size,))
+
+
+@njit(cache=True, inline="always")
+def i64_view2(address, rows, cols):
+    """The ``rows * cols`` int64 values at ``address`` as a C-ordered (rows, cols) array."""
+    return carray(_i64_pointer(address), (rows, cols))

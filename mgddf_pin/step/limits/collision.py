@@ -140,8 +140,37 @@ import pinocchio as pin
 from numba import float64, njit, types
 
 from ...exceptions import ParameterError
+from ...maths import distances as shapes
 from ...maths.viability import stopping_distance
 from ...model.robot import DualArm
+from ..compiled import collision_pairs as kernels
+from ..compiled.collision_pairs import (
+    F_ACCEL,
+    F_DECAY,
+    F_DI,
+    F_DS,
+    F_DT,
+    F_FRESH,
+    F_SIZE,
+    G_JOINT,
+    G_KIND,
+    G_R,
+    G_RADIUS,
+    G_S,
+    G_T,
+    G_V0,
+    G_V1,
+    GEOM_WIDTH,
+    W_D,
+    W_N,
+    W_PA,
+    W_PB,
+    W_WIDTH,
+    classify,
+    due_pairs,
+    pair_gradient,
+    verify_due,
+)
 
 INACTIVE = -1e30  # lower bound of a row that constrains nothing
 DEFAULT_SECURITY = 0.01  # [m]
@@ -198,6 +227,50 @@ def _bounding_radius(geometry) -> float:
         return float(np.linalg.norm(corners.max(axis=0)))
     except Exception:  # pragma: no cover - an exotic coal geometry
         return math.inf
+
+
+def _shape_table(objs, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(G, GEOM_WIDTH): per geometry its kind (:mod:`mgddf_pin.maths.distances`: sphere,
+    capsule, cylinder, box, convex hull, else OTHER: coal's), parent joint, sizes [m], bounding
+    radius [m], placement in its joint's frame (rotation row-major, translation [m]) and its
+    rows in the hulls' packed vertices (V, 3) [m, in their frames], the second result."""
+    table = np.zeros((len(objs), GEOM_WIDTH))
+    verts = [np.zeros((0, 3))]
+    count = 0
+    for g, o in enumerate(objs):
+        geo, kind = o.geometry, type(o.geometry).__name__
+        row = table[g]
+        row[G_KIND] = shapes.OTHER
+        if kind == "Sphere":
+            row[G_KIND], row[G_S] = shapes.SPHERE, float(geo.radius)
+        elif kind in ("Capsule", "Cylinder"):
+            row[G_KIND] = shapes.CAPSULE if kind == "Capsule" else shapes.CYLINDER
+            row[G_S], row[G_S + 1] = float(geo.radius), float(geo.halfLength)
+        elif kind == "Box":
+            row[G_KIND] = shapes.BOX
+            row[G_S:G_S + 3] = np.asarray(geo.halfSide, float)
+        elif kind.startswith("Convex") and _swept(geo) == 0.0:
+            v = np.array(geo.points(), float).reshape(-1, 3)
+            if len(v):
+                row[G_KIND] = shapes.HULL
+                row[G_V0], row[G_V1] = count, count + len(v)
+                verts.append(v)
+                count += len(v)
+        if kind in ("Sphere", "Capsule", "Cylinder", "Box") and _swept(geo) != 0.0:
+            row[G_KIND] = shapes.OTHER  # an inflated shape: coal's
+        row[G_JOINT] = o.parentJoint
+        row[G_RADIUS] = radius[g]
+        row[G_R:G_R + 9] = np.asarray(o.placement.rotation, float).reshape(9)
+        row[G_T:G_T + 3] = np.asarray(o.placement.translation, float)
+    return table, np.ascontiguousarray(np.concatenate(verts))
+
+
+def _swept(geometry) -> float:
+    """The swept-sphere radius coal inflates the shape by [m] (0: none)."""
+    try:
+        return float(geometry.getSweptSphereRadius())
+    except Exception:  # pragma: no cover - a coal without it
+        return 0.0
 
 
 class CollisionModel:
@@ -280,6 +353,7 @@ class CollisionModel:
         for req in self.geom_data.distanceRequests:  # coal's 1e-6 default: 1e-6 m of noise
             req.gjk_tolerance = GJK_TOLERANCE  # (EPA keeps its 1e-6: tighter, it fails)
         self.radius = np.array([_bounding_radius(o.geometry) for o in objs])
+        self.shapes, self.hull_vertices = _shape_table(objs, self.radius)
         self.empty = G == 0 or not pairs
         self.structural: list[str] = []
         self.set_active(np.ones(len(pairs), bool))
@@ -512,47 +586,24 @@ class CollisionLimit:
 
     def _prepare(self) -> None:
         cm, robot = self.model, self.robot
-        pa, pb = cm.pairs[:, 0], cm.pairs[:, 1]
-        P, n = len(pa), robot.n
-        # the pairs' motion bound: |d(q) - d(q_prev)| <= (R_a + R_b) |q - q_prev| (reach);
-        # its products by einsum, not BLAS: OpenBLAS's threaded gemv rounded differently
-        # beside busy processes (a pair due or not: a different trajectory)
-        R = self.model.reach()
-        self._Rp = np.ascontiguousarray(R[pa] + R[pb])  # (P, n)
-        self._slack = np.full(P, -1.0)  # lower bound of d - d_i; < 0: compute d
-        self._lower = np.full(P, -math.inf)  # lower bound of d at this step's q [m]
-        self._due = np.zeros(P, bool)
-        self._q_prev = np.zeros(n)
-        self._dq = np.zeros(n)
-        self._move = np.zeros(P)
-        self._fresh = True
-        self._idx_v = None if robot._identity else robot._idx_v
+        P, n = len(cm.pairs), robot.n
+        m = robot.model
+        G = len(cm.geometry_names)
+        # the geometries' reach: every point of g moves at most R[g] |q - q_prev| (reach);
+        # a pair's distance changes by at most the sum of its two geometries' motions
+        self._R = np.ascontiguousarray(cm.reach())  # (G, n)
         self._row_of = cm.index.copy()  # kept pair -> its index in the geometry model
-        # per kept pair, its bodies that move: (parent joint, sign, 0 for a / 1 for b); the
-        # world (joint 0) contributes nothing to a row
-        self._movers = [tuple((int(j), sign, side) for j, sign, side in
-                              ((a, -1.0, 0), (b, 1.0, 1)) if int(j) != 0)
-                        for a, b in cm.joints]
         self._slot: dict[int, int] = {}   # kept pair -> its damper row
         self._bslot: dict[int, int] = {}  # kept pair -> its braking row
         self._free = list(range(self.main_rows))[::-1]
         self._vfree = list(range(self.main_rows, self.rows))[::-1]
         self._vused: list[int] = []  # rows written by verify this step (cleared by write)
-        self._w = np.zeros(6)             # [n | r x n] of one body, signed
-        self._wJ = np.zeros(robot.model.nv)  # its product with the body's Jacobian
-        self._row = np.zeros(robot.model.nv)  # the pair's gradient, all joints of the model
-        self._g = np.zeros(n)                 # the pair's gradient (n,) [m/rad]
         self._started_inside: set[int] = set()  # kept pairs closer than d_s at the start
         self._steps_active = False
-        self._slip = np.zeros(P)  # per pair: how fast d fell below its row's prediction [m/s]
         self._pred: list[tuple[int, float, int]] = []  # (pair, d, damper row) of this step
-        self._pred_d: dict[int, float] = {}  # pair -> its predicted d at this step's q [m]
         self._C: np.ndarray | None = None  # the rows written (read back by commit)
-        data = robot.data
-        self._jt = [data.oMi[j].translation for j in range(robot.model.njoints)]  # views
         # verify's own kinematics and geometry data (robot.data holds this step's kinematics)
-        self._vdata = robot.model.createData()
-        self._vjt = [self._vdata.oMi[j].translation for j in range(robot.model.njoints)]
+        self._vdata = m.createData()
         self._vgd = pin.GeometryData(cm.geom_model)
         for req in self._vgd.distanceRequests:
             req.gjk_tolerance = GJK_TOLERANCE
@@ -562,11 +613,97 @@ class CollisionLimit:
             if not active[p]:
                 self._vgd.deactivateCollisionPair(p)
         self._qplus = np.zeros(n)
-        self._step_q = np.zeros(n)
         if self.a_max is not None:
             self._delta = self.a_max * self.dt  # [rad/s] the most a command changes a step
             self._vstar = np.zeros(n)           # the braking command of this step
-            self._reach = np.zeros(n)           # per joint: F(|qd_prev| + delta) [rad]
+            self._reach = np.zeros(n)           # per joint: |qd_prev| + delta [rad/s]
+        self._bind(P, G, n)
+
+    def _bind(self, P: int, G: int, n: int) -> None:
+        """The compiled kernels' buffers (:mod:`mgddf_pin.step.compiled.collision_pairs`) and
+        their address table; the joints' placements and Jacobians of ``robot.data`` (this
+        step's kinematics) and of verify's data, read in place."""
+        cm, robot = self.model, self.robot
+        m = robot.model
+        K = kernels
+        self._qprev = np.zeros(n)
+        self._slack = np.full(P, -1.0)  # lower bound of d - d_i; < 0: compute d
+        self._lower = np.full(P, -math.inf)  # lower bound of d at this step's q [m]
+        self._move = np.zeros(G)             # per geometry: how far it can have moved [m]
+        self._extra = np.zeros(G)  # per geometry: its braking reach R_g F(|v| + delta) [m]
+        self._pairs = np.ascontiguousarray(cm.pairs, np.int64).reshape(-1, 2)
+        self._due_list = np.zeros(max(P, 1), np.int64)
+        self._W = np.zeros((max(P, 1), W_WIDTH))   # per due pair: d, p_a, p_b, coal's normal
+        self._VW = np.zeros((max(P, 1), W_WIDTH))  # verify's, at q + dt qd
+        self._vdue = np.zeros(max(P, 1), np.int64)
+        self._pred_d = np.full(max(P, 1), np.nan)  # per pair: its predicted d at this step's q
+        self._slip = np.zeros(max(P, 1))  # per pair: how fast d fell below its row's prediction
+        self._inside = np.zeros(max(P, 1), np.int64)
+        self._grad = np.zeros((max(P, 1) + 1, n))  # inside pairs' gradients; the last: verify's
+        self._world = np.zeros((max(G, 1), 12))
+        self._vworld = np.zeros((max(G, 1), 12))
+        self._stamp = np.zeros(G + 1, np.int64)
+        self._vstamp = np.zeros(G + 1, np.int64)
+        self._step_q = np.zeros(n)
+        self._geom = np.ascontiguousarray(cm.shapes).reshape(-1, GEOM_WIDTH)
+        # per joint of the model, 1 where controlled joint i moves it; the joints' columns
+        support = np.zeros((m.njoints, n))
+        idx_v = np.arange(n) if robot._identity else np.asarray(robot._idx_v)
+        self._idx_v = np.ascontiguousarray(idx_v, np.int64)
+        col_joint = {}
+        for j in range(1, m.njoints):
+            for c in range(m.idx_vs[j], m.idx_vs[j] + m.nvs[j]):
+                col_joint[c] = j
+        for j in range(m.njoints):
+            sup = set(m.supports[j])
+            for i, c in enumerate(self._idx_v.tolist()):
+                support[j, i] = 1.0 if col_joint.get(c) in sup else 0.0
+        self._support = support
+        self._joints = self._joint_table(robot.data)
+        self._vjoints = self._joint_table(self._vdata)
+        J, vJ = robot.data.J, self._vdata.J
+        for a in (J, vJ):
+            if a.shape != (6, m.nv) or not a.flags.f_contiguous:
+                raise RuntimeError(f"collision: pin.Data.J is {a.shape}, not a (6, nv) "
+                                   f"column-major matrix")
+        self._keep = [J, vJ]
+        ip = np.zeros(K.I_SIZE, np.int64)
+        ip[K.I_N], ip[K.I_G], ip[K.I_P], ip[K.I_NJ], ip[K.I_NV] = n, G, P, m.njoints, m.nv
+        for i, a in ((K.I_QPREV, self._qprev), (K.I_GEOM, self._geom),
+                     (K.I_WORLD, self._world), (K.I_STAMP, self._stamp),
+                     (K.I_JOINT, self._joints), (K.I_VJOINT, self._vjoints),
+                     (K.I_REACH, self._R), (K.I_MOVE, self._move), (K.I_PAIRS, self._pairs),
+                     (K.I_SLACK, self._slack), (K.I_LOWER, self._lower),
+                     (K.I_DUE, self._due_list), (K.I_W, self._W), (K.I_EXTRA, self._extra),
+                     (K.I_PRED, self._pred_d), (K.I_SLIP, self._slip),
+                     (K.I_INSIDE, self._inside), (K.I_GRAD, self._grad),
+                     (K.I_SUPPORT, self._support), (K.I_IDXV, self._idx_v),
+                     (K.I_VWORLD, self._vworld), (K.I_VSTAMP, self._vstamp),
+                     (K.I_VDUE, self._vdue), (K.I_VW, self._VW), (K.I_STEP, self._step_q)):
+            if not a.flags.c_contiguous:  # pragma: no cover - every buffer is made so above
+                raise RuntimeError("collision: a kernel buffer is not contiguous")
+            ip[i] = a.ctypes.data
+        ip[K.I_J], ip[K.I_VJ] = J.ctypes.data, vJ.ctypes.data
+        self._verts = np.ascontiguousarray(cm.hull_vertices)
+        ip[K.I_VERTS], ip[K.I_NVERT] = self._verts.ctypes.data, len(self._verts)
+        fp = np.zeros(F_SIZE)
+        fp[F_DI], fp[F_DS], fp[F_FRESH] = self.d_i, self.d_s, 1.0
+        fp[F_ACCEL], fp[F_DT], fp[F_DECAY] = float(self.a_max is not None), self.dt, SLIP_DECAY
+        self._ip, self._fp = ip, fp
+
+    @staticmethod
+    def _joint_table(data: pin.Data) -> np.ndarray:
+        """The address of each joint's ``data.oMi`` (its rotation, column-major, then its
+        translation: Pinocchio's SE3 layout, checked)."""
+        out = np.zeros(len(data.oMi), np.int64)
+        for j in range(len(data.oMi)):
+            M = data.oMi[j]
+            R, t = M.rotation, M.translation
+            if not R.flags.f_contiguous or t.ctypes.data != R.ctypes.data + 72:
+                raise RuntimeError("collision: pin.SE3 is not [rotation | translation] in "
+                                   "memory (a Pinocchio this kernel does not know)")
+            out[j] = R.ctypes.data
+        return out
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> None:
         d0 = self.model.start_check(q0)  # the kept pairs' distances at q0
@@ -577,43 +714,16 @@ class CollisionLimit:
         self._clear_counts()
 
     # ------------------------------------------------------------------ the rows
-    def _gradient(self, data: pin.Data, jt: list, res, k: int, d: float) -> np.ndarray:
-        """The pair ``k``'s distance gradient ``n^T (J_b(p_b) - J_a(p_a))`` (n,) [m/rad] into
-        ``self._g`` from coal's result ``res`` (distance ``d`` [m]) and the joint Jacobians of
-        ``data`` (``jt``: its joints' origins)."""
-        m = self.robot.model
-        jac, lwa, w, wJ = pin.getJointJacobian, pin.LOCAL_WORLD_ALIGNED, self._w, self._wJ
-        # witness points; the normal (from body a to b) is (p_b - p_a) / d away from contact
-        points = (res.getNearestPoint1().tolist(), res.getNearestPoint2().tolist())
-        (ax, ay, az), (bx, by, bz) = points
-        if d > 1e-6 or d < -1e-6:
-            n0, n1, n2 = (bx - ax) / d, (by - ay) / d, (bz - az) / d
-        else:
-            n0, n1, n2 = res.normal.tolist()
-        # row = n^T (J_b(p_b) - J_a(p_a)), each J(p) = J_v + [r]_x^T J_w at the joint's
-        # Jacobian: n^T J(p) = [n | r x n]^T [J_v; J_w], one (6,) @ (6, nv) product per
-        # body that moves
-        idx_v = self._idx_v
-        g = self._g
-        row = g if idx_v is None else self._row
-        first = True
-        for j, sign, side in self._movers[k]:
-            p0, p1, p2 = points[side]
-            o0, o1, o2 = jt[j].tolist()
-            r0, r1, r2 = p0 - o0, p1 - o1, p2 - o2
-            w[:] = (sign * n0, sign * n1, sign * n2, sign * (r1 * n2 - r2 * n1),
-                    sign * (r2 * n0 - r0 * n2), sign * (r0 * n1 - r1 * n0))
-            if first:
-                w.dot(jac(m, data, j, lwa), out=row)
-                first = False
-            else:
-                w.dot(jac(m, data, j, lwa), out=wJ)
-                row += wJ
-        if first:  # both bodies fixed (kept pairs move, but do not rely on it)
-            row[...] = 0.0
-        if idx_v is not None:
-            g[...] = row[idx_v]
-        return g
+    def _coal(self, gm, gd, W: np.ndarray, j: int, k: int) -> None:
+        """Coal's distance, witness points and normal of kept pair ``k`` into ``W[j]``."""
+        res = pin.computeDistance(gm, gd, int(self._row_of[k]))
+        d = res.min_distance
+        w = W[j]
+        w[W_D] = d
+        w[W_PA:W_PA + 3] = res.getNearestPoint1()
+        w[W_PB:W_PB + 3] = res.getNearestPoint2()
+        if -1e-6 <= d <= 1e-6:
+            w[W_N:W_N + 3] = res.normal
 
     def _braking_row(self, g: np.ndarray, gap: float) -> tuple[np.ndarray, float] | None:
         """The braking row ``(c, l)`` of a pair with gradient ``g`` (n,) [m/rad] and
@@ -643,84 +753,60 @@ class CollisionLimit:
 
     def write(self, t: float, q: np.ndarray, C: np.ndarray, l: np.ndarray) -> None:
         """Rows ``C`` (rows, n) [m/rad] and lower bounds ``l`` (rows,) [m/s] at posture ``q``."""
-        cm, robot = self.model, self.robot
-        m, data = robot.model, robot.data
-        gm, gd = cm.geom_model, cm.geom_data
-        pin.updateGeometryPlacements(m, data, gm, gd)
         for r in self._vused:  # the corrective rows of the last step's verify
             C[r] = 0.0
             l[r] = INACTIVE
             (self._vfree if r >= self.main_rows else self._free).append(r)
         self._vused.clear()
-        # broad phase: a pair's d - d_i bound, lowered by how far q moved since the last step
-        slack, dq, lower = self._slack, self._dq, self._lower
-        if self._fresh:
-            slack[...] = -1.0
-            self._fresh = False
-        else:
-            np.subtract(q, self._q_prev, out=dq)
-            np.abs(dq, out=dq)
-            np.einsum("ij,j->i", self._Rp, dq, out=self._move)  # (not BLAS: _prepare)
-            slack -= self._move
-        self._q_prev[...] = q
-        d_i, d_s = self.d_i, self.d_s
-        accel = self.a_max is not None
-        if accel:  # the pairs within braking reach of d_s are due too (module doc)
+        if self.a_max is not None:  # the pairs within braking reach of d_s are due too
             v = self._qd_prev
             np.abs(v, out=self._reach)
             self._reach += self._delta
-            reach = np.einsum("ij,j->i", self._Rp,
-                              stopping_distance(self._reach, self.a_max, self.dt))
-            extra = reach - (d_i - d_s)
-            np.less(slack, extra, out=self._due)
+            # per geometry R_g F(|v| + delta) (einsum, not BLAS: OpenBLAS's threaded gemv
+            # rounded differently beside busy processes)
+            np.einsum("ij,j->i", self._R, stopping_distance(self._reach, self.a_max, self.dt),
+                      out=self._extra)
             vs = self._vstar  # the braking command: each joint towards rest
             np.abs(v, out=vs)
             vs -= self._delta
             np.maximum(vs, 0.0, out=vs)
             vs *= np.sign(v)
-        else:
-            np.less(slack, 0.0, out=self._due)
-        np.add(slack, d_i, out=lower)
-        due = self._due.nonzero()[0]
-        inside = []
-        d_min = math.inf
-        pred, slip = self._pred_d, self._slip
+        # the broad phase and the primitive pairs' distances (compiled); coal for the rest
+        count = due_pairs(q, self._ip, self._fp)
         self._C = C
-        if due.size:
-            dist = pin.computeDistance
-            row_of = self._row_of
-            for k in due.tolist():
-                res = dist(gm, gd, int(row_of[k]))
-                d = res.min_distance
-                if d <= -1.0:  # (coal reports -1.8e308 when its EPA fails: no row)
-                    slack[k] = -1.0
-                    continue
-                lower[k] = d
-                p = pred.get(k)
-                if p is not None:  # the last step's first-order prediction against d
-                    e = (p - d) / self.dt
-                    slip[k] = e if e > SLIP_DECAY * slip[k] else SLIP_DECAY * slip[k]
-                if d < d_i or (accel and d - d_s < reach[k]):
-                    inside.append((d, k, res))
-                    slack[k] = min(d - d_i, -1e-12) if d < d_i else d - d_i
-                    if d < d_min:
-                        d_min = d
-                else:
-                    slack[k] = d - d_i
-        pred.clear()
+        inside: list = []
+        d_min = math.inf
+        if count:
+            W = self._W
+            coal = np.flatnonzero(np.isnan(W[:count, W_D]))
+            if coal.size:
+                cm = self.model
+                gm, gd = cm.geom_model, cm.geom_data
+                pin.updateGeometryPlacements(self.robot.model, self.robot.data, gm, gd)
+                due = self._due_list
+                for j in coal.tolist():
+                    self._coal(gm, gd, W, j, int(due[j]))
+            m_in = classify(count, self._ip, self._fp)
+            if m_in:
+                due = self._due_list
+                js = self._inside[:m_in].tolist()
+                inside = [(float(W[j, W_D]), int(due[j]), i) for i, j in enumerate(js)]
+                d_min = inside[0][0]
+        else:
+            self._pred_d.fill(np.nan)
         self._write_rows(inside, C, l, d_min)
 
     def _write_rows(self, inside: list, C: np.ndarray, l: np.ndarray, d_min: float) -> None:
-        """The damper (and braking) rows of the pairs ``inside`` (``(d, k, coal result)``):
-        the rows of the pairs that no longer need them freed first, then the nearest pairs'
-        rows written, at most ``main_rows``."""
+        """The damper (and braking) rows of the pairs ``inside`` (``(d, k, i)``, nearest
+        first; ``i``: the pair's gradient row in ``self._grad``): the rows of the pairs that no
+        longer need them freed first, then the nearest pairs' rows written, at most
+        ``main_rows``."""
         slot, bslot, free = self._slot, self._bslot, self._free
         d_i, d_s, rows = self.d_i, self.d_s, self.main_rows
         count = len(inside)
         if count > self.max_active:
             self.max_active = count
-        inside.sort(key=lambda e: e[0])
-        data, jt = self.robot.data, self._jt
+        grad = self._grad
         dropped = braking = False
         if self.a_max is None:  # a damper row per pair (all of them inside d_i)
             dropped = count > rows
@@ -735,11 +821,11 @@ class CollisionLimit:
             v = self._reach  # |qd_prev| + delta (write)
             t_b = float((v / self.a_max).max())
             curve, slip = t_b * t_b / self.dt, self._slip
-            for d, k, res in inside:
+            for d, k, i in inside:
                 if len(wanted) >= rows:
                     dropped = True
                     break
-                g = self._gradient(data, jt, res, k, d)
+                g = grad[i]
                 if d < d_i:
                     wanted.append((0, k, d, g.copy()))
                 if d >= d_s or k not in self._started_inside:
@@ -760,8 +846,8 @@ class CollisionLimit:
                     l[r] = INACTIVE
                     free.append(r)
         if wanted is None:
-            for d, k, res in inside:
-                self._write_damper(k, d, self._gradient(data, jt, res, k, d), C, l)
+            for d, k, i in inside:
+                self._write_damper(k, d, grad[i], C, l)
         else:
             vstar = self._vstar
             for kind, k, d, x in wanted:
@@ -819,33 +905,38 @@ class CollisionLimit:
         ``C_rows``, ``l_rows`` (the views :meth:`write` got this step) and return False."""
         self.verify_checks += 1
         dt, d_s = self.dt, self.d_s
-        step = self._step_q
+        step = self._step_q  # |dt qd|: the kernel's
         np.multiply(qd, dt, out=step)
         qplus = self._qplus
         np.add(q, step, out=qplus)
         np.abs(step, out=step)
-        bound = self._lower - np.einsum("ij,j->i", self._Rp, step)  # d(q + dt qd) >= it
-        cand = np.flatnonzero(bound < d_s)
-        if not cand.size:
+        count = verify_due(0, self._ip, self._fp)  # d(q + dt qd) >= lower - motion < d_s
+        if not count:
             return True
         robot, cm = self.robot, self.model
         m, vdata, gm, vgd = robot.model, self._vdata, cm.geom_model, self._vgd
         config = robot.configuration(qplus)
         pin.forwardKinematics(m, vdata, config)
-        pin.updateGeometryPlacements(m, vdata, gm, vgd)
-        dist, row_of = pin.computeDistance, self._row_of
+        verify_due(count, self._ip, self._fp)  # the primitive pairs' distances, compiled
+        W, vdue = self._VW, self._vdue
+        coal = np.flatnonzero(np.isnan(W[:count, W_D]))
+        if coal.size:
+            pin.updateGeometryPlacements(m, vdata, gm, vgd)
+            for j in coal.tolist():
+                self._coal(gm, vgd, W, j, int(vdue[j]))
         failed = []
         lowest = math.inf
-        for k in cand.tolist():
-            res = dist(gm, vgd, int(row_of[k]))
-            d = res.min_distance
+        lower = self._lower
+        for j in range(count):
+            d = float(W[j, W_D])
             if d <= -1.0:  # coal's EPA failed: no figure, no row
                 continue
+            k = int(vdue[j])
             # a pair above d_s stays above it; one below it (a start inside, a conceded
             # step) may not get closer (the lower bound is d itself for the pairs near d_s)
-            target = min(d_s, self._lower[k])
+            target = min(d_s, lower[k])
             if d < target - VERIFY_TOL:
-                failed.append((d, k, res, target))
+                failed.append((d, k, j, target))
             elif d < lowest:
                 lowest = d
         if not failed:
@@ -855,8 +946,9 @@ class CollisionLimit:
         self.verify_rejections += 1
         pin.computeJointJacobians(m, vdata, config)  # (its forward kinematics: the same oMi)
         failed.sort(key=lambda e: e[0])
+        vJ, g_verify = self._ip[kernels.I_VJ], self._grad[-1]
         accel = self.a_max is not None
-        for d, k, res, target in failed:
+        for d, k, jw, target in failed:
             r = self._corrective_row()
             if r is None:  # no row left: the pair's own damper row gives way, else the
                 r = self._slot.get(k)  # farthest pair's (write rewrites both next step)
@@ -867,7 +959,8 @@ class CollisionLimit:
                     if not rest:
                         break
                     r = max(rest)[1]
-            g = self._gradient(vdata, self._vjt, res, k, d)
+            pair_gradient(vJ, jw, self._ip)  # into g_verify
+            g = g_verify
             # the secant along the candidate: d(q + s dt qd) >= d0 + s (d - d0) on [0, 1]
             # where d is concave (the kinks of convex polytopes are); it meets the target
             # at s* below, so the row lets the pair come that far along g (at q + dt qd)

@@ -1,0 +1,411 @@
+"""Exact distances between primitive shapes, and a bounding-sphere broad phase, compiled.
+
+Pure functions on arrays (numba, explicit signatures, compiled at import, cached on disk: a
+control loop never waits for the compiler). Units: metres. A shape is described by its kind
+(:data:`SPHERE`, :data:`CAPSULE`, :data:`CYLINDER`, :data:`BOX`; coal's conventions: the
+capsule's and the cylinder's axis is the local ``z`` axis), its sizes ``s`` (3,) and its world
+pose ``(R, t)`` (``R`` (3, 3) row-major rotation, ``t`` (3,) [m]): ``x_world = R x_local + t``.
+
+======================  ==========================================
+kind                    sizes ``s``
+======================  ==========================================
+``SPHERE``              ``(radius, 0, 0)``
+``CAPSULE``             ``(radius, half length, 0)``
+``CYLINDER``            ``(radius, half length, 0)``
+``BOX``                 ``(half side x, half side y, half side z)``
+======================  ==========================================
+
+:func:`shape_distance` gives the distance ``d = min |x_a - x_b|`` over the two solids and the
+witness points (``x_a`` on ``a``, ``x_b`` on ``b``, world frame) for the pairs it computes in
+closed form: a sphere against any of the four kinds, and two capsules. It returns NaN (and
+leaves the witness points undefined) where it does not give the unique answer, so that the
+caller asks coal instead: the other kind pairs (cylinder-cylinder, box-box, box-cylinder,
+capsule-box, capsule-cylinder), any pair closer than :data:`NEAR` (contact, penetration: a
+signed depth and its normal are coal's), and two capsules whose axes are parallel within
+:data:`PARALLEL` (their witness points are not unique).
+
+*Why it is exact.* Each solid is convex, so ``d = max(dist(c, B) - r, 0)`` for a sphere of
+centre ``c``, radius ``r`` against a solid ``B`` and ``d = dist(S_a, S_b) - r_a - r_b`` for two
+capsules (segments ``S`` inflated by ``r``); ``dist(c, B)`` is the distance of a point to a box
+(clamp each local coordinate to its half side) or to a cylinder (clamp the axial coordinate to
+``[-h, h]`` and the radial one to ``[0, r]``), both exact projections; the segments' closest
+points are the clamped minimiser of a 2-variable convex quadratic (Ericson, *Real-Time
+Collision Detection*, 5.1.9), unique when the segments are not parallel. The witness points
+are the projections, moved by the radii along the unit normal ``(x_b - x_a) / |x_b - x_a|``.
+
+:func:`sphere_lower_bounds` is the broad phase: for pairs of bounding spheres (centres ``c``,
+radii ``r``) it writes ``|c_a - c_b| - r_a - r_b``, a lower bound of the distance of any two
+solids inside them (the triangle inequality: for ``x_a`` in ball ``a``, ``x_b`` in ball ``b``,
+``|x_a - x_b| >= |c_a - c_b| - |x_a - c_a| - |x_b - c_b|``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import float64, int64, njit, types, void
+
+SPHERE, CAPSULE, CYLINDER, BOX, HULL = 0, 1, 2, 3, 4
+OTHER = -1  # a shape these kernels do not compute (a mesh that is not a convex hull): coal's
+NEAR = 1e-6  # [m] closer than this, the pair is coal's (a contact's normal, a depth)
+PARALLEL = 1e-10  # |u_a x u_b|^2 of unit axes under this: parallel capsules (coal's)
+
+_RV = types.Array(float64, 1, "A", readonly=True)
+_RM = types.Array(float64, 2, "A", readonly=True)
+_V = float64[:]
+_RI2 = types.Array(int64, 2, "A", readonly=True)
+
+
+@njit(cache=True, inline="always")
+def _unit_and_offset(cx, cy, cz, qx, qy, qz, r_first, r_second, p_first, p_second):
+    """From the cores' closest points ``c`` (first) and ``q`` (second) and the radii, the
+    witness points and the distance (NaN when closer than NEAR)."""
+    ex, ey, ez = qx - cx, qy - cy, qz - cz
+    core = math.sqrt(ex * ex + ey * ey + ez * ez)
+    d = core - r_first - r_second
+    if not d > NEAR:
+        return math.nan
+    ux, uy, uz = ex / core, ey / core, ez / core
+    p_first[0], p_first[1], p_first[2] = cx + r_first * ux, cy + r_first * uy, cz + r_first * uz
+    p_second[0] = qx - r_second * ux
+    p_second[1] = qy - r_second * uy
+    p_second[2] = qz - r_second * uz
+    return d
+
+
+@njit(cache=True, inline="always")
+def _sphere_first(kind_a, s_a, R_a, t_a, kind_b, s_b, R_b, t_b, p_a, p_b):
+    """A sphere ``a`` against a shape ``b`` of any of the four kinds."""
+    r = s_a[0]
+    cx, cy, cz = t_a[0], t_a[1], t_a[2]
+    if kind_b == SPHERE:
+        return _unit_and_offset(cx, cy, cz, t_b[0], t_b[1], t_b[2], r, s_b[0], p_a, p_b)
+    if kind_b == CAPSULE:
+        h = s_b[1]
+        ax, ay, az = R_b[0, 2], R_b[1, 2], R_b[2, 2]  # the axis (local z) in the world
+        u = (cx - t_b[0]) * ax + (cy - t_b[1]) * ay + (cz - t_b[2]) * az
+        u = min(max(u, -h), h)
+        return _unit_and_offset(cx, cy, cz, t_b[0] + u * ax, t_b[1] + u * ay, t_b[2] + u * az,
+                                r, s_b[0], p_a, p_b)
+    if kind_b == BOX or kind_b == CYLINDER:
+        # the nearest point of the solid b, with s[2] = -1 marking the cylinder
+        sb0, sb1, sb2 = s_b[0], s_b[1], (s_b[2] if kind_b == BOX else -1.0)
+        core = _point_solid(cx, cy, cz, sb0, sb1, sb2, R_b, t_b, p_b)
+        if not core - r > NEAR:
+            return math.nan
+        qx, qy, qz = p_b[0], p_b[1], p_b[2]
+        f = r / core
+        p_a[0], p_a[1], p_a[2] = cx + f * (qx - cx), cy + f * (qy - cy), cz + f * (qz - cz)
+        return core - r
+    return math.nan
+
+
+@njit(cache=True, inline="always")
+def _point_solid(px, py, pz, s0, s1, s2, R, t, out):
+    """:func:`point_to_solid` on scalars (``s2 < 0``: a cylinder of radius s0, half length
+    s1)."""
+    d0, d1, d2 = px - t[0], py - t[1], pz - t[2]
+    x = R[0, 0] * d0 + R[1, 0] * d1 + R[2, 0] * d2
+    y = R[0, 1] * d0 + R[1, 1] * d1 + R[2, 1] * d2
+    z = R[0, 2] * d0 + R[1, 2] * d1 + R[2, 2] * d2
+    if s2 < 0.0:
+        cz = min(max(z, -s1), s1)
+        rho = math.sqrt(x * x + y * y)
+        if rho > s0:
+            f = s0 / rho
+            cx, cy = x * f, y * f
+        else:
+            cx, cy = x, y
+    else:
+        cx = min(max(x, -s0), s0)
+        cy = min(max(y, -s1), s1)
+        cz = min(max(z, -s2), s2)
+    out[0] = R[0, 0] * cx + R[0, 1] * cy + R[0, 2] * cz + t[0]
+    out[1] = R[1, 0] * cx + R[1, 1] * cy + R[1, 2] * cz + t[1]
+    out[2] = R[2, 0] * cx + R[2, 1] * cy + R[2, 2] * cz + t[2]
+    ex, ey, ez = x - cx, y - cy, z - cz
+    return math.sqrt(ex * ex + ey * ey + ez * ez)
+
+
+@njit(cache=True, inline="always")
+def _capsules(s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b):
+    """Two capsules: the closest points of their segments (Ericson 5.1.9), then the radii."""
+    ha, hb = s_a[1], s_b[1]
+    ux, uy, uz = R_a[0, 2], R_a[1, 2], R_a[2, 2]
+    vx, vy, vz = R_b[0, 2], R_b[1, 2], R_b[2, 2]
+    cx, cy, cz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    if cx * cx + cy * cy + cz * cz < PARALLEL:
+        return math.nan
+    # segments a(s) = t_a + s u, s in [-ha, ha]; b(w) = t_b + w v, w in [-hb, hb]
+    rx, ry, rz = t_a[0] - t_b[0], t_a[1] - t_b[1], t_a[2] - t_b[2]
+    b = ux * vx + uy * vy + uz * vz
+    c = ux * rx + uy * ry + uz * rz
+    f = vx * rx + vy * ry + vz * rz
+    den = 1.0 - b * b
+    s = min(max((b * f - c) / den, -ha), ha)
+    w = b * s + f
+    if w < -hb or w > hb:
+        w = min(max(w, -hb), hb)
+        s = min(max(b * w - c, -ha), ha)
+    return _unit_and_offset(t_a[0] + s * ux, t_a[1] + s * uy, t_a[2] + s * uz,
+                            t_b[0] + w * vx, t_b[1] + w * vy, t_b[2] + w * vz,
+                            s_a[0], s_b[0], p_a, p_b)
+
+
+# ------------------------------------------------------------------------------ GJK
+GJK_MAX_ITER = 128   # a pair not converged by then is coal's
+GJK_GAP = 1e-12      # [m] stop when the distance is known to within this (duality gap)
+
+
+@njit(cache=True, inline="always")
+def _support(kind, s, R, t, V, dx, dy, dz, out, o):
+    """The point of the shape (its *core* for a sphere, a capsule: the centre, the segment)
+    farthest along the world direction ``(dx, dy, dz)`` into ``out[o:o+3]``."""
+    lx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz  # R^T d
+    ly = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+    lz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+    x = y = z = 0.0
+    if kind == CAPSULE:
+        z = s[1] if lz >= 0.0 else -s[1]
+    elif kind == BOX:
+        x = s[0] if lx >= 0.0 else -s[0]
+        y = s[1] if ly >= 0.0 else -s[1]
+        z = s[2] if lz >= 0.0 else -s[2]
+    elif kind == CYLINDER:
+        z = s[1] if lz >= 0.0 else -s[1]
+        rho = math.sqrt(lx * lx + ly * ly)
+        if rho > 0.0:
+            x, y = s[0] * lx / rho, s[0] * ly / rho
+    elif kind == HULL:
+        best, ib = -math.inf, 0
+        for i in range(V.shape[0]):
+            v = V[i, 0] * lx + V[i, 1] * ly + V[i, 2] * lz
+            if v > best:
+                best, ib = v, i
+        x, y, z = V[ib, 0], V[ib, 1], V[ib, 2]
+    out[o] = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]
+    out[o + 1] = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]
+    out[o + 2] = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
+
+
+@njit(cache=True, inline="always")
+def _closest_on_simplex(S, m, lam, tmp):
+    """The point of the simplex ``S[:m]`` (rows: points of A - B) nearest the origin: its
+    barycentric weights into ``lam`` (a vertex not in the nearest face gets 0); returns
+    ``m`` or -1 when the origin is inside the tetrahedron (or it is degenerate)."""
+    if m == 1:
+        lam[0] = 1.0
+        return 1
+    if m == 2:
+        ax, ay, az = S[0, 0], S[0, 1], S[0, 2]
+        ex, ey, ez = S[1, 0] - ax, S[1, 1] - ay, S[1, 2] - az
+        ee = ex * ex + ey * ey + ez * ez
+        u = -(ax * ex + ay * ey + az * ez) / ee if ee > 0.0 else 0.0
+        u = min(max(u, 0.0), 1.0)
+        lam[0], lam[1] = 1.0 - u, u
+        return 2
+    if m == 3:
+        _triangle(S, 0, 1, 2, lam)
+        return 3
+    # tetrahedron: the nearest of the faces whose plane has the origin outside
+    best = math.inf
+    out = False
+    for f in range(4):
+        i0, i1, i2 = (f + 1) % 4, (f + 2) % 4, (f + 3) % 4
+        # the plane of (i0, i1, i2); the origin and vertex f on opposite sides?
+        ux, uy, uz = S[i1, 0] - S[i0, 0], S[i1, 1] - S[i0, 1], S[i1, 2] - S[i0, 2]
+        vx, vy, vz = S[i2, 0] - S[i0, 0], S[i2, 1] - S[i0, 1], S[i2, 2] - S[i0, 2]
+        nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        so = -(nx * S[i0, 0] + ny * S[i0, 1] + nz * S[i0, 2])
+        sf = nx * (S[f, 0] - S[i0, 0]) + ny * (S[f, 1] - S[i0, 1]) + nz * (S[f, 2] - S[i0, 2])
+        if so * sf < 0.0:
+            out = True
+            tmp[:] = 0.0
+            _triangle(S, i0, i1, i2, tmp)
+            px = tmp[i0] * S[i0, 0] + tmp[i1] * S[i1, 0] + tmp[i2] * S[i2, 0]
+            py = tmp[i0] * S[i0, 1] + tmp[i1] * S[i1, 1] + tmp[i2] * S[i2, 1]
+            pz = tmp[i0] * S[i0, 2] + tmp[i1] * S[i1, 2] + tmp[i2] * S[i2, 2]
+            dd = px * px + py * py + pz * pz
+            if dd < best:
+                best = dd
+                for i in range(4):
+                    lam[i] = tmp[i]
+    return 4 if out else -1
+
+
+@njit(cache=True, inline="always")
+def _triangle(S, ia, ib, ic, lam):
+    """Barycentric weights of the point of triangle ``S[ia], S[ib], S[ic]`` nearest the
+    origin into ``lam[ia], lam[ib], lam[ic]`` (Ericson 5.1.5, with ``p = 0``)."""
+    ax, ay, az = S[ia, 0], S[ia, 1], S[ia, 2]
+    abx, aby, abz = S[ib, 0] - ax, S[ib, 1] - ay, S[ib, 2] - az
+    acx, acy, acz = S[ic, 0] - ax, S[ic, 1] - ay, S[ic, 2] - az
+    d1 = -(abx * ax + aby * ay + abz * az)
+    d2 = -(acx * ax + acy * ay + acz * az)
+    lam[ia] = lam[ib] = lam[ic] = 0.0
+    if d1 <= 0.0 and d2 <= 0.0:
+        lam[ia] = 1.0
+        return
+    bx, by, bz = S[ib, 0], S[ib, 1], S[ib, 2]
+    d3 = -(abx * bx + aby * by + abz * bz)
+    d4 = -(acx * bx + acy * by + acz * bz)
+    if d3 >= 0.0 and d4 <= d3:
+        lam[ib] = 1.0
+        return
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        u = d1 / (d1 - d3)
+        lam[ia], lam[ib] = 1.0 - u, u
+        return
+    cx, cy, cz = S[ic, 0], S[ic, 1], S[ic, 2]
+    d5 = -(abx * cx + aby * cy + abz * cz)
+    d6 = -(acx * cx + acy * cy + acz * cz)
+    if d6 >= 0.0 and d5 <= d6:
+        lam[ic] = 1.0
+        return
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        lam[ia], lam[ic] = 1.0 - w, w
+        return
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        lam[ib], lam[ic] = 1.0 - w, w
+        return
+    den = 1.0 / (va + vb + vc)
+    v = vb * den
+    w = vc * den
+    lam[ia], lam[ib], lam[ic] = 1.0 - v - w, v, w
+
+
+@njit(cache=True, inline="always")
+def _gjk(ka, sa, Ra, ta, Va, kb, sb, Rb, tb, Vb, p_a, p_b):
+    """GJK (Gilbert, Johnson, Keerthi 1988) on the two shapes' cores: their distance and
+    nearest points into ``p_a``, ``p_b``; NaN when they touch (closer than ``NEAR``), when
+    the simplex degenerates or after ``GJK_MAX_ITER`` iterations."""
+    S = np.zeros((4, 3))    # the simplex, points of A - B
+    SA = np.zeros((4, 3))   # their points on A
+    SB = np.zeros((4, 3))   # and on B
+    lam = np.zeros(4)
+    tmp = np.zeros(4)
+    wa = np.zeros(3)
+    wb = np.zeros(3)
+    # start: the difference of the two shapes' support points along the centres' line
+    vx, vy, vz = ta[0] - tb[0], ta[1] - tb[1], ta[2] - tb[2]
+    if vx * vx + vy * vy + vz * vz == 0.0:
+        vx = 1.0
+    _support(ka, sa, Ra, ta, Va, -vx, -vy, -vz, SA[0], 0)
+    _support(kb, sb, Rb, tb, Vb, vx, vy, vz, SB[0], 0)
+    for c in range(3):
+        S[0, c] = SA[0, c] - SB[0, c]
+    m = 1
+    vx, vy, vz = S[0, 0], S[0, 1], S[0, 2]
+    vv = vx * vx + vy * vy + vz * vz
+    lam[0] = 1.0
+    converged = False
+    for _ in range(GJK_MAX_ITER):
+        if vv < NEAR * NEAR:
+            return math.nan
+        _support(ka, sa, Ra, ta, Va, -vx, -vy, -vz, wa, 0)
+        _support(kb, sb, Rb, tb, Vb, vx, vy, vz, wb, 0)
+        wx, wy, wz = wa[0] - wb[0], wa[1] - wb[1], wa[2] - wb[2]
+        # |v| is an upper bound of the distance, v.w / |v| a lower one: stop when they meet
+        gap = vv - (vx * wx + vy * wy + vz * wz)
+        if gap <= GJK_GAP * math.sqrt(vv):
+            converged = True
+            break
+        repeat = False
+        for i in range(m):
+            if S[i, 0] == wx and S[i, 1] == wy and S[i, 2] == wz:
+                repeat = True
+        if repeat or m == 4:  # (no progress to rounding, with the gap still open)
+            break
+        S[m, 0], S[m, 1], S[m, 2] = wx, wy, wz
+        for c in range(3):
+            SA[m, c], SB[m, c] = wa[c], wb[c]
+        m += 1
+        for i in range(4):
+            lam[i] = 0.0
+        if _closest_on_simplex(S, m, lam, tmp) < 0:
+            return math.nan
+        # keep the vertices with weight, in order
+        k = 0
+        for i in range(m):
+            if lam[i] > 0.0:
+                if k != i:
+                    for c in range(3):
+                        S[k, c], SA[k, c], SB[k, c] = S[i, c], SA[i, c], SB[i, c]
+                    lam[k] = lam[i]
+                k += 1
+        m = k
+        nx = ny = nz = 0.0
+        for i in range(m):
+            nx += lam[i] * S[i, 0]
+            ny += lam[i] * S[i, 1]
+            nz += lam[i] * S[i, 2]
+        nn = nx * nx + ny * ny + nz * nz
+        if not nn < vv:  # no progress (rounding): the gap decides, at the last v
+            break
+        vx, vy, vz, vv = nx, ny, nz, nn
+    if not converged:
+        return math.nan
+    for c in range(3):
+        x = y = 0.0
+        for i in range(m):
+            x += lam[i] * SA[i, c]
+            y += lam[i] * SB[i, c]
+        p_a[c], p_b[c] = x, y
+    return math.sqrt(vv)
+
+
+@njit(float64(_RV, _RV, _RM, _RV, _V), cache=True)
+def point_to_solid(p, s, R, t, out):
+    """Distance [m] of the world point ``p`` (3,) to the solid box (``s``: its half sides) or
+    cylinder (``s = (radius, half length, -1)``: ``s[2] < 0`` marks the cylinder) posed at
+    ``(R, t)``; its nearest point into ``out`` (3,). 0 (and ``out = p``) when ``p`` is inside."""
+    return _point_solid(p[0], p[1], p[2], s[0], s[1], s[2], R, t, out)
+
+
+@njit(float64(int64, _RV, _RM, _RV, _RM, int64, _RV, _RM, _RV, _RM, _V, _V), cache=True)
+def shape_distance(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b):
+    """Distance [m] between shape ``a`` (kind, sizes (3,), pose ``R`` (3, 3), ``t`` (3,),
+    vertices ``V`` (V, 3) [m, in its frame] for a ``HULL``, else any (0, 3) array) and shape
+    ``b``; the witness points into ``p_a``, ``p_b`` (3,) [m, world]. NaN where the module doc
+    says coal answers (a kind it does not know, closer than ``NEAR``, parallel capsules, GJK
+    not converged)."""
+    if kind_a == OTHER or kind_b == OTHER:
+        return math.nan
+    if kind_b == SPHERE and kind_a != SPHERE:  # the sphere first; swap the outputs back
+        return shape_distance(kind_b, s_b, R_b, t_b, V_b, kind_a, s_a, R_a, t_a, V_a, p_b, p_a)
+    if kind_a == SPHERE and kind_b != HULL:
+        return _sphere_first(kind_a, s_a, R_a, t_a, kind_b, s_b, R_b, t_b, p_a, p_b)
+    if kind_a == CAPSULE and kind_b == CAPSULE:
+        return _capsules(s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b)
+    # GJK on the cores (a sphere's centre, a capsule's segment), then the radii
+    ra = s_a[0] if kind_a == SPHERE or kind_a == CAPSULE else 0.0
+    rb = s_b[0] if kind_b == SPHERE or kind_b == CAPSULE else 0.0
+    core = _gjk(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b)
+    if not core - ra - rb > NEAR:
+        return math.nan
+    if ra == 0.0 and rb == 0.0:
+        return core
+    return _unit_and_offset(p_a[0], p_a[1], p_a[2], p_b[0], p_b[1], p_b[2], ra, rb, p_a, p_b)
+
+
+@njit(void(_RM, _RV, _RI2, _V), cache=True)
+def sphere_lower_bounds(centres, radii, pairs, out):
+    """The broad phase (module doc): ``out[k] = |c_a - c_b| - r_a - r_b`` [m] for each pair
+    ``k`` of ``pairs`` (P, 2) (indices into ``centres`` (G, 3) [m] and ``radii`` (G,) [m]),
+    a lower bound of the distance between any two solids held by the two spheres."""
+    for k in range(pairs.shape[0]):
+        a, b = pairs[k, 0], pairs[k, 1]
+        ex = centres[a, 0] - centres[b, 0]
+        ey = centres[a, 1] - centres[b, 1]
+        ez = centres[a, 2] - centres[b, 2]
+        out[k] = math.sqrt(ex * ex + ey * ey + ez * ez) - radii[a] - radii[b]
+
+
+__all__ = ["SPHERE", "CAPSULE", "CYLINDER", "BOX", "HULL", "OTHER", "NEAR", "PARALLEL",
+           "shape_distance", "point_to_solid", "sphere_lower_bounds"]

@@ -1,0 +1,298 @@
+"""The collision limit's per-step arithmetic in compiled calls: the broad phase, the
+primitive pairs' exact distances and the rows' gradients (:mod:`mgddf_pin.step.limits.collision`
+keeps the rows' logic, the slots and coal's calls for the other shapes).
+
+Each kernel reads the limit's buffers through a table of addresses (``ip``, int64, built and
+kept alive by :class:`~mgddf_pin.step.limits.collision.CollisionLimit`; the same pattern as
+:mod:`mgddf_pin.step.compiled.fused`) and Pinocchio's joint placements ``data.oMi`` and joint
+Jacobians ``data.J`` in place (their addresses: a ``pin.Data`` never reallocates them).
+
+* :func:`due_pairs` -- the broad phase of one step at posture ``q`` [rad]: the pairs'
+  slack (a lower bound of ``d - d_i`` [m]) lowered by how far each geometry can have moved
+  since the last step (``m_g = R_g |q - q_prev|``, ``R_g`` its reach (G, n),
+  :meth:`.CollisionModel.reach`),
+  then, for a pair whose slack is below its threshold (0, or with acceleration limits the
+  braking reach ``extra``), raised to the bounding spheres' bound ``|c_a - c_b| - r_a - r_b -
+  d_i`` (:func:`~mgddf_pin.maths.distances.sphere_lower_bounds`, the spheres about the
+  geometries' origins of :meth:`.CollisionModel` ``radius``); a pair still below it is *due*:
+  its distance and witness points are computed, in closed form for the primitive pairs
+  (:func:`~mgddf_pin.maths.distances.shape_distance`), else marked NaN for coal.
+* :func:`classify` -- after coal: each due pair's slack, lower bound, slip, and whether it is
+  *inside* (needs a row), the inside pairs sorted by distance (stable) and their gradients.
+* :func:`verify_due` -- :meth:`.CollisionLimit.verify`'s candidates at ``q + dt qd`` and their
+  closed-form distances there.
+* :func:`pair_gradient` -- ``g = n^T (J_b(p_b) - J_a(p_a))`` (n,) [m/rad] from ``data.J``.
+
+*Claim (conservative broad phase):* a pair that is not due has ``d - d_i >= slack >= thr``
+(``thr = 0``: it needs no damper row; with acceleration limits ``thr = extra``: it is out of
+braking reach too), so skipping it changes no row. *Proof:* by induction over the steps, the
+slack is a lower bound of ``d - d_i`` at the current posture: after an exact distance it is
+``d - d_i`` (or lower); from ``q_prev`` to ``q`` every point of geometry ``g`` moves at most
+``m_g`` (the reach bound), so a pair's distance falls by at most ``m_a + m_b`` and the lowered
+slack still bounds it; the spheres' bound is a lower bound of ``d`` at ``q`` (triangle
+inequality) and the larger of two lower bounds is one. ``tests/test_collision_speed.py`` tries
+to break it (random postures and jumps; every skipped pair's coal distance checked).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import float64, int64, njit, types
+
+from ...maths.distances import OTHER, shape_distance
+from .ffi import f64_view, f64_view2, i64_view, i64_view2
+
+# the address table ip (int64): sizes, then addresses
+(I_N, I_G, I_P, I_NJ, I_NV, I_QPREV, I_GEOM, I_WORLD, I_STAMP, I_JOINT, I_VJOINT, I_REACH,
+ I_MOVE, I_PAIRS, I_SLACK, I_LOWER, I_DUE, I_W, I_EXTRA, I_PRED, I_SLIP, I_INSIDE, I_GRAD,
+ I_SUPPORT, I_IDXV, I_J, I_VJ, I_VWORLD, I_VSTAMP, I_VDUE, I_VW, I_STEP, I_VERTS, I_NVERT,
+ I_SIZE) = range(35)
+# the scalars fp (float64)
+F_DI, F_DS, F_FRESH, F_ACCEL, F_DT, F_DECAY, F_SIZE = range(7)
+# a geometry's row of the table at ip[I_GEOM] (G, GEOM_WIDTH)
+# (G_V0, G_V1: a hull's rows in the packed vertex table at ip[I_VERTS], (V, 3) [m, its frame])
+G_KIND, G_JOINT, G_S, G_RADIUS, G_R, G_T, G_V0, G_V1, GEOM_WIDTH = 0, 1, 2, 5, 6, 15, 18, 19, 20
+# a due pair's row at ip[I_W] (P, W_WIDTH): distance (NaN: coal's), p_a, p_b, coal's normal
+W_D, W_PA, W_PB, W_N, W_WIDTH = 0, 1, 4, 7, 10
+FAILED = -math.inf  # W_D of a pair whose coal EPA failed (no figure, no row)
+
+_RV = types.Array(float64, 1, "A", readonly=True)
+
+
+@njit(cache=True, inline="always")
+def _pose(ip, joint_table, world_addr, stamp_addr, g):
+    """Geometry ``g``'s world pose (row of the world table: R row-major (9), t (3)), from its
+    parent joint's ``oMi`` (column-major rotation at the table's address, translation 72 bytes
+    after) and its placement; computed once per stamp."""
+    G = ip[I_G]
+    stamp = i64_view(stamp_addr, G + 1)
+    world = f64_view2(world_addr, G, 12)
+    if stamp[g] == stamp[G]:
+        return world[g]
+    geom = f64_view2(ip[I_GEOM], G, GEOM_WIDTH)[g]
+    j = int(geom[G_JOINT])
+    Rj = f64_view(i64_view(joint_table, ip[I_NJ])[j], 12)  # [R col-major | t]
+    w = world[g]
+    for r in range(3):
+        for c in range(3):
+            w[3 * r + c] = (Rj[r] * geom[G_R + c] + Rj[3 + r] * geom[G_R + 3 + c]
+                            + Rj[6 + r] * geom[G_R + 6 + c])
+        w[9 + r] = (Rj[r] * geom[G_T] + Rj[3 + r] * geom[G_T + 1] + Rj[6 + r] * geom[G_T + 2]
+                    + Rj[9 + r])
+    stamp[g] = stamp[G]
+    return w
+
+
+@njit(cache=True, inline="always")
+def _narrow(ip, joint_table, world_addr, stamp_addr, a, b, out):
+    """The closed-form distance of geometries ``a``, ``b`` and witness points into ``out``
+    (a W row); NaN in ``out[W_D]`` when it is coal's."""
+    G = ip[I_G]
+    geom = f64_view2(ip[I_GEOM], G, GEOM_WIDTH)
+    ka, kb = int(geom[a, G_KIND]), int(geom[b, G_KIND])
+    if ka == OTHER or kb == OTHER:
+        out[W_D] = math.nan
+        return
+    wa = _pose(ip, joint_table, world_addr, stamp_addr, a)
+    wb = _pose(ip, joint_table, world_addr, stamp_addr, b)
+    V = f64_view2(ip[I_VERTS], ip[I_NVERT], 3)
+    out[W_D] = shape_distance(ka, geom[a, G_S:G_S + 3], wa[:9].reshape((3, 3)), wa[9:12],
+                              V[int(geom[a, G_V0]):int(geom[a, G_V1])],
+                              kb, geom[b, G_S:G_S + 3], wb[:9].reshape((3, 3)), wb[9:12],
+                              V[int(geom[b, G_V0]):int(geom[b, G_V1])],
+                              out[W_PA:W_PA + 3], out[W_PB:W_PB + 3])
+
+
+@njit(cache=True, inline="always")
+def _gradient(ip, J_addr, a, b, w, out):
+    """``out = n^T (J_b(p_b) - J_a(p_a))`` (n,) for geometries ``a``, ``b`` and the W row
+    ``w``: for each controlled joint ``i`` (column ``c = idx_v[i]`` of ``data.J``, whose
+    column is the joint's twist ``[v; w]`` at the world origin) that moves body ``x``,
+    ``n^T (v + w x p_x) = n . v + (p_x x n) . w``, with the sign of the body (``-`` for
+    ``a``)."""
+    n, G, nj, nv = ip[I_N], ip[I_G], ip[I_NJ], ip[I_NV]
+    geom = f64_view2(ip[I_GEOM], G, GEOM_WIDTH)
+    Jt = f64_view2(J_addr, nv, 6)  # data.J (6, nv), column-major
+    support = f64_view2(ip[I_SUPPORT], nj, n)
+    idx = i64_view(ip[I_IDXV], n)
+    d = w[W_D]
+    ax, ay, az = w[W_PA], w[W_PA + 1], w[W_PA + 2]
+    bx, by, bz = w[W_PB], w[W_PB + 1], w[W_PB + 2]
+    if d > 1e-6 or d < -1e-6:
+        n0, n1, n2 = (bx - ax) / d, (by - ay) / d, (bz - az) / d
+    else:
+        n0, n1, n2 = w[W_N], w[W_N + 1], w[W_N + 2]
+    ja, jb = int(geom[a, G_JOINT]), int(geom[b, G_JOINT])
+    # p x n of each body
+    ca0, ca1, ca2 = ay * n2 - az * n1, az * n0 - ax * n2, ax * n1 - ay * n0
+    cb0, cb1, cb2 = by * n2 - bz * n1, bz * n0 - bx * n2, bx * n1 - by * n0
+    for i in range(n):
+        c = idx[i]
+        v0, v1, v2, w0, w1, w2 = Jt[c, 0], Jt[c, 1], Jt[c, 2], Jt[c, 3], Jt[c, 4], Jt[c, 5]
+        s = 0.0
+        if jb != 0 and support[jb, i] != 0.0:
+            s += n0 * v0 + n1 * v1 + n2 * v2 + cb0 * w0 + cb1 * w1 + cb2 * w2
+        if ja != 0 and support[ja, i] != 0.0:
+            s -= n0 * v0 + n1 * v1 + n2 * v2 + ca0 * w0 + ca1 * w1 + ca2 * w2
+        out[i] = s
+
+
+@njit(int64(_RV, int64[::1], float64[::1]), cache=True)
+def due_pairs(q, ip, fp):
+    """The broad phase at posture ``q`` (n,) [rad] (module doc); returns the number of due
+    pairs, their indices at ``ip[I_DUE]`` and, per due pair, a W row (closed-form distance
+    and witness points, or NaN: coal's). Keeps ``q`` as the next step's ``q_prev``."""
+    n, G, P = ip[I_N], ip[I_G], ip[I_P]
+    qprev = f64_view(ip[I_QPREV], n)
+    slack, lower = f64_view(ip[I_SLACK], P), f64_view(ip[I_LOWER], P)
+    move = f64_view(ip[I_MOVE], G)
+    extra = f64_view(ip[I_EXTRA], G)
+    pairs = i64_view2(ip[I_PAIRS], P, 2)
+    geom = f64_view2(ip[I_GEOM], G, GEOM_WIDTH)
+    d_i, accel = fp[F_DI], fp[F_ACCEL] != 0.0
+    reach_gap = fp[F_DI] - fp[F_DS]
+    if fp[F_FRESH] != 0.0:
+        for k in range(P):
+            slack[k] = -1.0
+        fp[F_FRESH] = 0.0
+    else:
+        R = f64_view2(ip[I_REACH], G, n)
+        for g in range(G):
+            s = 0.0
+            for i in range(n):
+                s += R[g, i] * abs(q[i] - qprev[i])
+            move[g] = s
+        for k in range(P):
+            slack[k] -= move[pairs[k, 0]] + move[pairs[k, 1]]
+    for i in range(n):
+        qprev[i] = q[i]
+    stamp = i64_view(ip[I_STAMP], G + 1)
+    stamp[G] += 1
+    due = i64_view(ip[I_DUE], P)
+    W = f64_view2(ip[I_W], P, W_WIDTH)
+    count = 0
+    for k in range(P):
+        thr = (extra[pairs[k, 0]] + extra[pairs[k, 1]] - reach_gap) if accel else 0.0
+        if slack[k] < thr:
+            a, b = pairs[k, 0], pairs[k, 1]
+            wa = _pose(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], a)
+            wb = _pose(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], b)
+            ex, ey, ez = wa[9] - wb[9], wa[10] - wb[10], wa[11] - wb[11]
+            bound = (math.sqrt(ex * ex + ey * ey + ez * ez) - geom[a, G_RADIUS]
+                     - geom[b, G_RADIUS] - d_i)
+            if bound > slack[k]:
+                slack[k] = bound
+            if slack[k] < thr:
+                due[count] = k
+                _narrow(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], a, b, W[count])
+                count += 1
+        lower[k] = slack[k] + d_i
+    return count
+
+
+@njit(int64(int64, int64[::1], float64[::1]), cache=True)
+def classify(count, ip, fp):
+    """After coal filled the due pairs' NaN rows: each due pair's lower bound, slack and slip
+    (module doc of the collision limit), the *inside* ones (a row wanted: ``d < d_i``, or
+    with acceleration limits within braking reach) sorted by distance, stably, into
+    ``ip[I_INSIDE]`` (indices into the due list) with their gradients at ``ip[I_GRAD]``
+    (rows of (P, n)). Clears the last step's predictions. Returns the number inside."""
+    n, G, P = ip[I_N], ip[I_G], ip[I_P]
+    slack, lower = f64_view(ip[I_SLACK], P), f64_view(ip[I_LOWER], P)
+    pred, slip = f64_view(ip[I_PRED], P), f64_view(ip[I_SLIP], P)
+    extra = f64_view(ip[I_EXTRA], G)
+    pairs = i64_view2(ip[I_PAIRS], P, 2)
+    due = i64_view(ip[I_DUE], P)
+    W = f64_view2(ip[I_W], P, W_WIDTH)
+    inside = i64_view(ip[I_INSIDE], P)
+    d_i, d_s, accel, dt, decay = fp[F_DI], fp[F_DS], fp[F_ACCEL] != 0.0, fp[F_DT], fp[F_DECAY]
+    m = 0
+    for j in range(count):
+        k = due[j]
+        d = W[j, W_D]
+        if d <= -1.0:  # (coal reports -1.8e308 when its EPA fails: no row)
+            slack[k] = -1.0
+            continue
+        lower[k] = d
+        p = pred[k]
+        if p == p:  # the last step's first-order prediction against d
+            e = (p - d) / dt
+            slip[k] = e if e > decay * slip[k] else decay * slip[k]
+        reach = (extra[pairs[k, 0]] + extra[pairs[k, 1]]) if accel else 0.0
+        if d < d_i or (accel and d - d_s < reach):
+            inside[m] = j
+            m += 1
+            slack[k] = min(d - d_i, -1e-12) if d < d_i else d - d_i
+        else:
+            slack[k] = d - d_i
+    for k in range(P):
+        pred[k] = math.nan
+    # insertion sort by distance (stable; a handful of pairs)
+    for i in range(1, m):
+        x = inside[i]
+        dx = W[x, W_D]
+        r = i - 1
+        while r >= 0 and W[inside[r], W_D] > dx:
+            inside[r + 1] = inside[r]
+            r -= 1
+        inside[r + 1] = x
+    grad = f64_view2(ip[I_GRAD], P, n)
+    for i in range(m):
+        j = inside[i]
+        _gradient(ip, ip[I_J], pairs[due[j], 0], pairs[due[j], 1], W[j], grad[i])
+    return m
+
+
+@njit(int64(int64, int64, int64[::1]), cache=True)
+def pair_gradient(J_addr, j, ip):
+    """The gradient of due pair ``j`` (its W row at ``ip[I_VW]``: verify's) from the joint
+    Jacobians ``data.J`` at ``J_addr``, into row 0 of ``ip[I_GRAD]``'s verify slot (the last
+    row). Returns 0."""
+    n, P = ip[I_N], ip[I_P]
+    pairs = i64_view2(ip[I_PAIRS], P, 2)
+    k = i64_view(ip[I_VDUE], P)[j]
+    W = f64_view2(ip[I_VW], P, W_WIDTH)
+    grad = f64_view2(ip[I_GRAD], P + 1, n)
+    _gradient(ip, J_addr, pairs[k, 0], pairs[k, 1], W[j], grad[P])
+    return 0
+
+
+@njit(int64(int64, int64[::1], float64[::1]), cache=True)
+def verify_due(stage, ip, fp):
+    """:meth:`.CollisionLimit.verify`'s candidates, ``stage`` 0: the pairs whose lower bound
+    ``lower - (m_a + m_b)`` (the motions ``m_g = R_g |dt qd|``, ``|dt qd|`` at
+    ``ip[I_STEP]``) is under ``d_s``, into ``ip[I_VDUE]``; returns their number. ``stage``
+    ``count > 0``: their closed-form distances at ``q + dt qd`` (verify's ``oMi``, forward
+    kinematics done) into the W rows at ``ip[I_VW]``; returns ``count``."""
+    n, G, P = ip[I_N], ip[I_G], ip[I_P]
+    pairs = i64_view2(ip[I_PAIRS], P, 2)
+    vdue = i64_view(ip[I_VDUE], P)
+    if stage > 0:
+        stamp = i64_view(ip[I_VSTAMP], G + 1)
+        stamp[G] += 1
+        W = f64_view2(ip[I_VW], P, W_WIDTH)
+        for j in range(stage):
+            k = vdue[j]
+            _narrow(ip, ip[I_VJOINT], ip[I_VWORLD], ip[I_VSTAMP], pairs[k, 0], pairs[k, 1],
+                    W[j])
+        return stage
+    step = f64_view(ip[I_STEP], n)
+    R = f64_view2(ip[I_REACH], G, n)
+    move = f64_view(ip[I_MOVE], G)
+    lower = f64_view(ip[I_LOWER], P)
+    for g in range(G):
+        s = 0.0
+        for i in range(n):
+            s += R[g, i] * step[i]
+        move[g] = s
+    d_s = fp[F_DS]
+    count = 0
+    for k in range(P):
+        if lower[k] - (move[pairs[k, 0]] + move[pairs[k, 1]]) < d_s:
+            vdue[count] = k
+            count += 1
+    return count
+
+
+__all__ = ["due_pairs", "classify", "verify_due", "pair_gradient"]
