@@ -155,7 +155,7 @@ def _capsules(s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b):
 
 # ------------------------------------------------------------------------------ GJK
 GJK_MAX_ITER = 128   # a pair not converged by then is coal's
-GJK_GAP = 1e-12      # [m] stop when the distance is known to within this (duality gap)
+GJK_GAP = 1e-11      # [m] stop when the distance is known to within this (duality gap)
 
 
 @njit(cache=True, inline="always")
@@ -281,10 +281,12 @@ def _triangle(S, ia, ib, ic, lam):
 
 
 @njit(cache=True, inline="always")
-def _gjk(ka, sa, Ra, ta, Va, kb, sb, Rb, tb, Vb, p_a, p_b):
+def _gjk(ka, sa, Ra, ta, Va, kb, sb, Rb, tb, Vb, p_a, p_b, guess):
     """GJK (Gilbert, Johnson, Keerthi 1988) on the two shapes' cores: their distance and
     nearest points into ``p_a``, ``p_b``; NaN when they touch (closer than ``NEAR``), when
-    the simplex degenerates or after ``GJK_MAX_ITER`` iterations."""
+    the simplex degenerates or after ``GJK_MAX_ITER`` iterations. ``guess`` (3,): the search
+    direction to start from (the last call's ``v = p_a - p_b`` of the same pair: temporal
+    coherence; zeros: the centres' line), the final ``v`` written back."""
     S = np.zeros((4, 3))    # the simplex, points of A - B
     SA = np.zeros((4, 3))   # their points on A
     SB = np.zeros((4, 3))   # and on B
@@ -293,7 +295,9 @@ def _gjk(ka, sa, Ra, ta, Va, kb, sb, Rb, tb, Vb, p_a, p_b):
     wa = np.zeros(3)
     wb = np.zeros(3)
     # start: the difference of the two shapes' support points along the centres' line
-    vx, vy, vz = ta[0] - tb[0], ta[1] - tb[1], ta[2] - tb[2]
+    vx, vy, vz = guess[0], guess[1], guess[2]
+    if not vx * vx + vy * vy + vz * vz > 0.0:
+        vx, vy, vz = ta[0] - tb[0], ta[1] - tb[1], ta[2] - tb[2]
     if vx * vx + vy * vy + vz * vz == 0.0:
         vx = 1.0
     _support(ka, sa, Ra, ta, Va, -vx, -vy, -vz, SA[0], 0)
@@ -350,7 +354,9 @@ def _gjk(ka, sa, Ra, ta, Va, kb, sb, Rb, tb, Vb, p_a, p_b):
             break
         vx, vy, vz, vv = nx, ny, nz, nn
     if not converged:
+        guess[0] = guess[1] = guess[2] = 0.0
         return math.nan
+    guess[0], guess[1], guess[2] = vx, vy, vz
     for c in range(3):
         x = y = 0.0
         for i in range(m):
@@ -368,17 +374,9 @@ def point_to_solid(p, s, R, t, out):
     return _point_solid(p[0], p[1], p[2], s[0], s[1], s[2], R, t, out)
 
 
-@njit(float64(int64, _RV, _RM, _RV, _RM, int64, _RV, _RM, _RV, _RM, _V, _V), cache=True)
-def shape_distance(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b):
-    """Distance [m] between shape ``a`` (kind, sizes (3,), pose ``R`` (3, 3), ``t`` (3,),
-    vertices ``V`` (V, 3) [m, in its frame] for a ``HULL``, else any (0, 3) array) and shape
-    ``b``; the witness points into ``p_a``, ``p_b`` (3,) [m, world]. NaN where the module doc
-    says coal answers (a kind it does not know, closer than ``NEAR``, parallel capsules, GJK
-    not converged)."""
-    if kind_a == OTHER or kind_b == OTHER:
-        return math.nan
-    if kind_b == SPHERE and kind_a != SPHERE:  # the sphere first; swap the outputs back
-        return shape_distance(kind_b, s_b, R_b, t_b, V_b, kind_a, s_a, R_a, t_a, V_a, p_b, p_a)
+@njit(cache=True, inline="always")
+def _ordered(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b, guess):
+    """:func:`shape_distance` with a sphere, if any, first."""
     if kind_a == SPHERE and kind_b != HULL:
         return _sphere_first(kind_a, s_a, R_a, t_a, kind_b, s_b, R_b, t_b, p_a, p_b)
     if kind_a == CAPSULE and kind_b == CAPSULE:
@@ -386,12 +384,27 @@ def shape_distance(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, 
     # GJK on the cores (a sphere's centre, a capsule's segment), then the radii
     ra = s_a[0] if kind_a == SPHERE or kind_a == CAPSULE else 0.0
     rb = s_b[0] if kind_b == SPHERE or kind_b == CAPSULE else 0.0
-    core = _gjk(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b)
+    core = _gjk(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b, guess)
     if not core - ra - rb > NEAR:
         return math.nan
     if ra == 0.0 and rb == 0.0:
         return core
     return _unit_and_offset(p_a[0], p_a[1], p_a[2], p_b[0], p_b[1], p_b[2], ra, rb, p_a, p_b)
+
+
+@njit(float64(int64, _RV, _RM, _RV, _RM, int64, _RV, _RM, _RV, _RM, _V, _V, _V), cache=True)
+def shape_distance(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b, guess):
+    """Distance [m] between shape ``a`` (kind, sizes (3,), pose ``R`` (3, 3), ``t`` (3,),
+    vertices ``V`` (V, 3) [m, in its frame] for a ``HULL``, else any (0, 3) array) and shape
+    ``b``; the witness points into ``p_a``, ``p_b`` (3,) [m, world]. NaN where the module doc
+    says coal answers (a kind it does not know, closer than ``NEAR``, parallel capsules, GJK
+    not converged). ``guess`` (3,): GJK's warm start for the pair (:func:`_gjk`; read and
+    written; zeros: none)."""
+    if kind_a == OTHER or kind_b == OTHER:
+        return math.nan
+    if kind_b == SPHERE and kind_a != SPHERE:  # the sphere first; swap the outputs back
+        return _ordered(kind_b, s_b, R_b, t_b, V_b, kind_a, s_a, R_a, t_a, V_a, p_b, p_a, guess)
+    return _ordered(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b, guess)
 
 
 @njit(void(_RM, _RV, _RI2, _V), cache=True)

@@ -47,9 +47,13 @@ from .ffi import f64_view, f64_view2, i64_view, i64_view2
 (I_N, I_G, I_P, I_NJ, I_NV, I_QPREV, I_GEOM, I_WORLD, I_STAMP, I_JOINT, I_VJOINT, I_REACH,
  I_MOVE, I_PAIRS, I_SLACK, I_LOWER, I_DUE, I_W, I_EXTRA, I_PRED, I_SLIP, I_INSIDE, I_GRAD,
  I_SUPPORT, I_IDXV, I_J, I_VJ, I_VWORLD, I_VSTAMP, I_VDUE, I_VW, I_STEP, I_VERTS, I_NVERT,
- I_SIZE) = range(35)
+ I_GUESS, I_C, I_L, I_ROWS, I_MAIN, I_STATE, I_SLOT, I_SLOTTED, I_FREE, I_STARTED, I_PREDK,
+ I_PREDD, I_PREDR, I_VMASK, I_KEEP, I_SIZE) = range(50)
+# the state ip[I_STATE] (int64): pairs with a damper row, free rows, predictions, keep stamp
+S_SLOTTED, S_FREE, S_PRED, S_STAMP = range(4)
 # the scalars fp (float64)
-F_DI, F_DS, F_FRESH, F_ACCEL, F_DT, F_DECAY, F_SIZE = range(7)
+F_DI, F_DS, F_FRESH, F_ACCEL, F_DT, F_DECAY, F_XI, F_AIM, F_SIZE = range(9)
+INACTIVE = -1e30  # lower bound of a row that constrains nothing
 # a geometry's row of the table at ip[I_GEOM] (G, GEOM_WIDTH)
 # (G_V0, G_V1: a hull's rows in the packed vertex table at ip[I_VERTS], (V, 3) [m, its frame])
 G_KIND, G_JOINT, G_S, G_RADIUS, G_R, G_T, G_V0, G_V1, GEOM_WIDTH = 0, 1, 2, 5, 6, 15, 18, 19, 20
@@ -85,9 +89,10 @@ def _pose(ip, joint_table, world_addr, stamp_addr, g):
 
 
 @njit(cache=True, inline="always")
-def _narrow(ip, joint_table, world_addr, stamp_addr, a, b, out):
-    """The closed-form distance of geometries ``a``, ``b`` and witness points into ``out``
-    (a W row); NaN in ``out[W_D]`` when it is coal's."""
+def _narrow(ip, joint_table, world_addr, stamp_addr, k, a, b, out):
+    """The distance of pair ``k`` (geometries ``a``, ``b``; closed form, or GJK warm-started
+    from the pair's last direction) and witness points into ``out`` (a W row); NaN in
+    ``out[W_D]`` when it is coal's."""
     G = ip[I_G]
     geom = f64_view2(ip[I_GEOM], G, GEOM_WIDTH)
     ka, kb = int(geom[a, G_KIND]), int(geom[b, G_KIND])
@@ -101,7 +106,8 @@ def _narrow(ip, joint_table, world_addr, stamp_addr, a, b, out):
                               V[int(geom[a, G_V0]):int(geom[a, G_V1])],
                               kb, geom[b, G_S:G_S + 3], wb[:9].reshape((3, 3)), wb[9:12],
                               V[int(geom[b, G_V0]):int(geom[b, G_V1])],
-                              out[W_PA:W_PA + 3], out[W_PB:W_PB + 3])
+                              out[W_PA:W_PA + 3], out[W_PB:W_PB + 3],
+                              f64_view2(ip[I_GUESS], ip[I_P], 3)[k])
 
 
 @njit(cache=True, inline="always")
@@ -185,7 +191,7 @@ def due_pairs(q, ip, fp):
                 slack[k] = bound
             if slack[k] < thr:
                 due[count] = k
-                _narrow(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], a, b, W[count])
+                _narrow(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], k, a, b, W[count])
                 count += 1
         lower[k] = slack[k] + d_i
     return count
@@ -274,7 +280,7 @@ def verify_due(stage, ip, fp):
         W = f64_view2(ip[I_VW], P, W_WIDTH)
         for j in range(stage):
             k = vdue[j]
-            _narrow(ip, ip[I_VJOINT], ip[I_VWORLD], ip[I_VSTAMP], pairs[k, 0], pairs[k, 1],
+            _narrow(ip, ip[I_VJOINT], ip[I_VWORLD], ip[I_VSTAMP], k, pairs[k, 0], pairs[k, 1],
                     W[j])
         return stage
     step = f64_view(ip[I_STEP], n)
@@ -295,4 +301,139 @@ def verify_due(stage, ip, fp):
     return count
 
 
-__all__ = ["due_pairs", "classify", "verify_due", "pair_gradient"]
+@njit(cache=True, inline="always")
+def _release(ip, k):
+    """Free pair ``k``'s damper row: a zero row with an inactive bound, back on the stack."""
+    n, P = ip[I_N], ip[I_P]
+    rows = ip[I_ROWS]
+    C, lo = f64_view2(ip[I_C], rows, n), f64_view(ip[I_L], rows)
+    slot, slotted = i64_view(ip[I_SLOT], P), i64_view(ip[I_SLOTTED], P)
+    free, state = i64_view(ip[I_FREE], ip[I_MAIN]), i64_view(ip[I_STATE], 4)
+    r = slot[k]
+    for c in range(n):
+        C[r, c] = 0.0
+    lo[r] = INACTIVE
+    free[state[S_FREE]] = r
+    state[S_FREE] += 1
+    slot[k] = -1
+    m = state[S_SLOTTED]
+    i = 0
+    while slotted[i] != k:
+        i += 1
+    for x in range(i, m - 1):
+        slotted[x] = slotted[x + 1]
+    state[S_SLOTTED] = m - 1
+
+
+@njit(cache=True, inline="always")
+def _damper(ip, fp, k, d, g, cap):
+    """The damper row of pair ``k`` at distance ``d`` [m] with gradient ``g`` (n,): its row
+    (taken from the free stack when it has none), ``l = -xi (d - d_s - aim) / (d_i - d_s)``,
+    or 0 for a pair that started closer than d_s and still is, at most ``cap`` [m/s]; the
+    prediction ``(k, d, r)`` kept for commit."""
+    n, P = ip[I_N], ip[I_P]
+    rows = ip[I_ROWS]
+    C, lo = f64_view2(ip[I_C], rows, n), f64_view(ip[I_L], rows)
+    slot, slotted = i64_view(ip[I_SLOT], P), i64_view(ip[I_SLOTTED], P)
+    free, state = i64_view(ip[I_FREE], ip[I_MAIN]), i64_view(ip[I_STATE], 4)
+    started = f64_view(ip[I_STARTED], P)
+    r = slot[k]
+    if r < 0:
+        state[S_FREE] -= 1
+        r = free[state[S_FREE]]
+        slot[k] = r
+        slotted[state[S_SLOTTED]] = k
+        state[S_SLOTTED] += 1
+    for c in range(n):
+        C[r, c] = g[c]
+    d_s = fp[F_DS]
+    if d < d_s and started[k] != 0.0:
+        lb = 0.0
+    else:
+        lb = -fp[F_XI] / (fp[F_DI] - d_s) * (d - d_s - fp[F_AIM])
+        if d >= d_s:
+            started[k] = 0.0
+    lo[r] = min(lb, cap)
+    m = state[S_PRED]
+    i64_view(ip[I_PREDK], ip[I_MAIN])[m] = k
+    f64_view(ip[I_PREDD], ip[I_MAIN])[m] = d
+    i64_view(ip[I_PREDR], ip[I_MAIN])[m] = r
+    state[S_PRED] = m + 1
+
+
+@njit(int64(int64, float64, int64, float64, int64[::1], float64[::1]), cache=True)
+def write_damper(k, d, i, cap, ip, fp):
+    """:func:`_damper` of pair ``k`` at ``d`` [m] with the gradient in row ``i`` of
+    ``ip[I_GRAD]``, its bound at most ``cap`` [m/s] (the acceleration limits' braking
+    command: :meth:`.CollisionLimit._write_rows`). Returns the row."""
+    n, P = ip[I_N], ip[I_P]
+    grad = f64_view2(ip[I_GRAD], P + 1, n)
+    _damper(ip, fp, k, d, grad[i], cap)
+    return i64_view(ip[I_SLOT], P)[k]
+
+
+@njit(int64(int64, int64[::1], float64[::1]), cache=True)
+def write_dampers(m_in, ip, fp):
+    """Without acceleration limits: the damper rows of the nearest ``min(m_in, main rows)``
+    inside pairs (:func:`classify`'s order), the rows of the pairs that no longer need one
+    freed first (in the order they were taken). Returns 1 when pairs were left without a row
+    (more inside than rows), else 0."""
+    n, P = ip[I_N], ip[I_P]
+    main = ip[I_MAIN]
+    take = m_in if m_in < main else main
+    due, inside = i64_view(ip[I_DUE], P), i64_view(ip[I_INSIDE], P)
+    W = f64_view2(ip[I_W], P, W_WIDTH)
+    slotted, state = i64_view(ip[I_SLOTTED], P), i64_view(ip[I_STATE], 4)
+    keep = i64_view(ip[I_KEEP], P)
+    state[S_STAMP] += 1
+    stamp = state[S_STAMP]
+    for i in range(take):
+        keep[due[inside[i]]] = stamp
+    i = 0
+    while i < state[S_SLOTTED]:
+        k = slotted[i]
+        if keep[k] != stamp:
+            _release(ip, k)
+        else:
+            i += 1
+    grad = f64_view2(ip[I_GRAD], P + 1, n)
+    for i in range(take):
+        j = inside[i]
+        _damper(ip, fp, due[j], W[j, W_D], grad[i], math.inf)
+    return 1 if m_in > main else 0
+
+
+@njit(int64(int64, int64[::1]), cache=True)
+def release(k, ip):
+    """:func:`_release` of pair ``k`` (which has a damper row). Returns 0."""
+    _release(ip, k)
+    return 0
+
+
+@njit(int64(_RV, int64[::1], float64[::1]), cache=True)
+def commit_predictions(qd, ip, fp):
+    """Each damper row's first-order prediction of its pair's next distance, ``d + dt C_r
+    qd`` [m] (skipped where verify wrote a corrective row over it), for the next step's
+    slip; the list cleared. Returns how many were kept."""
+    n, P = ip[I_N], ip[I_P]
+    rows = ip[I_ROWS]
+    C = f64_view2(ip[I_C], rows, n)
+    state = i64_view(ip[I_STATE], 4)
+    pk, pd = i64_view(ip[I_PREDK], ip[I_MAIN]), f64_view(ip[I_PREDD], ip[I_MAIN])
+    pr, vmask = i64_view(ip[I_PREDR], ip[I_MAIN]), i64_view(ip[I_VMASK], rows)
+    pred = f64_view(ip[I_PRED], P)
+    dt = fp[F_DT]
+    m = state[S_PRED]
+    for i in range(m):
+        r = pr[i]
+        if vmask[r] == 0:
+            s = 0.0
+            for c in range(n):
+                s += C[r, c] * qd[c]
+            pred[pk[i]] = pd[i] + dt * s
+    state[S_PRED] = 0
+    return m
+
+
+__all__ = ["due_pairs", "classify", "verify_due", "pair_gradient", "write_dampers",
+           "write_damper", "release", "commit_predictions"]

@@ -146,12 +146,14 @@ from ...model.robot import DualArm
 from ..compiled import collision_pairs as kernels
 from ..compiled.collision_pairs import (
     F_ACCEL,
+    F_AIM,
     F_DECAY,
     F_DI,
     F_DS,
     F_DT,
     F_FRESH,
     F_SIZE,
+    F_XI,
     G_JOINT,
     G_KIND,
     G_R,
@@ -161,15 +163,20 @@ from ..compiled.collision_pairs import (
     G_V0,
     G_V1,
     GEOM_WIDTH,
+    S_SLOTTED,
     W_D,
     W_N,
     W_PA,
     W_PB,
     W_WIDTH,
     classify,
+    commit_predictions,
     due_pairs,
     pair_gradient,
+    release,
     verify_due,
+    write_damper,
+    write_dampers,
 )
 
 INACTIVE = -1e30  # lower bound of a row that constrains nothing
@@ -593,15 +600,11 @@ class CollisionLimit:
         # a pair's distance changes by at most the sum of its two geometries' motions
         self._R = np.ascontiguousarray(cm.reach())  # (G, n)
         self._row_of = cm.index.copy()  # kept pair -> its index in the geometry model
-        self._slot: dict[int, int] = {}   # kept pair -> its damper row
         self._bslot: dict[int, int] = {}  # kept pair -> its braking row
-        self._free = list(range(self.main_rows))[::-1]
         self._vfree = list(range(self.main_rows, self.rows))[::-1]
         self._vused: list[int] = []  # rows written by verify this step (cleared by write)
-        self._started_inside: set[int] = set()  # kept pairs closer than d_s at the start
         self._steps_active = False
-        self._pred: list[tuple[int, float, int]] = []  # (pair, d, damper row) of this step
-        self._C: np.ndarray | None = None  # the rows written (read back by commit)
+        self._C: np.ndarray | None = None  # the rows written (their addresses bound once)
         # verify's own kinematics and geometry data (robot.data holds this step's kinematics)
         self._vdata = m.createData()
         self._vgd = pin.GeometryData(cm.geom_model)
@@ -645,6 +648,21 @@ class CollisionLimit:
         self._stamp = np.zeros(G + 1, np.int64)
         self._vstamp = np.zeros(G + 1, np.int64)
         self._step_q = np.zeros(n)
+        # the rows' bookkeeping: per pair its damper row (-1: none), the pairs holding one
+        # (in the order they took it), the free rows' stack, which pairs started inside d_s,
+        # this step's predictions (pair, d, row), the rows verify wrote (for commit)
+        rows = self.main_rows
+        self._state = np.zeros(4, np.int64)
+        self._slot_arr = np.full(max(P, 1), -1, np.int64)
+        self._slotted = np.zeros(max(P, 1), np.int64)
+        self._free_arr = np.arange(rows, dtype=np.int64)[::-1].copy()
+        self._state[kernels.S_FREE] = rows
+        self._started = np.zeros(max(P, 1))
+        self._predk = np.zeros(rows, np.int64)
+        self._predd = np.zeros(rows)
+        self._predr = np.zeros(rows, np.int64)
+        self._vmask = np.zeros(self.rows, np.int64)
+        self._keepstamp = np.zeros(max(P, 1), np.int64)
         self._geom = np.ascontiguousarray(cm.shapes).reshape(-1, GEOM_WIDTH)
         # per joint of the model, 1 where controlled joint i moves it; the joints' columns
         support = np.zeros((m.njoints, n))
@@ -669,6 +687,7 @@ class CollisionLimit:
         self._keep = [J, vJ]
         ip = np.zeros(K.I_SIZE, np.int64)
         ip[K.I_N], ip[K.I_G], ip[K.I_P], ip[K.I_NJ], ip[K.I_NV] = n, G, P, m.njoints, m.nv
+        ip[K.I_ROWS], ip[K.I_MAIN] = self.rows, rows
         for i, a in ((K.I_QPREV, self._qprev), (K.I_GEOM, self._geom),
                      (K.I_WORLD, self._world), (K.I_STAMP, self._stamp),
                      (K.I_JOINT, self._joints), (K.I_VJOINT, self._vjoints),
@@ -679,16 +698,24 @@ class CollisionLimit:
                      (K.I_INSIDE, self._inside), (K.I_GRAD, self._grad),
                      (K.I_SUPPORT, self._support), (K.I_IDXV, self._idx_v),
                      (K.I_VWORLD, self._vworld), (K.I_VSTAMP, self._vstamp),
-                     (K.I_VDUE, self._vdue), (K.I_VW, self._VW), (K.I_STEP, self._step_q)):
+                     (K.I_VDUE, self._vdue), (K.I_VW, self._VW), (K.I_STEP, self._step_q),
+                     (K.I_STATE, self._state), (K.I_SLOT, self._slot_arr),
+                     (K.I_SLOTTED, self._slotted), (K.I_FREE, self._free_arr),
+                     (K.I_STARTED, self._started), (K.I_PREDK, self._predk),
+                     (K.I_PREDD, self._predd), (K.I_PREDR, self._predr),
+                     (K.I_VMASK, self._vmask), (K.I_KEEP, self._keepstamp)):
             if not a.flags.c_contiguous:  # pragma: no cover - every buffer is made so above
                 raise RuntimeError("collision: a kernel buffer is not contiguous")
             ip[i] = a.ctypes.data
         ip[K.I_J], ip[K.I_VJ] = J.ctypes.data, vJ.ctypes.data
         self._verts = np.ascontiguousarray(cm.hull_vertices)
+        self._guess = np.zeros((max(P, 1), 3))  # per pair: GJK's last direction (warm start)
+        ip[K.I_GUESS] = self._guess.ctypes.data
         ip[K.I_VERTS], ip[K.I_NVERT] = self._verts.ctypes.data, len(self._verts)
         fp = np.zeros(F_SIZE)
         fp[F_DI], fp[F_DS], fp[F_FRESH] = self.d_i, self.d_s, 1.0
         fp[F_ACCEL], fp[F_DT], fp[F_DECAY] = float(self.a_max is not None), self.dt, SLIP_DECAY
+        fp[F_XI], fp[F_AIM] = self.xi, self._aim
         self._ip, self._fp = ip, fp
 
     @staticmethod
@@ -710,7 +737,7 @@ class CollisionLimit:
         self._prepare()
         self._qd_prev[...] = qd0
         if len(self.model.index):
-            self._started_inside = set(np.flatnonzero(d0 < self.d_s).tolist())
+            self._started[:len(d0)] = d0 < self.d_s
         self._clear_counts()
 
     # ------------------------------------------------------------------ the rows
@@ -753,10 +780,17 @@ class CollisionLimit:
 
     def write(self, t: float, q: np.ndarray, C: np.ndarray, l: np.ndarray) -> None:
         """Rows ``C`` (rows, n) [m/rad] and lower bounds ``l`` (rows,) [m/s] at posture ``q``."""
+        if C is not self._C:  # the controller's views: the same arrays every step
+            self._bind_rows(C, l)
+        self._state[kernels.S_PRED] = 0  # (a step that wrote its rows twice: the last ones)
         for r in self._vused:  # the corrective rows of the last step's verify
             C[r] = 0.0
             l[r] = INACTIVE
-            (self._vfree if r >= self.main_rows else self._free).append(r)
+            self._vmask[r] = 0
+            if r >= self.main_rows:
+                self._vfree.append(r)
+            else:
+                self._push_free(r)
         self._vused.clear()
         if self.a_max is not None:  # the pairs within braking reach of d_s are due too
             v = self._qd_prev
@@ -773,9 +807,9 @@ class CollisionLimit:
             vs *= np.sign(v)
         # the broad phase and the primitive pairs' distances (compiled); coal for the rest
         count = due_pairs(q, self._ip, self._fp)
-        self._C = C
         inside: list = []
         d_min = math.inf
+        m_in = 0
         if count:
             W = self._W
             coal = np.flatnonzero(np.isnan(W[:count, W_D]))
@@ -788,85 +822,114 @@ class CollisionLimit:
                     self._coal(gm, gd, W, j, int(due[j]))
             m_in = classify(count, self._ip, self._fp)
             if m_in:
-                due = self._due_list
-                js = self._inside[:m_in].tolist()
-                inside = [(float(W[j, W_D]), int(due[j]), i) for i, j in enumerate(js)]
-                d_min = inside[0][0]
+                d_min = float(W[self._inside[0], W_D])
+                if self.a_max is not None:
+                    due = self._due_list
+                    js = self._inside[:m_in].tolist()
+                    inside = [(float(W[j, W_D]), int(due[j]), i) for i, j in enumerate(js)]
         else:
             self._pred_d.fill(np.nan)
-        self._write_rows(inside, C, l, d_min)
+        self._write_rows(inside, m_in, C, l, d_min)
 
-    def _write_rows(self, inside: list, C: np.ndarray, l: np.ndarray, d_min: float) -> None:
-        """The damper (and braking) rows of the pairs ``inside`` (``(d, k, i)``, nearest
-        first; ``i``: the pair's gradient row in ``self._grad``): the rows of the pairs that no
-        longer need them freed first, then the nearest pairs' rows written, at most
-        ``main_rows``."""
-        slot, bslot, free = self._slot, self._bslot, self._free
-        d_i, d_s, rows = self.d_i, self.d_s, self.main_rows
-        count = len(inside)
-        if count > self.max_active:
-            self.max_active = count
-        grad = self._grad
+    def _bind_rows(self, C: np.ndarray, l: np.ndarray) -> None:
+        """The kernels write the rows ``C`` (rows, n), ``l`` (rows,) in place."""
+        if (C.shape != (self.rows, self.robot.n) or l.shape != (self.rows,)
+                or not C.flags.c_contiguous or not l.flags.c_contiguous
+                or C.dtype != np.float64 or l.dtype != np.float64):
+            raise ValueError(f"collision: rows {C.shape} {l.shape} must be C-contiguous "
+                             f"float64 arrays of shape ({self.rows}, {self.robot.n}), "
+                             f"({self.rows},)")
+        self._C, self._l = C, l
+        self._ip[kernels.I_C], self._ip[kernels.I_L] = C.ctypes.data, l.ctypes.data
+
+    def _write_rows(self, inside: list, m_in: int, C: np.ndarray, l: np.ndarray,
+                    d_min: float) -> None:
+        """The damper (and braking) rows of the ``m_in`` inside pairs (nearest first; with
+        acceleration limits ``inside``: their ``(d, k, i)``, ``i`` the pair's gradient row in
+        ``self._grad``): the rows of the pairs that no longer need them freed first, then the
+        nearest pairs' rows written, at most ``main_rows``. Without acceleration limits, all of
+        it in :func:`~mgddf_pin.step.compiled.collision_pairs.write_dampers`."""
+        if m_in > self.max_active:
+            self.max_active = m_in
         dropped = braking = False
         if self.a_max is None:  # a damper row per pair (all of them inside d_i)
-            dropped = count > rows
-            del inside[rows:]
-            wanted = None
-            keep, bkeep = {e[1] for e in inside}, set()
-        else:  # the damper inside d_i, and a braking row where one can bind
-            wanted = []
-            # a pair whose distance fell faster than its row predicted (the distance's
-            # curvature, measured) falls faster still over a braking plan of T_b seconds made
-            # with a constant gradient: its braking rows keep slip T_b^2 / dt more room
-            v = self._reach  # |qd_prev| + delta (write)
-            t_b = float((v / self.a_max).max())
-            curve, slip = t_b * t_b / self.dt, self._slip
-            for d, k, i in inside:
-                if len(wanted) >= rows:
-                    dropped = True
-                    break
-                g = grad[i]
-                if d < d_i:
-                    wanted.append((0, k, d, g.copy()))
-                if d >= d_s or k not in self._started_inside:
-                    b = self._braking_row(g, d - d_s - BRAKING_RESERVE - curve * slip[k])
-                    if b is not None:
-                        if len(wanted) < rows:
-                            wanted.append((1, k, d, (*b, _dot(g, self._vstar))))
-                            braking = True
-                        else:
-                            dropped = True
-            keep = {e[1] for e in wanted if e[0] == 0}
-            bkeep = {e[1] for e in wanted if e[0] == 1}
-        for table, kept in ((slot, keep), (bslot, bkeep)):
-            if table and kept != table.keys():  # most steps: the same pairs stay
-                for k in [k for k in table if k not in kept]:
-                    r = table.pop(k)
-                    C[r] = 0.0
-                    l[r] = INACTIVE
-                    free.append(r)
-        if wanted is None:
-            for d, k, i in inside:
-                self._write_damper(k, d, grad[i], C, l)
+            dropped = bool(write_dampers(m_in, self._ip, self._fp))
         else:
-            vstar = self._vstar
-            for kind, k, d, x in wanted:
-                if kind == 0:
-                    self._write_damper(k, d, x, C, l)
-                    continue
-                c, lb, rate = x
-                r = bslot.get(k)
-                if r is None:
-                    r = bslot[k] = free.pop()
-                C[r] = c
-                l[r] = min(lb, _dot(c, vstar) - self._room(d, rate))  # (a no-op when viable)
-        self._steps_active = bool(slot or bslot)
-        if not count:
+            dropped, braking = self._write_braking(inside, C, l)
+        self._steps_active = bool(self._state[S_SLOTTED] or self._bslot)
+        if not m_in:
             return
         if d_min < self.min_distance:
             self.min_distance = d_min
         self.braking_steps += braking
         self.dropped_steps += dropped
+
+    def _write_braking(self, inside: list, C: np.ndarray, l: np.ndarray) -> tuple[bool, bool]:
+        """With acceleration limits: the damper inside d_i, and a braking row where one can
+        bind (module doc), nearest pairs first; returns (dropped, braking)."""
+        bslot = self._bslot
+        d_i, d_s, rows = self.d_i, self.d_s, self.main_rows
+        grad, started = self._grad, self._started
+        dropped = braking = False
+        wanted = []
+        # a pair whose distance fell faster than its row predicted (the distance's
+        # curvature, measured) falls faster still over a braking plan of T_b seconds made
+        # with a constant gradient: its braking rows keep slip T_b^2 / dt more room
+        v = self._reach  # |qd_prev| + delta (write)
+        t_b = float((v / self.a_max).max())
+        curve, slip = t_b * t_b / self.dt, self._slip
+        for d, k, i in inside:
+            if len(wanted) >= rows:
+                dropped = True
+                break
+            g = grad[i]
+            if d < d_i:
+                wanted.append((0, k, d, i))
+            if d >= d_s or not started[k]:
+                b = self._braking_row(g, d - d_s - BRAKING_RESERVE - curve * slip[k])
+                if b is not None:
+                    if len(wanted) < rows:
+                        wanted.append((1, k, d, (*b, _dot(g, self._vstar))))
+                        braking = True
+                    else:
+                        dropped = True
+        keep = {e[1] for e in wanted if e[0] == 0}
+        bkeep = {e[1] for e in wanted if e[0] == 1}
+        for k in [k for k in self._slot if k not in keep]:
+            release(k, self._ip)
+        if bslot and bkeep != bslot.keys():  # most steps: the same pairs stay
+            for k in [k for k in bslot if k not in bkeep]:
+                r = bslot.pop(k)
+                C[r] = 0.0
+                l[r] = INACTIVE
+                self._push_free(r)
+        vstar = self._vstar
+        for kind, k, d, x in wanted:
+            if kind == 0:  # never more braking than the braking command gives
+                rate = _dot(grad[x], vstar)
+                write_damper(k, d, x, rate - self._room(d, rate), self._ip, self._fp)
+                continue
+            c, lb, rate = x
+            r = bslot.get(k)
+            if r is None:
+                r = bslot[k] = self._pop_free()
+            C[r] = c
+            l[r] = min(lb, _dot(c, vstar) - self._room(d, rate))  # (a no-op when viable)
+        return dropped, braking
+
+    @property
+    def _slot(self) -> dict[int, int]:
+        """Kept pair -> its damper row (in the order the rows were taken)."""
+        ks = self._slotted[:self._state[S_SLOTTED]].tolist()
+        return {k: int(self._slot_arr[k]) for k in ks}
+
+    def _pop_free(self) -> int:
+        self._state[kernels.S_FREE] -= 1
+        return int(self._free_arr[self._state[kernels.S_FREE]])
+
+    def _push_free(self, r: int) -> None:
+        self._free_arr[self._state[kernels.S_FREE]] = r
+        self._state[kernels.S_FREE] += 1
 
     def _room(self, d: float, rate: float) -> float:
         """How far [m/s] a row relaxed to the braking command lets the pair (at ``d`` [m],
@@ -874,26 +937,6 @@ class CollisionLimit:
         :data:`BRAKING_SLACK` (a solver's room around a single point), at most half of what
         the braking command leaves above ``d_s`` after the step."""
         return min(BRAKING_SLACK, max(d - self.d_s + self.dt * rate, 0.0) * (0.5 / self.dt))
-
-    def _write_damper(self, k: int, d: float, g: np.ndarray, C: np.ndarray,
-                      l: np.ndarray) -> None:
-        """The damper row of pair ``k`` at distance ``d`` [m] with gradient ``g`` (n,)."""
-        r = self._slot.get(k)
-        if r is None:
-            r = self._slot[k] = self._free.pop()
-        C[r] = g
-        d_s = self.d_s
-        if d < d_s and k in self._started_inside:
-            lb = 0.0
-        else:
-            lb = -self.xi / (self.d_i - d_s) * (d - d_s - self._aim)
-            if d >= d_s and self._started_inside:
-                self._started_inside.discard(k)
-        if self.a_max is not None:  # never more braking than the braking command gives
-            rate = _dot(g, self._vstar)
-            lb = min(lb, rate - self._room(d, rate))
-        l[r] = lb
-        self._pred.append((k, d, r))
 
     # ------------------------------------------------------------------ the check
     def verify(self, q: np.ndarray, qd: np.ndarray, C_rows: np.ndarray,
@@ -983,21 +1026,20 @@ class CollisionLimit:
 
     def _corrective_row(self) -> int | None:
         """A row for verify: a reserved one, else a free damper row; None when none is left."""
-        pool = self._vfree or self._free
-        if not pool:
+        if self._vfree:
+            r = self._vfree.pop()
+        elif self._state[kernels.S_FREE]:
+            r = self._pop_free()
+        else:
             return None
-        r = pool.pop()
         self._vused.append(r)
+        self._vmask[r] = 1
         return r
 
     def commit(self, qd: np.ndarray) -> None:
         self._qd_prev[...] = qd
-        if self._pred:  # each damper row's prediction of its pair's next distance
-            C, dt, pred, vused = self._C, self.dt, self._pred_d, self._vused
-            for k, d, r in self._pred:
-                if r not in vused:
-                    pred[k] = d + dt * _dot(C[r], qd)
-            self._pred.clear()
+        if self._state[kernels.S_PRED]:  # each damper row's prediction of its pair's next d
+            commit_predictions(qd, self._ip, self._fp)
         self.active_steps += self._steps_active
 
 
