@@ -48,9 +48,9 @@ from .ffi import f64_view, f64_view2, i64_view, i64_view2
  I_MOVE, I_PAIRS, I_SLACK, I_LOWER, I_DUE, I_W, I_EXTRA, I_PRED, I_SLIP, I_INSIDE, I_GRAD,
  I_SUPPORT, I_IDXV, I_J, I_VJ, I_VWORLD, I_VSTAMP, I_VDUE, I_VW, I_STEP, I_VERTS, I_NVERT,
  I_GUESS, I_C, I_L, I_ROWS, I_MAIN, I_STATE, I_SLOT, I_SLOTTED, I_FREE, I_STARTED, I_PREDK,
- I_PREDD, I_PREDR, I_VMASK, I_KEEP, I_SIZE) = range(50)
+ I_PREDD, I_PREDR, I_VMASK, I_KEEP, I_COAL, I_QPLUS, I_SIZE) = range(52)
 # the state ip[I_STATE] (int64): pairs with a damper row, free rows, predictions, keep stamp
-S_SLOTTED, S_FREE, S_PRED, S_STAMP = range(4)
+S_SLOTTED, S_FREE, S_PRED, S_STAMP, S_COAL, S_INSIDE, S_DROPPED, S_SIZE = range(8)
 # the scalars fp (float64)
 F_DI, F_DS, F_FRESH, F_ACCEL, F_DT, F_DECAY, F_XI, F_AIM, F_SIZE = range(9)
 INACTIVE = -1e30  # lower bound of a row that constrains nothing
@@ -144,59 +144,6 @@ def _gradient(ip, J_addr, a, b, w, out):
         out[i] = s
 
 
-@njit(int64(_RV, int64[::1], float64[::1]), cache=True)
-def due_pairs(q, ip, fp):
-    """The broad phase at posture ``q`` (n,) [rad] (module doc); returns the number of due
-    pairs, their indices at ``ip[I_DUE]`` and, per due pair, a W row (closed-form distance
-    and witness points, or NaN: coal's). Keeps ``q`` as the next step's ``q_prev``."""
-    n, G, P = ip[I_N], ip[I_G], ip[I_P]
-    qprev = f64_view(ip[I_QPREV], n)
-    slack, lower = f64_view(ip[I_SLACK], P), f64_view(ip[I_LOWER], P)
-    move = f64_view(ip[I_MOVE], G)
-    extra = f64_view(ip[I_EXTRA], G)
-    pairs = i64_view2(ip[I_PAIRS], P, 2)
-    geom = f64_view2(ip[I_GEOM], G, GEOM_WIDTH)
-    d_i, accel = fp[F_DI], fp[F_ACCEL] != 0.0
-    reach_gap = fp[F_DI] - fp[F_DS]
-    if fp[F_FRESH] != 0.0:
-        for k in range(P):
-            slack[k] = -1.0
-        fp[F_FRESH] = 0.0
-    else:
-        R = f64_view2(ip[I_REACH], G, n)
-        for g in range(G):
-            s = 0.0
-            for i in range(n):
-                s += R[g, i] * abs(q[i] - qprev[i])
-            move[g] = s
-        for k in range(P):
-            slack[k] -= move[pairs[k, 0]] + move[pairs[k, 1]]
-    for i in range(n):
-        qprev[i] = q[i]
-    stamp = i64_view(ip[I_STAMP], G + 1)
-    stamp[G] += 1
-    due = i64_view(ip[I_DUE], P)
-    W = f64_view2(ip[I_W], P, W_WIDTH)
-    count = 0
-    for k in range(P):
-        thr = (extra[pairs[k, 0]] + extra[pairs[k, 1]] - reach_gap) if accel else 0.0
-        if slack[k] < thr:
-            a, b = pairs[k, 0], pairs[k, 1]
-            wa = _pose(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], a)
-            wb = _pose(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], b)
-            ex, ey, ez = wa[9] - wb[9], wa[10] - wb[10], wa[11] - wb[11]
-            bound = (math.sqrt(ex * ex + ey * ey + ez * ez) - geom[a, G_RADIUS]
-                     - geom[b, G_RADIUS] - d_i)
-            if bound > slack[k]:
-                slack[k] = bound
-            if slack[k] < thr:
-                due[count] = k
-                _narrow(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], k, a, b, W[count])
-                count += 1
-        lower[k] = slack[k] + d_i
-    return count
-
-
 @njit(int64(int64, int64[::1], float64[::1]), cache=True)
 def classify(count, ip, fp):
     """After coal filled the due pairs' NaN rows: each due pair's lower bound, slack and slip
@@ -264,11 +211,12 @@ def pair_gradient(J_addr, j, ip):
     return 0
 
 
-@njit(int64(int64, int64[::1], float64[::1]), cache=True)
-def verify_due(stage, ip, fp):
-    """:meth:`.CollisionLimit.verify`'s candidates, ``stage`` 0: the pairs whose lower bound
-    ``lower - (m_a + m_b)`` (the motions ``m_g = R_g |dt qd|``, ``|dt qd|`` at
-    ``ip[I_STEP]``) is under ``d_s``, into ``ip[I_VDUE]``; returns their number. ``stage``
+@njit(int64(int64, _RV, _RV, int64[::1], float64[::1]), cache=True)
+def verify_due(stage, q, qd, ip, fp):
+    """:meth:`.CollisionLimit.verify`'s candidates for the command ``qd`` (n,) [rad/s] at
+    ``q`` (n,) [rad], ``stage`` 0: ``q + dt qd`` into ``ip[I_QPLUS]``, and the pairs whose
+    lower bound ``lower - (m_a + m_b)`` (the motions ``m_g = R_g |dt qd|``) is under ``d_s``,
+    into ``ip[I_VDUE]``; returns their number. ``stage``
     ``count > 0``: their closed-form distances at ``q + dt qd`` (verify's ``oMi``, forward
     kinematics done) into the W rows at ``ip[I_VW]``; returns ``count``."""
     n, G, P = ip[I_N], ip[I_G], ip[I_P]
@@ -283,7 +231,12 @@ def verify_due(stage, ip, fp):
             _narrow(ip, ip[I_VJOINT], ip[I_VWORLD], ip[I_VSTAMP], k, pairs[k, 0], pairs[k, 1],
                     W[j])
         return stage
-    step = f64_view(ip[I_STEP], n)
+    step, qplus = f64_view(ip[I_STEP], n), f64_view(ip[I_QPLUS], n)
+    dt = fp[F_DT]
+    for i in range(n):
+        x = qd[i] * dt
+        qplus[i] = q[i] + x
+        step[i] = abs(x)
     R = f64_view2(ip[I_REACH], G, n)
     move = f64_view(ip[I_MOVE], G)
     lower = f64_view(ip[I_LOWER], P)
@@ -308,7 +261,7 @@ def _release(ip, k):
     rows = ip[I_ROWS]
     C, lo = f64_view2(ip[I_C], rows, n), f64_view(ip[I_L], rows)
     slot, slotted = i64_view(ip[I_SLOT], P), i64_view(ip[I_SLOTTED], P)
-    free, state = i64_view(ip[I_FREE], ip[I_MAIN]), i64_view(ip[I_STATE], 4)
+    free, state = i64_view(ip[I_FREE], ip[I_MAIN]), i64_view(ip[I_STATE], S_SIZE)
     r = slot[k]
     for c in range(n):
         C[r, c] = 0.0
@@ -335,7 +288,7 @@ def _damper(ip, fp, k, d, g, cap):
     rows = ip[I_ROWS]
     C, lo = f64_view2(ip[I_C], rows, n), f64_view(ip[I_L], rows)
     slot, slotted = i64_view(ip[I_SLOT], P), i64_view(ip[I_SLOTTED], P)
-    free, state = i64_view(ip[I_FREE], ip[I_MAIN]), i64_view(ip[I_STATE], 4)
+    free, state = i64_view(ip[I_FREE], ip[I_MAIN]), i64_view(ip[I_STATE], S_SIZE)
     started = f64_view(ip[I_STARTED], P)
     r = slot[k]
     if r < 0:
@@ -383,7 +336,7 @@ def write_dampers(m_in, ip, fp):
     take = m_in if m_in < main else main
     due, inside = i64_view(ip[I_DUE], P), i64_view(ip[I_INSIDE], P)
     W = f64_view2(ip[I_W], P, W_WIDTH)
-    slotted, state = i64_view(ip[I_SLOTTED], P), i64_view(ip[I_STATE], 4)
+    slotted, state = i64_view(ip[I_SLOTTED], P), i64_view(ip[I_STATE], S_SIZE)
     keep = i64_view(ip[I_KEEP], P)
     state[S_STAMP] += 1
     stamp = state[S_STAMP]
@@ -403,6 +356,75 @@ def write_dampers(m_in, ip, fp):
     return 1 if m_in > main else 0
 
 
+@njit(int64(_RV, int64[::1], float64[::1]), cache=True)
+def due_pairs(q, ip, fp):
+    """The broad phase at posture ``q`` (n,) [rad] (module doc); returns the number of due
+    pairs, their indices at ``ip[I_DUE]`` and, per due pair, a W row (closed-form distance
+    and witness points, or NaN: coal's). Keeps ``q`` as the next step's ``q_prev``."""
+    n, G, P = ip[I_N], ip[I_G], ip[I_P]
+    qprev = f64_view(ip[I_QPREV], n)
+    slack, lower = f64_view(ip[I_SLACK], P), f64_view(ip[I_LOWER], P)
+    move = f64_view(ip[I_MOVE], G)
+    extra = f64_view(ip[I_EXTRA], G)
+    pairs = i64_view2(ip[I_PAIRS], P, 2)
+    geom = f64_view2(ip[I_GEOM], G, GEOM_WIDTH)
+    d_i, accel = fp[F_DI], fp[F_ACCEL] != 0.0
+    reach_gap = fp[F_DI] - fp[F_DS]
+    if fp[F_FRESH] != 0.0:
+        for k in range(P):
+            slack[k] = -1.0
+        fp[F_FRESH] = 0.0
+    else:
+        R = f64_view2(ip[I_REACH], G, n)
+        for g in range(G):
+            s = 0.0
+            for i in range(n):
+                s += R[g, i] * abs(q[i] - qprev[i])
+            move[g] = s
+        for k in range(P):
+            slack[k] -= move[pairs[k, 0]] + move[pairs[k, 1]]
+    for i in range(n):
+        qprev[i] = q[i]
+    stamp = i64_view(ip[I_STAMP], G + 1)
+    stamp[G] += 1
+    due = i64_view(ip[I_DUE], P)
+    W = f64_view2(ip[I_W], P, W_WIDTH)
+    coal = i64_view(ip[I_COAL], P)
+    state = i64_view(ip[I_STATE], S_SIZE)
+    ncoal = 0
+    count = 0
+    for k in range(P):
+        thr = (extra[pairs[k, 0]] + extra[pairs[k, 1]] - reach_gap) if accel else 0.0
+        if slack[k] < thr:
+            a, b = pairs[k, 0], pairs[k, 1]
+            wa = _pose(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], a)
+            wb = _pose(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], b)
+            ex, ey, ez = wa[9] - wb[9], wa[10] - wb[10], wa[11] - wb[11]
+            bound = (math.sqrt(ex * ex + ey * ey + ez * ez) - geom[a, G_RADIUS]
+                     - geom[b, G_RADIUS] - d_i)
+            if bound > slack[k]:
+                slack[k] = bound
+            if slack[k] < thr:
+                due[count] = k
+                _narrow(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], k, a, b, W[count])
+                if W[count, W_D] != W[count, W_D]:
+                    coal[ncoal] = count
+                    ncoal += 1
+                count += 1
+        lower[k] = slack[k] + d_i
+    state[S_COAL] = ncoal
+    state[S_INSIDE] = -1
+    if ncoal == 0 and not accel:  # nothing for coal: the rows at once
+        m_in = classify(count, ip, fp) if count else 0
+        if not count:
+            pred = f64_view(ip[I_PRED], P)
+            for k in range(P):
+                pred[k] = math.nan
+        state[S_INSIDE] = m_in
+        state[S_DROPPED] = write_dampers(m_in, ip, fp)
+    return count
+
+
 @njit(int64(int64, int64[::1]), cache=True)
 def release(k, ip):
     """:func:`_release` of pair ``k`` (which has a damper row). Returns 0."""
@@ -418,7 +440,7 @@ def commit_predictions(qd, ip, fp):
     n, P = ip[I_N], ip[I_P]
     rows = ip[I_ROWS]
     C = f64_view2(ip[I_C], rows, n)
-    state = i64_view(ip[I_STATE], 4)
+    state = i64_view(ip[I_STATE], S_SIZE)
     pk, pd = i64_view(ip[I_PREDK], ip[I_MAIN]), f64_view(ip[I_PREDD], ip[I_MAIN])
     pr, vmask = i64_view(ip[I_PREDR], ip[I_MAIN]), i64_view(ip[I_VMASK], rows)
     pred = f64_view(ip[I_PRED], P)

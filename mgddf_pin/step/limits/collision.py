@@ -652,7 +652,8 @@ class CollisionLimit:
         # (in the order they took it), the free rows' stack, which pairs started inside d_s,
         # this step's predictions (pair, d, row), the rows verify wrote (for commit)
         rows = self.main_rows
-        self._state = np.zeros(4, np.int64)
+        self._state = np.zeros(kernels.S_SIZE, np.int64)
+        self._coal_list = np.zeros(max(P, 1), np.int64)
         self._slot_arr = np.full(max(P, 1), -1, np.int64)
         self._slotted = np.zeros(max(P, 1), np.int64)
         self._free_arr = np.arange(rows, dtype=np.int64)[::-1].copy()
@@ -703,7 +704,8 @@ class CollisionLimit:
                      (K.I_SLOTTED, self._slotted), (K.I_FREE, self._free_arr),
                      (K.I_STARTED, self._started), (K.I_PREDK, self._predk),
                      (K.I_PREDD, self._predd), (K.I_PREDR, self._predr),
-                     (K.I_VMASK, self._vmask), (K.I_KEEP, self._keepstamp)):
+                     (K.I_VMASK, self._vmask), (K.I_KEEP, self._keepstamp),
+                     (K.I_COAL, self._coal_list), (K.I_QPLUS, self._qplus)):
             if not a.flags.c_contiguous:  # pragma: no cover - every buffer is made so above
                 raise RuntimeError("collision: a kernel buffer is not contiguous")
             ip[i] = a.ctypes.data
@@ -805,31 +807,28 @@ class CollisionLimit:
             vs -= self._delta
             np.maximum(vs, 0.0, out=vs)
             vs *= np.sign(v)
-        # the broad phase and the primitive pairs' distances (compiled); coal for the rest
+        # the broad phase and the primitive pairs' distances (compiled); coal for the rest;
+        # when coal has nothing to do and there are no braking rows, the rows too
         count = due_pairs(q, self._ip, self._fp)
-        inside: list = []
-        d_min = math.inf
-        m_in = 0
-        if count:
-            W = self._W
-            coal = np.flatnonzero(np.isnan(W[:count, W_D]))
-            if coal.size:
+        state = self._state
+        m_in = int(state[kernels.S_INSIDE])
+        if m_in >= 0:
+            dropped = bool(state[kernels.S_DROPPED])
+        else:
+            if state[kernels.S_COAL]:
                 cm = self.model
                 gm, gd = cm.geom_model, cm.geom_data
                 pin.updateGeometryPlacements(self.robot.model, self.robot.data, gm, gd)
-                due = self._due_list
-                for j in coal.tolist():
+                due, W = self._due_list, self._W
+                for j in self._coal_list[:state[kernels.S_COAL]].tolist():
                     self._coal(gm, gd, W, j, int(due[j]))
-            m_in = classify(count, self._ip, self._fp)
-            if m_in:
-                d_min = float(W[self._inside[0], W_D])
-                if self.a_max is not None:
-                    due = self._due_list
-                    js = self._inside[:m_in].tolist()
-                    inside = [(float(W[j, W_D]), int(due[j]), i) for i, j in enumerate(js)]
-        else:
-            self._pred_d.fill(np.nan)
-        self._write_rows(inside, m_in, C, l, d_min)
+            if count:
+                m_in = classify(count, self._ip, self._fp)
+            else:
+                m_in = 0
+                self._pred_d.fill(np.nan)
+            dropped = False
+        self._write_rows(m_in, dropped, C, l)
 
     def _bind_rows(self, C: np.ndarray, l: np.ndarray) -> None:
         """The kernels write the rows ``C`` (rows, n), ``l`` (rows,) in place."""
@@ -842,23 +841,29 @@ class CollisionLimit:
         self._C, self._l = C, l
         self._ip[kernels.I_C], self._ip[kernels.I_L] = C.ctypes.data, l.ctypes.data
 
-    def _write_rows(self, inside: list, m_in: int, C: np.ndarray, l: np.ndarray,
-                    d_min: float) -> None:
-        """The damper (and braking) rows of the ``m_in`` inside pairs (nearest first; with
-        acceleration limits ``inside``: their ``(d, k, i)``, ``i`` the pair's gradient row in
-        ``self._grad``): the rows of the pairs that no longer need them freed first, then the
-        nearest pairs' rows written, at most ``main_rows``. Without acceleration limits, all of
-        it in :func:`~mgddf_pin.step.compiled.collision_pairs.write_dampers`."""
+    def _write_rows(self, m_in: int, dropped: bool, C: np.ndarray, l: np.ndarray) -> None:
+        """The damper (and braking) rows of the ``m_in`` inside pairs (nearest first): the rows
+        of the pairs that no longer need them freed first, then the nearest pairs' rows
+        written, at most ``main_rows``. Without acceleration limits all of it is compiled
+        (:func:`~mgddf_pin.step.compiled.collision_pairs.write_dampers`; ``dropped``: it
+        left pairs without a row); with them, :meth:`_write_braking`."""
         if m_in > self.max_active:
             self.max_active = m_in
-        dropped = braking = False
-        if self.a_max is None:  # a damper row per pair (all of them inside d_i)
-            dropped = bool(write_dampers(m_in, self._ip, self._fp))
+        braking = False
+        if self.a_max is None:
+            if m_in > 0 and self._state[kernels.S_INSIDE] < 0:  # (after coal)
+                dropped = bool(write_dampers(m_in, self._ip, self._fp))
+            elif m_in == 0 and self._state[kernels.S_INSIDE] < 0:
+                write_dampers(0, self._ip, self._fp)
         else:
+            W, due = self._W, self._due_list
+            js = self._inside[:m_in].tolist()
+            inside = [(float(W[j, W_D]), int(due[j]), i) for i, j in enumerate(js)]
             dropped, braking = self._write_braking(inside, C, l)
         self._steps_active = bool(self._state[S_SLOTTED] or self._bslot)
         if not m_in:
             return
+        d_min = float(self._W[self._inside[0], W_D])
         if d_min < self.min_distance:
             self.min_distance = d_min
         self.braking_steps += braking
@@ -947,20 +952,16 @@ class CollisionLimit:
         row (its distance linearised at ``q + dt qd``: module doc) into free rows of
         ``C_rows``, ``l_rows`` (the views :meth:`write` got this step) and return False."""
         self.verify_checks += 1
-        dt, d_s = self.dt, self.d_s
-        step = self._step_q  # |dt qd|: the kernel's
-        np.multiply(qd, dt, out=step)
-        qplus = self._qplus
-        np.add(q, step, out=qplus)
-        np.abs(step, out=step)
-        count = verify_due(0, self._ip, self._fp)  # d(q + dt qd) >= lower - motion < d_s
+        d_s = self.d_s
+        qplus = self._qplus  # q + dt qd (the kernel's)
+        count = verify_due(0, q, qd, self._ip, self._fp)  # d(q + dt qd) >= lower - motion < d_s
         if not count:
             return True
         robot, cm = self.robot, self.model
         m, vdata, gm, vgd = robot.model, self._vdata, cm.geom_model, self._vgd
         config = robot.configuration(qplus)
         pin.forwardKinematics(m, vdata, config)
-        verify_due(count, self._ip, self._fp)  # the primitive pairs' distances, compiled
+        verify_due(count, q, qd, self._ip, self._fp)  # the primitive pairs' distances
         W, vdue = self._VW, self._vdue
         coal = np.flatnonzero(np.isnan(W[:count, W_D]))
         if coal.size:
