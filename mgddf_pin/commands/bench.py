@@ -271,6 +271,58 @@ def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[Step
     return out
 
 
+def run_core_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProblem]
+                   ) -> np.ndarray:
+    """Per-step ns of the step's irreducible floor (issue 31): Pinocchio's two calls the
+    fused step makes (``computeJointJacobians``, ``updateFramePlacements``; MKE also
+    ``crba``) plus DAQP's C work on the QPs our DAQP run produced, made by one compiled call
+    (:func:`~mgddf_pin.step.compiled.fused.daqp_core`: ``daqp_update_ldp`` + ``daqp_solve``
+    through their addresses, as the fused step makes them) -- no Python between them, no
+    frame Jacobians (the fused step computes the hands' rows from the joint Jacobians)."""
+    from ..step.compiled.fused import daqp_core
+    from ..step.solvers.daqp_workspace import (
+        UPDATE_D,
+        UPDATE_M,
+        UPDATE_RINV,
+        UPDATE_V,
+        DAQPWorkspace,
+        equality_sense,
+    )
+
+    robot = setup.robot
+    m, d = robot.model, pin.Data(robot.model)
+    cjj, ufp, crba = pin.computeJointJacobians, pin.updateFramePlacements, pin.crba
+    p0 = problems[0]
+    n, me = p0.n, p0.m
+    send_H, send_g = scheme == "mke", scheme == "rmp"
+    buf = _hot_buffers(p0, q[0])
+    _load(buf, p0, q[0], True, True)
+    qk = buf["q"]
+    ours = DAQPSolver(**solver_options(PlannerConfig(scheme=scheme, solver="daqp")))
+    ws = DAQPWorkspace(buf["H"], buf["g"], buf["A"], buf["bounds"][1], buf["bounds"][0],
+                       equality_sense(n, me), **ours.settings())
+    ws.solve()
+    update, solve, work, qp, res = ws.addresses()
+    mask = (UPDATE_D | UPDATE_M | (UPDATE_RINV if send_H else 0)
+            | (UPDATE_V if send_g else 0))
+    ip = np.array([update, mask, work, qp, solve, res, res + ws.result_offset("exitflag")],
+                  np.int64)
+    daqp_core(ip)
+    clock = time.perf_counter_ns
+    out = np.empty(len(problems) - 1, np.int64)
+    for i, (qi, p) in enumerate(zip(q[1:len(problems)], problems[1:], strict=True)):
+        _load(buf, p, qi, send_H, send_g)
+        t0 = clock()
+        if send_H:
+            crba(m, d, qk)
+        cjj(m, d, qk)
+        ufp(m, d)
+        daqp_core(ip)
+        out[i] = clock() - t0
+    del ws  # (after the last call through its addresses)
+    return out
+
+
 # ------------------------------------------------------------------------------------ pink
 def pink_version() -> str | None:
     """Installed pin-pink version, or None when Pink cannot be imported."""
@@ -452,6 +504,148 @@ def format_collision_table(res: dict) -> str:
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------------------------ collision cost
+CROSS_TASKS = {"baxter": 0.55, "talos": 0.45}  # the presets' crossings (tests/test_collision)
+CROSS_DURATION = 3.0  # [s]
+SCALING_BINS = ((0, 0), (1, 2), (3, 5), (6, 10), (11, 20), (21, 10**9))  # pairs with a row
+
+
+def crossing_setup(name: str):
+    """The hands of preset ``name`` (``baxter``, ``talos``) driven through each other:
+    ``tests/test_collision.py``'s crossing (each hand ``CROSS_TASKS[name]`` m across, in
+    2.5 s, 3 s in all); the task's set-up (:meth:`.Task.setup`)."""
+    from ..io.taskfile import parse_task
+    from ..model.robot import ROBOTS_DIR
+
+    c = CROSS_TASKS[name]
+    return parse_task({"robot": {"name": name}, "trajectory": {
+        "kind": "waypoints", "times": [2.5], "left": [[0.1, -c, 0.03]],
+        "right": [[0.1, c, -0.03]], "duration": CROSS_DURATION}}, ROBOTS_DIR).setup()
+
+
+def timed_steps(s, cfg) -> tuple[np.ndarray, np.ndarray]:
+    """A closed loop of :meth:`.Controller.step` on set-up ``s`` with config ``cfg`` (``q <-
+    q + dt qd``, as the planner integrates): per step its ns and how many pairs had a damper
+    row (:attr:`.CollisionLimit.pairs_with_rows`; 0 without the limit)."""
+    from ..step.controller import Controller
+
+    ctrl = Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration)
+    ctrl.reset(s.q0)
+    dt, n = cfg.dt, s.robot.n
+    K = int(round(s.duration / dt))
+    P, V = s.path.sample(np.arange(K) * dt)
+    q, qd = s.q0.copy(), np.empty(n)
+    ns, rows = np.empty(K, np.int64), np.zeros(K, np.int64)
+    lim, step, clock = ctrl.collision, ctrl.step, time.perf_counter_ns
+    for k in range(K):
+        t0 = clock()
+        step(k * dt, q, P[k], V[k], out=qd)
+        ns[k] = clock() - t0
+        if lim is not None:
+            rows[k] = lim.pairs_with_rows
+        q += dt * qd
+    return ns, rows
+
+
+def run_collision_targets(rounds: int = 3, warmup: int = 200,
+                          duration: float = humanoid.BALL_CATCH_DURATION) -> dict:
+    """Issue 31's targets in one run, interleaved rounds, medians [us]: the ball catch's MVN
+    step with and without the dampers (DAQP, ProxSuite), the Baxter and Talos crossings with
+    the dampers (DAQP). Returns the medians, the ratios and the JSON keys
+    ``collision_ratio`` (DAQP, with / without), ``collision_ratio_proxsuite``,
+    ``baxter_cross_us``, ``talos_cross_us``."""
+    from dataclasses import replace
+
+    setup = make_setup(duration)
+    crossings = {name: crossing_setup(name) for name in CROSS_TASKS}
+    variants = {f"ball catch, {sv}, {'dampers' if col else 'no collision'}": (sv, col)
+                for sv in ORIENT_SOLVERS for col in (False, True)}
+    times: dict[str, list[np.ndarray]] = {k: [] for k in variants}
+    for name in crossings:
+        times[f"{name} crossing, daqp, dampers"] = []
+    for _ in range(rounds):
+        for key, (sv, col) in variants.items():
+            traj, _wall = run_ours(setup, "mvn", solver=sv, collision=col)
+            times[key].append(traj.step_us[warmup:])
+        for name, cs in crossings.items():
+            ns, _rows = timed_steps(cs, replace(cs.config, collision=True, solver="daqp"))
+            times[f"{name} crossing, daqp, dampers"].append(ns[warmup:] / 1e3)
+    med = {k: float(np.median(np.concatenate(v))) for k, v in times.items()}
+    p90 = {k: float(np.percentile(np.concatenate(v), 90)) for k, v in times.items()}
+    ratio = med["ball catch, daqp, dampers"] / med["ball catch, daqp, no collision"]
+    ratio_px = (med["ball catch, proxsuite, dampers"]
+                / med["ball catch, proxsuite, no collision"])
+    return {"median_us": med, "p90_us": p90, "collision_ratio": ratio,
+            "collision_ratio_proxsuite": ratio_px,
+            "baxter_cross_us": med["baxter crossing, daqp, dampers"],
+            "talos_cross_us": med["talos crossing, daqp, dampers"],
+            "targets": {"collision_ratio": 2.0, "collision_ratio_proxsuite": 1.5,
+                        "baxter_cross_us": 15.0, "talos_cross_us": 30.0}}
+
+
+def run_collision_scaling(warmup: int = 200) -> dict:
+    """How the DAQP MVN step's cost grows (issue 31 item 4): on the embedded humanoid's
+    hands-cross task and the Baxter and Talos crossings, without and with the dampers, the
+    robot's controlled joints and kept pairs, the medians [us], and the step's median by the
+    number of pairs that had a damper row that step (``SCALING_BINS``)."""
+    from dataclasses import replace
+
+    from ..io.taskfile import load_task
+    from ..model.robot import ROBOTS_DIR
+    from ..step.limits.collision import checked_pairs_model
+
+    tasks = {"humanoid": load_task(ROBOTS_DIR / "hands_cross.toml").setup()}
+    tasks.update({name: crossing_setup(name) for name in CROSS_TASKS})
+    robots, by_rows = {}, {}
+    for name, s in tasks.items():
+        off, _ = timed_steps(s, replace(s.config, collision=False, solver="daqp"))
+        ns, rows = timed_steps(s, replace(s.config, collision=True, solver="daqp"))
+        ns, rows, off = ns[warmup:] / 1e3, rows[warmup:], off[warmup:] / 1e3
+        cm = checked_pairs_model(s.robot, s.config.collision_ignore, s.q0)
+        robots[name] = {"joints": s.robot.n, "pairs": 0 if cm is None else len(cm.index),
+                        "no_collision_us": float(np.median(off)),
+                        "dampers_us": float(np.median(ns)),
+                        "max_pairs_with_rows": int(rows.max()) if rows.size else 0}
+        for lo, hi in SCALING_BINS:
+            sel = (rows >= lo) & (rows <= hi)
+            if sel.any():
+                by_rows.setdefault(f"{lo}-{hi}" if hi < 10**9 else f">={lo}", {})[name] = {
+                    "median_us": float(np.median(ns[sel])), "steps": int(sel.sum())}
+    return {"robots": robots, "by_pairs_with_rows": by_rows}
+
+
+def format_collision_targets(res: dict) -> str:
+    """:func:`run_collision_targets`'s and :func:`run_collision_scaling`'s tables."""
+    t = res["targets"]
+    lines = ["", "collision rows at the step's speed (issue 31; DAQP unless named)",
+             f"{'step':36s}{'median':>8s}{'p90':>8s}", f"{'':36s}{'[us]':>8s}{'[us]':>8s}"]
+    for k, v in t["median_us"].items():
+        lines.append(f"{k:36s}{v:8.1f}{t['p90_us'][k]:8.1f}")
+    g = t["targets"]
+    lines.append(
+        f"ball catch, dampers / none: DAQP {t['collision_ratio']:.2f}x (target <= "
+        f"{g['collision_ratio']:g}x), ProxSuite {t['collision_ratio_proxsuite']:.2f}x "
+        f"(<= {g['collision_ratio_proxsuite']:g}x); Baxter crossing {t['baxter_cross_us']:.1f}"
+        f" us (<= {g['baxter_cross_us']:g}); Talos crossing {t['talos_cross_us']:.1f} us "
+        f"(<= {g['talos_cross_us']:g})")
+    sc = res.get("scaling")
+    if sc:
+        lines += ["", f"{'robot':10s}{'joints':>7s}{'pairs':>7s}{'no coll.':>10s}"
+                      f"{'dampers':>9s}{'most rows':>10s}",
+                  f"{'':10s}{'':>7s}{'':>7s}{'[us]':>10s}{'[us]':>9s}{'[pairs]':>10s}"]
+        for name, r in sc["robots"].items():
+            lines.append(f"{name:10s}{r['joints']:7d}{r['pairs']:7d}{r['no_collision_us']:10.1f}"
+                         f"{r['dampers_us']:9.1f}{r['max_pairs_with_rows']:10d}")
+        names = list(sc["robots"])
+        lines += ["", "step median [us] by pairs with a damper row that step (steps):",
+                  f"{'pairs':>8s}" + "".join(f"{n:>18s}" for n in names)]
+        for b, per in sc["by_pairs_with_rows"].items():
+            cells = "".join(f"{per[n]['median_us']:10.1f} ({per[n]['steps']:5d})" if n in per
+                            else f"{'-':>18s}" for n in names)
+            lines.append(f"{b:>8s}{cells}")
+    return "\n".join(lines)
+
+
 # ------------------------------------------------------------------------------------ bench
 def machine() -> dict[str, str | int]:
     """CPU model name (``lscpu``) and core count."""
@@ -524,6 +718,8 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         rows[f"floor:{s}"] = Row(f"floor {s.upper()}")
     for s in SCHEMES:
         rows[f"floordaqp:{s}"] = Row(f"floor {s.upper()} DAQP")
+    for s in SCHEMES:
+        rows[f"corefloor:{s}"] = Row(f"core floor {s.upper()}")
     for bk in backends:
         rows[f"pink:{bk}"] = Row(f"Pink {bk}")
     if python is not None:
@@ -573,6 +769,8 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
             rows[f"floor:{s}"].step_us.append(ns[warmup:] / 1e3)
             ns = run_floor_daqp(setup, s, qs_daqp[s], problems_daqp[s])
             rows[f"floordaqp:{s}"].step_us.append(ns[warmup:] / 1e3)
+            ns = run_core_floor(setup, s, qs_daqp[s], problems_daqp[s])
+            rows[f"corefloor:{s}"].step_us.append(ns[warmup:] / 1e3)
         if python is not None:  # one worker process per round, between our rows
             res = placo_row.run_placo(setup, python, 1)
             row = rows["placo:placo"]
@@ -605,6 +803,7 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
     ours_daqp = {s: stats[f"daqp:{s}"]["median_us"] for s in SCHEMES}
     floors = {s: stats[f"floor:{s}"]["median_us"] for s in SCHEMES}
     floors_daqp = {s: stats[f"floordaqp:{s}"]["median_us"] for s in SCHEMES}
+    floors_core = {s: stats[f"corefloor:{s}"]["median_us"] for s in SCHEMES}
     pink_med = {bk: stats[f"pink:{bk}"]["median_us"] for bk in backends}
     ours_solver = {"proxsuite": ours["mvn"], "daqp": ours_daqp["mvn"]}
     placo_med = stats["placo:placo"]["median_us"] if "placo:placo" in stats else None
@@ -660,6 +859,8 @@ def run_bench(duration: float = humanoid.BALL_CATCH_DURATION, rounds: int = 3,
         "ours_over_floor": {s: ours[s] / floors[s] for s in SCHEMES},
         "floor_daqp_median_us_by_scheme": floors_daqp,
         "ours_daqp_over_floor": {s: ours_daqp[s] / floors_daqp[s] for s in SCHEMES},
+        "core_floor_median_us": floors_core,
+        "ours_daqp_over_core_floor": {s: ours_daqp[s] / floors_core[s] for s in SCHEMES},
         "pink_over_ours_by_scheme": {bk: {s: v / ours[s] for s in SCHEMES}
                                      for bk, v in pink_med.items()},
         "pink_over_ours_daqp_by_scheme": {bk: {s: v / ours_daqp[s] for s in SCHEMES}
@@ -705,6 +906,7 @@ def format_table(res: dict) -> str:
         "daqp": "ours {s} (step, DAQP)",
         "floor": "floor {s} (pin kin + bare QP)",
         "floordaqp": "floor {s} (pin kin + bare DAQP)",
+        "corefloor": "core floor {s} (pin 2 + DAQP C)",
         "pink": "Pink + {s}",
         "orient": "ours MVN, soft orient. ({s})",
         "collision": "ours MVN, collision ({s})",
@@ -714,9 +916,9 @@ def format_table(res: dict) -> str:
     }
     for key, row in res["rows"].items():
         kind, what = key.split(":")
-        upper = kind in ("ours", "daqp", "floor", "floordaqp")
+        upper = kind in ("ours", "daqp", "floor", "floordaqp", "corefloor")
         label = labels[kind].format(s=what.upper() if upper else what, name=row["name"])
-        metrics = "" if kind.startswith("floor") else (
+        metrics = "" if kind.startswith(("floor", "corefloor")) else (
             f"  {row['limit_excess_deg']:>10.3g}{row['tracking_error_m'] * 1e3:>11.3g}"
             f"{row['failures']:>8d}{row['relaxed']:>8d}"
             f"{row.get('orientation_error_deg', 0.0):>9.3g}")
@@ -751,6 +953,10 @@ def format_table(res: dict) -> str:
         f"{s.upper()} {r:.2f}x" for s, r in res["ours_over_floor"].items()))
     lines.append("ours / floor (medians, DAQP): " + ", ".join(
         f"{s.upper()} {r:.2f}x" for s, r in res["ours_daqp_over_floor"].items()))
+    if "ours_daqp_over_core_floor" in res:
+        lines.append("ours DAQP / core floor (Pinocchio's two calls + DAQP's C work, medians): "
+                     + ", ".join(f"{s.upper()} {r:.2f}x"
+                                 for s, r in res["ours_daqp_over_core_floor"].items()))
     lines.append("ProxSuite / DAQP step (medians): " + ", ".join(
         f"{s.upper()} {r:.2f}x" for s, r in res["proxsuite_over_daqp"].items()))
     walls = res["task_wall_s_by_scheme"]
@@ -810,7 +1016,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     check_count("--rounds", args.rounds, MAX_ROUNDS, f"give at most {MAX_ROUNDS}")
     if getattr(args, "collision", False):
         res = run_collision_bench(args.rounds, args.warmup, pink=not args.no_pink)
-        print(dumps_json(res) if args.json else format_collision_table(res))
+        t = run_collision_targets(args.rounds, args.warmup, args.duration)
+        res["targets"] = t
+        res["scaling"] = run_collision_scaling(args.warmup)
+        for key in ("collision_ratio", "collision_ratio_proxsuite", "baxter_cross_us",
+                    "talos_cross_us"):
+            res[key] = t[key]
+        print(dumps_json(res) if args.json else
+              format_collision_table(res) + "\n" + format_collision_targets(res))
         return 0
     steps = int(round(args.duration / dt))
     warmup = min(args.warmup, max(steps - 2, 0))

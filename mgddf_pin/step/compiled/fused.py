@@ -266,4 +266,17 @@ class FusedStep:
         return int(self.result.iter) if self.result is not None else 0
 
 
-__all__ = ["FusedStep", "fused_step", "REDO", "NOT_SOLVED", "PREPARED", "UPDATE_FAILED"]
+@njit(int64(int64[::1]), cache=True)
+def daqp_core(ip):
+    """DAQP's two C calls of a step and nothing else, for the bench's core floor
+    (``mgddf bench``): ``daqp_update_ldp(mask, work, qp)`` then ``daqp_solve(res, work)`` with
+    ``ip = [update, mask, work, qp, solve, res, flags]`` (addresses: :meth:`.DAQPWorkspace.
+    addresses`); returns DAQP's exit flag (< -100: the update failed)."""
+    if call_i_ipp(ip[0], int32(ip[1]), ip[2], ip[3]) < 0:
+        return -101
+    call_v_pp(ip[4], ip[5], ip[2])
+    return i32_view(ip[6], 2)[0]
+
+
+__all__ = ["FusedStep", "fused_step", "daqp_core", "REDO", "NOT_SOLVED", "PREPARED",
+           "UPDATE_FAILED"]

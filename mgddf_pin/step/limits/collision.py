@@ -923,6 +923,11 @@ class CollisionLimit:
         return dropped, braking
 
     @property
+    def pairs_with_rows(self) -> int:
+        """How many pairs have a damper row (the last :meth:`write`)."""
+        return int(self._state[S_SLOTTED])
+
+    @property
     def _slot(self) -> dict[int, int]:
         """Kept pair -> its damper row (in the order the rows were taken)."""
         ks = self._slotted[:self._state[S_SLOTTED]].tolist()
