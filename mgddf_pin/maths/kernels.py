@@ -109,3 +109,16 @@ def symmetric_from_upper(M, H):
             v = M[i, j]
             H[i, j] = v
             H[j, i] = v
+
+
+@njit(boolean(_RM, _RV, _RV, float64), cache=True)
+def rows_met(C, l, x, tol):
+    """Whether ``C x >= l - tol`` row by row (``C`` (m, n), ``l`` (m,), ``x`` (n,); each
+    product summed in index order: the same rounding wherever the arrays lie)."""
+    for r in range(C.shape[0]):
+        s = 0.0
+        for c in range(C.shape[1]):
+            s += C[r, c] * x[c]
+        if not s >= l[r] - tol:
+            return False
+    return True

@@ -75,6 +75,7 @@ import numpy as np
 from ..exceptions import ControllerUseError, ParameterError, SolverError, StepInputError
 from ..maths.bounds import clip as _clip
 from ..maths.bounds import validate_goal_band, validate_safe_margin, velocity_bounds
+from ..maths.kernels import rows_met
 from ..model.robot import DualArm
 from .compiled.fused import FAR_TARGETS2, PREPARED, REDO, UPDATE_FAILED, FusedStep
 from .config import PlannerConfig, solver_options
@@ -520,7 +521,7 @@ class Controller:
         if not checked and not math.isfinite(qd.dot(qd)):  # NaN from a solver: not accepted
             return False
         if self._row_writes:
-            if not (self.C.dot(qd) >= self.l - ROW_TOL).all():
+            if not rows_met(self.C, self.l, qd, ROW_TOL):
                 return False
             ok = True
             for verify, C_rows, l_rows in self._verifiers:

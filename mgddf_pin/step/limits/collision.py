@@ -616,6 +616,7 @@ class CollisionLimit:
             if not active[p]:
                 self._vgd.deactivateCollisionPair(p)
         self._qplus = np.zeros(n)
+        self._due_count = 0  # the last write's due pairs (self._due_list[:count])
         if self.a_max is not None:
             self._delta = self.a_max * self.dt  # [rad/s] the most a command changes a step
             self._vstar = np.zeros(n)           # the braking command of this step
@@ -809,7 +810,7 @@ class CollisionLimit:
             vs *= np.sign(v)
         # the broad phase and the primitive pairs' distances (compiled); coal for the rest;
         # when coal has nothing to do and there are no braking rows, the rows too
-        count = due_pairs(q, self._ip, self._fp)
+        count = self._due_count = due_pairs(q, self._ip, self._fp)
         state = self._state
         m_in = int(state[kernels.S_INSIDE])
         if m_in >= 0:
@@ -828,6 +829,7 @@ class CollisionLimit:
                 m_in = 0
                 self._pred_d.fill(np.nan)
             dropped = False
+        self._m_in = m_in  # (the inside pairs: self._inside[:m_in], nearest first)
         self._write_rows(m_in, dropped, C, l)
 
     def _bind_rows(self, C: np.ndarray, l: np.ndarray) -> None:

@@ -1,0 +1,232 @@
+"""The collision rows' compiled path (issue 31): the primitive and convex-hull distances of
+``mgddf_pin.maths.distances`` against coal's on every shipped robot's collision model, the
+rows' gradients against Pinocchio's joint Jacobians, and the broad phase's skip (it never
+skips a pair inside ``d_i``), tried on random postures and jumps (hypothesis).
+
+Real parts: the presets' URDFs with Pinocchio and coal, no mocks. Nothing here is timed (the
+speed is ``mgddf bench --collision``'s)."""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mgddf_pin.io.taskfile import load_task, parse_task
+from mgddf_pin.maths import distances as D
+from mgddf_pin.model.robot import ROBOTS_DIR
+from mgddf_pin.step.compiled import collision_pairs as K
+from mgddf_pin.step.limits.collision import CollisionLimit, CollisionModel
+
+# every robot a collision test uses (test_collision_guarantee.ROBOTS): capsules, spheres,
+# cylinders, boxes, convex hulls
+ROBOTS = {
+    "humanoid": None,
+    "baxter": {"name": "baxter"},
+    "talos": {"name": "talos"},
+    "romeo": {"name": "romeo"},
+    "pr2": {"name": "pr2", "left_frame": "l_gripper_palm_link",
+            "right_frame": "r_gripper_palm_link"},
+    "icub_reduced": {"name": "icub_reduced", "left_frame": "l_hand", "right_frame": "r_hand"},
+}
+TIGHT = 1e-12  # [m] coal's GJK tolerance for the reference distances
+TOL = 1e-9     # [m] the distances agree to this
+
+
+@cache
+def _setup(name: str):
+    if ROBOTS[name] is None:
+        return load_task(ROBOTS_DIR / "hands_cross.toml").setup()
+    return parse_task({"robot": dict(ROBOTS[name]), "trajectory": {
+        "kind": "waypoints", "times": [1.0], "left": [[0.0, 0.0, 0.0]],
+        "right": [[0.0, 0.0, 0.0]]}}, ROBOTS_DIR).setup()
+
+
+def _postures(robot, count: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    lo, hi = np.maximum(robot.q_min, -np.pi), np.minimum(robot.q_max, np.pi)  # (continuous)
+    return lo + (hi - lo) * rng.random((count, robot.n))
+
+
+def _ours(cm: CollisionModel, gd, p: int):
+    """Our distance and witness points of geometry pair ``p`` at the placements of ``gd``."""
+    T, V = cm.shapes, cm.hull_vertices
+    a, b = (int(x) for x in cm.all_pairs[p])
+    Ma, Mb = gd.oMg[a], gd.oMg[b]
+    pa, pb = np.zeros(3), np.zeros(3)
+    d = D.shape_distance(int(T[a, K.G_KIND]), T[a, K.G_S:K.G_S + 3],
+                         np.ascontiguousarray(Ma.rotation), Ma.translation,
+                         V[int(T[a, K.G_V0]):int(T[a, K.G_V1])],
+                         int(T[b, K.G_KIND]), T[b, K.G_S:K.G_S + 3],
+                         np.ascontiguousarray(Mb.rotation), Mb.translation,
+                         V[int(T[b, K.G_V0]):int(T[b, K.G_V1])], pa, pb, np.zeros(3))
+    return d, pa, pb
+
+
+@pytest.mark.parametrize("name", list(ROBOTS))
+def test_distances_are_coals(name):
+    """On random postures, every pair the compiled kernels compute has coal's distance to
+    1e-9 m (coal with its GJK tightened to 1e-12 m, where coal's result at the controller's
+    1e-9 m agrees with it to 1e-8 m: coal converged), and every pair it hands back (NaN) is
+    one it says it hands back; at least 60% of the far pairs are the kernels'."""
+    s = _setup(name)
+    robot = s.robot
+    cm = CollisionModel(robot)
+    gm = cm.geom_model
+    gd_loose = pin.GeometryData(gm)
+    for req in gd_loose.distanceRequests:
+        req.gjk_tolerance = 1e-9
+    gd = pin.GeometryData(gm)
+    for req in gd.distanceRequests:
+        req.gjk_tolerance = TIGHT
+    data = robot.model.createData()
+    ours = coal = far = 0
+    worst = 0.0
+    for q in _postures(robot, 8, 1):
+        pin.forwardKinematics(robot.model, data, robot.configuration(q))
+        pin.updateGeometryPlacements(robot.model, data, gm, gd)
+        pin.updateGeometryPlacements(robot.model, data, gm, gd_loose)
+        for p in range(len(cm.all_pairs)):
+            d, pa, pb = _ours(cm, gd, p)
+            ref = pin.computeDistance(gm, gd, p)
+            if ref.min_distance > 1e-3:
+                far += 1
+            if np.isnan(d):
+                coal += 1
+                continue
+            ours += 1
+            assert d > D.NEAR
+            assert abs(np.linalg.norm(pb - pa) - d) <= 1e-12
+            loose = pin.computeDistance(gm, gd_loose, p).min_distance
+            if abs(loose - ref.min_distance) > 1e-8 or ref.min_distance <= -1.0:
+                continue  # coal's tight GJK did not converge here: no reference
+            err = abs(d - ref.min_distance)
+            worst = max(worst, err)
+            assert err <= TOL, (cm.geometry_names[int(cm.all_pairs[p][0])],
+                                cm.geometry_names[int(cm.all_pairs[p][1])], d,
+                                ref.min_distance)
+    assert ours >= 0.6 * far, (ours, coal, far)
+
+
+def test_closed_forms_have_coals_witness_points():
+    """Spheres against spheres, cylinders and boxes (unique nearest points): coal's witness
+    points to 1e-9 m."""
+    s = _setup("humanoid")
+    robot = s.robot
+    cm = CollisionModel(robot)
+    gm, gd = cm.geom_model, pin.GeometryData(cm.geom_model)
+    data = robot.model.createData()
+    kinds = cm.shapes[:, K.G_KIND].astype(int)
+    checked = 0
+    for q in _postures(robot, 10, 2):
+        pin.forwardKinematics(robot.model, data, robot.configuration(q))
+        pin.updateGeometryPlacements(robot.model, data, gm, gd)
+        for p, (a, b) in enumerate(cm.all_pairs):
+            if D.SPHERE not in (kinds[a], kinds[b]):
+                continue
+            d, pa, pb = _ours(cm, gd, p)
+            if np.isnan(d):
+                continue
+            ref = pin.computeDistance(gm, gd, p)
+            assert abs(d - ref.min_distance) <= TOL
+            assert np.abs(pa - ref.getNearestPoint1()).max() <= TOL
+            assert np.abs(pb - ref.getNearestPoint2()).max() <= TOL
+            checked += 1
+    assert checked > 200
+
+
+@pytest.mark.parametrize("name", ["humanoid", "baxter", "talos"])
+def test_rows_are_the_distance_gradients_of_pinocchios_jacobians(name):
+    """Each damper row the limit writes is ``n^T (J_b(p_b) - J_a(p_a))`` with Pinocchio's
+    LOCAL_WORLD_ALIGNED joint Jacobians shifted to the witness points (the former coal
+    path's formula) to 1e-12 m/rad, and its bound is the damper's of the pair's distance."""
+    s = _setup(name)
+    robot = s.robot
+    lim = CollisionLimit(CollisionModel(robot), influence=0.3, gain=1.0)
+    lim.reset(s.q0, np.zeros(robot.n))
+    m = robot.model
+    checked = 0
+    for q in s.q0 + np.random.default_rng(3).normal(0.0, 0.15, (4, robot.n)):
+        robot.kinematics(q)
+        C, lo = np.zeros((lim.rows, robot.n)), np.full(lim.rows, -1e30)
+        lim.write(0.0, q, C, lo)
+        due = lim._due_list
+        for i in range(lim._m_in):
+            j = int(lim._inside[i])
+            k = int(due[j])
+            r = lim._slot.get(k)
+            if r is None:
+                continue
+            w = lim._W[j]
+            d = w[K.W_D]
+            pa, pb = w[K.W_PA:K.W_PA + 3], w[K.W_PB:K.W_PB + 3]
+            n = (pb - pa) / d
+            g = np.zeros(m.nv)
+            for joint, sign, p in ((lim.model.joints[k][0], -1.0, pa),
+                                   (lim.model.joints[k][1], 1.0, pb)):
+                if joint == 0:
+                    continue
+                J = pin.getJointJacobian(m, robot.data, int(joint), pin.LOCAL_WORLD_ALIGNED)
+                rr = p - robot.data.oMi[int(joint)].translation
+                g += sign * (n @ J[:3] + np.cross(rr, n) @ J[3:])
+            assert np.abs(C[r] - g).max() <= 1e-12 * max(1.0, np.abs(g).max())
+            assert lo[r] == pytest.approx(-(d - 0.01 - 1e-6) / (0.3 - 0.01), abs=1e-12)
+            checked += 1
+    assert checked >= 4
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
+@given(name=st.sampled_from(["humanoid", "baxter"]), seed=st.integers(0, 2**31 - 1),
+       jump=st.sampled_from([1e-4, 1e-3, 1e-2, 0.1, 1.0]))
+def test_broad_phase_never_skips_a_pair_inside_the_influence_distance(name, seed, jump):
+    """After a step at ``q`` and one at ``q + jump * noise`` (any motion: the bound uses the
+    measured postures), every pair the broad phase skipped (not due) has coal's distance
+    ``>= d_i`` and ``>= its lower bound``, up to coal's 1e-9 m (the claim of
+    :mod:`mgddf_pin.step.compiled.collision_pairs`)."""
+    s = _setup(name)
+    robot = s.robot
+    lim = _limit(name)
+    rng = np.random.default_rng(seed)
+    q1 = np.clip(s.q0 + rng.normal(0.0, 0.3, robot.n), robot.q_min, robot.q_max)
+    q2 = np.clip(q1 + jump * rng.normal(0.0, 1.0, robot.n), robot.q_min, robot.q_max)
+    lim.reset(s.q0, np.zeros(robot.n))
+    C, lo = np.zeros((lim.rows, robot.n)), np.full(lim.rows, -1e30)
+    for q in (q1, q2):
+        robot.kinematics(q)
+        lim.write(0.0, q, C, lo)
+    cm = lim.model
+    d = cm.distances(q2)  # coal, every kept pair
+    due = set(lim._due_list[:lim._due_count].tolist())
+    skipped = np.array([k for k in range(len(d)) if k not in due], int)
+    if skipped.size:
+        assert (d[skipped] >= lim.d_i - 1e-9).all()
+        assert (d[skipped] >= lim._lower[skipped] - 1e-9).all()
+    # every pair's lower bound is one (coal: 1e-9 m apart; a penetration depth: its EPA's
+    # 1e-6 m, which two calls on one posture do not repeat to better than that)
+    assert (d >= lim._lower - np.where(d > 0.0, 1e-8, 2e-6)).all()
+
+
+@cache
+def _limit(name: str) -> CollisionLimit:
+    s = _setup(name)
+    return CollisionLimit(CollisionModel(s.robot))
+
+
+def test_sphere_lower_bounds_bound_the_distance():
+    """The bounding spheres' bound is below every pair's distance (random postures)."""
+    s = _setup("baxter")
+    robot = s.robot
+    cm = CollisionModel(robot)
+    data = robot.model.createData()
+    out = np.zeros(len(cm.all_pairs))
+    for q in _postures(robot, 5, 4):
+        pin.forwardKinematics(robot.model, data, robot.configuration(q))
+        cm.placements(data)
+        centres = np.array([cm.geom_data.oMg[g].translation for g in range(len(cm.radius))])
+        D.sphere_lower_bounds(centres, cm.radius, cm.all_pairs.astype(np.int64), out)
+        d = cm.distances(q, pairs=np.arange(len(cm.all_pairs)))
+        assert (out <= d + 1e-12).all()
