@@ -56,14 +56,16 @@ def _ours(cm: CollisionModel, gd, p: int):
     """Our distance and witness points of geometry pair ``p`` at the placements of ``gd``."""
     T, V = cm.shapes, cm.hull_vertices
     a, b = (int(x) for x in cm.all_pairs[p])
-    Ma, Mb = gd.oMg[a], gd.oMg[b]
     pa, pb = np.zeros(3), np.zeros(3)
-    d = D.shape_distance(int(T[a, K.G_KIND]), T[a, K.G_S:K.G_S + 3],
-                         np.ascontiguousarray(Ma.rotation), Ma.translation,
-                         V[int(T[a, K.G_V0]):int(T[a, K.G_V1])],
-                         int(T[b, K.G_KIND]), T[b, K.G_S:K.G_S + 3],
-                         np.ascontiguousarray(Mb.rotation), Mb.translation,
-                         V[int(T[b, K.G_V0]):int(T[b, K.G_V1])], pa, pb, np.zeros(3))
+    args = []
+    for g in (a, b):
+        M, row = gd.oMg[g], T[g]
+        v0, v1, p0 = int(row[K.G_V0]), int(row[K.G_V1]), int(row[K.G_P0])
+        ptr = cm.hull_offsets[p0:p0 + v1 - v0 + 1] if p0 >= 0 and v1 > v0 else np.zeros(0, int)
+        args += [int(row[K.G_KIND]), row[K.G_S:K.G_S + 3], np.ascontiguousarray(M.rotation),
+                 M.translation, V[v0:v1], ptr,
+                 cm.hull_neighbours[int(row[K.G_I0]):int(row[K.G_I1])]]
+    d = D.shape_distance(*args, pa, pb, np.zeros(5))
     return d, pa, pb
 
 

@@ -55,6 +55,7 @@ _RV = types.Array(float64, 1, "A", readonly=True)
 _RM = types.Array(float64, 2, "A", readonly=True)
 _V = float64[:]
 _RI2 = types.Array(int64, 2, "A", readonly=True)
+_RI = types.Array(int64, 1, "A", readonly=True)
 
 
 @njit(cache=True, inline="always")
@@ -156,12 +157,16 @@ def _capsules(s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b):
 # ------------------------------------------------------------------------------ GJK
 GJK_MAX_ITER = 128   # a pair not converged by then is coal's
 GJK_GAP = 1e-11      # [m] stop when the distance is known to within this (duality gap)
+HILL_CLIMB = 32      # hulls with more vertices (and their edge graph) are climbed
 
 
 @njit(cache=True, inline="always")
-def _support(kind, s, R, t, V, dx, dy, dz, out, o):
+def _support(kind, s, R, t, V, Np, Ni, dx, dy, dz, out, o, guess, h):
     """The point of the shape (its *core* for a sphere, a capsule: the centre, the segment)
-    farthest along the world direction ``(dx, dy, dz)`` into ``out[o:o+3]``."""
+    farthest along the world direction ``(dx, dy, dz)`` into ``out[o:o+3]``. A hull with its
+    vertices' neighbours (``Np`` (V + 1,) offsets into ``Ni``: the hull's edge graph) is
+    climbed from vertex ``guess[h]`` (the last support; written back): on a convex polytope a
+    vertex no neighbour of which is farther along a direction is a farthest one."""
     lx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz  # R^T d
     ly = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
     lz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
@@ -178,11 +183,28 @@ def _support(kind, s, R, t, V, dx, dy, dz, out, o):
         if rho > 0.0:
             x, y = s[0] * lx / rho, s[0] * ly / rho
     elif kind == HULL:
-        best, ib = -math.inf, 0
-        for i in range(V.shape[0]):
-            v = V[i, 0] * lx + V[i, 1] * ly + V[i, 2] * lz
-            if v > best:
-                best, ib = v, i
+        nv = V.shape[0]
+        if Np.shape[0] == nv + 1 and nv > HILL_CLIMB:
+            ib = int(guess[h])
+            if ib < 0 or ib >= nv:
+                ib = 0
+            best = V[ib, 0] * lx + V[ib, 1] * ly + V[ib, 2] * lz
+            moved = True
+            while moved:
+                moved = False
+                at = ib
+                for e in range(Np[at], Np[at + 1]):
+                    i = Ni[e]
+                    v = V[i, 0] * lx + V[i, 1] * ly + V[i, 2] * lz
+                    if v > best:
+                        best, ib, moved = v, i, True
+            guess[h] = ib
+        else:
+            best, ib = -math.inf, 0
+            for i in range(nv):
+                v = V[i, 0] * lx + V[i, 1] * ly + V[i, 2] * lz
+                if v > best:
+                    best, ib = v, i
         x, y, z = V[ib, 0], V[ib, 1], V[ib, 2]
     out[o] = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]
     out[o + 1] = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]
@@ -281,12 +303,13 @@ def _triangle(S, ia, ib, ic, lam):
 
 
 @njit(cache=True, inline="always")
-def _gjk(ka, sa, Ra, ta, Va, kb, sb, Rb, tb, Vb, p_a, p_b, guess):
+def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess):
     """GJK (Gilbert, Johnson, Keerthi 1988) on the two shapes' cores: their distance and
     nearest points into ``p_a``, ``p_b``; NaN when they touch (closer than ``NEAR``), when
-    the simplex degenerates or after ``GJK_MAX_ITER`` iterations. ``guess`` (3,): the search
+    the simplex degenerates or after ``GJK_MAX_ITER`` iterations. ``guess`` (5,): the search
     direction to start from (the last call's ``v = p_a - p_b`` of the same pair: temporal
-    coherence; zeros: the centres' line), the final ``v`` written back."""
+    coherence; zeros: the centres' line) and the hulls' last support vertices, written
+    back."""
     S = np.zeros((4, 3))    # the simplex, points of A - B
     SA = np.zeros((4, 3))   # their points on A
     SB = np.zeros((4, 3))   # and on B
@@ -300,8 +323,8 @@ def _gjk(ka, sa, Ra, ta, Va, kb, sb, Rb, tb, Vb, p_a, p_b, guess):
         vx, vy, vz = ta[0] - tb[0], ta[1] - tb[1], ta[2] - tb[2]
     if vx * vx + vy * vy + vz * vz == 0.0:
         vx = 1.0
-    _support(ka, sa, Ra, ta, Va, -vx, -vy, -vz, SA[0], 0)
-    _support(kb, sb, Rb, tb, Vb, vx, vy, vz, SB[0], 0)
+    _support(ka, sa, Ra, ta, Va, Na, Ia, -vx, -vy, -vz, SA[0], 0, guess, 3)
+    _support(kb, sb, Rb, tb, Vb, Nb, Ib, vx, vy, vz, SB[0], 0, guess, 4)
     for c in range(3):
         S[0, c] = SA[0, c] - SB[0, c]
     m = 1
@@ -312,8 +335,8 @@ def _gjk(ka, sa, Ra, ta, Va, kb, sb, Rb, tb, Vb, p_a, p_b, guess):
     for _ in range(GJK_MAX_ITER):
         if vv < NEAR * NEAR:
             return math.nan
-        _support(ka, sa, Ra, ta, Va, -vx, -vy, -vz, wa, 0)
-        _support(kb, sb, Rb, tb, Vb, vx, vy, vz, wb, 0)
+        _support(ka, sa, Ra, ta, Va, Na, Ia, -vx, -vy, -vz, wa, 0, guess, 3)
+        _support(kb, sb, Rb, tb, Vb, Nb, Ib, vx, vy, vz, wb, 0, guess, 4)
         wx, wy, wz = wa[0] - wb[0], wa[1] - wb[1], wa[2] - wb[2]
         # |v| is an upper bound of the distance, v.w / |v| a lower one: stop when they meet
         gap = vv - (vx * wx + vy * wy + vz * wz)
@@ -375,7 +398,8 @@ def point_to_solid(p, s, R, t, out):
 
 
 @njit(cache=True, inline="always")
-def _ordered(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b, guess):
+def _ordered(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b, p_a,
+             p_b, guess):
     """:func:`shape_distance` with a sphere, if any, first."""
     if kind_a == SPHERE and kind_b != HULL:
         return _sphere_first(kind_a, s_a, R_a, t_a, kind_b, s_b, R_b, t_b, p_a, p_b)
@@ -384,7 +408,8 @@ def _ordered(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b, g
     # GJK on the cores (a sphere's centre, a capsule's segment), then the radii
     ra = s_a[0] if kind_a == SPHERE or kind_a == CAPSULE else 0.0
     rb = s_b[0] if kind_b == SPHERE or kind_b == CAPSULE else 0.0
-    core = _gjk(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b, guess)
+    core = _gjk(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b,
+                p_a, p_b, guess)
     if not core - ra - rb > NEAR:
         return math.nan
     if ra == 0.0 and rb == 0.0:
@@ -392,19 +417,29 @@ def _ordered(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b, g
     return _unit_and_offset(p_a[0], p_a[1], p_a[2], p_b[0], p_b[1], p_b[2], ra, rb, p_a, p_b)
 
 
-@njit(float64(int64, _RV, _RM, _RV, _RM, int64, _RV, _RM, _RV, _RM, _V, _V, _V), cache=True)
-def shape_distance(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b, guess):
-    """Distance [m] between shape ``a`` (kind, sizes (3,), pose ``R`` (3, 3), ``t`` (3,),
-    vertices ``V`` (V, 3) [m, in its frame] for a ``HULL``, else any (0, 3) array) and shape
-    ``b``; the witness points into ``p_a``, ``p_b`` (3,) [m, world]. NaN where the module doc
-    says coal answers (a kind it does not know, closer than ``NEAR``, parallel capsules, GJK
-    not converged). ``guess`` (3,): GJK's warm start for the pair (:func:`_gjk`; read and
-    written; zeros: none)."""
+@njit(float64(int64, _RV, _RM, _RV, _RM, _RI, _RI, int64, _RV, _RM, _RV, _RM, _RI, _RI, _V, _V,
+              _V), cache=True)
+def shape_distance(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b,
+                   p_a, p_b, guess):
+    """Distance [m] between shape ``a`` (kind, sizes (3,), pose ``R`` (3, 3), ``t`` (3,);
+    for a ``HULL`` its vertices ``V`` (V, 3) [m, in its frame] and optionally its edge graph:
+    ``N`` (V + 1,) offsets into ``I``, the vertices' neighbours (else empty arrays: every
+    vertex is tried)) and shape ``b``; the witness points into ``p_a``, ``p_b`` (3,) [m,
+    world]. NaN where the module doc says coal answers (a kind it does not know, closer than
+    ``NEAR``, parallel capsules, GJK not converged). ``guess`` (5,): GJK's warm start for the
+    pair (the last direction and support vertices; read and written; zeros: none)."""
     if kind_a == OTHER or kind_b == OTHER:
         return math.nan
     if kind_b == SPHERE and kind_a != SPHERE:  # the sphere first; swap the outputs back
-        return _ordered(kind_b, s_b, R_b, t_b, V_b, kind_a, s_a, R_a, t_a, V_a, p_b, p_a, guess)
-    return _ordered(kind_a, s_a, R_a, t_a, V_a, kind_b, s_b, R_b, t_b, V_b, p_a, p_b, guess)
+        g0, g1, g2, g3, g4 = guess[0], guess[1], guess[2], guess[3], guess[4]
+        guess[0], guess[1], guess[2], guess[3], guess[4] = -g0, -g1, -g2, g4, g3
+        d = _ordered(kind_b, s_b, R_b, t_b, V_b, N_b, I_b, kind_a, s_a, R_a, t_a, V_a, N_a, I_a,
+                     p_b, p_a, guess)
+        g0, g1, g2, g3, g4 = guess[0], guess[1], guess[2], guess[3], guess[4]
+        guess[0], guess[1], guess[2], guess[3], guess[4] = -g0, -g1, -g2, g4, g3
+        return d
+    return _ordered(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b,
+                    p_a, p_b, guess)
 
 
 @njit(void(_RM, _RV, _RI2, _V), cache=True)

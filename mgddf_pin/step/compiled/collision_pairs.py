@@ -48,7 +48,8 @@ from .ffi import f64_view, f64_view2, i64_view, i64_view2
  I_MOVE, I_PAIRS, I_SLACK, I_LOWER, I_DUE, I_W, I_EXTRA, I_PRED, I_SLIP, I_INSIDE, I_GRAD,
  I_SUPPORT, I_IDXV, I_J, I_VJ, I_VWORLD, I_VSTAMP, I_VDUE, I_VW, I_STEP, I_VERTS, I_NVERT,
  I_GUESS, I_C, I_L, I_ROWS, I_MAIN, I_STATE, I_SLOT, I_SLOTTED, I_FREE, I_STARTED, I_PREDK,
- I_PREDD, I_PREDR, I_VMASK, I_KEEP, I_COAL, I_QPLUS, I_SIZE) = range(52)
+ I_PREDD, I_PREDR, I_VMASK, I_KEEP, I_COAL, I_QPLUS, I_NPTR, I_NNPTR, I_NIDX, I_NNIDX,
+ I_SIZE) = range(56)
 # the state ip[I_STATE] (int64): pairs with a damper row, free rows, predictions, keep stamp
 S_SLOTTED, S_FREE, S_PRED, S_STAMP, S_COAL, S_INSIDE, S_DROPPED, S_SIZE = range(8)
 # the scalars fp (float64)
@@ -56,7 +57,11 @@ F_DI, F_DS, F_FRESH, F_ACCEL, F_DT, F_DECAY, F_XI, F_AIM, F_SIZE = range(9)
 INACTIVE = -1e30  # lower bound of a row that constrains nothing
 # a geometry's row of the table at ip[I_GEOM] (G, GEOM_WIDTH)
 # (G_V0, G_V1: a hull's rows in the packed vertex table at ip[I_VERTS], (V, 3) [m, its frame])
-G_KIND, G_JOINT, G_S, G_RADIUS, G_R, G_T, G_V0, G_V1, GEOM_WIDTH = 0, 1, 2, 5, 6, 15, 18, 19, 20
+# (G_P0, G_I0, G_I1: its edge graph's offsets (V + 1 of them from G_P0 in ip[I_NPTR]) into
+# its neighbours (G_I0:G_I1 of ip[I_NIDX]))
+G_KIND, G_JOINT, G_S, G_RADIUS, G_R, G_T, G_V0, G_V1, G_P0, G_I0, G_I1 = (0, 1, 2, 5, 6, 15, 18,
+                                                                       19, 20, 21, 22)
+GEOM_WIDTH = 23
 # a due pair's row at ip[I_W] (P, W_WIDTH): distance (NaN: coal's), p_a, p_b, coal's normal
 W_D, W_PA, W_PB, W_N, W_WIDTH = 0, 1, 4, 7, 10
 FAILED = -math.inf  # W_D of a pair whose coal EPA failed (no figure, no row)
@@ -102,12 +107,20 @@ def _narrow(ip, joint_table, world_addr, stamp_addr, k, a, b, out):
     wa = _pose(ip, joint_table, world_addr, stamp_addr, a)
     wb = _pose(ip, joint_table, world_addr, stamp_addr, b)
     V = f64_view2(ip[I_VERTS], ip[I_NVERT], 3)
+    Np, Ni = i64_view(ip[I_NPTR], ip[I_NNPTR]), i64_view(ip[I_NIDX], ip[I_NNIDX])
+    va0, va1, vb0, vb1 = int(geom[a, G_V0]), int(geom[a, G_V1]), int(geom[b, G_V0]), int(
+        geom[b, G_V1])
+    pa0, pb0 = int(geom[a, G_P0]), int(geom[b, G_P0])
+    na = va1 - va0 + 1 if pa0 >= 0 and va1 > va0 else 0  # (no edge graph: every vertex)
+    nb = vb1 - vb0 + 1 if pb0 >= 0 and vb1 > vb0 else 0
     out[W_D] = shape_distance(ka, geom[a, G_S:G_S + 3], wa[:9].reshape((3, 3)), wa[9:12],
-                              V[int(geom[a, G_V0]):int(geom[a, G_V1])],
+                              V[va0:va1], Np[max(pa0, 0):max(pa0, 0) + na],
+                              Ni[int(geom[a, G_I0]):int(geom[a, G_I1])],
                               kb, geom[b, G_S:G_S + 3], wb[:9].reshape((3, 3)), wb[9:12],
-                              V[int(geom[b, G_V0]):int(geom[b, G_V1])],
+                              V[vb0:vb1], Np[max(pb0, 0):max(pb0, 0) + nb],
+                              Ni[int(geom[b, G_I0]):int(geom[b, G_I1])],
                               out[W_PA:W_PA + 3], out[W_PB:W_PB + 3],
-                              f64_view2(ip[I_GUESS], ip[I_P], 3)[k])
+                              f64_view2(ip[I_GUESS], ip[I_P], 5)[k])
 
 
 @njit(cache=True, inline="always")

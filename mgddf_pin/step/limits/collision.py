@@ -154,8 +154,11 @@ from ..compiled.collision_pairs import (
     F_FRESH,
     F_SIZE,
     F_XI,
+    G_I0,
+    G_I1,
     G_JOINT,
     G_KIND,
+    G_P0,
     G_R,
     G_RADIUS,
     G_S,
@@ -236,18 +239,21 @@ def _bounding_radius(geometry) -> float:
         return math.inf
 
 
-def _shape_table(objs, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _shape_table(objs, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                     np.ndarray]:
     """(G, GEOM_WIDTH): per geometry its kind (:mod:`mgddf_pin.maths.distances`: sphere,
     capsule, cylinder, box, convex hull, else OTHER: coal's), parent joint, sizes [m], bounding
     radius [m], placement in its joint's frame (rotation row-major, translation [m]) and its
-    rows in the hulls' packed vertices (V, 3) [m, in their frames], the second result."""
+    rows in the hulls' packed vertices (V, 3) [m, in their frames], the second result; the
+    hulls' edge graphs (coal's neighbours: offsets, then neighbour indices), the last two."""
     table = np.zeros((len(objs), GEOM_WIDTH))
     verts = [np.zeros((0, 3))]
-    count = 0
+    ptrs, idxs = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    count = nptr = nidx = 0
     for g, o in enumerate(objs):
         geo, kind = o.geometry, type(o.geometry).__name__
         row = table[g]
-        row[G_KIND] = shapes.OTHER
+        row[G_KIND], row[G_P0] = shapes.OTHER, -1  # (-1: no edge graph)
         if kind == "Sphere":
             row[G_KIND], row[G_S] = shapes.SPHERE, float(geo.radius)
         elif kind in ("Capsule", "Cylinder"):
@@ -263,13 +269,26 @@ def _shape_table(objs, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                 row[G_V0], row[G_V1] = count, count + len(v)
                 verts.append(v)
                 count += len(v)
+                try:
+                    nbrs = [list(geo.neighbors(i)) for i in range(len(v))]
+                except Exception:  # pragma: no cover - a coal without neighbours: every vertex
+                    nbrs = None
+                if nbrs is not None:
+                    ptr = np.cumsum([0] + [len(x) for x in nbrs]).astype(np.int64)
+                    idx = np.array([i for x in nbrs for i in x], np.int64)
+                    row[G_P0], row[G_I0], row[G_I1] = nptr, nidx, nidx + len(idx)
+                    ptrs.append(ptr)
+                    idxs.append(idx)
+                    nptr += len(ptr)
+                    nidx += len(idx)
         if kind in ("Sphere", "Capsule", "Cylinder", "Box") and _swept(geo) != 0.0:
             row[G_KIND] = shapes.OTHER  # an inflated shape: coal's
         row[G_JOINT] = o.parentJoint
         row[G_RADIUS] = radius[g]
         row[G_R:G_R + 9] = np.asarray(o.placement.rotation, float).reshape(9)
         row[G_T:G_T + 3] = np.asarray(o.placement.translation, float)
-    return table, np.ascontiguousarray(np.concatenate(verts))
+    return (table, np.ascontiguousarray(np.concatenate(verts)), np.concatenate(ptrs),
+            np.concatenate(idxs))
 
 
 def _swept(geometry) -> float:
@@ -360,7 +379,8 @@ class CollisionModel:
         for req in self.geom_data.distanceRequests:  # coal's 1e-6 default: 1e-6 m of noise
             req.gjk_tolerance = GJK_TOLERANCE  # (EPA keeps its 1e-6: tighter, it fails)
         self.radius = np.array([_bounding_radius(o.geometry) for o in objs])
-        self.shapes, self.hull_vertices = _shape_table(objs, self.radius)
+        self.shapes, self.hull_vertices, self.hull_offsets, self.hull_neighbours = (
+            _shape_table(objs, self.radius))
         self.empty = G == 0 or not pairs
         self.structural: list[str] = []
         self.set_active(np.ones(len(pairs), bool))
@@ -712,8 +732,12 @@ class CollisionLimit:
             ip[i] = a.ctypes.data
         ip[K.I_J], ip[K.I_VJ] = J.ctypes.data, vJ.ctypes.data
         self._verts = np.ascontiguousarray(cm.hull_vertices)
-        self._guess = np.zeros((max(P, 1), 3))  # per pair: GJK's last direction (warm start)
+        self._guess = np.zeros((max(P, 1), 5))  # per pair: GJK's warm start
         ip[K.I_GUESS] = self._guess.ctypes.data
+        self._nptr = np.ascontiguousarray(cm.hull_offsets, np.int64)
+        self._nidx = np.ascontiguousarray(cm.hull_neighbours, np.int64)
+        ip[K.I_NPTR], ip[K.I_NNPTR] = self._nptr.ctypes.data, len(self._nptr)
+        ip[K.I_NIDX], ip[K.I_NNIDX] = self._nidx.ctypes.data, len(self._nidx)
         ip[K.I_VERTS], ip[K.I_NVERT] = self._verts.ctypes.data, len(self._verts)
         fp = np.zeros(F_SIZE)
         fp[F_DI], fp[F_DS], fp[F_FRESH] = self.d_i, self.d_s, 1.0
