@@ -40,6 +40,14 @@ dt = 1 ms, 18 s by default):
   task (``robots/hands_cross.toml``) with our velocity dampers (ProxSuite, DAQP) and without,
   beside Pink with its ``SelfCollisionBarrier`` on the same collision model and pairs
   (``d_min = d_s``, gain ``xi / (d_i - d_s)`` [1/s], the same 24 closest pairs).
+  Then (issue 31, :func:`run_collision_targets`) the ball catch's DAQP and ProxSuite MVN step
+  with the dampers over the step without them (``collision_ratio``,
+  ``collision_ratio_proxsuite``), the Baxter and Talos crossings with the dampers (DAQP;
+  ``baxter_cross_us``, ``talos_cross_us``), and (:func:`run_collision_scaling`) the step's
+  cost by robot (controlled joints, kept pairs) and by the number of pairs with a damper row;
+* **core floor** (issue 31): Pinocchio's two calls of the fused step plus DAQP's C work on the
+  QPs our DAQP run produced, in one compiled call (:func:`run_core_floor`):
+  ``core_floor_median_us`` and ``ours_daqp_over_core_floor`` by scheme.
 
 Every row but the floors reports the run's URDF-limit excess, tracking error and the hands'
 largest orientation error against their start orientations (``orient.``; with no orientation

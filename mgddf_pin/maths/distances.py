@@ -2,7 +2,7 @@
 
 Pure functions on arrays (numba, explicit signatures, compiled at import, cached on disk: a
 control loop never waits for the compiler). Units: metres. A shape is described by its kind
-(:data:`SPHERE`, :data:`CAPSULE`, :data:`CYLINDER`, :data:`BOX`; coal's conventions: the
+(``SPHERE``, ``CAPSULE``, ``CYLINDER``, ``BOX``; coal's conventions: the
 capsule's and the cylinder's axis is the local ``z`` axis), its sizes ``s`` (3,) and its world
 pose ``(R, t)`` (``R`` (3, 3) row-major rotation, ``t`` (3,) [m]): ``x_world = R x_local + t``.
 
@@ -20,9 +20,9 @@ witness points (``x_a`` on ``a``, ``x_b`` on ``b``, world frame) for the pairs i
 closed form: a sphere against any of the four kinds, and two capsules. It returns NaN (and
 leaves the witness points undefined) where it does not give the unique answer, so that the
 caller asks coal instead: the other kind pairs (cylinder-cylinder, box-box, box-cylinder,
-capsule-box, capsule-cylinder), any pair closer than :data:`NEAR` (contact, penetration: a
+capsule-box, capsule-cylinder), any pair closer than ``NEAR`` (contact, penetration: a
 signed depth and its normal are coal's), and two capsules whose axes are parallel within
-:data:`PARALLEL` (their witness points are not unique).
+``PARALLEL`` (their witness points are not unique).
 
 *Why it is exact.* Each solid is convex, so ``d = max(dist(c, B) - r, 0)`` for a sphere of
 centre ``c``, radius ``r`` against a solid ``B`` and ``d = dist(S_a, S_b) - r_a - r_b`` for two

@@ -14,7 +14,7 @@ Jacobians ``data.J`` in place (their addresses: a ``pin.Data`` never reallocates
   then, for a pair whose slack is below its threshold (0, or with acceleration limits the
   braking reach ``extra``), raised to the bounding spheres' bound ``|c_a - c_b| - r_a - r_b -
   d_i`` (:func:`~mgddf_pin.maths.distances.sphere_lower_bounds`, the spheres about the
-  geometries' origins of :meth:`.CollisionModel` ``radius``); a pair still below it is *due*:
+  geometries' origins of ``CollisionModel.radius``); a pair still below it is *due*:
   its distance and witness points are computed, in closed form for the primitive pairs
   (:func:`~mgddf_pin.maths.distances.shape_distance`), else marked NaN for coal.
 * :func:`classify` -- after coal: each due pair's slack, lower bound, slip, and whether it is
@@ -329,9 +329,9 @@ def _damper(ip, fp, k, d, g, cap):
 
 @njit(int64(int64, float64, int64, float64, int64[::1], float64[::1]), cache=True)
 def write_damper(k, d, i, cap, ip, fp):
-    """:func:`_damper` of pair ``k`` at ``d`` [m] with the gradient in row ``i`` of
+    """``_damper`` of pair ``k`` at ``d`` [m] with the gradient in row ``i`` of
     ``ip[I_GRAD]``, its bound at most ``cap`` [m/s] (the acceleration limits' braking
-    command: :meth:`.CollisionLimit._write_rows`). Returns the row."""
+    command: ``CollisionLimit._write_braking``). Returns the row."""
     n, P = ip[I_N], ip[I_P]
     grad = f64_view2(ip[I_GRAD], P + 1, n)
     _damper(ip, fp, k, d, grad[i], cap)
@@ -440,7 +440,7 @@ def due_pairs(q, ip, fp):
 
 @njit(int64(int64, int64[::1]), cache=True)
 def release(k, ip):
-    """:func:`_release` of pair ``k`` (which has a damper row). Returns 0."""
+    """``_release`` of pair ``k`` (which has a damper row). Returns 0."""
     _release(ip, k)
     return 0
 

@@ -270,8 +270,8 @@ class FusedStep:
 def daqp_core(ip):
     """DAQP's two C calls of a step and nothing else, for the bench's core floor
     (``mgddf bench``): ``daqp_update_ldp(mask, work, qp)`` then ``daqp_solve(res, work)`` with
-    ``ip = [update, mask, work, qp, solve, res, flags]`` (addresses: :meth:`.DAQPWorkspace.
-    addresses`); returns DAQP's exit flag (< -100: the update failed)."""
+    ``ip = [update, mask, work, qp, solve, res, flags]`` (addresses:
+    :meth:`.DAQPWorkspace.addresses`); returns DAQP's exit flag (< -100: the update failed)."""
     if call_i_ipp(ip[0], int32(ip[1]), ip[2], ip[3]) < 0:
         return -101
     call_v_pp(ip[4], ip[5], ip[2])

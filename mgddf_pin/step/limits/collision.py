@@ -4,8 +4,18 @@
 (``pin.buildGeomFromUrdf(full_model, urdf, COLLISION)``) on the full model and reduced with the
 geometry-aware ``pin.buildReducedModel(full_model, [geom], locked, q_ref)``, so a geometry on a
 locked link (torso, head, a gripper finger) is fixed to the body it is locked to. Meshes are
-replaced by their convex hulls. Distances, witness points and normals come from coal through
-``pin.computeDistance`` (signed: negative when two objects penetrate).
+replaced by their convex hulls. Distances and witness points are computed by the compiled
+kernels of :mod:`mgddf_pin.maths.distances` (closed forms for a sphere against a sphere,
+capsule, cylinder or box, and for two capsules; GJK to 1e-11 m on the shapes' support
+functions for the other pairs of spheres, capsules, cylinders, boxes and convex hulls, warm
+started from the pair's last direction and support vertices), and by coal through
+``pin.computeDistance`` for what those hand back: contact and penetration (closer than
+``maths.distances.NEAR`` = 1 um; signed: negative when two objects penetrate, coal's normal),
+parallel capsules, a GJK that did not converge, other geometry. Both agree to 1e-9 m
+(``tests/test_collision_speed.py``, random postures of every robot a test uses; coal's own GJK
+at this module's 1e-9 m tolerance is that far from the exact distance; where the nearest
+points are not unique -- parallel faces, a cylinder's side -- the witness points, and so the
+rows' rotational part, may be another valid choice than coal's).
 
 **Pairs.** Every pair of geometries on different arms, and every arm geometry against every
 body geometry (a geometry that no arm joint moves: torso, head, pelvis, ...). Left out: pairs of
@@ -19,10 +29,11 @@ posture ``q_k`` of step k, ``qd_k`` the command and ``q_(k+1) = q_k + dt qd_k`` 
 integrates exactly this). The controller accepts a command only when every row limit's
 ``verify`` accepts it (``Controller._accept``), else it re-solves with the corrective rows
 ``verify`` wrote, then stops safely, also verified, or names the conflict
-(``info.limit_conflicts``). ``verify`` computes, with coal, the distance at ``q + dt qd`` of
-every pair whose lower bound ``d_low - R_p |dt qd| < d_s`` (``d_low``: the distance computed
-this step, or the broad phase's bound; ``R_p`` the pair's reach, below: ``|d(q') - d(q)| <=
-R_p |q' - q|`` for any two postures), and accepts iff each is ``>= min(d_s, d_k) - 1e-9 m``.
+(``info.limit_conflicts``). ``verify`` computes the exact distance (as ``write``) at
+``q + dt qd`` of every pair whose lower bound ``d_low - R_p |dt qd| < d_s`` (``d_low``: the
+distance computed this step, or the broad phase's bound; ``R_p`` the pair's reach, below:
+``|d(q') - d(q)| <= R_p |q' - q|`` for any two postures), and accepts iff each is ``>= min(d_s,
+d_k) - 1e-9 m``.
 *Claim:* in a run without a collision conflict, a kept pair with ``d_0 >= d_s`` has ``d_k >=
 d_s - 1e-9 m`` at every step, on any geometry coal computes (capsules, boxes, convex hulls), and
 a pair that started closer than ``d_s`` never gets closer. *Proof:* induction on k; the pairs
@@ -122,11 +133,23 @@ broad phase: ``d_low - d_s < R_p F(|v| + delta)`` (``|g_i| <= R_p,i``).
 
 Pairs farther than ``d_i`` (and out of braking reach) write a trivially satisfied row (zero
 row, lower bound ``-1e30``). A broad phase skips them without a distance call: a point of
-geometry ``g`` moves at most ``R_g |q_k - q_(k-1)|`` between two steps (``R_g`` (n,): its reach
-from each joint, an upper bound over all postures, :meth:`CollisionModel.reach`), so ``d - d_i``
-of a pair is bounded below by its last computed value minus the motions of both geometries
-since; coal is called only when that bound goes negative. The bound uses the measured postures,
-so it holds however the robot moved between steps.
+geometry ``g`` moves at most ``m_g = R_g |q_k - q_(k-1)|`` between two steps (``R_g`` (n,): its
+reach from each joint, an upper bound over all postures, :meth:`CollisionModel.reach`), so
+``d - d_i`` of a pair is bounded below by its last computed value minus ``m_a + m_b`` summed
+since (temporal coherence); when that bound goes negative, the bounding spheres about the two
+geometries' origins (radius ``CollisionModel.radius``, placed from the moving joints' ``oMi``)
+give another lower bound, ``|c_a - c_b| - r_a - r_b``, and the larger is kept; the distance is
+computed only when both are below. *Claim:* a skipped pair is not inside ``d_i`` (nor within
+braking reach). *Proof:* both bounds are lower bounds of ``d`` at the current posture (the
+reach bound by induction, the spheres' by the triangle inequality), so the larger is; a pair
+skipped has it ``>= d_i`` (:mod:`mgddf_pin.step.compiled.collision_pairs`; the property test
+``test_broad_phase_never_skips_a_pair_inside_the_influence_distance`` tries to break it). The
+bound uses the measured postures, so it holds however the robot moved between steps. The
+per-step work is one compiled call (:func:`~mgddf_pin.step.compiled.collision_pairs.due_pairs`:
+the bounds, the distances, and without acceleration limits the rows) whose cost is ``O(G n +
+P)`` for ``G`` geometries and ``P`` pairs at about a nanosecond a far pair, plus the due pairs'
+distances; the rows' gradients come from the joint Jacobians ``data.J`` the step's kinematics
+computed (``n^T (v + w x p)`` per joint column), with no Pinocchio call.
 """
 
 from __future__ import annotations
@@ -570,8 +593,8 @@ class CollisionLimit:
     Reads the joint Jacobians and placements of ``robot.data`` that the hands' kinematics
     computed in the same step; :meth:`verify` works on its own ``pin.Data`` and
     ``pin.GeometryData``. Records per run: ``active_steps`` (steps with at least one row),
-    ``max_active`` (most pairs needing a row at once), ``min_distance`` [m] (over the pairs the
-    broad phase passed to coal), ``braking_steps`` (steps with a braking row),
+    ``max_active`` (most pairs needing a row at once), ``min_distance`` [m] (over the pairs
+    inside), ``braking_steps`` (steps with a braking row),
     ``verify_checks`` (candidate commands checked), ``verify_rejections`` (rejected ones: a
     pair would have gone below ``d_s``) and ``verify_min`` [m] (the smallest predicted
     distance of an accepted command).
@@ -978,7 +1001,7 @@ class CollisionLimit:
     def verify(self, q: np.ndarray, qd: np.ndarray, C_rows: np.ndarray,
                l_rows: np.ndarray) -> bool:
         """Accept the candidate command ``qd`` (n,) [rad/s] at posture ``q`` (n,) [rad] iff
-        no pair comes below ``d_s`` at ``q + dt qd`` (coal's distance there; the pairs the
+        no pair comes below ``d_s`` at ``q + dt qd`` (the exact distance there; the pairs the
         motion bound cannot exclude). Otherwise write, for each pair that would, a corrective
         row (its distance linearised at ``q + dt qd``: module doc) into free rows of
         ``C_rows``, ``l_rows`` (the views :meth:`write` got this step) and return False."""
