@@ -4,8 +4,18 @@
 (``pin.buildGeomFromUrdf(full_model, urdf, COLLISION)``) on the full model and reduced with the
 geometry-aware ``pin.buildReducedModel(full_model, [geom], locked, q_ref)``, so a geometry on a
 locked link (torso, head, a gripper finger) is fixed to the body it is locked to. Meshes are
-replaced by their convex hulls. Distances, witness points and normals come from coal through
-``pin.computeDistance`` (signed: negative when two objects penetrate).
+replaced by their convex hulls. Distances and witness points are computed by the compiled
+kernels of :mod:`mgddf_pin.maths.distances` (closed forms for a sphere against a sphere,
+capsule, cylinder or box, and for two capsules; GJK to 1e-11 m on the shapes' support
+functions for the other pairs of spheres, capsules, cylinders, boxes and convex hulls, warm
+started from the pair's last direction and support vertices), and by coal through
+``pin.computeDistance`` for what those hand back: contact and penetration (closer than
+``maths.distances.NEAR`` = 1 um; signed: negative when two objects penetrate, coal's normal),
+parallel capsules, a GJK that did not converge, other geometry. Both agree to 1e-9 m
+(``tests/test_collision_speed.py``, random postures of every robot a test uses; coal's own GJK
+at this module's 1e-9 m tolerance is that far from the exact distance; where the nearest
+points are not unique -- parallel faces, a cylinder's side -- the witness points, and so the
+rows' rotational part, may be another valid choice than coal's).
 
 **Pairs.** Every pair of geometries on different arms, and every arm geometry against every
 body geometry (a geometry that no arm joint moves: torso, head, pelvis, ...). Left out: pairs of
@@ -24,10 +34,11 @@ posture ``q_k`` of step k, ``qd_k`` the command and ``q_(k+1) = q_k + dt qd_k`` 
 integrates exactly this). The controller accepts a command only when every row limit's
 ``verify`` accepts it (``Controller._accept``), else it re-solves with the corrective rows
 ``verify`` wrote, then stops safely, also verified, or names the conflict
-(``info.limit_conflicts``). ``verify`` computes, with coal, the distance at ``q + dt qd`` of
-every pair whose lower bound ``d_low - R_p |dt qd| < d_s`` (``d_low``: the distance computed
-this step, or the broad phase's bound; ``R_p`` the pair's reach, below: ``|d(q') - d(q)| <=
-R_p |q' - q|`` for any two postures), and accepts iff each is ``>= min(d_s, d_k) - 1e-9 m``.
+(``info.limit_conflicts``). ``verify`` computes the exact distance (as ``write``) at
+``q + dt qd`` of every pair whose lower bound ``d_low - R_p |dt qd| < d_s`` (``d_low``: the
+distance computed this step, or the broad phase's bound; ``R_p`` the pair's reach, below:
+``|d(q') - d(q)| <= R_p |q' - q|`` for any two postures), and accepts iff each is ``>= min(d_s,
+d_k) - 1e-9 m``.
 *Claim:* in a run without a collision conflict, a kept pair with ``d_0 >= d_s`` has ``d_k >=
 d_s - 1e-9 m`` at every step, on any geometry coal computes (capsules, boxes, convex hulls), and
 a pair that started closer than ``d_s`` never gets closer. *Proof:* induction on k; the pairs
@@ -127,11 +138,23 @@ broad phase: ``d_low - d_s < R_p F(|v| + delta)`` (``|g_i| <= R_p,i``).
 
 Pairs farther than ``d_i`` (and out of braking reach) write a trivially satisfied row (zero
 row, lower bound ``-1e30``). A broad phase skips them without a distance call: a point of
-geometry ``g`` moves at most ``R_g |q_k - q_(k-1)|`` between two steps (``R_g`` (n,): its reach
-from each joint, an upper bound over all postures, :meth:`CollisionModel.reach`), so ``d - d_i``
-of a pair is bounded below by its last computed value minus the motions of both geometries
-since; coal is called only when that bound goes negative. The bound uses the measured postures,
-so it holds however the robot moved between steps.
+geometry ``g`` moves at most ``m_g = R_g |q_k - q_(k-1)|`` between two steps (``R_g`` (n,): its
+reach from each joint, an upper bound over all postures, :meth:`CollisionModel.reach`), so
+``d - d_i`` of a pair is bounded below by its last computed value minus ``m_a + m_b`` summed
+since (temporal coherence); when that bound goes negative, the bounding spheres about the two
+geometries' origins (radius ``CollisionModel.radius``, placed from the moving joints' ``oMi``)
+give another lower bound, ``|c_a - c_b| - r_a - r_b``, and the larger is kept; the distance is
+computed only when both are below. *Claim:* a skipped pair is not inside ``d_i`` (nor within
+braking reach). *Proof:* both bounds are lower bounds of ``d`` at the current posture (the
+reach bound by induction, the spheres' by the triangle inequality), so the larger is; a pair
+skipped has it ``>= d_i`` (:mod:`mgddf_pin.step.compiled.collision_pairs`; the property test
+``test_broad_phase_never_skips_a_pair_inside_the_influence_distance`` tries to break it). The
+bound uses the measured postures, so it holds however the robot moved between steps. The
+per-step work is one compiled call (:func:`~mgddf_pin.step.compiled.collision_pairs.due_pairs`:
+the bounds, the distances, and without acceleration limits the rows) whose cost is ``O(G n +
+P)`` for ``G`` geometries and ``P`` pairs at about a nanosecond a far pair, plus the due pairs'
+distances; the rows' gradients come from the joint Jacobians ``data.J`` the step's kinematics
+computed (``n^T (v + w x p)`` per joint column), with no Pinocchio call.
 """
 
 from __future__ import annotations
@@ -145,8 +168,47 @@ import pinocchio as pin
 from numba import float64, njit, types
 
 from ...exceptions import ParameterError
+from ...maths import distances as shapes
 from ...maths.viability import stopping_distance
 from ...model.robot import DualArm
+from ..compiled import collision_pairs as kernels
+from ..compiled.collision_pairs import (
+    F_ACCEL,
+    F_AIM,
+    F_DECAY,
+    F_DI,
+    F_DS,
+    F_DT,
+    F_FRESH,
+    F_SIZE,
+    F_XI,
+    G_I0,
+    G_I1,
+    G_JOINT,
+    G_KIND,
+    G_P0,
+    G_R,
+    G_RADIUS,
+    G_S,
+    G_T,
+    G_V0,
+    G_V1,
+    GEOM_WIDTH,
+    S_SLOTTED,
+    W_D,
+    W_N,
+    W_PA,
+    W_PB,
+    W_WIDTH,
+    classify,
+    commit_predictions,
+    due_pairs,
+    pair_gradient,
+    release,
+    verify_due,
+    write_damper,
+    write_dampers,
+)
 
 INACTIVE = -1e30  # lower bound of a row that constrains nothing
 DEFAULT_SECURITY = 0.01  # [m]
@@ -203,6 +265,66 @@ def _bounding_radius(geometry) -> float:
         return float(np.linalg.norm(corners.max(axis=0)))
     except Exception:  # pragma: no cover - an exotic coal geometry
         return math.inf
+
+
+def _shape_table(objs, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                     np.ndarray]:
+    """(G, GEOM_WIDTH): per geometry its kind (:mod:`mgddf_pin.maths.distances`: sphere,
+    capsule, cylinder, box, convex hull, else OTHER: coal's), parent joint, sizes [m], bounding
+    radius [m], placement in its joint's frame (rotation row-major, translation [m]) and its
+    rows in the hulls' packed vertices (V, 3) [m, in their frames], the second result; the
+    hulls' edge graphs (coal's neighbours: offsets, then neighbour indices), the last two."""
+    table = np.zeros((len(objs), GEOM_WIDTH))
+    verts = [np.zeros((0, 3))]
+    ptrs, idxs = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    count = nptr = nidx = 0
+    for g, o in enumerate(objs):
+        geo, kind = o.geometry, type(o.geometry).__name__
+        row = table[g]
+        row[G_KIND], row[G_P0] = shapes.OTHER, -1  # (-1: no edge graph)
+        if kind == "Sphere":
+            row[G_KIND], row[G_S] = shapes.SPHERE, float(geo.radius)
+        elif kind in ("Capsule", "Cylinder"):
+            row[G_KIND] = shapes.CAPSULE if kind == "Capsule" else shapes.CYLINDER
+            row[G_S], row[G_S + 1] = float(geo.radius), float(geo.halfLength)
+        elif kind == "Box":
+            row[G_KIND] = shapes.BOX
+            row[G_S:G_S + 3] = np.asarray(geo.halfSide, float)
+        elif kind.startswith("Convex") and _swept(geo) == 0.0:
+            v = np.array(geo.points(), float).reshape(-1, 3)
+            if len(v):
+                row[G_KIND] = shapes.HULL
+                row[G_V0], row[G_V1] = count, count + len(v)
+                verts.append(v)
+                count += len(v)
+                try:
+                    nbrs = [list(geo.neighbors(i)) for i in range(len(v))]
+                except Exception:  # pragma: no cover - a coal without neighbours: every vertex
+                    nbrs = None
+                if nbrs is not None:
+                    ptr = np.cumsum([0] + [len(x) for x in nbrs]).astype(np.int64)
+                    idx = np.array([i for x in nbrs for i in x], np.int64)
+                    row[G_P0], row[G_I0], row[G_I1] = nptr, nidx, nidx + len(idx)
+                    ptrs.append(ptr)
+                    idxs.append(idx)
+                    nptr += len(ptr)
+                    nidx += len(idx)
+        if kind in ("Sphere", "Capsule", "Cylinder", "Box") and _swept(geo) != 0.0:
+            row[G_KIND] = shapes.OTHER  # an inflated shape: coal's
+        row[G_JOINT] = o.parentJoint
+        row[G_RADIUS] = radius[g]
+        row[G_R:G_R + 9] = np.asarray(o.placement.rotation, float).reshape(9)
+        row[G_T:G_T + 3] = np.asarray(o.placement.translation, float)
+    return (table, np.ascontiguousarray(np.concatenate(verts)), np.concatenate(ptrs),
+            np.concatenate(idxs))
+
+
+def _swept(geometry) -> float:
+    """The swept-sphere radius coal inflates the shape by [m] (0: none)."""
+    try:
+        return float(geometry.getSweptSphereRadius())
+    except Exception:  # pragma: no cover - a coal without it
+        return 0.0
 
 
 class CollisionModel:
@@ -294,6 +416,8 @@ class CollisionModel:
         for req in self.geom_data.distanceRequests:  # coal's 1e-6 default: 1e-6 m of noise
             req.gjk_tolerance = GJK_TOLERANCE  # (EPA keeps its 1e-6: tighter, it fails)
         self.radius = np.array([_bounding_radius(o.geometry) for o in objs])
+        self.shapes, self.hull_vertices, self.hull_offsets, self.hull_neighbours = (
+            _shape_table(objs, self.radius))
         self.empty = G == 0 or not pairs
         self.structural: list[str] = []
         self.set_active(np.ones(len(pairs), bool))
@@ -483,8 +607,8 @@ class CollisionLimit:
     Reads the joint Jacobians and placements of ``robot.data`` that the hands' kinematics
     computed in the same step; :meth:`verify` works on its own ``pin.Data`` and
     ``pin.GeometryData``. Records per run: ``active_steps`` (steps with at least one row),
-    ``max_active`` (most pairs needing a row at once), ``min_distance`` [m] (over the pairs the
-    broad phase passed to coal), ``braking_steps`` (steps with a braking row),
+    ``max_active`` (most pairs needing a row at once), ``min_distance`` [m] (over the pairs
+    inside), ``braking_steps`` (steps with a braking row),
     ``verify_checks`` (candidate commands checked), ``verify_rejections`` (rejected ones: a
     pair would have gone below ``d_s``) and ``verify_min`` [m] (the smallest predicted
     distance of an accepted command).
@@ -526,47 +650,20 @@ class CollisionLimit:
 
     def _prepare(self) -> None:
         cm, robot = self.model, self.robot
-        pa, pb = cm.pairs[:, 0], cm.pairs[:, 1]
-        P, n = len(pa), robot.n
-        # the pairs' motion bound: |d(q) - d(q_prev)| <= (R_a + R_b) |q - q_prev| (reach);
-        # its products by einsum, not BLAS: OpenBLAS's threaded gemv rounded differently
-        # beside busy processes (a pair due or not: a different trajectory)
-        R = self.model.reach()
-        self._Rp = np.ascontiguousarray(R[pa] + R[pb])  # (P, n)
-        self._slack = np.full(P, -1.0)  # lower bound of d - d_i; < 0: compute d
-        self._lower = np.full(P, -math.inf)  # lower bound of d at this step's q [m]
-        self._due = np.zeros(P, bool)
-        self._q_prev = np.zeros(n)
-        self._dq = np.zeros(n)
-        self._move = np.zeros(P)
-        self._fresh = True
-        self._idx_v = None if robot._identity else robot._idx_v
+        P, n = len(cm.pairs), robot.n
+        m = robot.model
+        G = len(cm.geometry_names)
+        # the geometries' reach: every point of g moves at most R[g] |q - q_prev| (reach);
+        # a pair's distance changes by at most the sum of its two geometries' motions
+        self._R = np.ascontiguousarray(cm.reach())  # (G, n)
         self._row_of = cm.index.copy()  # kept pair -> its index in the geometry model
-        # per kept pair, its bodies that move: (parent joint, sign, 0 for a / 1 for b); the
-        # world (joint 0) contributes nothing to a row
-        self._movers = [tuple((int(j), sign, side) for j, sign, side in
-                              ((a, -1.0, 0), (b, 1.0, 1)) if int(j) != 0)
-                        for a, b in cm.joints]
-        self._slot: dict[int, int] = {}   # kept pair -> its damper row
         self._bslot: dict[int, int] = {}  # kept pair -> its braking row
-        self._free = list(range(self.main_rows))[::-1]
         self._vfree = list(range(self.main_rows, self.rows))[::-1]
         self._vused: list[int] = []  # rows written by verify this step (cleared by write)
-        self._w = np.zeros(6)             # [n | r x n] of one body, signed
-        self._wJ = np.zeros(robot.model.nv)  # its product with the body's Jacobian
-        self._row = np.zeros(robot.model.nv)  # the pair's gradient, all joints of the model
-        self._g = np.zeros(n)                 # the pair's gradient (n,) [m/rad]
-        self._started_inside: set[int] = set()  # kept pairs closer than d_s at the start
         self._steps_active = False
-        self._slip = np.zeros(P)  # per pair: how fast d fell below its row's prediction [m/s]
-        self._pred: list[tuple[int, float, int]] = []  # (pair, d, damper row) of this step
-        self._pred_d: dict[int, float] = {}  # pair -> its predicted d at this step's q [m]
-        self._C: np.ndarray | None = None  # the rows written (read back by commit)
-        data = robot.data
-        self._jt = [data.oMi[j].translation for j in range(robot.model.njoints)]  # views
+        self._C: np.ndarray | None = None  # the rows written (their addresses bound once)
         # verify's own kinematics and geometry data (robot.data holds this step's kinematics)
-        self._vdata = robot.model.createData()
-        self._vjt = [self._vdata.oMi[j].translation for j in range(robot.model.njoints)]
+        self._vdata = m.createData()
         self._vgd = pin.GeometryData(cm.geom_model)
         for req in self._vgd.distanceRequests:
             req.gjk_tolerance = GJK_TOLERANCE
@@ -576,58 +673,148 @@ class CollisionLimit:
             if not active[p]:
                 self._vgd.deactivateCollisionPair(p)
         self._qplus = np.zeros(n)
-        self._step_q = np.zeros(n)
+        self._due_count = 0  # the last write's due pairs (self._due_list[:count])
         if self.a_max is not None:
             self._delta = self.a_max * self.dt  # [rad/s] the most a command changes a step
             self._vstar = np.zeros(n)           # the braking command of this step
-            self._reach = np.zeros(n)           # per joint: F(|qd_prev| + delta) [rad]
+            self._reach = np.zeros(n)           # per joint: |qd_prev| + delta [rad/s]
+        self._bind(P, G, n)
+
+    def _bind(self, P: int, G: int, n: int) -> None:
+        """The compiled kernels' buffers (:mod:`mgddf_pin.step.compiled.collision_pairs`) and
+        their address table; the joints' placements and Jacobians of ``robot.data`` (this
+        step's kinematics) and of verify's data, read in place."""
+        cm, robot = self.model, self.robot
+        m = robot.model
+        K = kernels
+        self._qprev = np.zeros(n)
+        self._slack = np.full(P, -1.0)  # lower bound of d - d_i; < 0: compute d
+        self._lower = np.full(P, -math.inf)  # lower bound of d at this step's q [m]
+        self._move = np.zeros(G)             # per geometry: how far it can have moved [m]
+        self._extra = np.zeros(G)  # per geometry: its braking reach R_g F(|v| + delta) [m]
+        self._pairs = np.ascontiguousarray(cm.pairs, np.int64).reshape(-1, 2)
+        self._due_list = np.zeros(max(P, 1), np.int64)
+        self._W = np.zeros((max(P, 1), W_WIDTH))   # per due pair: d, p_a, p_b, coal's normal
+        self._VW = np.zeros((max(P, 1), W_WIDTH))  # verify's, at q + dt qd
+        self._vdue = np.zeros(max(P, 1), np.int64)
+        self._pred_d = np.full(max(P, 1), np.nan)  # per pair: its predicted d at this step's q
+        self._slip = np.zeros(max(P, 1))  # per pair: how fast d fell below its row's prediction
+        self._inside = np.zeros(max(P, 1), np.int64)
+        self._grad = np.zeros((max(P, 1) + 1, n))  # inside pairs' gradients; the last: verify's
+        self._world = np.zeros((max(G, 1), 12))
+        self._vworld = np.zeros((max(G, 1), 12))
+        self._stamp = np.zeros(G + 1, np.int64)
+        self._vstamp = np.zeros(G + 1, np.int64)
+        self._step_q = np.zeros(n)
+        # the rows' bookkeeping: per pair its damper row (-1: none), the pairs holding one
+        # (in the order they took it), the free rows' stack, which pairs started inside d_s,
+        # this step's predictions (pair, d, row), the rows verify wrote (for commit)
+        rows = self.main_rows
+        self._state = np.zeros(kernels.S_SIZE, np.int64)
+        self._coal_list = np.zeros(max(P, 1), np.int64)
+        self._slot_arr = np.full(max(P, 1), -1, np.int64)
+        self._slotted = np.zeros(max(P, 1), np.int64)
+        self._free_arr = np.arange(rows, dtype=np.int64)[::-1].copy()
+        self._state[kernels.S_FREE] = rows
+        self._started = np.zeros(max(P, 1))
+        self._predk = np.zeros(rows, np.int64)
+        self._predd = np.zeros(rows)
+        self._predr = np.zeros(rows, np.int64)
+        self._vmask = np.zeros(self.rows, np.int64)
+        self._keepstamp = np.zeros(max(P, 1), np.int64)
+        self._geom = np.ascontiguousarray(cm.shapes).reshape(-1, GEOM_WIDTH)
+        # per joint of the model, 1 where controlled joint i moves it; the joints' columns
+        support = np.zeros((m.njoints, n))
+        idx_v = np.arange(n) if robot._identity else np.asarray(robot._idx_v)
+        self._idx_v = np.ascontiguousarray(idx_v, np.int64)
+        col_joint = {}
+        for j in range(1, m.njoints):
+            for c in range(m.idx_vs[j], m.idx_vs[j] + m.nvs[j]):
+                col_joint[c] = j
+        for j in range(m.njoints):
+            sup = set(m.supports[j])
+            for i, c in enumerate(self._idx_v.tolist()):
+                support[j, i] = 1.0 if col_joint.get(c) in sup else 0.0
+        self._support = support
+        self._joints = self._joint_table(robot.data)
+        self._vjoints = self._joint_table(self._vdata)
+        J, vJ = robot.data.J, self._vdata.J
+        for a in (J, vJ):
+            if a.shape != (6, m.nv) or not a.flags.f_contiguous:
+                raise RuntimeError(f"collision: pin.Data.J is {a.shape}, not a (6, nv) "
+                                   f"column-major matrix")
+        self._keep = [J, vJ]
+        ip = np.zeros(K.I_SIZE, np.int64)
+        ip[K.I_N], ip[K.I_G], ip[K.I_P], ip[K.I_NJ], ip[K.I_NV] = n, G, P, m.njoints, m.nv
+        ip[K.I_ROWS], ip[K.I_MAIN] = self.rows, rows
+        for i, a in ((K.I_QPREV, self._qprev), (K.I_GEOM, self._geom),
+                     (K.I_WORLD, self._world), (K.I_STAMP, self._stamp),
+                     (K.I_JOINT, self._joints), (K.I_VJOINT, self._vjoints),
+                     (K.I_REACH, self._R), (K.I_MOVE, self._move), (K.I_PAIRS, self._pairs),
+                     (K.I_SLACK, self._slack), (K.I_LOWER, self._lower),
+                     (K.I_DUE, self._due_list), (K.I_W, self._W), (K.I_EXTRA, self._extra),
+                     (K.I_PRED, self._pred_d), (K.I_SLIP, self._slip),
+                     (K.I_INSIDE, self._inside), (K.I_GRAD, self._grad),
+                     (K.I_SUPPORT, self._support), (K.I_IDXV, self._idx_v),
+                     (K.I_VWORLD, self._vworld), (K.I_VSTAMP, self._vstamp),
+                     (K.I_VDUE, self._vdue), (K.I_VW, self._VW), (K.I_STEP, self._step_q),
+                     (K.I_STATE, self._state), (K.I_SLOT, self._slot_arr),
+                     (K.I_SLOTTED, self._slotted), (K.I_FREE, self._free_arr),
+                     (K.I_STARTED, self._started), (K.I_PREDK, self._predk),
+                     (K.I_PREDD, self._predd), (K.I_PREDR, self._predr),
+                     (K.I_VMASK, self._vmask), (K.I_KEEP, self._keepstamp),
+                     (K.I_COAL, self._coal_list), (K.I_QPLUS, self._qplus)):
+            if not a.flags.c_contiguous:  # pragma: no cover - every buffer is made so above
+                raise RuntimeError("collision: a kernel buffer is not contiguous")
+            ip[i] = a.ctypes.data
+        ip[K.I_J], ip[K.I_VJ] = J.ctypes.data, vJ.ctypes.data
+        self._verts = np.ascontiguousarray(cm.hull_vertices)
+        self._guess = np.zeros((max(P, 1), 5))  # per pair: GJK's warm start
+        ip[K.I_GUESS] = self._guess.ctypes.data
+        self._nptr = np.ascontiguousarray(cm.hull_offsets, np.int64)
+        self._nidx = np.ascontiguousarray(cm.hull_neighbours, np.int64)
+        ip[K.I_NPTR], ip[K.I_NNPTR] = self._nptr.ctypes.data, len(self._nptr)
+        ip[K.I_NIDX], ip[K.I_NNIDX] = self._nidx.ctypes.data, len(self._nidx)
+        ip[K.I_VERTS], ip[K.I_NVERT] = self._verts.ctypes.data, len(self._verts)
+        fp = np.zeros(F_SIZE)
+        fp[F_DI], fp[F_DS], fp[F_FRESH] = self.d_i, self.d_s, 1.0
+        fp[F_ACCEL], fp[F_DT], fp[F_DECAY] = float(self.a_max is not None), self.dt, SLIP_DECAY
+        fp[F_XI], fp[F_AIM] = self.xi, self._aim
+        self._ip, self._fp = ip, fp
+
+    @staticmethod
+    def _joint_table(data: pin.Data) -> np.ndarray:
+        """The address of each joint's ``data.oMi`` (its rotation, column-major, then its
+        translation: Pinocchio's SE3 layout, checked)."""
+        out = np.zeros(len(data.oMi), np.int64)
+        for j in range(len(data.oMi)):
+            M = data.oMi[j]
+            R, t = M.rotation, M.translation
+            if not R.flags.f_contiguous or t.ctypes.data != R.ctypes.data + 72:
+                raise RuntimeError("collision: pin.SE3 is not [rotation | translation] in "
+                                   "memory (a Pinocchio this kernel does not know)")
+            out[j] = R.ctypes.data
+        return out
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> None:
         d0 = self.model.start_check(q0)  # the kept pairs' distances at q0
         self._prepare()
         self._qd_prev[...] = qd0
         if len(self.model.index):
-            self._started_inside = set(np.flatnonzero(d0 < self.d_s).tolist())
+            self._started[:len(d0)] = d0 < self.d_s
         self._clear_counts()
 
     # ------------------------------------------------------------------ the rows
-    def _gradient(self, data: pin.Data, jt: list, res, k: int, d: float) -> np.ndarray:
-        """The pair ``k``'s distance gradient ``n^T (J_b(p_b) - J_a(p_a))`` (n,) [m/rad] into
-        ``self._g`` from coal's result ``res`` (distance ``d`` [m]) and the joint Jacobians of
-        ``data`` (``jt``: its joints' origins)."""
-        m = self.robot.model
-        jac, lwa, w, wJ = pin.getJointJacobian, pin.LOCAL_WORLD_ALIGNED, self._w, self._wJ
-        # witness points; the normal (from body a to b) is (p_b - p_a) / d away from contact
-        points = (res.getNearestPoint1().tolist(), res.getNearestPoint2().tolist())
-        (ax, ay, az), (bx, by, bz) = points
-        if d > 1e-6 or d < -1e-6:
-            n0, n1, n2 = (bx - ax) / d, (by - ay) / d, (bz - az) / d
-        else:
-            n0, n1, n2 = res.normal.tolist()
-        # row = n^T (J_b(p_b) - J_a(p_a)), each J(p) = J_v + [r]_x^T J_w at the joint's
-        # Jacobian: n^T J(p) = [n | r x n]^T [J_v; J_w], one (6,) @ (6, nv) product per
-        # body that moves
-        idx_v = self._idx_v
-        g = self._g
-        row = g if idx_v is None else self._row
-        first = True
-        for j, sign, side in self._movers[k]:
-            p0, p1, p2 = points[side]
-            o0, o1, o2 = jt[j].tolist()
-            r0, r1, r2 = p0 - o0, p1 - o1, p2 - o2
-            w[:] = (sign * n0, sign * n1, sign * n2, sign * (r1 * n2 - r2 * n1),
-                    sign * (r2 * n0 - r0 * n2), sign * (r0 * n1 - r1 * n0))
-            if first:
-                w.dot(jac(m, data, j, lwa), out=row)
-                first = False
-            else:
-                w.dot(jac(m, data, j, lwa), out=wJ)
-                row += wJ
-        if first:  # both bodies fixed (kept pairs move, but do not rely on it)
-            row[...] = 0.0
-        if idx_v is not None:
-            g[...] = row[idx_v]
-        return g
+    def _coal(self, gm, gd, W: np.ndarray, j: int, k: int) -> None:
+        """Coal's distance, witness points and normal of kept pair ``k`` into ``W[j]``."""
+        res = pin.computeDistance(gm, gd, int(self._row_of[k]))
+        d = res.min_distance
+        w = W[j]
+        w[W_D] = d
+        w[W_PA:W_PA + 3] = res.getNearestPoint1()
+        w[W_PB:W_PB + 3] = res.getNearestPoint2()
+        if -1e-6 <= d <= 1e-6:
+            w[W_N:W_N + 3] = res.normal
 
     def _braking_row(self, g: np.ndarray, gap: float) -> tuple[np.ndarray, float] | None:
         """The braking row ``(c, l)`` of a pair with gradient ``g`` (n,) [m/rad] and
@@ -657,144 +844,165 @@ class CollisionLimit:
 
     def write(self, t: float, q: np.ndarray, C: np.ndarray, l: np.ndarray) -> None:
         """Rows ``C`` (rows, n) [m/rad] and lower bounds ``l`` (rows,) [m/s] at posture ``q``."""
-        cm, robot = self.model, self.robot
-        m, data = robot.model, robot.data
-        gm, gd = cm.geom_model, cm.geom_data
-        pin.updateGeometryPlacements(m, data, gm, gd)
+        if C is not self._C:  # the controller's views: the same arrays every step
+            self._bind_rows(C, l)
+        self._state[kernels.S_PRED] = 0  # (a step that wrote its rows twice: the last ones)
         for r in self._vused:  # the corrective rows of the last step's verify
             C[r] = 0.0
             l[r] = INACTIVE
-            (self._vfree if r >= self.main_rows else self._free).append(r)
+            self._vmask[r] = 0
+            if r >= self.main_rows:
+                self._vfree.append(r)
+            else:
+                self._push_free(r)
         self._vused.clear()
-        # broad phase: a pair's d - d_i bound, lowered by how far q moved since the last step
-        slack, dq, lower = self._slack, self._dq, self._lower
-        if self._fresh:
-            slack[...] = -1.0
-            self._fresh = False
-        else:
-            np.subtract(q, self._q_prev, out=dq)
-            np.abs(dq, out=dq)
-            np.einsum("ij,j->i", self._Rp, dq, out=self._move)  # (not BLAS: _prepare)
-            slack -= self._move
-        self._q_prev[...] = q
-        d_i, d_s = self.d_i, self.d_s
-        accel = self.a_max is not None
-        if accel:  # the pairs within braking reach of d_s are due too (module doc)
+        if self.a_max is not None:  # the pairs within braking reach of d_s are due too
             v = self._qd_prev
             np.abs(v, out=self._reach)
             self._reach += self._delta
-            reach = np.einsum("ij,j->i", self._Rp,
-                              stopping_distance(self._reach, self.a_max, self.dt))
-            extra = reach - (d_i - d_s)
-            np.less(slack, extra, out=self._due)
+            # per geometry R_g F(|v| + delta) (einsum, not BLAS: OpenBLAS's threaded gemv
+            # rounded differently beside busy processes)
+            np.einsum("ij,j->i", self._R, stopping_distance(self._reach, self.a_max, self.dt),
+                      out=self._extra)
             vs = self._vstar  # the braking command: each joint towards rest
             np.abs(v, out=vs)
             vs -= self._delta
             np.maximum(vs, 0.0, out=vs)
             vs *= np.sign(v)
+        # the broad phase and the primitive pairs' distances (compiled); coal for the rest;
+        # when coal has nothing to do and there are no braking rows, the rows too
+        count = self._due_count = due_pairs(q, self._ip, self._fp)
+        state = self._state
+        m_in = int(state[kernels.S_INSIDE])
+        if m_in >= 0:
+            dropped = bool(state[kernels.S_DROPPED])
         else:
-            np.less(slack, 0.0, out=self._due)
-        np.add(slack, d_i, out=lower)
-        due = self._due.nonzero()[0]
-        inside = []
-        d_min = math.inf
-        pred, slip = self._pred_d, self._slip
-        self._C = C
-        if due.size:
-            dist = pin.computeDistance
-            row_of = self._row_of
-            for k in due.tolist():
-                res = dist(gm, gd, int(row_of[k]))
-                d = res.min_distance
-                if d <= -1.0:  # (coal reports -1.8e308 when its EPA fails: no row)
-                    slack[k] = -1.0
-                    continue
-                lower[k] = d
-                p = pred.get(k)
-                if p is not None:  # the last step's first-order prediction against d
-                    e = (p - d) / self.dt
-                    slip[k] = e if e > SLIP_DECAY * slip[k] else SLIP_DECAY * slip[k]
-                if d < d_i or (accel and d - d_s < reach[k]):
-                    inside.append((d, k, res))
-                    slack[k] = min(d - d_i, -1e-12) if d < d_i else d - d_i
-                    if d < d_min:
-                        d_min = d
-                else:
-                    slack[k] = d - d_i
-        pred.clear()
-        self._write_rows(inside, C, l, d_min)
+            if state[kernels.S_COAL]:
+                cm = self.model
+                gm, gd = cm.geom_model, cm.geom_data
+                pin.updateGeometryPlacements(self.robot.model, self.robot.data, gm, gd)
+                due, W = self._due_list, self._W
+                for j in self._coal_list[:state[kernels.S_COAL]].tolist():
+                    self._coal(gm, gd, W, j, int(due[j]))
+            if count:
+                m_in = classify(count, self._ip, self._fp)
+            else:
+                m_in = 0
+                self._pred_d.fill(np.nan)
+            dropped = False
+        self._m_in = m_in  # (the inside pairs: self._inside[:m_in], nearest first)
+        self._write_rows(m_in, dropped, C, l)
 
-    def _write_rows(self, inside: list, C: np.ndarray, l: np.ndarray, d_min: float) -> None:
-        """The damper (and braking) rows of the pairs ``inside`` (``(d, k, coal result)``):
-        the rows of the pairs that no longer need them freed first, then the nearest pairs'
-        rows written, at most ``main_rows``."""
-        slot, bslot, free = self._slot, self._bslot, self._free
-        d_i, d_s, rows = self.d_i, self.d_s, self.main_rows
-        count = len(inside)
-        if count > self.max_active:
-            self.max_active = count
-        inside.sort(key=lambda e: e[0])
-        data, jt = self.robot.data, self._jt
-        dropped = braking = False
-        if self.a_max is None:  # a damper row per pair (all of them inside d_i)
-            dropped = count > rows
-            del inside[rows:]
-            wanted = None
-            keep, bkeep = {e[1] for e in inside}, set()
-        else:  # the damper inside d_i, and a braking row where one can bind
-            wanted = []
-            # a pair whose distance fell faster than its row predicted (the distance's
-            # curvature, measured) falls faster still over a braking plan of T_b seconds made
-            # with a constant gradient: its braking rows keep slip T_b^2 / dt more room
-            v = self._reach  # |qd_prev| + delta (write)
-            t_b = float((v / self.a_max).max())
-            curve, slip = t_b * t_b / self.dt, self._slip
-            for d, k, res in inside:
-                if len(wanted) >= rows:
-                    dropped = True
-                    break
-                g = self._gradient(data, jt, res, k, d)
-                if d < d_i:
-                    wanted.append((0, k, d, g.copy()))
-                if d >= d_s or k not in self._started_inside:
-                    b = self._braking_row(g, d - d_s - BRAKING_RESERVE - curve * slip[k])
-                    if b is not None:
-                        if len(wanted) < rows:
-                            wanted.append((1, k, d, (*b, _dot(g, self._vstar))))
-                            braking = True
-                        else:
-                            dropped = True
-            keep = {e[1] for e in wanted if e[0] == 0}
-            bkeep = {e[1] for e in wanted if e[0] == 1}
-        for table, kept in ((slot, keep), (bslot, bkeep)):
-            if table and kept != table.keys():  # most steps: the same pairs stay
-                for k in [k for k in table if k not in kept]:
-                    r = table.pop(k)
-                    C[r] = 0.0
-                    l[r] = INACTIVE
-                    free.append(r)
-        if wanted is None:
-            for d, k, res in inside:
-                self._write_damper(k, d, self._gradient(data, jt, res, k, d), C, l)
+    def _bind_rows(self, C: np.ndarray, l: np.ndarray) -> None:
+        """The kernels write the rows ``C`` (rows, n), ``l`` (rows,) in place."""
+        if (C.shape != (self.rows, self.robot.n) or l.shape != (self.rows,)
+                or not C.flags.c_contiguous or not l.flags.c_contiguous
+                or C.dtype != np.float64 or l.dtype != np.float64):
+            raise ValueError(f"collision: rows {C.shape} {l.shape} must be C-contiguous "
+                             f"float64 arrays of shape ({self.rows}, {self.robot.n}), "
+                             f"({self.rows},)")
+        self._C, self._l = C, l
+        self._ip[kernels.I_C], self._ip[kernels.I_L] = C.ctypes.data, l.ctypes.data
+
+    def _write_rows(self, m_in: int, dropped: bool, C: np.ndarray, l: np.ndarray) -> None:
+        """The damper (and braking) rows of the ``m_in`` inside pairs (nearest first): the rows
+        of the pairs that no longer need them freed first, then the nearest pairs' rows
+        written, at most ``main_rows``. Without acceleration limits all of it is compiled
+        (:func:`~mgddf_pin.step.compiled.collision_pairs.write_dampers`; ``dropped``: it
+        left pairs without a row); with them, :meth:`_write_braking`."""
+        if m_in > self.max_active:
+            self.max_active = m_in
+        braking = False
+        if self.a_max is None:
+            if m_in > 0 and self._state[kernels.S_INSIDE] < 0:  # (after coal)
+                dropped = bool(write_dampers(m_in, self._ip, self._fp))
+            elif m_in == 0 and self._state[kernels.S_INSIDE] < 0:
+                write_dampers(0, self._ip, self._fp)
         else:
-            vstar = self._vstar
-            for kind, k, d, x in wanted:
-                if kind == 0:
-                    self._write_damper(k, d, x, C, l)
-                    continue
-                c, lb, rate = x
-                r = bslot.get(k)
-                if r is None:
-                    r = bslot[k] = free.pop()
-                C[r] = c
-                l[r] = min(lb, _dot(c, vstar) - self._room(d, rate))  # (a no-op when viable)
-        self._steps_active = bool(slot or bslot)
-        if not count:
+            W, due = self._W, self._due_list
+            js = self._inside[:m_in].tolist()
+            inside = [(float(W[j, W_D]), int(due[j]), i) for i, j in enumerate(js)]
+            dropped, braking = self._write_braking(inside, C, l)
+        self._steps_active = bool(self._state[S_SLOTTED] or self._bslot)
+        if not m_in:
             return
+        d_min = float(self._W[self._inside[0], W_D])
         if d_min < self.min_distance:
             self.min_distance = d_min
         self.braking_steps += braking
         self.dropped_steps += dropped
+
+    def _write_braking(self, inside: list, C: np.ndarray, l: np.ndarray) -> tuple[bool, bool]:
+        """With acceleration limits: the damper inside d_i, and a braking row where one can
+        bind (module doc), nearest pairs first; returns (dropped, braking)."""
+        bslot = self._bslot
+        d_i, d_s, rows = self.d_i, self.d_s, self.main_rows
+        grad, started = self._grad, self._started
+        dropped = braking = False
+        wanted = []
+        # a pair whose distance fell faster than its row predicted (the distance's
+        # curvature, measured) falls faster still over a braking plan of T_b seconds made
+        # with a constant gradient: its braking rows keep slip T_b^2 / dt more room
+        v = self._reach  # |qd_prev| + delta (write)
+        t_b = float((v / self.a_max).max())
+        curve, slip = t_b * t_b / self.dt, self._slip
+        for d, k, i in inside:
+            if len(wanted) >= rows:
+                dropped = True
+                break
+            g = grad[i]
+            if d < d_i:
+                wanted.append((0, k, d, i))
+            if d >= d_s or not started[k]:
+                b = self._braking_row(g, d - d_s - BRAKING_RESERVE - curve * slip[k])
+                if b is not None:
+                    if len(wanted) < rows:
+                        wanted.append((1, k, d, (*b, _dot(g, self._vstar))))
+                        braking = True
+                    else:
+                        dropped = True
+        keep = {e[1] for e in wanted if e[0] == 0}
+        bkeep = {e[1] for e in wanted if e[0] == 1}
+        for k in [k for k in self._slot if k not in keep]:
+            release(k, self._ip)
+        if bslot and bkeep != bslot.keys():  # most steps: the same pairs stay
+            for k in [k for k in bslot if k not in bkeep]:
+                r = bslot.pop(k)
+                C[r] = 0.0
+                l[r] = INACTIVE
+                self._push_free(r)
+        vstar = self._vstar
+        for kind, k, d, x in wanted:
+            if kind == 0:  # never more braking than the braking command gives
+                rate = _dot(grad[x], vstar)
+                write_damper(k, d, x, rate - self._room(d, rate), self._ip, self._fp)
+                continue
+            c, lb, rate = x
+            r = bslot.get(k)
+            if r is None:
+                r = bslot[k] = self._pop_free()
+            C[r] = c
+            l[r] = min(lb, _dot(c, vstar) - self._room(d, rate))  # (a no-op when viable)
+        return dropped, braking
+
+    @property
+    def pairs_with_rows(self) -> int:
+        """How many pairs have a damper row (the last :meth:`write`)."""
+        return int(self._state[S_SLOTTED])
+
+    @property
+    def _slot(self) -> dict[int, int]:
+        """Kept pair -> its damper row (in the order the rows were taken)."""
+        ks = self._slotted[:self._state[S_SLOTTED]].tolist()
+        return {k: int(self._slot_arr[k]) for k in ks}
+
+    def _pop_free(self) -> int:
+        self._state[kernels.S_FREE] -= 1
+        return int(self._free_arr[self._state[kernels.S_FREE]])
+
+    def _push_free(self, r: int) -> None:
+        self._free_arr[self._state[kernels.S_FREE]] = r
+        self._state[kernels.S_FREE] += 1
 
     def _room(self, d: float, rate: float) -> float:
         """How far [m/s] a row relaxed to the braking command lets the pair (at ``d`` [m],
@@ -803,63 +1011,44 @@ class CollisionLimit:
         the braking command leaves above ``d_s`` after the step."""
         return min(BRAKING_SLACK, max(d - self.d_s + self.dt * rate, 0.0) * (0.5 / self.dt))
 
-    def _write_damper(self, k: int, d: float, g: np.ndarray, C: np.ndarray,
-                      l: np.ndarray) -> None:
-        """The damper row of pair ``k`` at distance ``d`` [m] with gradient ``g`` (n,)."""
-        r = self._slot.get(k)
-        if r is None:
-            r = self._slot[k] = self._free.pop()
-        C[r] = g
-        d_s = self.d_s
-        if d < d_s and k in self._started_inside:
-            lb = 0.0
-        else:
-            lb = -self.xi / (self.d_i - d_s) * (d - d_s - self._aim)
-            if d >= d_s and self._started_inside:
-                self._started_inside.discard(k)
-        if self.a_max is not None:  # never more braking than the braking command gives
-            rate = _dot(g, self._vstar)
-            lb = min(lb, rate - self._room(d, rate))
-        l[r] = lb
-        self._pred.append((k, d, r))
-
     # ------------------------------------------------------------------ the check
     def verify(self, q: np.ndarray, qd: np.ndarray, C_rows: np.ndarray,
                l_rows: np.ndarray) -> bool:
         """Accept the candidate command ``qd`` (n,) [rad/s] at posture ``q`` (n,) [rad] iff
-        no pair comes below ``d_s`` at ``q + dt qd`` (coal's distance there; the pairs the
+        no pair comes below ``d_s`` at ``q + dt qd`` (the exact distance there; the pairs the
         motion bound cannot exclude). Otherwise write, for each pair that would, a corrective
         row (its distance linearised at ``q + dt qd``: module doc) into free rows of
         ``C_rows``, ``l_rows`` (the views :meth:`write` got this step) and return False."""
         self.verify_checks += 1
-        dt, d_s = self.dt, self.d_s
-        step = self._step_q
-        np.multiply(qd, dt, out=step)
-        qplus = self._qplus
-        np.add(q, step, out=qplus)
-        np.abs(step, out=step)
-        bound = self._lower - np.einsum("ij,j->i", self._Rp, step)  # d(q + dt qd) >= it
-        cand = np.flatnonzero(bound < d_s)
-        if not cand.size:
+        d_s = self.d_s
+        qplus = self._qplus  # q + dt qd (the kernel's)
+        count = verify_due(0, q, qd, self._ip, self._fp)  # d(q + dt qd) >= lower - motion < d_s
+        if not count:
             return True
         robot, cm = self.robot, self.model
         m, vdata, gm, vgd = robot.model, self._vdata, cm.geom_model, self._vgd
         config = robot.configuration(qplus)
         pin.forwardKinematics(m, vdata, config)
-        pin.updateGeometryPlacements(m, vdata, gm, vgd)
-        dist, row_of = pin.computeDistance, self._row_of
+        verify_due(count, q, qd, self._ip, self._fp)  # the primitive pairs' distances
+        W, vdue = self._VW, self._vdue
+        coal = np.flatnonzero(np.isnan(W[:count, W_D]))
+        if coal.size:
+            pin.updateGeometryPlacements(m, vdata, gm, vgd)
+            for j in coal.tolist():
+                self._coal(gm, vgd, W, j, int(vdue[j]))
         failed = []
         lowest = math.inf
-        for k in cand.tolist():
-            res = dist(gm, vgd, int(row_of[k]))
-            d = res.min_distance
+        lower = self._lower
+        for j in range(count):
+            d = float(W[j, W_D])
             if d <= -1.0:  # coal's EPA failed: no figure, no row
                 continue
+            k = int(vdue[j])
             # a pair above d_s stays above it; one below it (a start inside, a conceded
             # step) may not get closer (the lower bound is d itself for the pairs near d_s)
-            target = min(d_s, self._lower[k])
+            target = min(d_s, lower[k])
             if d < target - VERIFY_TOL:
-                failed.append((d, k, res, target))
+                failed.append((d, k, j, target))
             elif d < lowest:
                 lowest = d
         if not failed:
@@ -869,8 +1058,9 @@ class CollisionLimit:
         self.verify_rejections += 1
         pin.computeJointJacobians(m, vdata, config)  # (its forward kinematics: the same oMi)
         failed.sort(key=lambda e: e[0])
+        vJ, g_verify = self._ip[kernels.I_VJ], self._grad[-1]
         accel = self.a_max is not None
-        for d, k, res, target in failed:
+        for d, k, jw, target in failed:
             r = self._corrective_row()
             if r is None:  # no row left: the pair's own damper row gives way, else the
                 r = self._slot.get(k)  # farthest pair's (write rewrites both next step)
@@ -881,7 +1071,8 @@ class CollisionLimit:
                     if not rest:
                         break
                     r = max(rest)[1]
-            g = self._gradient(vdata, self._vjt, res, k, d)
+            pair_gradient(vJ, jw, self._ip)  # into g_verify
+            g = g_verify
             # the secant along the candidate: d(q + s dt qd) >= d0 + s (d - d0) on [0, 1]
             # where d is concave (the kinks of convex polytopes are); it meets the target
             # at s* below, so the row lets the pair come that far along g (at q + dt qd)
@@ -904,21 +1095,20 @@ class CollisionLimit:
 
     def _corrective_row(self) -> int | None:
         """A row for verify: a reserved one, else a free damper row; None when none is left."""
-        pool = self._vfree or self._free
-        if not pool:
+        if self._vfree:
+            r = self._vfree.pop()
+        elif self._state[kernels.S_FREE]:
+            r = self._pop_free()
+        else:
             return None
-        r = pool.pop()
         self._vused.append(r)
+        self._vmask[r] = 1
         return r
 
     def commit(self, qd: np.ndarray) -> None:
         self._qd_prev[...] = qd
-        if self._pred:  # each damper row's prediction of its pair's next distance
-            C, dt, pred, vused = self._C, self.dt, self._pred_d, self._vused
-            for k, d, r in self._pred:
-                if r not in vused:
-                    pred[k] = d + dt * _dot(C[r], qd)
-            self._pred.clear()
+        if self._state[kernels.S_PRED]:  # each damper row's prediction of its pair's next d
+            commit_predictions(qd, self._ip, self._fp)
         self.active_steps += self._steps_active
 
 
