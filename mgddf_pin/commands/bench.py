@@ -602,15 +602,16 @@ CROSS_DURATION = 3.0  # [s]
 SCALING_BINS = ((0, 0), (1, 2), (3, 5), (6, 10), (11, 20), (21, 10**9))  # pairs with a row
 
 
-def crossing_setup(name: str):
+def crossing_setup(name: str, torso: str = "off"):
     """The hands of preset ``name`` (``baxter``, ``talos``) driven through each other:
     ``tests/test_collision.py``'s crossing (each hand ``CROSS_TASKS[name]`` m across, in
-    2.5 s, 3 s in all); the task's set-up (:meth:`.Task.setup`)."""
+    2.5 s, 3 s in all), with the torso ``torso`` (``off`` | ``auto``); the task's set-up
+    (:meth:`.Task.setup`)."""
     from ..io.taskfile import parse_task
     from ..model.robot import ROBOTS_DIR
 
     c = CROSS_TASKS[name]
-    return parse_task({"robot": {"name": name}, "trajectory": {
+    return parse_task({"robot": {"name": name, "torso": torso}, "trajectory": {
         "kind": "waypoints", "times": [2.5], "left": [[0.1, -c, 0.03]],
         "right": [[0.1, c, -0.03]], "duration": CROSS_DURATION}}, ROBOTS_DIR).setup()
 
@@ -677,7 +678,8 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
 
 def run_collision_scaling(warmup: int = 200) -> dict:
     """How the DAQP MVN step's cost grows (issue 31 item 4): on the embedded humanoid's
-    hands-cross task and the Baxter and Talos crossings, without and with the dampers, the
+    hands-cross task and the Baxter and Talos crossings (Talos also with its torso, n = 16),
+    without and with the dampers, the
     robot's controlled joints and kept pairs, the medians [us], and the step's median by the
     number of pairs that had a damper row that step (``SCALING_BINS``)."""
     from dataclasses import replace
@@ -688,6 +690,7 @@ def run_collision_scaling(warmup: int = 200) -> dict:
 
     tasks = {"humanoid": load_task(ROBOTS_DIR / "hands_cross.toml").setup()}
     tasks.update({name: crossing_setup(name) for name in CROSS_TASKS})
+    tasks["talos+torso"] = crossing_setup("talos", torso="auto")
     robots, by_rows = {}, {}
     for name, s in tasks.items():
         off, _ = timed_steps(s, replace(s.config, collision=False, solver="daqp"))
@@ -722,11 +725,11 @@ def format_collision_targets(res: dict) -> str:
         f"(<= {g['talos_cross_us']:g})")
     sc = res.get("scaling")
     if sc:
-        lines += ["", f"{'robot':10s}{'joints':>7s}{'pairs':>7s}{'no coll.':>10s}"
+        lines += ["", f"{'robot':12s}{'joints':>7s}{'pairs':>7s}{'no coll.':>10s}"
                       f"{'dampers':>9s}{'most rows':>10s}",
-                  f"{'':10s}{'':>7s}{'':>7s}{'[us]':>10s}{'[us]':>9s}{'[pairs]':>10s}"]
+                  f"{'':12s}{'':>7s}{'':>7s}{'[us]':>10s}{'[us]':>9s}{'[pairs]':>10s}"]
         for name, r in sc["robots"].items():
-            lines.append(f"{name:10s}{r['joints']:7d}{r['pairs']:7d}{r['no_collision_us']:10.1f}"
+            lines.append(f"{name:12s}{r['joints']:7d}{r['pairs']:7d}{r['no_collision_us']:10.1f}"
                          f"{r['dampers_us']:9.1f}{r['max_pairs_with_rows']:10d}")
         names = list(sc["robots"])
         lines += ["", "step median [us] by pairs with a damper row that step (steps):",
