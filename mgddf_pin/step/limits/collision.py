@@ -83,9 +83,9 @@ to 1.8 in ``h``, not 2): the convex hulls (37 to 953 vertices, triangulated) mak
 a minimum of smooth pieces, whose gradient jumps when the nearest features change, and the
 witness gradient over-predicts ``d`` by a first-order amount. A damper that pushes back at
 ``xi (d_s - d) / (d_i - d_s)`` balances a slip ``e`` per step at ``d_s - d = e (d_i - d_s) /
-(xi dt)``: 0.8 mm for the median slip there. The embedded humanoid (cylinders capped by spheres, spheres, a box
-torso) slips by second-order amounts only (under 0.1 um). Since then: ``verify`` makes every
-step exact and its corrective row cuts the candidate back (below).
+(xi dt)``: 0.8 mm for the median slip there. The embedded humanoid (cylinders capped by
+spheres, spheres, a box torso) slips by second-order amounts only (under 0.1 um). Since then:
+``verify`` makes every step exact and its corrective row cuts the candidate back (below).
 
 **Corrective rows** (``verify``). For a pair at ``d0 = d_low`` (>= the target ``t``) whose
 candidate lands at ``d1 < t``: across the hulls' kinks the distance along the segment from
