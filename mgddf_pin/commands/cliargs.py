@@ -58,6 +58,16 @@ def positive(text: str) -> float:
     return v
 
 
+def on_off(text: str) -> bool:
+    """``on`` / ``off`` (also true/false, yes/no, 1/0) as a bool, for argparse."""
+    t = text.strip().lower()
+    if t in ("on", "true", "yes", "1"):
+        return True
+    if t in ("off", "false", "no", "0"):
+        return False
+    raise argparse.ArgumentTypeError(f"{text!r} is neither on nor off")
+
+
 def add_planner_args(p: argparse.ArgumentParser) -> None:
     """Planner options shared by every command that plans."""
     d, b = PlannerConfig(), BoundParams()
@@ -103,6 +113,10 @@ def add_planner_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--collision-gain", dest="collision_gain", type=number, default=None,
                    metavar="XI", help=f"collision: damper gain xi [m/s] "
                    f"(default {d.collision_gain:g})")
+    g.add_argument("--obstacles", dest="obstacle_avoidance", default=None,
+                   type=on_off, metavar="on|off",
+                   help="the damper rows against the task's obstacles ([[obstacle]], [scene]); "
+                   "off keeps the scene for the figures and adds no row (default on)")
     g.add_argument("--interpreted", dest="compiled", action="store_false", default=None,
                    help="always run the interpreted step, never the fused compiled one (the "
                    "same commands; for comparison)")
@@ -132,6 +146,7 @@ def config_from_args(args: argparse.Namespace, base: PlannerConfig | None = None
                    security_distance=pick("security_distance", base.security_distance),
                    influence_distance=pick("influence_distance", base.influence_distance),
                    collision_gain=pick("collision_gain", base.collision_gain),
+                   obstacle_avoidance=pick("obstacle_avoidance", base.obstacle_avoidance),
                    compiled=pick("compiled", base.compiled))
 
 
@@ -165,6 +180,12 @@ def print_summary(s: dict, file=None) -> None:
         if s.get("min_collision_margin_m") is not None:
             print(f"  collision margin    {s['min_collision_margin_m'] * 1e3:.3g} mm (min distance "
                   f"- d_s)", file=file)
+    if s.get("obstacle_pairs"):
+        d = s.get("min_obstacle_distance_m")
+        print(f"  obstacle distance   min {'-' if d is None else f'{d * 1e3:.3g} mm'} over "
+              f"{s['obstacle_pairs']} pairs ({s.get('min_obstacle_pair') or '-'}); rows active "
+              f"in {s['obstacle_active_steps']} steps, {s.get('obstacle_conflicts', 0)} "
+              f"conflicts", file=file)
     print(f"  median step         {s['median_step_us']:.1f} us (p99 "
           f"{s.get('p99_step_us', 0.0):.1f}, max {s.get('max_step_us', 0.0):.1f})", file=file)
 

@@ -294,6 +294,13 @@ def summary(traj: Trajectory) -> dict:
     out.update(traj.metrics().to_dict())
     out.update({k: meta.get(k) for k in ("min_collision_distance_m", "collision_pairs",
                                          "collision_active_steps")})
+    if meta.get("obstacle_pairs"):  # a scene (limits.obstacles)
+        out.update({k: meta.get(k) for k in ("min_obstacle_distance_m", "min_obstacle_pair",
+                                             "obstacle_pairs", "obstacle_active_steps",
+                                             "obstacle_verify_rejections",
+                                             "obstacle_avoidance")})
+        gave = meta.get("limits_gave_way") or {}
+        out["obstacle_conflicts"] = int(gave.get("obstacles", 0))
     d, d_s = meta.get("min_collision_distance_m"), meta.get("security_distance")
     out["min_collision_margin_m"] = (None if d is None or d_s is None
                                      else float(d) - float(d_s))

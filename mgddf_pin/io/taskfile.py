@@ -55,6 +55,21 @@ Format (every table and key is optional except the robot's source and frames)::
     gain = 1.0                          # xi [m/s]; xi dt <= (d_i - d_s) / 2
     ignore = [["L_wrist_roll_link", "torso"]]   # link (or geometry) pairs left out
 
+    [[obstacle]]                        # the scene (mgddf_pin.step.limits.obstacles), any number
+    name = "table"
+    shape = "box"                       # box | sphere | capsule | cylinder | mesh
+    size = [0.8, 1.2, 0.04]             # box: full extents; sphere: [radius]; capsule,
+                                        # cylinder: [radius, length]; mesh: [scale] [m]
+    position = [0.45, 0.0, -0.25]       # [m], in the robot's root frame
+    rpy = [0.0, 0.0, 0.0]               # [rad], optional
+    velocity = [0.0, 0.0, 0.0]          # [m/s], optional; or times = [...] [s] with
+                                        # positions = [[x, y, z], ...] [m]
+    # file = "shelf.stl"                # mesh: STL/OBJ/DAE, relative to this file
+
+    [scene]
+    file = "room.urdf"                  # static geometry, URDF or MJCF (mgddf_pin.io.scene)
+    avoid = true                        # the obstacle rows (false: the scene for the figures)
+
 Orientation waypoints (``waypoints`` only; per hand ``<hand>_rpy_deg`` or ``<hand>_quat``, one
 entry per time): roll, pitch, yaw [deg] about the fixed x, y, z axes (``R = Rz Ry Rx``) or a
 quaternion ``[w, x, y, z]``. With ``relative = true`` each is a rotation of the hand's start
@@ -109,7 +124,10 @@ from ..step.tasks.orientation import (
 DEFAULT_TASK = ROBOTS_DIR / "ball_catch.toml"
 
 TOP_KEYS = ("description", "robot", "gesture", "trajectory", "planner", "limits", "task",
-            "collision")
+            "collision", "obstacle", "scene")
+OBSTACLE_KEYS = ("name", "shape", "size", "position", "rpy", "velocity", "times", "positions",
+                 "file")
+SCENE_KEYS = ("file", "avoid")
 COLLISION_KEYS = ("enabled", "security_distance", "influence_distance", "gain", "ignore")
 TASK_KEYS = ("orientation", "orientation_weight", "relative", "relative_weight")
 ORIENTATION_KEYS = ("left_rpy_deg", "right_rpy_deg", "left_quat", "right_quat")
@@ -175,6 +193,7 @@ class TaskSetup:
     config: PlannerConfig
     start_mode: str
     orientation: OrientationPath | None = None
+    obstacles: list = field(default_factory=list)
 
 
 @dataclass
@@ -187,6 +206,7 @@ class Task:
     planner: dict[str, Any] = field(default_factory=dict)
     source: str = "<task>"
     description: str = ""
+    obstacles: list = field(default_factory=list)  # Obstacle objects ([[obstacle]], [scene])
 
     # ------------------------------------------------------------------ building
     def build_robot(self) -> DualArm:
@@ -278,7 +298,8 @@ class Task:
                              p.get("kappa", b.kappa), p.get("nu", b.nu))
         kw = {k: p[k] for k in ("scheme", "dt", "gain", "solver", "rmp_lambda", "relax_weight",
                                 "accel_max", *TASK_KEYS, "collision", "security_distance",
-                                "influence_distance", "collision_gain", "collision_ignore")
+                                "influence_distance", "collision_gain", "collision_ignore",
+                                "obstacle_avoidance")
               if k in p}
         return replace(base, bounds=bounds, **kw)
 
@@ -321,7 +342,7 @@ class Task:
         q0 = self.start_posture(robot, gl, gu, cfg)
         path = self.hand_path(robot, q0)
         return TaskSetup(robot, q0, gl, gu, path, self.duration(path), cfg, mode,
-                         self.orientation_path(robot, q0))
+                         self.orientation_path(robot, q0), list(self.obstacles))
 
     def check_reach(self, s: TaskSetup) -> None:
         """The pre-flight reach check of ``s`` (:func:`mgddf_pin.model.reach.preflight`): a part
@@ -457,7 +478,87 @@ def parse_task(data: Mapping[str, Any], base_dir: Path = Path("."),
     if "collision" in data:
         task.planner.update(parse_collision(
             _table(data["collision"], f"{source}: [collision]"), source))
+    if "obstacle" in data:
+        task.obstacles = parse_obstacles(data["obstacle"], base_dir, source)
+    if "scene" in data:
+        task.obstacles += parse_scene(_table(data["scene"], f"{source}: [scene]"), base_dir,
+                                      source, task.planner)
+    names = [o.name for o in task.obstacles]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise TaskError(f"{source}: obstacle name {dup[0]!r} is used twice; give every "
+                        f"[[obstacle]] (and scene geometry) its own name")
     return task
+
+
+def parse_obstacles(entries: Any, base_dir: Path = Path("."), source: str = "<task>") -> list:
+    """``[[obstacle]]`` entries: a list of :class:`~mgddf_pin.step.limits.obstacles.Obstacle`
+    (the module doc's keys); a bad entry is a :class:`.TaskError` naming it, the field and the
+    fix."""
+    from ..step.limits.obstacles import SHAPES, Obstacle
+
+    if not isinstance(entries, list):
+        raise TaskError(f"{source}: obstacle must be an array of tables ([[obstacle]] "
+                        f"entries), got {entries!r}")
+    out = []
+    for i, entry in enumerate(entries):
+        where = f"[[obstacle]] #{i + 1}"
+        table = _table(entry, f"{source}: {where}")
+        _keys(table, OBSTACLE_KEYS, source, where)
+        for key in ("name", "shape"):
+            if key not in table:
+                hint = f"one of {', '.join(SHAPES)}" if key == "shape" else "a unique name"
+                raise TaskError(f"{source}: {where} has no `{key}`; give {key} = ... ({hint})")
+        name = _string(table["name"], source, f"{where}.name")
+        shape = _string(table["shape"], source, f"obstacle {name!r}.shape")
+        if shape != "mesh" and "size" not in table:
+            raise TaskError(f"{source}: obstacle {name!r} has no `size`; give size = [...] [m] "
+                            f"(box: full extents [x, y, z]; sphere: [radius]; capsule, "
+                            f"cylinder: [radius, length])")
+        kw: dict[str, Any] = {}
+        for key in ("size", "position", "rpy", "velocity", "times"):
+            if key in table:
+                kw[key] = _numbers(table[key], source, f"obstacle {name!r}.{key}")
+        if "positions" in table:
+            rows = table["positions"]
+            if not isinstance(rows, list):
+                raise TaskError(f"{source}: obstacle {name!r}.positions must be a list of "
+                                f"[x, y, z] [m], one per time")
+            kw["positions"] = [_numbers(r, source, f"obstacle {name!r}.positions") for r in rows]
+        if "file" in table:
+            kw["file"] = _resolve_path(_string(table["file"], source,
+                                               f"obstacle {name!r}.file"), base_dir)
+        if "position" not in table and "positions" not in table:
+            raise TaskError(f"{source}: obstacle {name!r} has no `position`; give position = "
+                            f"[x, y, z] [m] in the robot's root frame")
+        try:
+            out.append(Obstacle(name, shape, **kw))
+        except ParameterError as exc:
+            raise TaskError(f"{source}: {exc}") from None
+    return out
+
+
+def parse_scene(table: Mapping[str, Any], base_dir: Path, source: str,
+                planner: dict[str, Any]) -> list:
+    """``[scene]``: ``file`` (URDF or MJCF of static geometry, :mod:`mgddf_pin.io.scene`)
+    and ``avoid`` (bool, into ``planner['obstacle_avoidance']``)."""
+    from .scene import load_scene
+
+    _keys(table, SCENE_KEYS, source, "[scene]")
+    if "avoid" in table:
+        if not isinstance(table["avoid"], bool):
+            raise TaskError(f"{source}: scene.avoid must be true or false")
+        planner["obstacle_avoidance"] = table["avoid"]
+    if "file" not in table:
+        return []
+    return load_scene(_resolve_path(_string(table["file"], source, "scene.file"), base_dir),
+                      source)
+
+
+def _numbers(value: Any, source: str, key: str) -> list[float]:
+    if not isinstance(value, list):
+        raise TaskError(f"{source}: {key} = {value!r} must be a list of numbers")
+    return [_number(v, source, key) for v in value]
 
 
 def parse_collision(table: Mapping[str, Any], source: str = "<task>") -> dict[str, Any]:

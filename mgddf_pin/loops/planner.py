@@ -22,6 +22,7 @@ import math
 import time
 import warnings
 from collections import Counter
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -34,6 +35,7 @@ from ..maths.hand_paths import HandPath
 from ..model.robot import DualArm
 from ..step.config import SOLVER_OPTIONS, PlannerConfig, solver_options
 from ..step.controller import Controller
+from ..step.limits.obstacles import Obstacle
 from ..step.solvers import StepProblem, make_solver
 from ..step.tasks import OrientationPath
 
@@ -58,8 +60,10 @@ class Planner:
     """
 
     def __init__(self, robot: DualArm, goal_lower: np.ndarray, goal_upper: np.ndarray,
-                 config: PlannerConfig | None = None) -> None:
+                 config: PlannerConfig | None = None, obstacles: Sequence[Obstacle] = ()
+                 ) -> None:
         self.robot = robot
+        self.obstacles = list(obstacles)  # the scene (limits.obstacles), moved by its motions
         self.config = config or PlannerConfig()
         self.goal_lower = np.asarray(goal_lower, float)
         self.goal_upper = np.asarray(goal_upper, float)
@@ -72,7 +76,7 @@ class Planner:
     def controller(self, duration: float) -> Controller:
         """The :class:`.Controller` this planner steps, for a task time ``duration`` [s]."""
         return Controller(self.robot, self.goal_lower, self.goal_upper, self.config,
-                          duration=duration)
+                          duration=duration, obstacles=self.obstacles)
 
     def check(self, path: HandPath, q0: np.ndarray, duration: float | None = None,
               record_every: int = 1) -> tuple[float, int]:
@@ -179,6 +183,7 @@ class Planner:
         LIM[...] = ctrl.gesture.limits_over(t_kept)  # L(t) of every kept sample, at once
         LIM[np.abs(LIM) >= BIG_LIMIT] = np.copysign(np.inf, LIM[np.abs(LIM) >= BIG_LIMIT])
         collision = collision_metrics(robot, cfg, ctrl, Q, q0, t_kept)
+        collision.update(obstacle_metrics(ctrl, Q, t_kept))
         if gave_way:
             warn_limit_conflicts(ctrl.counters.limit_conflicts, K, gave_way)
         band = gesture_band(t_kept, robot.q_min, robot.q_max, self.goal_lower, self.goal_upper,
@@ -257,6 +262,34 @@ def collision_metrics(robot: DualArm, cfg: PlannerConfig, ctrl: Controller, Q: n
     return out
 
 
+def obstacle_metrics(ctrl: Controller, Q: np.ndarray, t: np.ndarray) -> dict:
+    """The run's obstacle figures: ``min_obstacle_distance_m`` (the smallest signed distance
+    [m] over the samples ``Q`` at their times ``t`` [s], every moving robot geometry against
+    every obstacle at its pose then, and the distances the rows computed in between; None
+    without a scene), ``min_obstacle_pair`` (``"link|obstacle"``), ``obstacle_active_steps``
+    (steps with an obstacle row; 0 with ``--obstacles off``), ``obstacle_pairs``,
+    ``obstacle_verify_rejections`` and ``obstacles`` (the scene, as plain data, for the replay
+    and the export). Measured whether the rows are on or off."""
+    scene, lim = ctrl.scene, ctrl.obstacle_limit
+    if scene is None:
+        return {"min_obstacle_distance_m": None, "obstacle_active_steps": 0,
+                "obstacle_pairs": 0}
+    data = ctrl.robot.model.createData()
+    best, name = math.inf, ""
+    external = any(o.external for o in scene.obstacles)
+    for s in range(len(Q)):  # (after the run: the obstacles' own motions replayed)
+        d, nm = scene.min_distance(Q[s], float(t[s]), data)
+        if d < best:
+            best, name = d, nm
+    if lim is not None and lim.min_distance < best and not external:
+        best = lim.min_distance
+    return {"min_obstacle_distance_m": None if math.isinf(best) else float(best),
+            "min_obstacle_pair": name, "obstacle_pairs": len(scene.pairs),
+            "obstacle_active_steps": lim.active_steps if lim is not None else 0,
+            "obstacle_verify_rejections": lim.verify_rejections if lim is not None else 0,
+            "obstacles": [o.describe() for o in scene.obstacles]}
+
+
 def plan_task(task: Task, config: PlannerConfig | None = None, check_reach: bool = True,
               record_every: int = 1) -> tuple[DualArm, Trajectory]:
     """Build ``task``'s robot and plan it (what ``mgddf run TASK`` does); ``config`` default:
@@ -267,7 +300,7 @@ def plan_task(task: Task, config: PlannerConfig | None = None, check_reach: bool
     every k-th sample of the record (:meth:`Planner.run`). Returns the robot and the record.
     """
     s = task.setup(config)
-    planner = Planner(s.robot, s.goal_lower, s.goal_upper, s.config)
+    planner = Planner(s.robot, s.goal_lower, s.goal_upper, s.config, s.obstacles)
     planner.check(s.path, s.q0, s.duration, record_every)  # bad input: no warning first
     if check_reach:
         task.check_reach(s)

@@ -43,6 +43,10 @@ class PlannerConfig:
       inequality rows of the step QP (:mod:`mgddf_pin.step.limits.collision`); security_distance
       ``d_s`` [m], influence_distance ``d_i`` [m], collision_gain ``xi`` [m/s] (needs
       ``xi dt <= (d_i - d_s) / 2``); collision_ignore: pairs of link names left out.
+    * ``obstacle_avoidance``: the damper rows against the scene's obstacles
+      (:mod:`mgddf_pin.step.limits.obstacles`, the collision parameters ``d_s``, ``d_i``,
+      ``xi``) when the controller is given obstacles; False (``--obstacles off``) keeps the
+      scene for the figures and adds no row.
     * ``compiled``: run the fused step (:mod:`mgddf_pin.step.compiled.fused`: the step after
       Pinocchio
       in one compiled call) where the step's objects are the default ones; False: always the
@@ -67,6 +71,7 @@ class PlannerConfig:
     influence_distance: float = 0.05
     collision_gain: float = 1.0
     collision_ignore: tuple[tuple[str, str], ...] = ()
+    obstacle_avoidance: bool = True
     compiled: bool = True
 
     def validate(self, duration: float | None = None) -> None:
@@ -96,6 +101,9 @@ class PlannerConfig:
                             ("relative_weight", self.relative_weight)):
             if not is_finite_number(value) or value <= 0:
                 raise ParameterError(f"{name} = {value!r} must be a finite number > 0")
+        if not isinstance(self.obstacle_avoidance, bool):
+            raise ParameterError(f"obstacle_avoidance = {self.obstacle_avoidance!r} must be "
+                                 f"True or False (--obstacles on|off)")
         if self.collision:
             from .limits.collision import validate_collision_params
 

@@ -79,6 +79,7 @@ from ..model.robot import DualArm
 from .compiled.fused import FAR_TARGETS2, PREPARED, REDO, UPDATE_FAILED, FusedStep
 from .config import PlannerConfig, solver_options
 from .limits import AccelerationLimit, BoxLimit, GestureLimit, RowLimit, VelocityLimit
+from .limits.obstacles import Obstacle
 from .schemes import MKE, MVN, RMP, make_scheme
 from .solvers import StepProblem, make_solver
 from .tasks import EqualityTask, HandOrientationTask, HandPositionTask, RelativePoseTask
@@ -155,7 +156,10 @@ class Controller:
     row_limits: limits that write inequality rows ``C qd >= l`` (:class:`~.RowLimit`), after
     the collision limit that ``config.collision`` adds (``self.collision``,
     :class:`~.CollisionLimit`; None when off or the URDF has no collision geometry, which is a
-    one-line warning).
+    one-line warning). obstacles: the scene's :class:`~.Obstacle` objects; the controller keeps
+    its own copies in ``self.obstacles`` (move them with ``ctrl.obstacles[i].set_pose(T,
+    velocity)``) and, unless ``config.obstacle_avoidance`` is False, their rows
+    (``self.obstacle_limit``, :class:`~.ObstacleLimit`, after the collision limit).
 
     Use::
 
@@ -168,7 +172,8 @@ class Controller:
     def __init__(self, robot: DualArm, goal_lower: np.ndarray, goal_upper: np.ndarray,
                  config: PlannerConfig | None = None, *, duration: float,
                  tasks: Sequence[EqualityTask] = (), limits: Sequence[BoxLimit] = (),
-                 row_limits: Sequence[RowLimit] = ()) -> None:
+                 row_limits: Sequence[RowLimit] = (),
+                 obstacles: Sequence[Obstacle] = ()) -> None:
         cfg = config or PlannerConfig()
         if not isinstance(duration, int | float) or isinstance(duration, bool):
             raise ParameterError(f"duration = {duration!r} must be a number of seconds > 0")
@@ -218,8 +223,23 @@ class Controller:
                 self.collision = CollisionLimit(cmodel, cfg.security_distance,
                                                 cfg.influence_distance, cfg.collision_gain,
                                                 cfg.dt, a_max=a_max)
+        # the scene (limits.obstacles): the controller's own copies, moved by the run's
+        # loop (ctrl.obstacles[i].set_pose) or by their motions; rows unless turned off
+        self.scene = self.obstacle_limit = None
+        self.obstacles: list[Obstacle] = []
+        if obstacles:
+            from .limits.obstacles import ObstacleLimit, ObstacleScene
+
+            self.scene = ObstacleScene(robot, obstacles,
+                                       None if self.collision is None else self.collision.model)
+            self.obstacles = self.scene.obstacles
+            if cfg.obstacle_avoidance and not self.scene.empty:
+                self.obstacle_limit = ObstacleLimit(
+                    self.scene, cfg.security_distance, cfg.influence_distance,
+                    cfg.collision_gain, cfg.dt, a_max=a_max)
         self.row_limits: list[RowLimit] = [
-            lim for lim in (self.collision, *row_limits) if lim is not None]
+            lim for lim in (self.collision, self.obstacle_limit, *row_limits)
+            if lim is not None]
         if self.row_limits and cfg.solver in ("lvi", "rnn"):
             raise SolverError(f"solver {cfg.solver!r} takes no inequality rows (collision "
                               f"avoidance); use --solver proxsuite or daqp")
