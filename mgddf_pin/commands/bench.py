@@ -452,6 +452,96 @@ def format_collision_table(res: dict) -> str:
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------------------------------ scene
+def far_scene(count: int = 20) -> list:
+    """``count`` primitive obstacles about the embedded humanoid (issue 30's cost case): the
+    table of ``robots/table_reach.toml`` (3 cm under the hands: inside ``d_i`` at every step,
+    its rows written, not in the way) and ``count - 1`` others 1.5 to 3 m away (boxes,
+    spheres, capsules, cylinders, a third of them moving at up to 0.2 m/s; seeded)."""
+    from ..step.limits.obstacles import Obstacle
+
+    rng = np.random.default_rng(30)
+    out = [Obstacle("table", "box", [0.8, 1.2, 0.04], [0.72, 0.0, 0.1705])]
+    shapes = [("box", [0.3, 0.2, 0.1]), ("sphere", [0.1]), ("capsule", [0.05, 0.3]),
+              ("cylinder", [0.08, 0.2])]
+    for i in range(count - len(out)):
+        shape, size = shapes[i % 4]
+        u = rng.normal(size=3)
+        p = u / np.linalg.norm(u) * rng.uniform(1.5, 3.0)
+        vel = rng.uniform(-0.2, 0.2, 3).tolist() if i % 3 == 0 else None
+        out.append(Obstacle(f"far_{i}", shape, size, p.tolist(),
+                            rng.uniform(-np.pi, np.pi, 3).tolist(), velocity=vel))
+    return out
+
+
+def run_scene_bench(rounds: int = 3, warmup: int = 200, duration: float = 18.0) -> dict:
+    """Step times of the ball catch without a scene, with the obstacles' rows against
+    :func:`far_scene`'s 20 obstacles (a table under the hands, 19 far: the broad phase skips
+    those without a distance call), and with the scene but ``--obstacles off`` (the rows' cost alone), each
+    with the self-collision rows off and on; ProxSuite and DAQP; interleaved rounds, medians
+    [us], the ratios to the same step without a scene, and what a computed pair costs
+    (``us_per_pair``: the step's extra median over the mean number of pairs coal computed a
+    step)."""
+    from dataclasses import replace
+
+    from ..io.taskfile import load_task
+    from ..model.robot import ROBOTS_DIR
+
+    task = load_task(ROBOTS_DIR / "ball_catch.toml")
+    task.trajectory.duration = float(duration)
+    s = task.setup()
+    scene = far_scene()
+    variants = {}
+    for sv in ("proxsuite", "daqp"):
+        for col in (False, True):
+            cfg = replace(s.config, solver=sv, collision=col)
+            tag = f"{sv}{', self-collision' if col else ''}"
+            variants[f"{tag}: no scene"] = (cfg, ())
+            variants[f"{tag}: 20 obstacles"] = (cfg, scene)
+            variants[f"{tag}: 20 obstacles, rows off"] = (
+                replace(cfg, obstacle_avoidance=False), scene)
+    times: dict[str, list[np.ndarray]] = {k: [] for k in variants}
+    info: dict[str, dict] = {}
+    for _ in range(rounds):
+        for name, (cfg, obstacles) in variants.items():
+            planner = Planner(s.robot, s.goal_lower, s.goal_upper, cfg, obstacles)
+            traj = planner.run(s.path, s.q0, duration=s.duration)
+            times[name].append(traj.step_us[warmup:])
+            m = traj.metrics()
+            info[name] = {"tracking_error_m": m.max_tracking_error_m,
+                          "limit_excess_deg": m.max_limit_excess_deg,
+                          "relaxed": m.relaxed_steps,
+                          "min_obstacle_distance_m": traj.meta.get("min_obstacle_distance_m"),
+                          "pairs_per_step": traj.meta.get("obstacle_pairs_computed", 0)
+                          / max(traj.meta["steps"], 1)}
+    rows = {}
+    for name, ts in times.items():
+        a = np.concatenate(ts)
+        p50, p90 = np.percentile(a, [50, 90])
+        rows[name] = {"median_us": float(p50), "p90_us": float(p90), **info[name]}
+    for name, r in rows.items():
+        base = rows[name.split(":")[0] + ": no scene"]["median_us"]
+        r["over_no_scene"] = r["median_us"] / base
+        pairs = r["pairs_per_step"]
+        r["us_per_pair"] = ((r["median_us"] - base) / pairs if pairs > 0 else None)
+    return {"task": "robots/ball_catch.toml", "obstacles": len(scene), "rounds": rounds,
+            "duration_s": float(duration), "rows": rows}
+
+
+def format_scene_table(res: dict) -> str:
+    lines = [f"task: {res['task']} with {res['obstacles']} obstacles, {res['duration_s']:g} s "
+             f"({res['rounds']} rounds)", "",
+             f"{'step':48s}{'median':>8s}{'p90':>8s}{'ratio':>7s}{'pairs':>7s}{'min dist':>10s}"
+             f"{'relaxed':>8s}",
+             f"{'':48s}{'[us]':>8s}{'[us]':>8s}{'':>7s}{'/step':>7s}{'[mm]':>10s}"]
+    for name, r in res["rows"].items():
+        d = r["min_obstacle_distance_m"]
+        lines.append(f"{name:48s}{r['median_us']:8.1f}{r['p90_us']:8.1f}"
+                     f"{r['over_no_scene']:7.2f}{r['pairs_per_step']:7.2f}"
+                     f"{(d * 1e3 if d is not None else float('nan')):10.2f}{r['relaxed']:8d}")
+    return "\n".join(lines)
+
+
 # ------------------------------------------------------------------------------------ bench
 def machine() -> dict[str, str | int]:
     """CPU model name (``lscpu``) and core count."""
@@ -790,6 +880,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--collision", action="store_true", help="the self-collision table "
                    "instead: robots/hands_cross.toml with our dampers and Pink's "
                    "SelfCollisionBarrier")
+    p.add_argument("--scene", action="store_true", help="the scene table instead: the ball "
+                   "catch with 20 primitive obstacles (a table under the hands, 19 far), rows on / off, against no "
+                   "scene")
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -814,6 +907,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return 0
     steps = int(round(args.duration / dt))
     warmup = min(args.warmup, max(steps - 2, 0))
+    if getattr(args, "scene", False):
+        res = run_scene_bench(args.rounds, warmup, args.duration)
+        print(dumps_json(res) if args.json else format_scene_table(res))
+        return 0
     res = run_bench(args.duration, args.rounds, warmup, pink=not args.no_pink,
                     log=None if args.json else sys.stderr,
                     placo=not getattr(args, "no_placo", False), placo_python=placo_python)

@@ -287,6 +287,7 @@ def obstacle_metrics(ctrl: Controller, Q: np.ndarray, t: np.ndarray) -> dict:
             "min_obstacle_pair": name, "obstacle_pairs": len(scene.pairs),
             "obstacle_active_steps": lim.active_steps if lim is not None else 0,
             "obstacle_verify_rejections": lim.verify_rejections if lim is not None else 0,
+            "obstacle_pairs_computed": lim.pairs_computed if lim is not None else 0,
             "obstacles": [o.describe() for o in scene.obstacles]}
 
 

@@ -155,7 +155,7 @@ class Obstacle:
         if times is not None or positions is not None:
             self._waypoints(times, positions)
         self.position = self.position0.copy()  # the pose now [m], its velocity [m/s]
-        self.velocity = np.zeros(3)
+        self.velocity = np.zeros(3) if self.velocity0 is None else self.velocity0.copy()
         self.external = False  # set_pose was called: the pose is held, the motion dropped
         self.at(0.0)
 
@@ -253,10 +253,14 @@ class Obstacle:
 
     def at(self, t: float) -> None:
         """Move the obstacle to its pose at time ``t`` [s] (``position``, ``velocity``)."""
+        self._t = t
+        if self.velocity0 is not None and not self.external:  # (the common moving case)
+            np.multiply(self.velocity0, t, out=self.position)
+            self.position += self.position0
+            return
         p, v = self.motion(t)
         self.position[...] = p
         self.velocity[...] = v
-        self._t = t
 
     def set_pose(self, T, velocity: Sequence[float] | None = None, t: float | None = None
                  ) -> None:
@@ -367,6 +371,7 @@ class ObstacleScene:
         for g, o in self.pairs:
             gm.addCollisionPair(pin.CollisionPair(int(g), int(G + o)))
         self.geom_model = gm
+        self._views = {}
         self.geom_data = self._data()
         links = [cm.link_names[g] for g in movable]
         self.link_names = links
@@ -388,10 +393,15 @@ class ObstacleScene:
             else:
                 self.sizes[i, 0] = o.radius
         self.o_radius = np.array([o.radius for o in self.obstacles], float)
-        self.positions = np.zeros((O, 3))
-        self.rotations = np.zeros((O, 3, 3))
+        self.positions = np.array([o.position for o in self.obstacles], float).reshape(O, 3)
+        self.rotations = np.array([o.rotation for o in self.obstacles], float).reshape(O, 3, 3)
+        self._movers = {i for i, o in enumerate(self.obstacles) if o.moving}
+        for i, o in enumerate(self.obstacles):  # a fixed obstacle's pose: its placement
+            gm.geometryObjects[G + i].placement = pin.SE3(o.rotation, o.position.copy())
         self.centers = np.zeros((G, 3))
         self.bounds = np.zeros((G, O))
+
+    _views: dict
 
     def _data(self) -> pin.GeometryData:
         gd = pin.GeometryData(self.geom_model)
@@ -400,11 +410,16 @@ class ObstacleScene:
         return gd
 
     def move(self, t: float) -> None:
-        """Every obstacle to its pose at ``t`` [s] (their motions; held after set_pose)."""
+        """Every moving obstacle to its pose at ``t`` [s] (their motions, or ``p + (t -
+        t_set) v`` after set_pose); a fixed one's pose is its model placement."""
+        movers = self._movers
         for i, o in enumerate(self.obstacles):
-            o.at(t)
-            self.positions[i] = o.position
-            self.rotations[i] = o.rotation
+            if o.moving:
+                if i not in movers:  # (set_pose on a fixed one: it moves from now on)
+                    movers.add(i)
+                o.at(t)
+                self.positions[i] = o.position
+                self.rotations[i] = o.rotation
 
     def place(self, data: pin.Data, gd: pin.GeometryData | None = None,
               positions: np.ndarray | None = None) -> None:
@@ -413,12 +428,21 @@ class ObstacleScene:
         robot geometries' origins into ``centers``."""
         gd = gd or self.geom_data
         pin.updateGeometryPlacements(self.robot.model, data, self.geom_model, gd)
-        G = self.robot_geoms
+        views = self._views.get(id(gd))
+        if views is None or views[0] is not gd:  # views of gd's placements, made once
+            G, oMg = self.robot_geoms, gd.oMg
+            views = self._views[id(gd)] = (
+                gd, [oMg[g].translation for g in range(G)],
+                [(oMg[G + i].translation, oMg[G + i].rotation)
+                 for i in range(len(self.obstacles))])
+        _, centers, obstacles = views
         P = self.positions if positions is None else positions
-        for i in range(len(self.obstacles)):
-            gd.oMg[G + i] = pin.SE3(self.rotations[i], P[i])
-        for g in range(G):
-            self.centers[g] = gd.oMg[g].translation
+        R = self.rotations
+        for i in self._movers:  # the fixed ones: their placements in the model
+            tv, rv = obstacles[i]
+            tv[...] = P[i]
+            rv[...] = R[i]
+        self.centers[...] = centers
 
     def broad_phase(self, positions: np.ndarray | None = None) -> np.ndarray:
         """Lower bounds (G, O) [m] of every pair's distance (after :meth:`place`)."""
@@ -500,8 +524,8 @@ class ObstacleLimit:
         O = len(scene.obstacles)
         self._o_now = np.zeros((O, 3))
         self._o_next = np.zeros((O, 3))
-        self._o_rot_next = np.zeros((O, 3, 3))
         self._o_move = np.zeros(O)
+        self._o_dp = np.zeros((O, 3))
         self._qplus, self._step_q = np.zeros(n), np.zeros(n)
         if a_max is not None:
             self._delta = a_max * self.dt
@@ -565,7 +589,8 @@ class ObstacleLimit:
             np.abs(v, out=self._reach)
             self._reach += self._delta
             t_b = float((self._reach / self.a_max).max())
-            g_reach = scene.g_reach @ stopping_distance(self._reach, self.a_max, self.dt)
+            g_reach = np.einsum("ij,j->i", scene.g_reach,
+                                stopping_distance(self._reach, self.a_max, self.dt))
             o_speed = np.array([math.sqrt(_dot(o.velocity, o.velocity))
                                 for o in self.obstacles])
             extra = (g_reach[:, None] + t_b * o_speed[None, :]).ravel()
@@ -672,18 +697,22 @@ class ObstacleLimit:
         self.verify_checks += 1
         scene, dt, d_s = self.scene, self.dt, self.d_s
         t1 = self._t + dt
-        nxt, rot, move = self._o_next, self._o_rot_next, self._o_move
+        nxt, move = self._o_next, self._o_move
         for i, o in enumerate(self.obstacles):
-            p, _v = o.motion(t1)
-            nxt[i] = p
-            rot[i] = o.rotation
-            move[i] = math.sqrt(_dot(p - self._o_now[i], p - self._o_now[i]))
+            if o.moving:
+                nxt[i] = o.motion(t1)[0]
+            else:
+                nxt[i] = o.position
+        np.subtract(nxt, self._o_now, out=self._o_dp)
+        np.sqrt(np.einsum("ij,ij->i", self._o_dp, self._o_dp), out=move)
         step = self._step_q
         np.multiply(qd, dt, out=step)
         qplus = self._qplus
         np.add(q, step, out=qplus)
         np.abs(step, out=step)
-        g_move = scene.g_reach @ step  # (G,)
+        g_move = np.einsum("ij,j->i", scene.g_reach, step)  # (not BLAS: its threads round)
+        if self._lower.min() - g_move.max() - move.max() >= d_s:  # every pair far: done
+            return True
         pg, po = scene.pairs[:, 0], scene.pairs[:, 1]
         bound = self._lower - g_move[pg] - move[po]
         cand = np.flatnonzero(bound < d_s)
@@ -693,10 +722,7 @@ class ObstacleLimit:
         m, vdata, gm, vgd = robot.model, self._vdata, scene.geom_model, self._vgd
         config = robot.configuration(qplus)
         pin.forwardKinematics(m, vdata, config)
-        pin.updateGeometryPlacements(m, vdata, gm, vgd)
-        G = scene.robot_geoms
-        for i in range(len(self.obstacles)):
-            vgd.oMg[G + i] = pin.SE3(rot[i], nxt[i])
+        scene.place(vdata, vgd, nxt)  # the obstacles at t + dt (the rotation held)
         failed = []
         lowest = math.inf
         for k in cand.tolist():
