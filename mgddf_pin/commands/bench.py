@@ -477,9 +477,9 @@ def far_scene(count: int = 20) -> list:
 def run_scene_bench(rounds: int = 3, warmup: int = 200, duration: float = 18.0) -> dict:
     """Step times of the ball catch without a scene, with the obstacles' rows against
     :func:`far_scene`'s 20 obstacles (a table under the hands, 19 far: the broad phase skips
-    those without a distance call), and with the scene but ``--obstacles off`` (the rows' cost alone), each
-    with the self-collision rows off and on; ProxSuite and DAQP; interleaved rounds, medians
-    [us], the ratios to the same step without a scene, and what a computed pair costs
+    those without a distance call), and with the scene but ``--obstacles off`` (the rows'
+    cost alone), each with the self-collision rows off and on; ProxSuite and DAQP;
+    interleaved rounds, medians [us], the ratios to the same step without a scene, and what a computed pair costs
     (``us_per_pair``: the step's extra median over the mean number of pairs coal computed a
     step)."""
     from dataclasses import replace
@@ -881,8 +881,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "instead: robots/hands_cross.toml with our dampers and Pink's "
                    "SelfCollisionBarrier")
     p.add_argument("--scene", action="store_true", help="the scene table instead: the ball "
-                   "catch with 20 primitive obstacles (a table under the hands, 19 far), rows on / off, against no "
-                   "scene")
+                   "catch with 20 primitive obstacles (a table under the hands, 19 far), "
+                   "rows on / off, against no scene")
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:

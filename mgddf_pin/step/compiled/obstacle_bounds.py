@@ -19,8 +19,9 @@ and the kernel writes a lower bound of ``d(c_A, B)`` per obstacle kind (``B`` at
 * 3, anything else (cylinder, mesh): ``B`` lies in its ball of radius ``s0`` about ``p``, so
   ``d(c, B) >= |c - p| - s0`` (the same argument as (1)).
 
-Negative values are kept (a bound only: the pair is then computed). Each is exact or a lower
-bound, so by (1) every entry is ``<= d(A, B)``: a pair the broad phase skips (its bound at or
+Each is exact or a lower bound, so by (1) every entry is ``<= d(A, B)`` (the unsigned
+distance; for a penetrating pair, whose signed distance is negative, the entry is ``<= 0``:
+a point ``x`` of ``A`` in ``B`` has ``d(c_A, B) <= |c_A - x| <= r_A``): a pair the broad phase skips (its bound at or
 above the influence distance) is at least that far, and no pair it skips needs a row.
 ``tests/test_obstacles.py`` checks (1) against coal on random poses (hypothesis).
 """
