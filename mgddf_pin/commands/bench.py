@@ -479,7 +479,8 @@ def run_scene_bench(rounds: int = 3, warmup: int = 200, duration: float = 18.0) 
     :func:`far_scene`'s 20 obstacles (a table under the hands, 19 far: the broad phase skips
     those without a distance call), and with the scene but ``--obstacles off`` (the rows'
     cost alone), each with the self-collision rows off and on; ProxSuite and DAQP;
-    interleaved rounds, medians [us], the ratios to the same step without a scene, and what a computed pair costs
+    interleaved rounds, medians [us], the ratios to the same step without a scene, and what
+    a computed pair costs
     (``us_per_pair``: the step's extra median over the mean number of pairs coal computed a
     step)."""
     from dataclasses import replace

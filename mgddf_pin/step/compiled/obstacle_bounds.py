@@ -2,7 +2,7 @@
 distance from bounding spheres, without a distance call (:mod:`mgddf_pin.step.limits.obstacles`).
 
 **The bound.** A robot geometry ``A`` lies in the ball of radius ``r_A`` [m] about its origin
-``c_A`` (its bounding radius, :func:`mgddf_pin.step.limits.collision._bounding_radius`). The
+``c_A`` (its bounding radius, ``collision._bounding_radius``). The
 distance to a set ``B``, ``x -> d(x, B)``, is 1-Lipschitz, so for every point ``x`` of ``A``
 ``d(x, B) >= d(c_A, B) - |x - c_A| >= d(c_A, B) - r_A``, hence::
 
@@ -21,7 +21,8 @@ and the kernel writes a lower bound of ``d(c_A, B)`` per obstacle kind (``B`` at
 
 Each is exact or a lower bound, so by (1) every entry is ``<= d(A, B)`` (the unsigned
 distance; for a penetrating pair, whose signed distance is negative, the entry is ``<= 0``:
-a point ``x`` of ``A`` in ``B`` has ``d(c_A, B) <= |c_A - x| <= r_A``): a pair the broad phase skips (its bound at or
+a point ``x`` of ``A`` in ``B`` has ``d(c_A, B) <= |c_A - x| <= r_A``): a pair the broad
+phase skips (its bound at or
 above the influence distance) is at least that far, and no pair it skips needs a row.
 ``tests/test_obstacles.py`` checks (1) against coal on random poses (hypothesis).
 """

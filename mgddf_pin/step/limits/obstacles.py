@@ -29,7 +29,7 @@ obstacle coming closer raises ``l``, so the arm gives way before it arrives. The
 ``security_distance``, ``influence_distance``, ``collision_gain``).
 
 **Braking rows** (acceleration limits): the self-collision braking row
-(:meth:`CollisionLimit._braking_row`, reused) with the room shortened by the distance the
+(``CollisionLimit._braking_row``, reused) with the room shortened by the distance the
 obstacle closes over the braking time ``T_b``: ``gap = d - d_s - r - T_b max(-n^T v_o, 0)``.
 For a fixed obstacle that is the self-collision row and its first-order proof; a moving one
 has no such proof (an obstacle faster than the arms can retreat cannot be escaped), and what
@@ -117,7 +117,7 @@ def _rotation(rpy: np.ndarray) -> np.ndarray:
 
 
 class Obstacle:
-    """One obstacle of the scene (module doc): ``shape`` one of :data:`SHAPES`, ``size`` [m]
+    """One obstacle of the scene (module doc): ``shape`` one of ``SHAPES``, ``size`` [m]
     (box: full extents ``[x, y, z]``; sphere: ``[radius]``; capsule, cylinder: ``[radius,
     length]``; mesh: an optional scale), ``position`` [m] and ``rpy`` [rad] in the robot's root
     frame; a motion: ``velocity`` [m/s], or ``times`` [s] (strictly increasing, >= 0) with
@@ -479,7 +479,7 @@ class ObstacleLimit:
 
     scene: the :class:`ObstacleScene`; security, influence, gain, dt, a_max: as
     :class:`~mgddf_pin.step.limits.collision.CollisionLimit`; max_rows: rows in all (default
-    :data:`MAX_ROWS`, :data:`VERIFY_ROWS` of them kept for :meth:`verify`).
+    ``MAX_ROWS`` (16), ``VERIFY_ROWS`` (4) of them kept for :meth:`verify`).
 
     Records per run: ``active_steps`` (steps with a row), ``max_active`` (most pairs needing a
     row at once), ``min_distance`` [m] (over the pairs computed), ``braking_steps``,
