@@ -54,6 +54,34 @@ def test_shipped_scene_keeps_security_distance(name):
     assert off.meta["obstacle_active_steps"] == 0 and off.metrics().max_tracking_error_m < 1e-5
 
 
+@pytest.mark.parametrize("accel", [20.0, 5.0])
+def test_moving_obstacle_under_acceleration_limits(accel):
+    """Under acceleration limits the arm starts retreating early enough (the damper's
+    distance less what the obstacle closes while the arm speeds up): d_s kept, no conflict,
+    no acceleration or URDF limit crossed."""
+    task = load_task(ROBOTS_DIR / "moving_obstacle.toml")
+    cfg = replace(task.planner_config(), accel_max=accel, solver="daqp")
+    traj = plan_task(task, cfg, check_reach=False)[1]
+    m = traj.metrics()
+    assert traj.meta["min_obstacle_distance_m"] >= D_S - TOL
+    assert traj.meta["limit_conflicts"] == 0
+    assert m.max_limit_excess_deg == 0.0 and m.max_accel_excess < 1e-9
+
+
+def test_obstacle_rows_deterministic():
+    """Two controllers in one process, DAQP, the same moving obstacle: bit for bit."""
+    s = _setup()
+    runs = []
+    for _ in range(2):
+        ob = Obstacle("ball", "sphere", [0.06], [0.9, -0.15, 0.31], velocity=[-0.6, 0, 0])
+        cfg = replace(s.config, solver="daqp", accel_max=30.0)
+        traj = Planner(s.robot, s.goal_lower, s.goal_upper, cfg, [ob]).run(
+            s.path, s.q0, duration=1.2)
+        assert traj.meta["obstacle_active_steps"] > 0
+        runs.append(traj.q)
+    assert np.array_equal(runs[0], runs[1])
+
+
 def test_moving_obstacle_tracking_back_after_it_passed():
     """The sphere has passed by t = 10 s: after 11 s the hands track as without it."""
     on = _run("moving_obstacle", True)

@@ -43,7 +43,9 @@ def _cmd_export(args: argparse.Namespace) -> int:
     span = float(s.t[-1] - s.t[0])
     what = (f"{s.count} rows" if fmt == "csv" else
             f"{JOINT_STATES_TOPIC} {s.count}, {TRAJECTORY_TOPIC} 1 ({s.count} points), "
-            f"{len(HAND_TOPICS)} hand topics {s.count} each")
+            f"{len(HAND_TOPICS)} hand topics {s.count} each"
+            + (f", /obstacles {s.count} ({len(s.obstacles)} markers each)"
+               if s.obstacles else ""))
     print(f"wrote {out}: {kind}, {s.count} samples of {len(s.names)} joints over {span:g} s; "
           f"{what}; {_size(out) / 1e6:.2f} MB")
     return 0

@@ -25,8 +25,13 @@ The HTML page is built without a Meshcat server: the commands are recorded in me
 packed into meshcat's own viewer page (:func:`write_html`). The page plays when it loads and has
 meshcat's animation controls (play, pause, time scrubber, speed); the URL parameter ``?t=SEC``
 pauses it at ``SEC`` seconds, ``&gui=0`` hides the controls and ``&hide=ball,paths`` hides
-scene parts (``robot``, ``ball``, ``paths``, ``limits``, ``axes``, ``closest``); the tests
-take screenshots this way.
+scene parts (``robot``, ``ball``, ``paths``, ``limits``, ``axes``, ``closest``,
+``obstacles``); the tests take screenshots this way.
+
+The scene: a record with obstacles (``meta["obstacles"]``, the task's ``[[obstacle]]`` and
+``[scene]``) draws each one (translucent brown; a capsule as a cylinder with two spheres, a
+mesh from its file) at its pose at each frame's time, its motion replayed
+(:func:`~mgddf_pin.step.limits.obstacles.poses_at`).
 
 The nearest collision pair: when the robot has collision geometry (the pairs
 :class:`~mgddf_pin.step.limits.collision.CollisionModel` checks, the ones
@@ -72,6 +77,7 @@ from .cliargs import number, positive
 NEAR_FRACTION = 0.10       # nearness starts at this fraction of the joint range from a limit
 BALL_MARGIN = 0.03         # [m] ball diameter = hand distance - this
 BALL_COLOR = 0xF28C28
+OBSTACLE_COLOR = 0x4F6D7A  # the scene's obstacles
 DESIRED_COLOR = 0x10A010
 ACTUAL_COLOR = 0x1040FF
 RED = np.array([1.0, 0.0, 0.0])
@@ -322,6 +328,8 @@ class _Scene:
         if self.ball:
             vis["ball"].set_object(mg.Sphere(0.5), mg.MeshLambertMaterial(
                 color=BALL_COLOR, transparent=True, opacity=0.4))
+        self.obstacles = list(traj.meta.get("obstacles") or [])
+        self._add_obstacles(mg)
         pdes = traj.p_des[:: max(1, len(traj.t) // 600)]
         for h, name in enumerate(("left", "right")):
             pts = np.vstack([pdes[:, h], traj.p_des[-1:, h]]).T.astype(np.float32)
@@ -351,6 +359,60 @@ class _Scene:
                 vis[f"closest/{side}"].set_object(mg.Sphere(CLOSEST_DOT / 2), material)
             vis["closest/segment"].set_object(mg.Cylinder(1.0, CLOSEST_LINE / 2), material)
         self._set_camera()
+
+    def _add_obstacles(self, mg) -> None:
+        """The scene's obstacles as meshcat nodes ``obstacles/<name>`` (module doc)."""
+        material = mg.MeshLambertMaterial(color=OBSTACLE_COLOR, transparent=True, opacity=0.5)
+        up = np.eye(4)  # meshcat's cylinders stand along y, coal's along z
+        up[:3, :3] = pin.rpy.rpyToMatrix(np.pi / 2, 0.0, 0.0)
+        for d in self.obstacles:
+            node = self.vis[f"obstacles/{d['name']}"]
+            size = [float(v) for v in d["size"]]
+            shape = d["shape"]
+            if shape == "box":
+                node["shape"].set_object(mg.Box(size), material)
+            elif shape == "sphere":
+                node["shape"].set_object(mg.Sphere(size[0]), material)
+            elif shape in ("cylinder", "capsule"):
+                node["shape"].set_object(mg.Cylinder(size[1], size[0]), material)
+                node["shape"].set_transform(up)
+                if shape == "capsule":
+                    for end, z in (("cap_a", size[1] / 2), ("cap_b", -size[1] / 2)):
+                        node[end].set_object(mg.Sphere(size[0]), material)
+                        node[end].set_transform(_translation(np.array([0.0, 0.0, z])))
+            else:
+                path = str(d.get("file", ""))
+                kind = {".stl": mg.StlMeshGeometry, ".obj": mg.ObjMeshGeometry,
+                        ".dae": mg.DaeMeshGeometry}.get(Path(path).suffix.lower())
+                if kind is None or not Path(path).is_file():
+                    continue  # (a mesh file gone since the run: not drawn)
+                node["shape"].set_object(kind.from_file(path), material)
+                T = np.eye(4)
+                T[:3, :3] = np.diag(size)
+                node["shape"].set_transform(T)
+        if self.obstacles:
+            self.obstacle_R = [pin.rpy.rpyToMatrix(*(float(v) for v in d.get("rpy", [0, 0, 0])))
+                               for d in self.obstacles]
+            self.show_obstacles(self.vis, float(self.traj.t[0]))
+
+    def obstacle_poses(self, t: float) -> list[tuple[str, np.ndarray]]:
+        """``(node, T (4, 4))`` of every obstacle at time ``t`` [s]."""
+        from ..step.limits.obstacles import poses_at
+
+        P = poses_at(self.obstacles, np.array([t]))[0]
+        out = []
+        for d, R, p in zip(self.obstacles, self.obstacle_R, P, strict=True):
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, p
+            out.append((f"obstacles/{d['name']}", T))
+        return out
+
+    def show_obstacles(self, vis, t: float, moving_only: bool = False) -> None:
+        """Place the obstacles at time ``t`` [s] in ``vis`` (a viewer or an animation
+        frame)."""
+        for d, (node, T) in zip(self.obstacles, self.obstacle_poses(t), strict=True):
+            if not moving_only or "velocity" in d or "times" in d:
+                vis[node].set_transform(T)
 
     def _convert_meshes(self, budget: float) -> dict[int, np.ndarray]:
         """Replace mesh-file visuals by indexed float32 triangle meshes (geometry id -> rgba).
@@ -607,6 +669,8 @@ def write_html(robot: DualArm, traj: Trajectory, path: str | Path, fps: float = 
                     frame[f"limits/{robot.joint_names[i]}"].set_transform(_translation(jp[i]))
                     frame[f"limits/{robot.joint_names[i]}"].set_property(
                         "scale", "vector3", [max(s, 1e-3)] * 3)
+            if scene.obstacles:
+                scene.show_obstacles(frame, float(traj.t[idx[f]]), moving_only=True)
             if scene.ball:
                 c, dia = ball(p_act[f])
                 frame["ball"].set_transform(_translation(c))
@@ -785,6 +849,8 @@ def _show(scene: _Scene, k: int, shown: dict[str, tuple]) -> None:
             T = _translation(jp[i])
             T[:3, :3] *= s
             vis[f"limits/{scene.robot.joint_names[i]}"].set_transform(T)
+    if scene.obstacles:
+        scene.show_obstacles(vis, float(traj.t[k]), moving_only=True)
     if scene.ball:
         c, dia = ball(traj.p_act[k])
         T = _translation(c)

@@ -25,6 +25,13 @@ Topics of ``mcap`` and ``bag`` (ROS 2 Humble message definitions, rosbag2 metada
 - ``/left_hand/desired``, ``/left_hand/actual``, ``/right_hand/desired``,
   ``/right_hand/actual`` (``geometry_msgs/msg/PointStamped``, ``frame_id`` "world"): the hands'
   desired and actual positions ``p_des``, ``p_act`` [m], one message per sample.
+- ``/obstacles`` (``visualization_msgs/msg/MarkerArray``, ``frame_id`` "world"; only for a
+  record with a scene, ``meta["obstacles"]``): one message per sample, one marker per obstacle
+  (``ns`` "obstacles", ``id`` its index, ``text`` its name) at its pose at the sample's time
+  (its motion replayed: :func:`~mgddf_pin.step.limits.obstacles.poses_at`): a box as
+  ``CUBE`` (scale: full extents [m]), a sphere as ``SPHERE`` (scale: the diameter), a
+  cylinder or capsule as ``CYLINDER`` (diameter, diameter, length; a capsule's length with
+  its caps), a mesh as ``MESH_RESOURCE`` (``file://`` its path, scale its scale).
 
 Times: the header stamp of the message of sample ``k`` is ``start_time + t_k``, in integer
 nanoseconds (``round(t_k * 1e9)`` plus the start time, which is converted exactly from its
@@ -61,7 +68,7 @@ import shutil
 import tempfile
 import zipfile
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -81,6 +88,7 @@ BAG_VERSION = 8                      # rosbag2 metadata version written (8: ROS 
 WORLD_FRAME = "world"
 JOINT_STATES_TOPIC = "/joint_states"
 TRAJECTORY_TOPIC = "/joint_trajectory"
+OBSTACLES_TOPIC = "/obstacles"
 # topic, record field, hand index (0 left, 1 right)
 HAND_TOPICS = (("/left_hand/desired", "p_des", 0), ("/left_hand/actual", "p_act", 0),
                ("/right_hand/desired", "p_des", 1), ("/right_hand/actual", "p_act", 1))
@@ -109,6 +117,8 @@ class ExportSamples:
     p_des: np.ndarray
     p_act: np.ndarray
     robot_name: str = ""
+    obstacles: list = field(default_factory=list)  # meta["obstacles"] (describe() dicts)
+    obstacle_positions: np.ndarray | None = None  # (S, O, 3) [m] at the samples' times
 
     @property
     def count(self) -> int:
@@ -232,7 +242,19 @@ def export_samples(traj: Trajectory, rate: float | None = None,
     if stamp.min() < 0 or stamp.max() >= _MAX_STAMP_NS:
         raise ExportError(f"start time {start_time} s + the record's times give stamps outside "
                           f"[0, 2^31) s; give a start time that keeps them inside")
+    meta = traj.meta if isinstance(traj.meta, dict) else {}
+    obstacles = list(meta.get("obstacles") or [])
+    positions = None
+    if obstacles:
+        from ..step.limits.obstacles import poses_at
+
+        try:
+            positions = poses_at(obstacles, t[idx])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ExportError(f"the record's obstacles cannot be read ({exc}); the record is "
+                              f"malformed") from None
     return ExportSamples(
+        obstacles=obstacles, obstacle_positions=positions,
         names=names, index=idx, t=t[idx], stamp_ns=stamp, q=np.ascontiguousarray(q[idx]),
         qd=np.ascontiguousarray(qd_full[idx]),
         qdd=None if qdd_full is None else np.ascontiguousarray(qdd_full[idx]),
@@ -403,9 +425,64 @@ def _write_ros(s: ExportSamples, bag: Path, storage: str, fmt: str) -> None:
                     msg = PointStamped(header=Header(stamp=stamp(ns), frame_id=WORLD_FRAME),
                                        point=GPoint(x=x, y=y, z=z))
                     w.write(conn, ns, ts.serialize_cdr(msg, PointStamped.__msgtype__))
+            if s.obstacles:
+                _write_obstacles(w, ts, s, stamp)
     except WriterError as exc:
         raise ExportError(f"rosbags cannot write {str(bag)!r} ({_first_line(exc)}); choose "
                           f"another --out") from exc
+
+
+def _write_obstacles(w: Any, ts: Any, s: ExportSamples, stamp: Any) -> None:
+    """The ``/obstacles`` MarkerArray messages of ``s`` (module doc) into the writer ``w``."""
+    T = ts.types
+    Marker = T["visualization_msgs/msg/Marker"]
+    MarkerArray = T["visualization_msgs/msg/MarkerArray"]
+    Header, Pose = T["std_msgs/msg/Header"], T["geometry_msgs/msg/Pose"]
+    GPoint, Quat = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
+    Vector3, Color = T["geometry_msgs/msg/Vector3"], T["std_msgs/msg/ColorRGBA"]
+    Duration = T["builtin_interfaces/msg/Duration"]
+    MeshFile = T["visualization_msgs/msg/MeshFile"]
+    Image = T["sensor_msgs/msg/CompressedImage"]
+    import pinocchio as pin
+
+    fixed = []
+    for d in s.obstacles:
+        size = [float(v) for v in d["size"]]
+        shape = d["shape"]
+        if shape == "box":
+            kind, scale = Marker.CUBE, size
+        elif shape == "sphere":
+            kind, scale = Marker.SPHERE, [2 * size[0]] * 3
+        elif shape in ("cylinder", "capsule"):
+            cap = 2 * size[0] if shape == "capsule" else 0.0
+            kind, scale = Marker.CYLINDER, [2 * size[0], 2 * size[0], size[1] + cap]
+        else:
+            kind, scale = Marker.MESH_RESOURCE, size
+        R = pin.rpy.rpyToMatrix(*(float(v) for v in d.get("rpy", [0.0, 0.0, 0.0])))
+        x, y, z, w_ = pin.Quaternion(R).coeffs().tolist()
+        fixed.append((kind, Vector3(x=scale[0], y=scale[1], z=scale[2]),
+                      Quat(x=x, y=y, z=z, w=w_), d["name"],
+                      f"file://{d['file']}" if d.get("file") else ""))
+    conn = w.add_connection(OBSTACLES_TOPIC, MarkerArray.__msgtype__, typestore=ts)
+    color = Color(r=0.6, g=0.5, b=0.4, a=0.6)
+    zero = Duration(sec=0, nanosec=0)
+    for k in range(s.count):
+        ns = int(s.stamp_ns[k])
+        head = Header(stamp=stamp(ns), frame_id=WORLD_FRAME)
+        markers = []
+        for o, (kind, scale, quat, name, mesh) in enumerate(fixed):
+            px, py, pz = (float(v) for v in s.obstacle_positions[k, o])
+            markers.append(Marker(
+                header=head, ns="obstacles", id=o, type=kind, action=Marker.ADD,
+                pose=Pose(position=GPoint(x=px, y=py, z=pz), orientation=quat), scale=scale,
+                color=color, lifetime=zero, frame_locked=False, points=[], colors=[],
+                texture_resource="", texture=Image(header=head, format="",
+                                                   data=np.zeros(0, np.uint8)),
+                uv_coordinates=[], text=name, mesh_resource=mesh,
+                mesh_file=MeshFile(filename="", data=np.zeros(0, np.uint8)),
+                mesh_use_embedded_materials=False))
+        msg = MarkerArray(markers=markers)
+        w.write(conn, ns, ts.serialize_cdr(msg, MarkerArray.__msgtype__))
 
 
 # --------------------------------------------------------------------------- output files

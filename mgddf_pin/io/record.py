@@ -299,6 +299,9 @@ def summary(traj: Trajectory) -> dict:
                                              "obstacle_pairs", "obstacle_active_steps",
                                              "obstacle_verify_rejections",
                                              "obstacle_avoidance")})
+        for k in ("robot_scene_contacts", "robot_scene_contact_steps", "robot_scene_depth_m"):
+            if k in meta:  # mgddf sim: MuJoCo's robot-scene contacts (goal 0)
+                out[k] = meta[k]
         gave = meta.get("limits_gave_way") or {}
         out["obstacle_conflicts"] = int(gave.get("obstacles", 0))
     d, d_s = meta.get("min_collision_distance_m"), meta.get("security_distance")

@@ -54,11 +54,13 @@ import time
 import warnings
 import xml.etree.ElementTree as ET
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from ..checks.counts import MAX_PHYSICS_STEPS, MAX_SUBSTEPS, check_count
 from ..exceptions import JointError, MGDDFError, ParameterError, RobotModelError
@@ -68,7 +70,8 @@ from ..maths.bounds import gesture_band
 from ..model.robot import DualArm, _close
 from ..step.config import PlannerConfig
 from ..step.controller import Controller
-from .planner import BIG_LIMIT, Planner, collision_metrics
+from ..step.limits.obstacles import Obstacle
+from .planner import BIG_LIMIT, Planner, collision_metrics, obstacle_metrics
 
 # Tolerances of the exit code's limit check on the simulated state (cliargs.limit_exit). Measured
 # on the clean runs (robots/ball_catch.toml 18 s, robots/hands_cross.toml): the executed
@@ -236,7 +239,8 @@ class SimModel:
     ``robot.joint_names``) in ``qpos`` / ``qvel``. actuators: (n,) actuator ids. kp [N m/rad],
     kv [N m s/rad]: (n,) servo gains. force_limit: (n,) actuator force limits [N m].
     armature [kg m^2], damping [N m s/rad]: (n,) the values set. locked: locked joint -> value
-    it was fixed at [rad or m].
+    it was fixed at [rad or m]. scene_mocap, scene_geoms: the obstacles' mocap ids and geom ids
+    (empty without a scene).
     """
 
     model: Any
@@ -250,6 +254,8 @@ class SimModel:
     armature: np.ndarray
     damping: np.ndarray
     locked: dict[str, float] = field(default_factory=dict)
+    scene_mocap: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    scene_geoms: frozenset = frozenset()
 
     def set_state(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
         """Arm posture ``q`` [rad] and velocity ``qd`` [rad/s] (default 0); forward kinematics."""
@@ -345,8 +351,14 @@ def _fix_joint(mujoco: Any, spec: Any, joint: Any, value: float) -> None:
 
 
 def build_model(robot: DualArm, sim: SimConfig | None = None, force_scale: float = 1.0,
-                q0: np.ndarray | None = None) -> SimModel:
+                q0: np.ndarray | None = None, obstacles: Sequence[Obstacle] = ()) -> SimModel:
     """The MuJoCo model of ``robot`` (see the module doc) at posture ``q0`` [rad].
+
+    ``obstacles``: the scene (:class:`~mgddf_pin.step.limits.obstacles.Obstacle`), each a mocap
+    body in the world with its shape (a mesh as its convex hull's vertices), at its pose at
+    t = 0, colliding with the robot's geometry (contact bits: the robot's geoms ``contype``
+    2, the scene's ``conaffinity`` 2; robot-robot contacts stay as ``sim.contacts`` says);
+    ``SimModel.scene_geoms`` their geom ids, ``scene_mocap`` their mocap ids.
 
     ``q0`` (default: ``robot.start_posture()``) is where the servo gains are computed from
     the joint-space inertia and where MuJoCo's and Pinocchio's kinematics are compared
@@ -368,8 +380,12 @@ def build_model(robot: DualArm, sim: SimConfig | None = None, force_scale: float
     spec.option.timestep = sim.timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.gravity = [0.0, 0.0, -9.81]
-    if not sim.contacts:
+    if not sim.contacts and not obstacles:
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    if obstacles:  # robot-scene contacts on; robot-robot ones only with sim.contacts
+        for g in spec.geoms:
+            g.contype, g.conaffinity = (3, 1) if sim.contacts else (2, 0)
+        _add_obstacles(mujoco, spec, obstacles)
     joints = {j.name: j for j in spec.joints}
     missing = [n for n in robot.joint_names if n not in joints]
     if missing:
@@ -427,6 +443,7 @@ def build_model(robot: DualArm, sim: SimConfig | None = None, force_scale: float
     model = _compile(spec, robot)
     jid = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.joint_names]
     qadr = np.array([model.jnt_qposadr[j] for j in jid])
+    scene_bodies = {f"obstacle:{o.name}" for o in obstacles}
     if sim.contacts:  # body pairs that already touch at q0 are excluded (overlapping shapes)
         data = mujoco.MjData(model)
         data.qpos[qadr] = q0
@@ -434,6 +451,7 @@ def build_model(robot: DualArm, sim: SimConfig | None = None, force_scale: float
         pairs = {tuple(sorted((model.body(model.geom_bodyid[c.geom1]).name,
                                model.body(model.geom_bodyid[c.geom2]).name)))
                  for c in data.contact[:data.ncon]}
+        pairs = {p for p in pairs if not set(p) & scene_bodies}  # (the scene's: counted)
         for a, b in sorted(pairs):
             spec.add_exclude(bodyname1=a, bodyname2=b)
         if pairs:
@@ -444,6 +462,11 @@ def build_model(robot: DualArm, sim: SimConfig | None = None, force_scale: float
                     for n in robot.joint_names])
     sm = SimModel(model, data, qadr, dadr, act, np.zeros(robot.n), np.zeros(robot.n), limit,
                   armature, damping, locked)
+    bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b)
+              for b in (f"obstacle:{o.name}" for o in obstacles)]
+    sm.scene_mocap = np.array([model.body_mocapid[b] for b in bodies], int)
+    sm.scene_geoms = frozenset(int(g) for g in range(model.ngeom)
+                               if int(model.geom_bodyid[g]) in set(bodies))
     sm.set_state(q0)
     M = _full_inertia(mujoco, model, data)
     inertia = M[dadr, dadr]
@@ -455,6 +478,34 @@ def build_model(robot: DualArm, sim: SimConfig | None = None, force_scale: float
     model.actuator_biasprm[act, 2] = -sm.kv
     _check_kinematics(mujoco, robot, sm, q0)
     return sm
+
+
+def _add_obstacles(mujoco: Any, spec: Any, obstacles: Sequence[Obstacle]) -> None:
+    """Each obstacle as a mocap body with its geometry (build_model's doc)."""
+    types = mujoco.mjtGeom
+    for o in obstacles:
+        body = spec.worldbody.add_body()
+        body.name = f"obstacle:{o.name}"
+        body.mocap = True
+        body.pos = o.position.tolist()
+        body.quat = pin.Quaternion(o.rotation).coeffs()[[3, 0, 1, 2]].tolist()
+        g = body.add_geom()
+        g.name = f"obstacle:{o.name}"
+        s = o.size
+        if o.shape == "box":
+            g.type, g.size = types.mjGEOM_BOX, (s / 2).tolist()
+        elif o.shape == "sphere":
+            g.type, g.size = types.mjGEOM_SPHERE, [s[0], 0.0, 0.0]
+        elif o.shape in ("capsule", "cylinder"):
+            g.type = types.mjGEOM_CAPSULE if o.shape == "capsule" else types.mjGEOM_CYLINDER
+            g.size = [s[0], s[1] / 2, 0.0]
+        else:  # a mesh: the vertices of coal's convex hull (MuJoCo hulls them again)
+            mesh = spec.add_mesh()
+            mesh.name = f"obstacle:{o.name}"
+            mesh.uservert = np.asarray(o.geometry.points()).ravel().tolist()
+            g.type, g.meshname = types.mjGEOM_MESH, mesh.name
+        g.contype, g.conaffinity = 0, 2
+        g.rgba = [0.6, 0.5, 0.4, 0.6]
 
 
 def _compile(spec: Any, robot: DualArm) -> Any:
@@ -635,8 +686,13 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
                              f"{_close(p.joint, robot.joint_names, 'arm joints')}")
     if check_reach:  # as Task.plan: one ReachWarning line if part of the path is out of reach
         task.check_reach(setup)
-    ctrl = Controller(robot, gl, gu, cfg, duration=T_d)
-    sm = build_model(robot, sim, faults.force_scale, q0)
+    ctrl = Controller(robot, gl, gu, cfg, duration=T_d, obstacles=setup.obstacles)
+    scene = ctrl.scene.obstacles if ctrl.scene is not None else []
+    sm = build_model(robot, sim, faults.force_scale, q0, scene)
+    scene_geoms, mocap = sm.scene_geoms, sm.scene_mocap
+    moving = [(int(mocap[i]), o) for i, o in enumerate(scene) if o.moving]
+    scene_contacts = scene_contact_steps = 0
+    deepest = 0.0  # [m] the deepest robot-scene penetration MuJoCo reported
     _warn_pushes(faults, robot, sm)
     # ---- the loop
     n, dt, h = robot.n, cfg.dt, sim.timestep
@@ -710,7 +766,17 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
                     if t_on <= ts + 1e-12 < t_off:
                         data.qfrc_applied[dof] += torque
             data.ctrl[act] = q_ref + ratio * v_cmd
+            for m_id, o in moving:  # the obstacles' own motions (the controller's copies)
+                data.mocap_pos[m_id] = o.motion(ts)[0]
             mj_step(model, data)
+            if scene_geoms and data.ncon:  # robot-scene contacts of this physics step
+                hit = 0
+                for c in data.contact[:data.ncon]:
+                    if c.geom1 in scene_geoms or c.geom2 in scene_geoms:
+                        hit += 1
+                        deepest = min(deepest, float(c.dist))
+                scene_contacts += hit
+                scene_contact_steps += hit > 0
             q_ref += h * v_cmd
             over = np.abs(data.qvel[dadr]) - qd_max
             ve = float(over.max())
@@ -736,6 +802,11 @@ def simulate(task: Task, config: PlannerConfig | None = None, sim: SimConfig | N
     band = gesture_band(t_all, robot.q_min, robot.q_max, gl, gu, cfg.bounds.tau(T_d),
                         cfg.bounds.rho)
     collision = collision_metrics(robot, cfg, ctrl, Q, q0, t_all)
+    collision.update(obstacle_metrics(ctrl, Q, t_all))
+    if ctrl.scene is not None:
+        collision.update(robot_scene_contacts=scene_contacts,
+                         robot_scene_contact_steps=scene_contact_steps,
+                         robot_scene_depth_m=max(-deepest, 0.0))
     sim_meta = {**asdict(sim), **asdict(faults), "substeps": sub,
                 "kp": sm.kp.tolist(), "kv": sm.kv.tolist(), "force_limit": flim.tolist(),
                 "mujoco": mujoco.__version__}

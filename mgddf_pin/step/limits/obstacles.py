@@ -34,6 +34,16 @@ obstacle closes over the braking time ``T_b``: ``gap = d - d_s - r - T_b max(-n^
 For a fixed obstacle that is the self-collision row and its first-order proof; a moving one
 has no such proof (an obstacle faster than the arms can retreat cannot be escaped), and what
 the rows cannot keep is caught by :meth:`ObstacleLimit.verify` and counted as a conflict.
+An obstacle coming closer (``n^T v_o > 0``) needs the arm to *retreat*, which takes time under
+acceleration limits: the pair's distance can change its rate by at most ``a_d = sum_i |g_i|
+a_i`` [m/s^2], so the arm needs ``(n^T v_o)^2 / (2 a_d)`` [m] of the gap to reach the
+obstacle's speed; its damper row is written with ``d - (n^T v_o)^2 / (2 a_d)`` in place of
+``d`` (the obstacle is met earlier), its pairs are computed ``ANTICIPATION`` (0.25 s) of the
+obstacle's speed beyond ``d_i``, and its lower bound is capped at half of what the
+acceleration box can push the pair apart (``g qd_(k-1) + |g| delta / 2``) instead of the
+braking command's rate (braking does not retreat). Measured on
+``robots/moving_obstacle.toml`` with DAQP: ``--accel-max 20`` keeps 12.8 mm, ``--accel-max
+5`` 16.2 mm, no conflict (without this: 293 conflict steps, -26 mm).
 
 **The guarantee** (:meth:`ObstacleLimit.verify`), as for the self-collision pairs. Write
 ``O(t)`` for the obstacles' poses at time ``t`` (their motions, or the pose and velocity of the
@@ -100,6 +110,8 @@ SIZES = {"box": "[x, y, z] full extents", "sphere": "[radius]",
          "mesh": "[scale] or [sx, sy, sz] (optional, default 1)"}
 MAX_ROWS = 16  # rows of the obstacle limit: dampers, braking rows and VERIFY_ROWS
 VERIFY_ROWS = 4  # rows kept free for ObstacleLimit.verify's corrective rows
+ANTICIPATION = 0.25  # [s] with acceleration limits a moving obstacle's pairs are computed
+#                      this long before it can reach d_i at its speed
 _KIND = {"sphere": 0, "box": 1, "capsule": 2}  # the broad phase's exact kinds (else 3: ball)
 
 
@@ -593,7 +605,7 @@ class ObstacleLimit:
                                 stopping_distance(self._reach, self.a_max, self.dt))
             o_speed = np.array([math.sqrt(_dot(o.velocity, o.velocity))
                                 for o in self.obstacles])
-            extra = (g_reach[:, None] + t_b * o_speed[None, :]).ravel()
+            extra = (g_reach[:, None] + (t_b + ANTICIPATION) * o_speed[None, :]).ravel()
             vs = self._vstar
             np.abs(v, out=vs)
             vs -= self._delta
@@ -643,8 +655,15 @@ class ObstacleLimit:
                 break
             g = self._gradient(data, jt, res, k, d)
             nv = self._normal_velocity(k, res)
-            if d < d_i:
-                wanted.append((0, k, d, g.copy(), nv))
+            d_eff = d
+            if nv > 0.0 and self.a_max is not None:  # an obstacle coming: the distance it
+                # closes while the arm speeds up to retreat at nv (module doc); a_d = 0: the
+                # arm cannot move the pair (a zero gradient), nothing to anticipate
+                a_d = _dot(np.abs(g), self.a_max)
+                if a_d > 1e-12:
+                    d_eff = d - nv * nv / (2.0 * a_d)
+            if d_eff < d_i:
+                wanted.append((0, k, d_eff, g.copy(), nv))
             if self.a_max is not None and (d >= d_s or k not in self._started_inside):
                 gap = d - d_s - BRAKING_RESERVE - t_b * max(nv, 0.0)
                 b = self._braking_row(g, gap)
@@ -671,7 +690,10 @@ class ObstacleLimit:
                     lb = nv - self.xi / (d_i - d_s) * (d - d_s - self._aim)
                     if d >= d_s:
                         self._started_inside.discard(k)
-                if self.a_max is not None:  # never more than the braking command gives
+                if self.a_max is not None and nv > 0.0:  # retreat: at most half of what
+                    # the acceleration box can push the pair apart
+                    lb = min(lb, _dot(x, self._qd_prev) + 0.5 * _dot(np.abs(x), self._delta))
+                elif self.a_max is not None:  # never more than the braking command gives
                     rate = _dot(x, self._vstar) - nv
                     lb = min(lb, _dot(x, self._vstar) - self._room(d, rate))
                 l[r] = lb
