@@ -453,15 +453,16 @@ def format_collision_table(res: dict) -> str:
 
 
 # ------------------------------------------------------------------------------------ scene
-def far_scene(count: int = 20) -> list:
+def far_scene(count: int = 20, table: bool = True) -> list:
     """``count`` primitive obstacles about the embedded humanoid (issue 30's cost case): the
     table of ``robots/table_reach.toml`` (3 cm under the hands: inside ``d_i`` at every step,
-    its rows written, not in the way) and ``count - 1`` others 1.5 to 3 m away (boxes,
-    spheres, capsules, cylinders, a third of them moving at up to 0.2 m/s; seeded)."""
+    its rows written, not in the way; left out with ``table=False``) and the others 1.5 to
+    3 m away (boxes, spheres, capsules, cylinders, a third of them moving at up to 0.2 m/s;
+    seeded)."""
     from ..step.limits.obstacles import Obstacle
 
     rng = np.random.default_rng(30)
-    out = [Obstacle("table", "box", [0.8, 1.2, 0.04], [0.72, 0.0, 0.1705])]
+    out = [Obstacle("table", "box", [0.8, 1.2, 0.04], [0.72, 0.0, 0.1705])] if table else []
     shapes = [("box", [0.3, 0.2, 0.1]), ("sphere", [0.1]), ("capsule", [0.05, 0.3]),
               ("cylinder", [0.08, 0.2])]
     for i in range(count - len(out)):
@@ -491,13 +492,14 @@ def run_scene_bench(rounds: int = 3, warmup: int = 200, duration: float = 18.0) 
     task = load_task(ROBOTS_DIR / "ball_catch.toml")
     task.trajectory.duration = float(duration)
     s = task.setup()
-    scene = far_scene()
+    scene, far = far_scene(), far_scene(table=False)
     variants = {}
     for sv in ("proxsuite", "daqp"):
         for col in (False, True):
             cfg = replace(s.config, solver=sv, collision=col)
             tag = f"{sv}{', self-collision' if col else ''}"
             variants[f"{tag}: no scene"] = (cfg, ())
+            variants[f"{tag}: 20 far obstacles"] = (cfg, far)
             variants[f"{tag}: 20 obstacles"] = (cfg, scene)
             variants[f"{tag}: 20 obstacles, rows off"] = (
                 replace(cfg, obstacle_avoidance=False), scene)

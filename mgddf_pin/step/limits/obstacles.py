@@ -138,6 +138,8 @@ class Obstacle:
     Bad values raise :class:`~mgddf_pin.exceptions.ParameterError` naming the field and the fix.
     """
 
+    pose_sets = 0  # set_pose calls so far, of any obstacle (ObstacleScene.move checks it)
+
     def __init__(self, name: str, shape: str, size: Sequence[float] = (),
                  position: Sequence[float] = (0.0, 0.0, 0.0),
                  rpy: Sequence[float] = (0.0, 0.0, 0.0),
@@ -263,6 +265,18 @@ class Obstacle:
         v = (P[k + 1] - P[k]) / (T[k + 1] - T[k])
         return P[k] + (t - T[k]) * v, v
 
+    def max_speed(self) -> float:
+        """The obstacle's largest speed [m/s] over its motion (after set_pose: its
+        velocity's)."""
+        if self.external:
+            return float(np.linalg.norm(self._v_set))
+        if self.velocity0 is not None:
+            return float(np.linalg.norm(self.velocity0))
+        if self.times is None or self.times.size < 2:
+            return 0.0
+        steps = np.linalg.norm(np.diff(self.positions, axis=0), axis=1)
+        return float((steps / np.diff(self.times)).max())
+
     def at(self, t: float) -> None:
         """Move the obstacle to its pose at time ``t`` [s] (``position``, ``velocity``)."""
         self._t = t
@@ -293,6 +307,7 @@ class Obstacle:
             raise ParameterError(f"obstacle {self.name!r}: set_pose's rotation is not a "
                                  f"rotation matrix (R^T R = I, det R = 1)")
         v = np.zeros(3) if velocity is None else _vec3(velocity, "velocity", self.name)
+        Obstacle.pose_sets += 1  # (the scenes re-sort their obstacles: ObstacleScene.move)
         self.external = True
         self._p_set, self._v_set = p, v
         self._t_set = None if t is None else float(t)  # None: the next step's time
@@ -389,6 +404,7 @@ class ObstacleScene:
         self.link_names = links
         self.names = [f"{links[g]}|{self.obstacles[o].name}" for g, o in self.pairs]
         self.g_reach = np.ascontiguousarray(R[movable])  # (G, n)
+        self.reach_max = float(self.g_reach.sum(axis=1).max()) if movable else 0.0
         self.g_radius = np.array([cm.radius[g] for g in movable], float)
         self.joints = np.array([robot_objs[g].parentJoint for g in movable], int)
         self.empty = not len(self.pairs)
@@ -407,7 +423,7 @@ class ObstacleScene:
         self.o_radius = np.array([o.radius for o in self.obstacles], float)
         self.positions = np.array([o.position for o in self.obstacles], float).reshape(O, 3)
         self.rotations = np.array([o.rotation for o in self.obstacles], float).reshape(O, 3, 3)
-        self._movers = {i for i, o in enumerate(self.obstacles) if o.moving}
+        self._sort()
         for i, o in enumerate(self.obstacles):  # a fixed obstacle's pose: its placement
             gm.geometryObjects[G + i].placement = pin.SE3(o.rotation, o.position.copy())
         self.centers = np.zeros((G, 3))
@@ -421,25 +437,66 @@ class ObstacleScene:
             req.gjk_tolerance = GJK_TOLERANCE
         return gd
 
+    def _sort(self) -> None:
+        """Which obstacles move, and how: ``_linear`` (indices, start positions, velocities:
+        a task file's constant velocity, moved at once by numpy), ``_other`` (waypoints, or
+        moved by set_pose: one by one); ``_movers`` all of them; ``speeds`` (O,) [m/s]."""
+        obs = self.obstacles
+        lin = [i for i, o in enumerate(obs) if o.velocity0 is not None and not o.external]
+        self._linear = (np.array(lin, int), np.array([obs[i].position0 for i in lin],
+                                                     float).reshape(-1, 3),
+                        np.array([obs[i].velocity0 for i in lin], float).reshape(-1, 3))
+        self._other = [i for i, o in enumerate(obs) if o.moving and i not in set(lin)]
+        self._movers = sorted(set(lin) | set(self._other))
+        self._sorted_at = Obstacle.pose_sets
+        self.speeds = np.array([math.sqrt(_dot(o.velocity, o.velocity)) for o in obs], float)
+        self.v_max = max([0.0] + [o.max_speed() for o in obs])  # [m/s] of any obstacle
+
     def move(self, t: float) -> None:
         """Every moving obstacle to its pose at ``t`` [s] (their motions, or ``p + (t -
         t_set) v`` after set_pose); a fixed one's pose is its model placement."""
-        movers = self._movers
-        for i, o in enumerate(self.obstacles):
-            if o.moving:
-                if i not in movers:  # (set_pose on a fixed one: it moves from now on)
-                    movers.add(i)
-                o.at(t)
-                self.positions[i] = o.position
-                self.rotations[i] = o.rotation
+        if self._sorted_at != Obstacle.pose_sets:  # a set_pose somewhere: sort again
+            self._sort()
+        idx, P0, V = self._linear
+        obs, positions = self.obstacles, self.positions
+        if idx.size:
+            P = P0 + t * V
+            positions[idx] = P
+            for j, i in enumerate(idx.tolist()):  # (the obstacles' own view of it)
+                obs[i].position[...] = P[j]
+                obs[i]._t = t
+        for i in self._other:
+            o = obs[i]
+            o.at(t)
+            positions[i] = o.position
+            self.rotations[i] = o.rotation
+            self.speeds[i] = math.sqrt(_dot(o.velocity, o.velocity))
+
+    def predict(self, dt: float, out: np.ndarray) -> None:
+        """The obstacles' positions (O, 3) [m] ``dt`` [s] after the last :meth:`move` into
+        ``out``: exact for their motions, ``p + dt v`` after set_pose."""
+        out[...] = self.positions
+        idx, _P0, V = self._linear
+        if idx.size:
+            out[idx] += dt * V
+        for i in self._other:
+            o = self.obstacles[i]
+            out[i] = o.motion(o._t + dt)[0]
 
     def place(self, data: pin.Data, gd: pin.GeometryData | None = None,
-              positions: np.ndarray | None = None) -> None:
+              positions: np.ndarray | None = None, obstacles: bool = True) -> None:
         """The geometry placements: the robot's from ``data.oMi`` (kinematics done), the
-        obstacles' from ``positions`` (O, 3) [m] (default: now) and their rotations; the
+        obstacles' from ``positions`` (O, 3) [m] (default: now) and their rotations (unless
+        ``obstacles`` is False: :meth:`place_obstacles` later, before a distance call); the
         robot geometries' origins into ``centers``."""
         gd = gd or self.geom_data
         pin.updateGeometryPlacements(self.robot.model, data, self.geom_model, gd)
+        views = self._place_views(gd)
+        self.centers[...] = views[1]
+        if obstacles:
+            self.place_obstacles(gd, positions)
+
+    def _place_views(self, gd: pin.GeometryData) -> tuple:
         views = self._views.get(id(gd))
         if views is None or views[0] is not gd:  # views of gd's placements, made once
             G, oMg = self.robot_geoms, gd.oMg
@@ -447,14 +504,20 @@ class ObstacleScene:
                 gd, [oMg[g].translation for g in range(G)],
                 [(oMg[G + i].translation, oMg[G + i].rotation)
                  for i in range(len(self.obstacles))])
-        _, centers, obstacles = views
+        return views
+
+    def place_obstacles(self, gd: pin.GeometryData | None = None,
+                        positions: np.ndarray | None = None) -> None:
+        """The moving obstacles' placements in ``gd`` (after ``updateGeometryPlacements``,
+        which sets the fixed ones from the model) at ``positions`` (default: now)."""
+        gd = gd or self.geom_data
+        obstacles = self._place_views(gd)[2]
         P = self.positions if positions is None else positions
         R = self.rotations
         for i in self._movers:  # the fixed ones: their placements in the model
             tv, rv = obstacles[i]
             tv[...] = P[i]
             rv[...] = R[i]
-        self.centers[...] = centers
 
     def broad_phase(self, positions: np.ndarray | None = None) -> np.ndarray:
         """Lower bounds (G, O) [m] of every pair's distance (after :meth:`place`)."""
@@ -562,6 +625,7 @@ class ObstacleLimit:
         self._started_inside: set[int] = set()
         self._steps_active = False
         self._t = 0.0
+        self._lower_min = -math.inf  # the smallest pair bound of this step [m]
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> None:
         self._prepare()
@@ -589,7 +653,7 @@ class ObstacleLimit:
             (self._vfree if r >= self.main_rows else self._free).append(r)
         self._vused.clear()
         scene.move(t)
-        scene.place(robot.data)
+        scene.place(robot.data, obstacles=False)  # (the obstacles when a pair is due)
         self._o_now[...] = scene.positions
         bounds = scene.broad_phase()
         d_i, d_s = self.d_i, self.d_s
@@ -603,8 +667,7 @@ class ObstacleLimit:
             t_b = float((self._reach / self.a_max).max())
             g_reach = np.einsum("ij,j->i", scene.g_reach,
                                 stopping_distance(self._reach, self.a_max, self.dt))
-            o_speed = np.array([math.sqrt(_dot(o.velocity, o.velocity))
-                                for o in self.obstacles])
+            o_speed = scene.speeds
             extra = (g_reach[:, None] + (t_b + ANTICIPATION) * o_speed[None, :]).ravel()
             vs = self._vstar
             np.abs(v, out=vs)
@@ -618,6 +681,8 @@ class ObstacleLimit:
         inside = []
         gm, gd, dist = scene.geom_model, scene.geom_data, pin.computeDistance
         self.pairs_computed += due.size
+        if due.size:
+            scene.place_obstacles(gd)
         for k in due.tolist():
             res = dist(gm, gd, k)
             d = res.min_distance
@@ -626,6 +691,7 @@ class ObstacleLimit:
             lower[k] = d
             if d < d_i or (accel and d - d_s < extra[k]):
                 inside.append((d, k, res))
+        self._lower_min = float(lower.min()) if lower.size else math.inf
         self._write_rows(inside, C, l, t_b)
 
     def _normal_velocity(self, k: int, res) -> float:
@@ -718,13 +784,13 @@ class ObstacleLimit:
         into free rows of ``C_rows``, ``l_rows`` and return False."""
         self.verify_checks += 1
         scene, dt, d_s = self.scene, self.dt, self.d_s
-        t1 = self._t + dt
+        # every pair far: R_g |dt qd| <= (max_g sum_i R_gi) dt max|qd_i|, an obstacle moves
+        # at most v_max dt over the step (scene.v_max); nothing to compute
+        if (self._lower_min - scene.reach_max * dt * float(np.abs(qd).max())
+                - scene.v_max * dt >= d_s):
+            return True
         nxt, move = self._o_next, self._o_move
-        for i, o in enumerate(self.obstacles):
-            if o.moving:
-                nxt[i] = o.motion(t1)[0]
-            else:
-                nxt[i] = o.position
+        scene.predict(dt, nxt)
         np.subtract(nxt, self._o_now, out=self._o_dp)
         np.sqrt(np.einsum("ij,ij->i", self._o_dp, self._o_dp), out=move)
         step = self._step_q
