@@ -269,3 +269,24 @@ def _write_cube_stl(path, h=0.05):
                   *(f"vertex {v[i][0]} {v[i][1]} {v[i][2]}" for i in (a, b, c)),
                   "endloop", "endfacet"]
     path.write_text("\n".join(lines + ["endsolid cube"]))
+
+
+def test_scene_file_mjcf(tmp_path):
+    """An MJCF scene (MuJoCo reads it): a jointless body's geoms at the body's pose, the floor
+    plane left out."""
+    pytest.importorskip("mujoco")
+    (tmp_path / "room.xml").write_text("""<mujoco model="room"><worldbody>
+  <geom name="floor" type="plane" size="5 5 0.1"/>
+  <body name="shelf" pos="1 0 0.5" euler="0 0 90">
+    <geom name="board" type="box" size="0.1 0.2 0.3"/>
+    <geom name="post" type="capsule" size="0.05 0.2" pos="0 0.5 0"/>
+  </body></worldbody></mujoco>""")
+    task = parse_task({"robot": {"urdf": str(ROBOTS_DIR / "humanoid_upper_body.urdf"),
+                                 "left_frame": "L_hand", "right_frame": "R_hand"},
+                       "scene": {"file": "room.xml"}}, tmp_path)
+    obs = {o.name: o for o in task.obstacles}
+    assert set(obs) == {"board", "post"}
+    assert np.allclose(obs["board"].position, [1, 0, 0.5])
+    assert np.allclose(obs["board"].size, [0.2, 0.4, 0.6])
+    assert np.allclose(obs["post"].position, [0.5, 0, 0.5], atol=1e-9)  # rotated 90 deg
+    assert np.allclose(obs["post"].size, [0.05, 0.4])
