@@ -116,10 +116,10 @@ class Metrics:
       the margined band): how far the joints trail the limit they are steered towards.
     * ``max_tracking_error_m``, ``rms_tracking_error_m``: over time and both hands.
     * ``relaxed_steps``: steps whose tracking equality was relaxed to keep the bounds.
-    * ``budget_hits``: steps that returned the fallback command (time or iteration budget used up).
+    * ``budget_hits``: steps that returned the safe stop because no QP was solved within the
+      work caps (iterations; never a clock unless the optional watchdog is on).
     * ``relaxed_position_steps``, ``relaxed_relative_steps``, ``relaxed_orientation_steps``: steps
-      in which
-      that task's equality was relaxed (None for a record without ``relaxed_tasks``).
+      in which that task's equality was relaxed (None for a record without ``relaxed_tasks``).
     * ``max_orientation_error_deg``: max over time and both hands of the angle of ``R_des R_act^T``,
       the hand's rotation away from its target (start orientation or waypoints) [deg];
       measured whether the orientation task is on or off (off: the drift).
@@ -563,7 +563,8 @@ def limit_crossing(traj: Trajectory, *, velocity: tuple[float, int, float] | Non
 
 def robot_from_trajectory(traj: Trajectory, package_dirs: Sequence[str | Path] = (),
                           base: str | Path | None = None) -> DualArm:
-    """Rebuild the :class:`.DualArm` of a recorded run from its meta (urdf, frames, posture).
+    """Rebuild the :class:`.DualArm` of a recorded run from its meta (urdf, frames, posture,
+    torso joints).
 
     Locked joints take ``meta["posture"]`` (joint name -> value) when the record has one, else
     their neutral value. A relative URDF path that does not exist is also tried relative to
@@ -578,8 +579,11 @@ def robot_from_trajectory(traj: Trajectory, package_dirs: Sequence[str | Path] =
     urdf = Path(meta["urdf"])
     if not urdf.is_file() and not urdf.is_absolute() and base is not None:
         urdf = Path(base) / urdf
+    torso = meta.get("torso") or "off"  # the torso joints the run controlled (none: off)
+    if not (isinstance(torso, list) and all(isinstance(j, str) for j in torso)):
+        torso = "off"
     robot = DualArm(urdf, meta["left_frame"], meta["right_frame"],
-                    posture=meta.get("posture") or None, package_dirs=dirs)
+                    posture=meta.get("posture") or None, package_dirs=dirs, torso=torso)
     if list(robot.joint_names) != list(traj.joint_names):
         raise RecordError(f"the robot rebuilt from {meta['urdf']!r} has joints "
                           f"{robot.joint_names}, the trajectory {traj.joint_names}; replay it "

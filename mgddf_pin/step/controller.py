@@ -75,6 +75,7 @@ import numpy as np
 from ..exceptions import ControllerUseError, ParameterError, SolverError, StepInputError
 from ..maths.bounds import clip as _clip
 from ..maths.bounds import validate_goal_band, validate_safe_margin, velocity_bounds
+from ..maths.kernels import rows_met
 from ..model.robot import DualArm
 from .compiled.fused import FAR_TARGETS2, PREPARED, REDO, UPDATE_FAILED, FusedStep
 from .config import PlannerConfig, solver_options
@@ -369,7 +370,8 @@ class Controller:
         qd0 = np.zeros(n) if qd0 is None else self._vector(qd0, "qd0", n)
         self.robot.check_posture(q0)
         cfg = self.config
-        self._scheme = make_scheme(cfg.scheme, self.robot, q0, cfg.rmp_lambda)
+        self._scheme = make_scheme(cfg.scheme, self.robot, q0, cfg.rmp_lambda,
+                                   cfg.torso_weight)
         self._scheme_constant = bool(getattr(self._scheme, "constant", False))
         for task in self.tasks:
             task.reset(q0)
@@ -540,7 +542,7 @@ class Controller:
         if not checked and not math.isfinite(qd.dot(qd)):  # NaN from a solver: not accepted
             return False
         if self._row_writes:
-            if not (self.C.dot(qd) >= self.l - ROW_TOL).all():
+            if not rows_met(self.C, self.l, qd, ROW_TOL):
                 return False
             ok = True
             for verify, C_rows, l_rows in self._verifiers:
