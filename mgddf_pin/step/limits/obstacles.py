@@ -29,8 +29,9 @@ obstacle coming closer raises ``l``, so the arm gives way before it arrives. The
 ``security_distance``, ``influence_distance``, ``collision_gain``).
 
 **Braking rows** (acceleration limits): the self-collision braking row
-(``CollisionLimit._braking_row``, reused) with the room shortened by the distance the
-obstacle closes over the braking time ``T_b``: ``gap = d - d_s - r - T_b max(-n^T v_o, 0)``.
+(``CollisionLimit._braking_row``, reused, as its ``_room``) with the room shortened by the
+distance the obstacle closes over the braking time ``T_b``: ``gap = d - d_s - r - T_b
+max(n^T v_o, 0)``.
 For a fixed obstacle that is the self-collision row and its first-order proof; a moving one
 has no such proof (an obstacle faster than the arms can retreat cannot be escaped), and what
 the rows cannot keep is caught by :meth:`ObstacleLimit.verify` and counted as a conflict.
@@ -565,7 +566,6 @@ class ObstacleLimit:
     name = "obstacles"
     _braking_row = CollisionLimit._braking_row  # the self-collision braking row (reused)
     _room = CollisionLimit._room
-    _gradient = CollisionLimit._gradient
 
     def __init__(self, scene: ObstacleScene, security: float = DEFAULT_SECURITY,
                  influence: float = DEFAULT_INFLUENCE, gain: float = DEFAULT_GAIN,
@@ -693,6 +693,28 @@ class ObstacleLimit:
                 inside.append((d, k, res))
         self._lower_min = float(lower.min()) if lower.size else math.inf
         self._write_rows(inside, C, l, t_b)
+
+    def _gradient(self, data: pin.Data, jt: list, res, k: int, d: float) -> np.ndarray:
+        """Pair ``k``'s distance gradient ``g = n^T J_a(p_a)`` (n,) [m/rad] into ``self._g``:
+        ``n = (p_a - p_o) / d`` (coal's witness points ``res``; its normal at contact), ``J_a(p)
+        = J_v + [r]_x^T J_w`` the translation Jacobian of the robot point ``p_a`` on its joint
+        (``r = p_a - p_joint``, the joint's LOCAL_WORLD_ALIGNED Jacobian of ``data``, ``jt``
+        its joints' origins), so ``n^T J_a = [n | r x n]^T [J_v; J_w]``."""
+        pa = np.asarray(res.getNearestPoint1(), float)
+        if d > 1e-6 or d < -1e-6:
+            nvec = (pa - np.asarray(res.getNearestPoint2(), float)) / d
+        else:
+            nvec = -np.asarray(res.normal, float)
+        j = self._movers[k][0][0]
+        w = self._w
+        w[:3] = nvec
+        w[3:] = np.cross(pa - jt[j], nvec)
+        idx_v, g = self._idx_v, self._g
+        row = g if idx_v is None else self._row
+        w.dot(pin.getJointJacobian(self.robot.model, data, j, pin.LOCAL_WORLD_ALIGNED), out=row)
+        if idx_v is not None:
+            g[...] = row[idx_v]
+        return g
 
     def _normal_velocity(self, k: int, res) -> float:
         """``n^T v_o`` [m/s] of pair ``k``: the obstacle's velocity along the normal from the
