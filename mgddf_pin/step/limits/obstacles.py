@@ -700,15 +700,17 @@ class ObstacleLimit:
         = J_v + [r]_x^T J_w`` the translation Jacobian of the robot point ``p_a`` on its joint
         (``r = p_a - p_joint``, the joint's LOCAL_WORLD_ALIGNED Jacobian of ``data``, ``jt``
         its joints' origins), so ``n^T J_a = [n | r x n]^T [J_v; J_w]``."""
-        pa = np.asarray(res.getNearestPoint1(), float)
+        ax, ay, az = res.getNearestPoint1().tolist()  # (floats: np.cross costs ~10 us)
         if d > 1e-6 or d < -1e-6:
-            nvec = (pa - np.asarray(res.getNearestPoint2(), float)) / d
+            bx, by, bz = res.getNearestPoint2().tolist()
+            n0, n1, n2 = (ax - bx) / d, (ay - by) / d, (az - bz) / d
         else:
-            nvec = -np.asarray(res.normal, float)
+            n0, n1, n2 = (-x for x in res.normal.tolist())
         j = self._movers[k][0][0]
+        o0, o1, o2 = jt[j].tolist()
+        r0, r1, r2 = ax - o0, ay - o1, az - o2
         w = self._w
-        w[:3] = nvec
-        w[3:] = np.cross(pa - jt[j], nvec)
+        w[:] = (n0, n1, n2, r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0)
         idx_v, g = self._idx_v, self._g
         row = g if idx_v is None else self._row
         w.dot(pin.getJointJacobian(self.robot.model, data, j, pin.LOCAL_WORLD_ALIGNED), out=row)
