@@ -294,6 +294,16 @@ def summary(traj: Trajectory) -> dict:
     out.update(traj.metrics().to_dict())
     out.update({k: meta.get(k) for k in ("min_collision_distance_m", "collision_pairs",
                                          "collision_active_steps")})
+    if meta.get("obstacle_pairs"):  # a scene (limits.obstacles)
+        out.update({k: meta.get(k) for k in ("min_obstacle_distance_m", "min_obstacle_pair",
+                                             "obstacle_pairs", "obstacle_active_steps",
+                                             "obstacle_verify_rejections",
+                                             "obstacle_avoidance")})
+        for k in ("robot_scene_contacts", "robot_scene_contact_steps", "robot_scene_depth_m"):
+            if k in meta:  # mgddf sim: MuJoCo's robot-scene contacts (goal 0)
+                out[k] = meta[k]
+        gave = meta.get("limits_gave_way") or {}
+        out["obstacle_conflicts"] = int(gave.get("obstacles", 0))
     d, d_s = meta.get("min_collision_distance_m"), meta.get("security_distance")
     out["min_collision_margin_m"] = (None if d is None or d_s is None
                                      else float(d) - float(d_s))

@@ -46,6 +46,10 @@ class PlannerConfig:
     * ``torso_weight``: ``w_t >= 0``, the cost ``w_t/2 |qd_torso|^2`` on the torso joints'
       velocities (:mod:`mgddf_pin.step.schemes`; dimensionless, relative to M), so the arms do
       more of the work; 0 (default) adds nothing, and it is moot without torso joints.
+    * ``obstacle_avoidance``: the damper rows against the scene's obstacles
+      (:mod:`mgddf_pin.step.limits.obstacles`, the collision parameters ``d_s``, ``d_i``,
+      ``xi``) when the controller is given obstacles; False (``--obstacles off``) keeps the
+      scene for the figures and adds no row.
     * ``compiled``: run the fused step (:mod:`mgddf_pin.step.compiled.fused`: the step after
       Pinocchio
       in one compiled call) where the step's objects are the default ones; False: always the
@@ -71,6 +75,7 @@ class PlannerConfig:
     collision_gain: float = 1.0
     collision_ignore: tuple[tuple[str, str], ...] = ()
     torso_weight: float = 0.0
+    obstacle_avoidance: bool = True
     compiled: bool = True
 
     def validate(self, duration: float | None = None) -> None:
@@ -101,6 +106,9 @@ class PlannerConfig:
                             ("relative_weight", self.relative_weight)):
             if not is_finite_number(value) or value <= 0:
                 raise ParameterError(f"{name} = {value!r} must be a finite number > 0")
+        if not isinstance(self.obstacle_avoidance, bool):
+            raise ParameterError(f"obstacle_avoidance = {self.obstacle_avoidance!r} must be "
+                                 f"True or False (--obstacles on|off)")
         if self.collision:
             from .limits.collision import validate_collision_params
 
