@@ -226,14 +226,10 @@ def run_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProbl
     return out
 
 
-def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProblem]
-                   ) -> np.ndarray:
-    """Per-step ns of: the same Pinocchio kinematics at ``q[k]`` + a bare warm-started DAQP
-    update + solve of ``problems[k]``: the floor of our DAQP step. One DAQP workspace
-    (:class:`~mgddf_pin.step.solvers.daqp_workspace.DAQPWorkspace`, our settings) reads
-    ``problems[0]``'s buffers ``A``, ``[lb | b]``, ``[ub | b]`` (each step's data copied into
-    them before the clock starts); each step makes the two C calls our step makes, with its
-    mask (the rows and bounds; H for MKE, g for RMP)."""
+def _daqp_floor_workspace(scheme: str, q: np.ndarray, problems: list[StepProblem]):
+    """The DAQP floors' shared set-up: hot buffers loaded with ``problems[0]`` at ``q[0]``, a
+    DAQP workspace on them with our step's settings (solved once), its update mask (the rows
+    and bounds; H for MKE, g for RMP) and whether H / g are sent each step."""
     from ..step.solvers.daqp_workspace import (
         UPDATE_D,
         UPDATE_M,
@@ -243,24 +239,35 @@ def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[Step
         equality_sense,
     )
 
+    p0 = problems[0]
+    send_H, send_g = scheme == "mke", scheme == "rmp"
+    buf = _hot_buffers(p0, q[0])
+    _load(buf, p0, q[0], True, True)
+    ours = DAQPSolver(**solver_options(PlannerConfig(scheme=scheme, solver="daqp")))
+    ws = DAQPWorkspace(buf["H"], buf["g"], buf["A"], buf["bounds"][1], buf["bounds"][0],
+                       equality_sense(p0.n, p0.m), **ours.settings())  # our step's settings
+    ws.solve()
+    mask = (UPDATE_D | UPDATE_M | (UPDATE_RINV if send_H else 0)
+            | (UPDATE_V if send_g else 0))
+    return buf, ws, mask, send_H, send_g
+
+
+def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProblem]
+                   ) -> np.ndarray:
+    """Per-step ns of: the same Pinocchio kinematics at ``q[k]`` + a bare warm-started DAQP
+    update + solve of ``problems[k]``: the floor of our DAQP step. One DAQP workspace
+    (:class:`~mgddf_pin.step.solvers.daqp_workspace.DAQPWorkspace`, our settings) reads
+    ``problems[0]``'s buffers ``A``, ``[lb | b]``, ``[ub | b]`` (each step's data copied into
+    them before the clock starts); each step makes the two C calls our step makes, with its
+    mask (the rows and bounds; H for MKE, g for RMP)."""
     robot = setup.robot
     m, d = robot.model, pin.Data(robot.model)
     lid, rid, lwa = robot.left_frame_id, robot.right_frame_id, pin.LOCAL_WORLD_ALIGNED
     cjj, ufp, gfj, crba = (pin.computeJointJacobians, pin.updateFramePlacements,
                            pin.getFrameJacobian, pin.crba)
-    p0 = problems[0]
-    n, me = p0.n, p0.m
-    send_H, send_g = scheme == "mke", scheme == "rmp"
-    buf = _hot_buffers(p0, q[0])
-    _load(buf, p0, q[0], True, True)
+    buf, ws, mask, send_H, send_g = _daqp_floor_workspace(scheme, q, problems)
     qk = buf["q"]
-    ours = DAQPSolver(**solver_options(PlannerConfig(scheme=scheme, solver="daqp")))
-    ws = DAQPWorkspace(buf["H"], buf["g"], buf["A"], buf["bounds"][1], buf["bounds"][0],
-                       equality_sense(n, me), **ours.settings())  # our step's settings
-    ws.solve()
     update, work, qp, solve, res, result = ws.calls()
-    mask = (UPDATE_D | UPDATE_M | (UPDATE_RINV if send_H else 0)
-            | (UPDATE_V if send_g else 0))
     clock = time.perf_counter_ns
     out = np.empty(len(problems) - 1, np.int64)
     for i, (qi, p) in enumerate(zip(q[1:len(problems)], problems[1:], strict=True)):
@@ -288,31 +295,13 @@ def run_core_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[Step
     through their addresses, as the fused step makes them) -- no Python between them, no
     frame Jacobians (the fused step computes the hands' rows from the joint Jacobians)."""
     from ..step.compiled.fused import daqp_core
-    from ..step.solvers.daqp_workspace import (
-        UPDATE_D,
-        UPDATE_M,
-        UPDATE_RINV,
-        UPDATE_V,
-        DAQPWorkspace,
-        equality_sense,
-    )
 
     robot = setup.robot
     m, d = robot.model, pin.Data(robot.model)
     cjj, ufp, crba = pin.computeJointJacobians, pin.updateFramePlacements, pin.crba
-    p0 = problems[0]
-    n, me = p0.n, p0.m
-    send_H, send_g = scheme == "mke", scheme == "rmp"
-    buf = _hot_buffers(p0, q[0])
-    _load(buf, p0, q[0], True, True)
+    buf, ws, mask, send_H, send_g = _daqp_floor_workspace(scheme, q, problems)
     qk = buf["q"]
-    ours = DAQPSolver(**solver_options(PlannerConfig(scheme=scheme, solver="daqp")))
-    ws = DAQPWorkspace(buf["H"], buf["g"], buf["A"], buf["bounds"][1], buf["bounds"][0],
-                       equality_sense(n, me), **ours.settings())
-    ws.solve()
     update, solve, work, qp, res = ws.addresses()
-    mask = (UPDATE_D | UPDATE_M | (UPDATE_RINV if send_H else 0)
-            | (UPDATE_V if send_g else 0))
     ip = np.array([update, mask, work, qp, solve, res, res + ws.result_offset("exitflag")],
                   np.int64)
     daqp_core(ip)
