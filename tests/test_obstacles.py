@@ -21,7 +21,7 @@ from mgddf_pin.io.taskfile import load_task, parse_task
 from mgddf_pin.loops.planner import Planner, plan_task
 from mgddf_pin.model.robot import ROBOTS_DIR
 from mgddf_pin.step.controller import Controller
-from mgddf_pin.step.limits.obstacles import Obstacle, ObstacleScene
+from mgddf_pin.step.limits.obstacles import Obstacle, ObstacleLimit, ObstacleScene
 
 D_S = 0.01
 TOL = 1e-6  # [m] coal's precision and the samples' spacing
@@ -230,6 +230,19 @@ def test_obstacle_api_errors_name_the_field():
     ob = Obstacle("o", "sphere", [0.1], [0, 0, 0])
     with pytest.raises(ParameterError, match="rotation"):
         ob.set_pose(np.diag([2.0, 1, 1, 1]))
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, np.nan, np.inf])
+def test_obstacle_limit_refuses_bad_acceleration_limits(bad):
+    """The obstacle limit checks its acceleration limits as the self-collision limit does
+    (one set-up for both: collision.init_damper)."""
+    robot, _q0 = _humanoid()
+    scene = ObstacleScene(robot, [Obstacle("o", "sphere", [0.1], [0.4, 0.0, 0.3])])
+    a_max = np.full(robot.n, 5.0)
+    a_max[3] = bad
+    with pytest.raises(ParameterError, match="acceleration limits"):
+        ObstacleLimit(scene, a_max=a_max)
+    assert ObstacleLimit(scene, a_max=np.full(robot.n, 5.0)).a_max[3] == 5.0
 
 
 def test_scene_file_urdf_and_mesh(tmp_path):

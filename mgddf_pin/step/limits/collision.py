@@ -583,6 +583,36 @@ def checked_pairs_model(robot: DualArm, ignore: Iterable[Sequence[str]], q0: np.
     return cm if len(cm.index) else None
 
 
+def init_damper(limit, robot: DualArm, pairs: int, security: float, influence: float,
+                gain: float, dt: float, max_rows: int, verify_rows: int,
+                a_max: np.ndarray | None) -> None:
+    """The set-up a damper row limit (:class:`CollisionLimit`, the obstacles' limit) shares:
+    its parameters checked (:func:`validate_collision_params`; ``a_max`` (n,) [rad/s^2]
+    finite and > 0, else ParameterError) and kept on ``limit`` (``robot``, ``d_s``, ``d_i``
+    [m], ``xi``, ``dt`` [s], ``a_max``), its row count for ``pairs`` pairs (``main_rows``:
+    one damper row a pair, two with braking rows, at most ``max_rows - verify_rows``;
+    ``rows`` with the ``verify_rows`` kept for verify), where its dampers settle (``_aim``
+    [m] above ``d_s``) and the last command ``_qd_prev`` (zeros)."""
+    validate_collision_params(security, influence, gain, dt)
+    limit.robot = robot
+    n = robot.n
+    limit.d_s, limit.d_i, limit.xi = float(security), float(influence), float(gain)
+    limit.dt = float(dt)
+    if a_max is not None:
+        a_max = np.broadcast_to(np.asarray(a_max, float), (n,)).copy()
+        if not (np.isfinite(a_max).all() and (a_max > 0).all()):
+            raise ParameterError(f"collision: acceleration limits {a_max} must be finite "
+                                 f"and > 0 rad/s^2 (one per arm joint)")
+    limit.a_max = a_max
+    # rows in all: at most max_rows (the self-collision limit's 24 is the QP's size as before
+    # verify: ProxQP's results depended on memory layout with 28 or 32 rows, not with 24)
+    limit.main_rows = max(1, min(pairs * (1 if a_max is None else 2), max_rows - verify_rows))
+    limit.rows = limit.main_rows + verify_rows
+    # where the dampers settle above d_s [m]: with braking rows, where those stop the pair
+    limit._aim = ROW_MARGIN if a_max is None else BRAKING_RESERVE
+    limit._qd_prev = np.zeros(n)
+
+
 class CollisionLimit:
     """Inequality rows ``C qd >= l``: the dampers, the braking rows and the verified next step
     (module doc: the rows, the guarantees and their proofs).
@@ -620,26 +650,9 @@ class CollisionLimit:
                  influence: float = DEFAULT_INFLUENCE, gain: float = DEFAULT_GAIN,
                  dt: float = 1e-3, max_rows: int | None = None,
                  a_max: np.ndarray | None = None) -> None:
-        validate_collision_params(security, influence, gain, dt)
         self.model = model
-        self.robot = model.robot
-        n = self.robot.n
-        self.d_s, self.d_i, self.xi = float(security), float(influence), float(gain)
-        self.dt = float(dt)
-        if a_max is not None:
-            a_max = np.broadcast_to(np.asarray(a_max, float), (n,)).copy()
-            if not (np.isfinite(a_max).all() and (a_max > 0).all()):
-                raise ParameterError(f"collision: acceleration limits {a_max} must be finite "
-                                     f"and > 0 rad/s^2 (one per arm joint)")
-        self.a_max = a_max
-        # rows in all: at most max_rows (the QP's size, as before verify: ProxQP's results
-        # depended on memory layout with 28 or 32 rows, not with 24), VERIFY_ROWS of them kept
-        cap = (MAX_ROWS if max_rows is None else int(max_rows)) - VERIFY_ROWS
-        self.main_rows = max(1, min(len(model.all_pairs) * (1 if a_max is None else 2), cap))
-        self.rows = self.main_rows + VERIFY_ROWS
-        # where the dampers settle above d_s [m]: with braking rows, where those stop the pair
-        self._aim = ROW_MARGIN if a_max is None else BRAKING_RESERVE
-        self._qd_prev = np.zeros(n)
+        init_damper(self, model.robot, len(model.all_pairs), security, influence, gain, dt,
+                    MAX_ROWS if max_rows is None else int(max_rows), VERIFY_ROWS, a_max)
         self._clear_counts()
         self._prepare()
 

@@ -102,7 +102,7 @@ from .collision import (
     CollisionModel,
     _bounding_radius,
     _dot,
-    validate_collision_params,
+    init_damper,
 )
 
 SHAPES = ("box", "sphere", "capsule", "cylinder", "mesh")
@@ -571,22 +571,11 @@ class ObstacleLimit:
                  influence: float = DEFAULT_INFLUENCE, gain: float = DEFAULT_GAIN,
                  dt: float = 1e-3, max_rows: int | None = None,
                  a_max: np.ndarray | None = None) -> None:
-        validate_collision_params(security, influence, gain, dt)
         self.scene = scene
         self.obstacles = scene.obstacles
-        self.robot = scene.robot
-        n = self.robot.n
-        self.d_s, self.d_i, self.xi = float(security), float(influence), float(gain)
-        self.dt = float(dt)
-        if a_max is not None:
-            a_max = np.broadcast_to(np.asarray(a_max, float), (n,)).copy()
-        self.a_max = a_max
-        cap = (MAX_ROWS if max_rows is None else int(max_rows)) - VERIFY_ROWS
-        self.main_rows = max(1, min(len(scene.pairs) * (1 if a_max is None else 2), cap))
-        self.rows = self.main_rows + VERIFY_ROWS
-        self._aim = ROW_MARGIN if a_max is None else BRAKING_RESERVE
-        self._qd_prev = np.zeros(n)
-        robot = self.robot
+        init_damper(self, scene.robot, len(scene.pairs), security, influence, gain, dt,
+                    MAX_ROWS if max_rows is None else int(max_rows), VERIFY_ROWS, a_max)
+        robot, n, a_max = self.robot, self.robot.n, self.a_max
         self._idx_v = None if robot._identity else robot._idx_v
         self._movers = [((int(scene.joints[g]), -1.0, 0),) for g, _o in scene.pairs]
         self._w, self._wJ = np.zeros(6), np.zeros(robot.model.nv)
