@@ -1127,21 +1127,44 @@ def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None,
         if own:
             client, cluster = _client(scheduler, workers, threads)
         bar = _progress(len(plans), skipped, progress)
+        interrupted = False
         try:
             _gather(client, todo, store, bar, batch, flush_seconds)
+        except BaseException:
+            interrupted = True
+            raise
         finally:
             store.flush()
             if bar is not None:
                 bar.close()
             if own:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
+                _close(client, cluster, quiet=interrupted)
     seconds = time.perf_counter() - t0
     path, rows = store.consolidate(order)
     text = summarize(rows, spec.methods, spec.tolerance_deg, spec.description)
     (out / "summary.md").write_text(text)
     return SweepResult(rows, path, text, len(plans), skipped, len(todo), seconds)
+
+
+def _close(client: Any, cluster: Any, quiet: bool) -> None:
+    """Close our own client and cluster. After an interrupt (``quiet``) the scheduler, which runs
+    in this process, logs an ERROR for each future the interrupt abandoned ("Couldn't gather
+    keys ... forgotten"): not news to the user who pressed Ctrl-C, so Dask's loggers are held at
+    CRITICAL while it shuts down, then restored."""
+    names = [n for n in list(logging.root.manager.loggerDict)
+             if n.split(".")[0] in ("distributed", "dask")]  # children may set their own level
+    loggers = [logging.getLogger(name) for name in names]
+    levels = [lg.level for lg in loggers]
+    if quiet:
+        for lg in loggers:
+            lg.setLevel(logging.CRITICAL)
+    try:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
 
 
 def _gather(client: Any, todo: Sequence[RunPlan], store: ResultStore, bar: Any, batch: int,
