@@ -16,7 +16,7 @@ from mgddf_pin import Controller, StepInputError
 from mgddf_pin.loops.planner import PlannerConfig
 from mgddf_pin.maths.bounds import BoundParams
 from mgddf_pin.maths.hand_paths import HandPath
-from mgddf_pin.step.compiled.fused import NOT_SOLVED, PREPARED, REDO, UPDATE_FAILED
+from mgddf_pin.step.compiled.fused import CHECK, NOT_SOLVED, PREPARED, REDO, UPDATE_FAILED
 
 # [rad/s] fused against interpreted on runs with relaxed steps. The relaxed QPs' products
 # (numpy, ProxQP) differ in the last bit with the buffers' memory alignment, fused or not, and
@@ -189,10 +189,10 @@ def test_fused_step_hands_faults_to_the_interpreted_step(setup, solver, extra):
     assert codes.count(REDO) == 3 + (40 if solver == "daqp" else 0)
     if solver == "daqp":  # the far targets, then DAQP's infeasible QPs and the relaxation
         assert plain.counters.relaxed_steps > 0
-        if "collision" in extra:  # row limits: the kernel stops before the solve
-            assert PREPARED in codes
-        else:
-            assert NOT_SOLVED in codes or UPDATE_FAILED in codes
+        # (the collision rows too: the kernel writes them, solves and verifies)
+        assert NOT_SOLVED in codes or UPDATE_FAILED in codes
+        if "collision" in extra:
+            assert fused.collision.verify_checks == plain.collision.verify_checks > 0
     assert codes[-1] != REDO and codes[-1] != NOT_SOLVED  # back in the kernel
 
 
@@ -447,3 +447,107 @@ def test_fused_step_with_acceleration_limits_gives_the_interpreted_commands(setu
     assert fa.conceded_steps == pa.conceded_steps
     assert np.array_equal(fa.conceded_joints, pa.conceded_joints)
     assert (fa.conceded_steps > 0) == (method == "mgddf")
+
+
+def _scene(kind: str) -> list:
+    """The obstacles of the row-limit runs below: none; the bench's 20 far ones (a third
+    moving); the table under the hands with the far ones; a sphere falling between the hands
+    (robots/moving_obstacle.toml's, here at t = 1.5 s)."""
+    from mgddf_pin.commands.bench import far_scene
+    from mgddf_pin.step.limits.obstacles import Obstacle
+
+    if kind == "none":
+        return []
+    if kind == "far":
+        return far_scene(table=False)
+    if kind == "table":
+        return far_scene()
+    return [Obstacle("ball", "sphere", [0.08], [0.49, -0.04, 1.1],
+                     times=[0.0, 1.0, 4.0], positions=[[0.49, -0.04, 1.1], [0.49, -0.04, 1.1],
+                                                       [0.49, -0.04, -0.4]])]
+
+
+def _records(ctrl: Controller) -> tuple:
+    """The row limits' per-run records (what the run's metrics and --json report)."""
+    out = []
+    for lim in ctrl.row_limits:
+        out.append((lim.name, lim.active_steps, lim.max_active, lim.min_distance,
+                    lim.verify_checks, lim.verify_rejections, lim.verify_min,
+                    getattr(lim, "pairs_computed", None), getattr(lim, "dropped_steps", None)))
+    return tuple(out)
+
+
+@pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
+@pytest.mark.parametrize(("collision", "scene"), [
+    (True, "none"), (False, "far"), (True, "far"), (True, "table"), (False, "falling")])
+def test_fused_row_limits_give_the_interpreted_commands(setup, solver, collision, scene):
+    """The collision and obstacle rows written (and, with DAQP, solved and verified) inside the
+    kernel: the interpreted step's commands (DAQP bit for bit), records and counters, through
+    steps the kernel finishes alone, steps it leaves to Python (coal's pairs, rows held, an
+    obstacle in the way) and a perception update (set_pose) of an obstacle."""
+    robot, q0, _path, gl, gu = setup
+    made = []
+    for compiled in (True, False):
+        cfg = PlannerConfig(compiled=compiled, solver=solver, collision=collision)
+        ctrl = Controller(robot, gl, gu, cfg, duration=18.0, obstacles=_scene(scene))
+        ctrl.reset(q0)
+        made.append(ctrl)
+    fused, plain = made
+    steps = 3000 if scene == "falling" else 1500
+    t, P, V = _ball_catch_inputs(setup, steps)
+    codes: list[int] = []
+    moved = False
+
+    def after_step(k: int) -> None:
+        nonlocal moved
+        if k == 0:
+            _record_codes(fused, codes)
+        if scene == "far" and k == 700:  # perception moves one far obstacle, then holds it
+            for ctrl in (fused, plain):
+                ctrl.obstacles[3].set_pose(np.eye(4), velocity=[0.0, 0.0, 0.01])
+            moved = True
+        if solver == "daqp":
+            assert fused.info.iterations == plain.info.iterations, k
+
+    _closed_loop(fused, plain, q0, t, P, V, CLOSED_LOOP_ATOL[solver], after_step=after_step)
+    assert fused.counters == plain.counters
+    assert _records(fused) == _records(plain)
+    assert moved or scene != "far"
+    if solver == "daqp" and scene != "table":  # the kernel solved most steps itself (the
+        assert sum(c >= 0 for c in codes) > 0.5 * len(codes)  # table is always near)
+    if scene in ("table", "falling"):  # an obstacle near: Python wrote its rows
+        assert PREPARED in codes
+        assert fused.obstacle_limit.active_steps > 0
+
+
+@pytest.mark.parametrize("name", ["baxter", "talos"])
+def test_fused_collision_rows_on_a_crossing(name):
+    """The hands driven through each other (``mgddf bench``'s crossing, coal's meshes): the
+    kernel's rows, the commands it leaves to ``_accept`` (a pair near ``d_s``: CHECK), its
+    relaxed steps, all bit for bit the interpreted step's."""
+    from dataclasses import replace
+
+    from mgddf_pin.commands.bench import crossing_setup
+
+    s = crossing_setup(name)
+    made = []
+    for compiled in (True, False):
+        cfg = replace(s.config, solver="daqp", collision=True, compiled=compiled)
+        ctrl = Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration)
+        ctrl.reset(s.q0)
+        made.append(ctrl)
+    fused, plain = made
+    dt = fused.config.dt
+    K = int(round(s.duration / dt))
+    t = np.arange(K) * dt
+    P, V = s.path.sample(t)
+    codes: list[int] = []
+
+    def after_step(k: int) -> None:
+        if k == 0:
+            _record_codes(fused, codes)
+
+    _closed_loop(fused, plain, s.q0, t, P, V, 0.0, dt=dt, after_step=after_step)
+    assert fused.counters == plain.counters
+    assert _records(fused) == _records(plain)
+    assert CHECK in codes and any(c >= 0 for c in codes)

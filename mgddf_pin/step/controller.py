@@ -77,10 +77,21 @@ from ..maths.bounds import clip as _clip
 from ..maths.bounds import validate_goal_band, validate_safe_margin, velocity_bounds
 from ..maths.kernels import rows_met
 from ..model.robot import DualArm
-from .compiled.fused import FAR_TARGETS2, PREPARED, REDO, UPDATE_FAILED, FusedStep
+from .compiled.fused import (
+    CHECK,
+    D_COLLISION,
+    D_DUE,
+    D_OBSTACLES,
+    FAR_TARGETS2,
+    PREPARED,
+    REDO,
+    UPDATE_FAILED,
+    FusedStep,
+)
 from .config import PlannerConfig, solver_options
 from .limits import AccelerationLimit, BoxLimit, GestureLimit, RowLimit, VelocityLimit
-from .limits.obstacles import Obstacle
+from .limits.collision import CollisionLimit
+from .limits.obstacles import Obstacle, ObstacleLimit
 from .schemes import MKE, MVN, RMP, make_scheme
 from .solvers import StepProblem, make_solver
 from .tasks import EqualityTask, HandOrientationTask, HandPositionTask, RelativePoseTask
@@ -342,6 +353,7 @@ class Controller:
         # positions (orientation, relative, user tasks), the row limits, the soft costs
         self._writes_after = self._writes[1:]
         self._fused_post = bool(self._writes_after or self._row_writes or self._soft)
+        self._kernel_rows = False  # the fused kernel writes the row limits' rows (_fuse)
         self._flagged = False  # the last step was relaxed or a budget hit (info to clear)
         self._set_limits(self.limits)
 
@@ -435,14 +447,22 @@ class Controller:
             # REDO (bad or far targets, a new stretch of the moving limits) runs it here instead
             fused = self._fused  # (it checks q and the targets before it writes anything)
             code = REDO if fused is None else fused(t, q, p_des, v_des, qd)
-            if code >= 0:  # solved by DAQP and clipped into qd (no row limit: nothing to verify)
+            if code >= 0:  # solved by DAQP, clipped into qd, its rows met and verified
+                if self._kernel_rows:
+                    self._kernel_rows_done()
                 x, solved, iterations, checked = qd, True, code, True
             elif code == PREPARED:  # the hands' rows, the box (and cost) written
                 if self._fused_post:  # other tasks, row limits, soft costs; then the solve
                     x, solved, iterations, checked = self._after_kernel(t, q)
                 else:  # ProxSuite's in-place solve
                     x, solved, iterations, checked = self._solve_with(*self._fused_new)
+            elif code == CHECK:  # solved by DAQP; its rows or a verify are _accept's to judge
+                self._kernel_rows_done()
+                x, solved, checked = self._fused_x, True, True
+                iterations = self._fused_step.iterations()
             elif code != REDO:  # DAQP did not solve it: relaxation, as below
+                if self._kernel_rows:
+                    self._kernel_rows_done()
                 x, solved, checked = self._fused_x, False, False
                 iterations = 0 if code == UPDATE_FAILED else self._fused_step.iterations()
             else:
@@ -647,11 +667,26 @@ class Controller:
         solve; ``(x, solved, iterations, checked)`` as :meth:`_assemble_and_solve`."""
         for write in self._writes_after:  # after the hands' positions, as interpreted
             write(t, q)
-        self._write_row_limits(t, q)
+        if self._kernel_rows:  # the kernel did part of the row limits' work
+            done = self._fused_step.done
+            for lim, C_rows, l_rows in self._row_writes:
+                if lim is self.collision and done[D_COLLISION]:
+                    lim.finish_write(int(done[D_DUE]))
+                elif not (lim is self.obstacle_limit and done[D_OBSTACLES]):
+                    lim.write(t, q, C_rows, l_rows)
+        else:
+            self._write_row_limits(t, q)
         if self._soft:
             self._soft_cost(q, False)
             return self._solve_with(True, True)
         return self._solve_with(*self._fused_new)
+
+    def _kernel_rows_done(self) -> None:
+        """After a fused step that wrote every row (solved, or not): the collision limit's
+        records of its rows (``CollisionLimit.finish_write``; the idle obstacles keep none)."""
+        done = self._fused_step.done
+        if done[D_COLLISION]:
+            self.collision.finish_write(int(done[D_DUE]))
 
     def _count(self, relaxed: tuple[str, ...], budget_hit: bool,
                conflicts: tuple[str, ...]) -> None:
@@ -718,11 +753,17 @@ class Controller:
         if not (default_box or accel_box):
             return None
         name = getattr(self.solver, "name", "")
-        if name == "daqp" and not self._fused_post:  # DAQP's C calls inside the kernel
+        # the collision and obstacle limits' rows in the kernel too (compiled.fused), unless
+        # another row limit (a user's) writes rows: then Python writes them all
+        self._kernel_rows = bool(self._row_writes) and all(
+            type(lim) in (CollisionLimit, ObstacleLimit) for lim in self.row_limits)
+        row_tol = ROW_TOL if self._kernel_rows else None
+        if (name == "daqp" and not (self._writes_after or self._soft)
+                and (self._kernel_rows or not self._row_writes)):  # DAQP inside the kernel
             workspace = self.solver.bound_workspace(self._problem)
-            return None if workspace is None else FusedStep(self, workspace)
+            return None if workspace is None else FusedStep(self, workspace, row_tol)
         # ProxSuite, or Python work before the solve: the kernel stops before the solve
-        return FusedStep(self) if name in ("daqp", "proxsuite") else None
+        return FusedStep(self, row_tol=row_tol) if name in ("daqp", "proxsuite") else None
 
     def _shorten(self) -> None:
         """Cap the tasks' right-hand sides (``HandPositionTask.shorten``: 10 m/s per hand)."""

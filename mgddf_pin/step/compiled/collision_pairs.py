@@ -50,8 +50,12 @@ from .ffi import f64_view, f64_view2, i64_view, i64_view2
  I_GUESS, I_C, I_L, I_ROWS, I_MAIN, I_STATE, I_SLOT, I_SLOTTED, I_FREE, I_STARTED, I_PREDK,
  I_PREDD, I_PREDR, I_VMASK, I_KEEP, I_COAL, I_QPLUS, I_NPTR, I_NNPTR, I_NIDX, I_NNIDX,
  I_SIZE) = range(56)
-# the state ip[I_STATE] (int64): pairs with a damper row, free rows, predictions, keep stamp
-S_SLOTTED, S_FREE, S_PRED, S_STAMP, S_COAL, S_INSIDE, S_DROPPED, S_SIZE = range(8)
+# the state ip[I_STATE] (int64): pairs with a damper row, free rows, predictions, keep stamp,
+# coal's pairs, the inside pairs (-1: not classified yet), whether pairs went without a row;
+# the fused step's gate (1: Python writes the rows: verify's corrective rows to clear, the
+# acceleration limits' braking rows, rows not bound yet) and its accepted checks
+(S_SLOTTED, S_FREE, S_PRED, S_STAMP, S_COAL, S_INSIDE, S_DROPPED, S_GATE, S_CHECKS,
+ S_SIZE) = range(10)
 # the scalars fp (float64)
 F_DI, F_DS, F_FRESH, F_ACCEL, F_DT, F_DECAY, F_XI, F_AIM, F_SIZE = range(9)
 INACTIVE = -1e30  # lower bound of a row that constrains nothing

@@ -102,3 +102,9 @@ def i64_view(address, size):
 def i64_view2(address, rows, cols):
     """The ``rows * cols`` int64 values at ``address`` as a C-ordered (rows, cols) array."""
     return carray(_i64_pointer(address), (rows, cols))
+
+
+@njit(cache=True, inline="always")
+def f64_view3(address, a, b, c):
+    """The ``a * b * c`` float64 values at ``address`` as a C-ordered (a, b, c) array."""
+    return carray(_f64_pointer(address), (a, b, c))

@@ -53,14 +53,28 @@ from ...maths.kernels import (
     hand_kinematics,
     hand_rhs,
     rmp_linear,
+    rows_met,
     sigmoid_phi,
     symmetric_from_upper,
 )
 from ...maths.viability import viable_box_into
 from ..solvers.daqp_workspace import UPDATE_D, UPDATE_M, UPDATE_RINV, UPDATE_V
-from .ffi import b_view, call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view
+from .collision_pairs import F_SIZE as CF_SIZE
+from .collision_pairs import I_SIZE as CI_SIZE
+from .collision_pairs import I_STATE as CI_STATE
+from .collision_pairs import S_CHECKS, S_GATE, S_INSIDE, S_PRED, S_SIZE, due_pairs, verify_due
+from .ffi import b_view, call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view, i64_view
+from .obstacle_bounds import (
+    OF_SIZE,
+    OI_SIZE,
+    OI_STATE,
+    OS_CHECKS,
+    OS_SIZE,
+    obstacles_accept,
+    obstacles_idle,
+)
 
-REDO, NOT_SOLVED, PREPARED, UPDATE_FAILED = -2, -1, -3, -4
+REDO, NOT_SOLVED, PREPARED, UPDATE_FAILED, CHECK = -2, -1, -3, -4, -5
 # [m^2 + (m/s)^2] targets this far (|p_des|^2 + |v_des|^2) are shortened before the first
 # solve (the interpreted step's scaled QP; the controller reads it from here)
 FAR_TARGETS2 = 1e12
@@ -69,13 +83,67 @@ FAR_TARGETS2 = 1e12
 (I_N, I_NB, I_Y, I_ROWS, I_BOUNDS, I_JT, I_TL, I_TR, I_SUPPORT, I_G, I_GX, I_VBOX, I_RAW, I_X,
  I_DAQP, I_UPDATE, I_SOLVE, I_WORK, I_QP, I_RES, I_FLAGS, I_MASK, I_RMP, I_C, I_Q0, I_MKE,
  I_INERTIA, I_H, I_ACC, I_GL, I_L, I_QDPREV, I_QMIN, I_QMAX, I_QDMAX, I_AMAX, I_HLO, I_HHI,
- I_SLO, I_SHI, I_CONC, I_TW, I_SIZE) = range(43)
+ I_SLO, I_SHI, I_CONC, I_TW, I_NIN, I_CBLK, I_LBLK, I_CIP, I_CFP, I_OIP, I_OFP, I_DONE,
+ I_SIZE) = range(51)
 # the scalars fp (float64)
-F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_ADT, F_NU, F_SIZE = range(10)
+F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_ADT, F_NU, F_ROW_TOL, F_SIZE = range(11)
+# what the kernel did of the row limits (ip[I_DONE], int64): the collision broad phase ran
+# (due_pairs), its due pairs' count, the obstacles found idle
+D_COLLISION, D_DUE, D_OBSTACLES, D_SIZE = range(4)
 
 
 _RV = types.Array(float64, 1, "A", readonly=True)  # inputs: any strides, read-only accepted
 _RM = types.Array(float64, 2, "A", readonly=True)
+
+
+@njit(cache=True, inline="always")
+def _row_limits(q, ip):
+    """The row limits' part of the step (module doc): the collision limit's broad phase and,
+    when coal has no pair, its rows (``collision_pairs.due_pairs``, as ``CollisionLimit.write``
+    runs it) unless its gate is closed; the obstacles' bounds (``obstacles_idle``). True when
+    every row of the step is written (the solve may follow here)."""
+    done = i64_view(ip[I_DONE], D_SIZE)
+    done[D_COLLISION] = done[D_OBSTACLES] = 0
+    complete = True
+    if ip[I_CIP] != 0:
+        cip, cfp = i64_view(ip[I_CIP], CI_SIZE), f64_view(ip[I_CFP], CF_SIZE)
+        state = i64_view(cip[CI_STATE], S_SIZE)
+        if state[S_GATE] == 0:
+            state[S_PRED] = 0
+            done[D_DUE] = due_pairs(q, cip, cfp)
+            done[D_COLLISION] = 1
+            complete = state[S_INSIDE] >= 0
+        else:
+            complete = False
+    if ip[I_OIP] != 0:
+        done[D_OBSTACLES] = obstacles_idle(i64_view(ip[I_OIP], OI_SIZE),
+                                           f64_view(ip[I_OFP], OF_SIZE))
+        complete = complete and done[D_OBSTACLES] != 0
+    return complete
+
+
+@njit(cache=True, inline="always")
+def _accepted(q, qd, ip, fp):
+    """``Controller._accept``'s tests of the clipped command ``qd`` on a step whose rows the
+    kernel wrote: every row ``C qd >= l - ROW_TOL``, the collision limit's verify with no pair
+    to compute (``verify_due``), the idle obstacles' first test (``obstacles_accept``);
+    counted as the limits' checks. False: Python's ``_accept`` decides (CHECK)."""
+    n, nin = ip[I_N], ip[I_NIN]
+    if not rows_met(f64_view2(ip[I_CBLK], nin, n), f64_view(ip[I_LBLK], nin), qd,
+                    fp[F_ROW_TOL]):
+        return False
+    if ip[I_CIP] != 0:
+        cip = i64_view(ip[I_CIP], CI_SIZE)
+        if verify_due(0, q, qd, cip, f64_view(ip[I_CFP], CF_SIZE)) != 0:
+            return False
+    if ip[I_OIP] != 0:
+        if obstacles_accept(qd, i64_view(ip[I_OIP], OI_SIZE), f64_view(ip[I_OFP], OF_SIZE)) == 0:
+            return False
+        i64_view(i64_view(ip[I_OIP], OI_SIZE)[OI_STATE], OS_SIZE)[OS_CHECKS] += 1
+    if ip[I_CIP] != 0:
+        cip = i64_view(ip[I_CIP], CI_SIZE)
+        i64_view(cip[CI_STATE], S_SIZE)[S_CHECKS] += 1
+    return True
 
 
 @njit(int64(float64, _RV, _RM, _RM, float64[:], int64[::1], float64[::1]), cache=True)
@@ -137,6 +205,9 @@ def fused_step(t, q, p_des, v_des, out, ip, fp):
             tw = f64_view(ip[I_TW], n)
             for i in range(n):
                 H[i, i] += tw[i]
+    nin = ip[I_NIN]
+    if nin != 0 and not _row_limits(q, ip):  # rows left to Python (coal's pairs, rows held)
+        return PREPARED
     if ip[I_DAQP] == 0:
         return PREPARED
     if call_i_ipp(ip[I_UPDATE], int32(ip[I_MASK]), ip[I_WORK], ip[I_QP]) < 0:
@@ -148,6 +219,8 @@ def fused_step(t, q, p_des, v_des, out, ip, fp):
     x = f64_view(ip[I_X], n)
     for i in range(n):
         out[i] = min(max(x[i], bounds[0, i]), bounds[1, i])
+    if nin != 0 and not _accepted(q, out, ip, fp):
+        return CHECK
     return flags[1]
 
 
@@ -173,7 +246,7 @@ class FusedStep:
     it passes.
     """
 
-    def __init__(self, ctrl, workspace=None) -> None:
+    def __init__(self, ctrl, workspace=None, row_tol: float | None = None) -> None:
         robot, n = ctrl.robot, ctrl.n
         gesture, position = ctrl.gesture, ctrl.position
         m, d = robot.model, robot.data
@@ -239,15 +312,39 @@ class FusedStep:
             self._keep += [ctrl.g, q0]
         if workspace is not None:
             ip[I_MASK] |= (UPDATE_V if self.g_new else 0) | (UPDATE_RINV if self.H_new else 0)
+        self.done = np.zeros(D_SIZE, np.int64)
+        if row_tol is not None:  # the collision and obstacle limits' rows (Controller._fuse)
+            C, lo = ctrl.C, ctrl.l
+            ip[I_NIN] = C.shape[0]
+            ip[I_CBLK], ip[I_LBLK] = _address(C, C.shape), _address(lo, lo.shape)
+            ip[I_DONE] = _address(self.done, (D_SIZE,), np.int64)
+            fp[F_ROW_TOL] = row_tol
+            self._keep += [C, lo]
+            for lim, i_ip, i_fp in ((ctrl.collision, I_CIP, I_CFP),
+                                    (ctrl.obstacle_limit, I_OIP, I_OFP)):
+                if lim is not None:
+                    ip[i_ip], ip[i_fp] = lim._ip.ctypes.data, lim._fp.ctypes.data
+                    self._keep += [lim._ip, lim._fp]
         self.ip, self.fp = ip, fp
         self.sync()
         cjj, ufp, kernel = pin.computeJointJacobians, pin.updateFramePlacements, fused_step
+
+        # the obstacles at their poses of time t, before the kernel bounds the pairs
+        move = ctrl.obstacle_limit.move if ip[I_OIP] != 0 else None
 
         def call(t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
                  out: np.ndarray) -> int:
             cjj(m, d, q)
             ufp(m, d)
             return kernel(t, q, p_des, v_des, out, ip, fp)
+
+        if move is not None:
+            plain = call
+
+            def call(t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
+                     out: np.ndarray) -> int:
+                move(t)
+                return plain(t, q, p_des, v_des, out)
 
         if scheme == "mke":
             crba, M = pin.crba, d.M  # d.M: a view, refreshed in place by crba

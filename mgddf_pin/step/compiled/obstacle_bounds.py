@@ -29,7 +29,11 @@ above the influence distance) is at least that far, and no pair it skips needs a
 
 from __future__ import annotations
 
+import math
+
 from numba import float64, int64, njit, types, void
+
+from .ffi import f64_view, f64_view2, f64_view3, i64_view
 
 _RM = types.Array(float64, 2, "A", readonly=True)
 _R3 = types.Array(float64, 3, "A", readonly=True)
@@ -38,13 +42,12 @@ _RV = types.Array(float64, 1, "A", readonly=True)
 _M = types.Array(float64, 2, "C")
 
 
-@njit(void(_RM, _RV, _RI, _RM, _R3, _RM, _M), cache=True)  # compiled at import
-def sphere_bounds(centers, radii, kinds, positions, rotations, sizes, out):
-    """``out[g, o]`` [m]: a lower bound of the distance between robot geometry ``g`` (origin
-    ``centers[g]`` (G, 3) [m], bounding radius ``radii[g]`` [m]) and obstacle ``o`` (``kinds``
-    (O,), ``positions`` (O, 3) [m], ``rotations`` (O, 3, 3), ``sizes`` (O, 3) [m]: module
-    doc)."""
+@njit(cache=True, inline="always")
+def _bounds(centers, radii, kinds, positions, rotations, sizes, out):
+    """The bounds of :func:`sphere_bounds` (its docstring) into ``out``; returns their
+    minimum [m] (inf without pairs)."""
     G, O = centers.shape[0], positions.shape[0]
+    low = math.inf
     for o in range(O):
         k = kinds[o]
         px, py, pz = positions[o, 0], positions[o, 1], positions[o, 2]
@@ -68,4 +71,86 @@ def sphere_bounds(centers, radii, kinds, positions, rotations, sizes, out):
                     d = (ux * ux + uy * uy + ez * ez) ** 0.5 - s0
             if d < 0.0 and k != 3:
                 d = 0.0
-            out[g, o] = d - radii[g]
+            b = d - radii[g]
+            out[g, o] = b
+            if b < low:
+                low = b
+    return low
+
+
+@njit(void(_RM, _RV, _RI, _RM, _R3, _RM, _M), cache=True)  # compiled at import
+def sphere_bounds(centers, radii, kinds, positions, rotations, sizes, out):
+    """``out[g, o]`` [m]: a lower bound of the distance between robot geometry ``g`` (origin
+    ``centers[g]`` (G, 3) [m], bounding radius ``radii[g]`` [m]) and obstacle ``o`` (``kinds``
+    (O,), ``positions`` (O, 3) [m], ``rotations`` (O, 3, 3), ``sizes`` (O, 3) [m]: module
+    doc)."""
+    _bounds(centers, radii, kinds, positions, rotations, sizes, out)
+
+
+# the obstacle limit's table (ip, int64; kept alive by ObstacleLimit): sizes, then addresses
+(OI_G, OI_O, OI_NJ, OI_JOINT, OI_GJ, OI_GT, OI_CENTERS, OI_RADII, OI_KINDS, OI_POS, OI_ROT,
+ OI_SIZES, OI_BOUNDS, OI_STATE, OI_SIZE) = range(15)
+# its state (int64): 1 while Python must write the rows (rows held, or no fused rows: the
+# acceleration limits), 1 after a step the fused kernel found idle, that kernel's accepted
+# checks (ObstacleLimit.verify_checks counts them)
+OS_GATE, OS_IDLE, OS_CHECKS, OS_SIZE = range(4)
+# its scalars (float64): d_i, d_s [m], max_g sum_i R_gi [m/rad], the obstacles' top speed
+# [m/s], dt [s], the last bounds' minimum [m]
+OF_DI, OF_DS, OF_REACH, OF_VMAX, OF_DT, OF_LMIN, OF_SIZE = range(7)
+
+
+@njit(float64(int64[::1], float64[::1]), cache=True)
+def robot_bounds(ip, fp):
+    """The broad phase of one step from the robot's joint placements: each robot geometry's
+    origin ``c_g = R_j t_g + p_j`` [m] (its parent joint's ``oMi``, read in place through the
+    joint table at ``ip[OI_JOINT]``: rotation column-major, then translation; ``t_g`` its
+    placement on the joint) into the centers, then :func:`sphere_bounds` at the obstacles'
+    poses now into the bounds (G, O). Returns their minimum [m], also into ``fp[OF_LMIN]``."""
+    G, O, NJ = ip[OI_G], ip[OI_O], ip[OI_NJ]
+    joints = i64_view(ip[OI_JOINT], NJ)
+    gj = i64_view(ip[OI_GJ], G)
+    gt = f64_view2(ip[OI_GT], G, 3)
+    centers = f64_view2(ip[OI_CENTERS], G, 3)
+    for g in range(G):
+        M = f64_view(joints[gj[g]], 12)  # [R col-major | t]
+        x, y, z = gt[g, 0], gt[g, 1], gt[g, 2]
+        for r in range(3):
+            centers[g, r] = M[r] * x + M[3 + r] * y + M[6 + r] * z + M[9 + r]
+    low = _bounds(centers, f64_view(ip[OI_RADII], G), i64_view(ip[OI_KINDS], O),
+                  f64_view2(ip[OI_POS], O, 3), f64_view3(ip[OI_ROT], O, 3, 3),
+                  f64_view2(ip[OI_SIZES], O, 3), f64_view2(ip[OI_BOUNDS], G, O))
+    fp[OF_LMIN] = low
+    return low
+
+
+@njit(int64(int64[::1], float64[::1]), cache=True)
+def obstacles_idle(ip, fp):
+    """The fused step's obstacle rows (:mod:`mgddf_pin.step.compiled.fused`): 1 when the step
+    needs none and Python nothing -- the gate is open (no row held from the last step, no
+    acceleration limits) and every pair's bound is at or above ``d_i`` (no pair is due:
+    ``ObstacleLimit.write`` would compute no distance and write no row) -- else 0 (Python
+    writes the rows). Marks the step idle in the state."""
+    state = i64_view(ip[OI_STATE], OS_SIZE)
+    state[OS_IDLE] = 0
+    if state[OS_GATE] != 0:
+        return 0
+    if robot_bounds(ip, fp) < fp[OF_DI]:
+        return 0
+    state[OS_IDLE] = 1
+    return 1
+
+
+@njit(int64(_RV, int64[::1], float64[::1]), cache=True)
+def obstacles_accept(qd, ip, fp):
+    """``ObstacleLimit.verify``'s first test on an idle step (its proof there): 1 when every
+    pair is far enough that the command ``qd`` (n,) [rad/s] cannot bring one below ``d_s``,
+    ``lmin - R dt max|qd_i| - v_max dt >= d_s``, else 0 (Python's verify decides)."""
+    top = 0.0
+    for i in range(qd.shape[0]):
+        a = abs(qd[i])
+        if a > top:
+            top = a
+    dt = fp[OF_DT]
+    if fp[OF_LMIN] - fp[OF_REACH] * dt * top - fp[OF_VMAX] * dt >= fp[OF_DS]:
+        return 1
+    return 0

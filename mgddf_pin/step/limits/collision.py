@@ -194,6 +194,8 @@ from ..compiled.collision_pairs import (
     G_V0,
     G_V1,
     GEOM_WIDTH,
+    S_CHECKS,
+    S_GATE,
     S_SLOTTED,
     W_D,
     W_N,
@@ -658,8 +660,18 @@ class CollisionLimit:
 
     def _clear_counts(self) -> None:
         self.active_steps = self.dropped_steps = self.max_active = self.braking_steps = 0
-        self.verify_checks = self.verify_rejections = 0
+        self._verify_checks = self.verify_rejections = 0
         self.min_distance = self.verify_min = math.inf
+        state = getattr(self, "_state", None)
+        if state is not None:
+            state[S_CHECKS] = 0
+
+    @property
+    def verify_checks(self) -> int:
+        """Candidate commands checked: by :meth:`verify`, and by the fused step's kernel
+        (:mod:`mgddf_pin.step.compiled.fused`), which accepts without a call here the
+        commands no pair's motion bound lets below ``d_s``."""
+        return self._verify_checks + int(self._state[S_CHECKS])
 
     def _prepare(self) -> None:
         cm, robot = self.model, self.robot
@@ -724,6 +736,7 @@ class CollisionLimit:
         # this step's predictions (pair, d, row), the rows verify wrote (for commit)
         rows = self.main_rows
         self._state = np.zeros(kernels.S_SIZE, np.int64)
+        self._state[S_GATE] = 1  # the rows not bound yet: Python's first write
         self._coal_list = np.zeros(max(P, 1), np.int64)
         self._slot_arr = np.full(max(P, 1), -1, np.int64)
         self._slotted = np.zeros(max(P, 1), np.int64)
@@ -884,7 +897,13 @@ class CollisionLimit:
             vs *= np.sign(v)
         # the broad phase and the primitive pairs' distances (compiled); coal for the rest;
         # when coal has nothing to do and there are no braking rows, the rows too
-        count = self._due_count = due_pairs(q, self._ip, self._fp)
+        self.finish_write(due_pairs(q, self._ip, self._fp))
+
+    def finish_write(self, count: int) -> None:
+        """:meth:`write` after its broad phase (``due_pairs``, here or inside the fused step:
+        :mod:`mgddf_pin.step.compiled.fused`), which found ``count`` due pairs: coal's pairs,
+        the rows (unless the kernel wrote them) and the step's records."""
+        self._due_count = count
         state = self._state
         m_in = int(state[kernels.S_INSIDE])
         if m_in >= 0:
@@ -904,7 +923,9 @@ class CollisionLimit:
                 self._pred_d.fill(np.nan)
             dropped = False
         self._m_in = m_in  # (the inside pairs: self._inside[:m_in], nearest first)
-        self._write_rows(m_in, dropped, C, l)
+        self._write_rows(m_in, dropped, self._C, self._l)
+        # the fused step may write the next step's rows (no corrective rows to clear then)
+        state[S_GATE] = int(self.a_max is not None)
 
     def _bind_rows(self, C: np.ndarray, l: np.ndarray) -> None:
         """The kernels write the rows ``C`` (rows, n), ``l`` (rows,) in place."""
@@ -1032,7 +1053,7 @@ class CollisionLimit:
         motion bound cannot exclude). Otherwise write, for each pair that would, a corrective
         row (its distance linearised at ``q + dt qd``: module doc) into free rows of
         ``C_rows``, ``l_rows`` (the views :meth:`write` got this step) and return False."""
-        self.verify_checks += 1
+        self._verify_checks += 1
         d_s = self.d_s
         qplus = self._qplus  # q + dt qd (the kernel's)
         count = verify_due(0, q, qd, self._ip, self._fp)  # d(q + dt qd) >= lower - motion < d_s
@@ -1116,6 +1137,7 @@ class CollisionLimit:
             return None
         self._vused.append(r)
         self._vmask[r] = 1
+        self._state[S_GATE] = 1  # the next write clears it: Python's
         return r
 
     def commit(self, qd: np.ndarray) -> None:

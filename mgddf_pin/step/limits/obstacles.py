@@ -88,7 +88,8 @@ import pinocchio as pin
 
 from ...exceptions import ParameterError
 from ...maths.viability import stopping_distance
-from ..compiled.obstacle_bounds import sphere_bounds
+from ..compiled import obstacle_bounds as kernels
+from ..compiled.obstacle_bounds import OS_CHECKS, OS_GATE, OS_IDLE, robot_bounds, sphere_bounds
 from .collision import (
     BRAKING_RESERVE,
     DEFAULT_GAIN,
@@ -595,13 +596,57 @@ class ObstacleLimit:
             self._delta = a_max * self.dt
             self._vstar = np.zeros(n)
             self._reach = np.zeros(n)
+        self._bind()
         self._prepare()
         self._clear_counts()
 
+    def _bind(self) -> None:
+        """The compiled broad phase's table (:func:`~.obstacle_bounds.robot_bounds`): the
+        robot's joint placements (``robot.data.oMi``, read in place), each robot geometry's
+        parent joint and placement on it, the scene's arrays (moved in place by
+        ``ObstacleScene.move``)."""
+        K, scene = kernels, self.scene
+        G, O = scene.robot_geoms, len(scene.obstacles)
+        objs = scene.geom_model.geometryObjects
+        self._joints = CollisionLimit._joint_table(self.robot.data)
+        self._gj = np.ascontiguousarray(scene.joints, np.int64).reshape(G)
+        self._gt = np.array([objs[g].placement.translation for g in range(G)],
+                            float).reshape(G, 3)
+        self._kstate = np.zeros(K.OS_SIZE, np.int64)
+        ip = np.zeros(K.OI_SIZE, np.int64)
+        ip[K.OI_G], ip[K.OI_O], ip[K.OI_NJ] = G, O, len(self._joints)
+        for i, a in ((K.OI_JOINT, self._joints), (K.OI_GJ, self._gj), (K.OI_GT, self._gt),
+                     (K.OI_CENTERS, scene.centers), (K.OI_RADII, scene.g_radius),
+                     (K.OI_KINDS, scene.kinds), (K.OI_POS, scene.positions),
+                     (K.OI_ROT, scene.rotations), (K.OI_SIZES, scene.sizes),
+                     (K.OI_BOUNDS, scene.bounds), (K.OI_STATE, self._kstate)):
+            want = np.int64 if i in (K.OI_JOINT, K.OI_GJ, K.OI_KINDS, K.OI_STATE) else float
+            if not a.flags.c_contiguous or a.dtype != want:  # pragma: no cover - made so
+                raise RuntimeError("obstacles: a kernel buffer is not a contiguous array")
+            ip[i] = a.ctypes.data
+        fp = np.zeros(K.OF_SIZE)
+        fp[K.OF_DI], fp[K.OF_DS], fp[K.OF_DT] = self.d_i, self.d_s, self.dt
+        fp[K.OF_REACH], fp[K.OF_VMAX] = scene.reach_max, scene.v_max
+        self._ip, self._fp = ip, fp
+
+    def move(self, t: float) -> None:
+        """The scene's obstacles to their poses at ``t`` [s] (``ObstacleScene.move``), and
+        their top speed into the kernels' scalars (a ``set_pose`` may change it)."""
+        scene = self.scene
+        scene.move(t)
+        self._fp[kernels.OF_VMAX] = scene.v_max
+
     def _clear_counts(self) -> None:
         self.active_steps = self.max_active = self.braking_steps = 0
-        self.verify_checks = self.verify_rejections = self.pairs_computed = 0
+        self._verify_checks = self.verify_rejections = self.pairs_computed = 0
         self.min_distance = self.verify_min = math.inf
+        self._kstate[OS_CHECKS] = 0
+
+    @property
+    def verify_checks(self) -> int:
+        """Candidate commands checked: by :meth:`verify`, and by the fused step's kernel on
+        the steps it found idle (``obstacle_bounds.obstacles_accept``: verify's first test)."""
+        return self._verify_checks + int(self._kstate[OS_CHECKS])
 
     def _prepare(self) -> None:
         P = len(self.scene.pairs)
@@ -615,6 +660,10 @@ class ObstacleLimit:
         self._steps_active = False
         self._t = 0.0
         self._lower_min = -math.inf  # the smallest pair bound of this step [m]
+        # the fused step may skip the write while no row is held (none with acceleration
+        # limits: their braking reach is Python's)
+        self._kstate[OS_GATE] = int(self.a_max is not None)
+        self._kstate[OS_IDLE] = 0
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> None:
         self._prepare()
@@ -636,15 +685,16 @@ class ObstacleLimit:
         [rad] and time ``t`` [s] (the robot's kinematics at ``q`` done by the tasks)."""
         scene, robot = self.scene, self.robot
         self._t = t
+        self._kstate[OS_IDLE] = 0
         for r in self._vused:  # the corrective rows of the last verify
             C[r] = 0.0
             l[r] = INACTIVE
             (self._vfree if r >= self.main_rows else self._free).append(r)
         self._vused.clear()
-        scene.move(t)
-        scene.place(robot.data, obstacles=False)  # (the obstacles when a pair is due)
+        self.move(t)
+        robot_bounds(self._ip, self._fp)  # the geometries' origins and the bounds (compiled)
         self._o_now[...] = scene.positions
-        bounds = scene.broad_phase()
+        bounds = scene.bounds
         d_i, d_s = self.d_i, self.d_s
         accel = self.a_max is not None
         lower = self._lower
@@ -670,8 +720,8 @@ class ObstacleLimit:
         inside = []
         gm, gd, dist = scene.geom_model, scene.geom_data, pin.computeDistance
         self.pairs_computed += due.size
-        if due.size:
-            scene.place_obstacles(gd)
+        if due.size:  # the placements for coal: the robot's at q, the obstacles' now
+            scene.place(robot.data)
         for k in due.tolist():
             res = dist(gm, gd, k)
             d = res.min_distance
@@ -785,6 +835,9 @@ class ObstacleLimit:
                 l[r] = min(lb, _dot(c, self._vstar) - self._room(d, rate))
                 braking = True
         self._steps_active = bool(slot or bslot)
+        # rows held: the next write is Python's (it frees them); none: the fused step may
+        # find the next step idle
+        self._kstate[OS_GATE] = int(self._steps_active or self.a_max is not None)
         if count and inside[0][0] < self.min_distance:
             self.min_distance = inside[0][0]
         self.braking_steps += braking
@@ -795,8 +848,13 @@ class ObstacleLimit:
         """Accept the candidate ``qd`` (n,) [rad/s] at ``q`` (n,) [rad] iff no pair comes
         below ``d_s`` at ``(q + dt qd, O(t + dt))`` (module doc); else write corrective rows
         into free rows of ``C_rows``, ``l_rows`` and return False."""
-        self.verify_checks += 1
+        self._verify_checks += 1
         scene, dt, d_s = self.scene, self.dt, self.d_s
+        if self._kstate[OS_IDLE]:  # the fused step skipped write: its records, as write's
+            self._kstate[OS_IDLE] = 0
+            self._lower[...] = scene.bounds.ravel()
+            self._o_now[...] = scene.positions
+            self._lower_min = float(self._fp[kernels.OF_LMIN])
         # every pair far: R_g |dt qd| <= (max_g sum_i R_gi) dt max|qd_i|, an obstacle moves
         # at most v_max dt over the step (scene.v_max); nothing to compute
         if (self._lower_min - scene.reach_max * dt * float(np.abs(qd).max())
@@ -868,6 +926,7 @@ class ObstacleLimit:
             return None
         r = pool.pop()
         self._vused.append(r)
+        self._kstate[OS_GATE] = 1  # the next write clears it: Python's
         return r
 
     def commit(self, qd: np.ndarray) -> None:
