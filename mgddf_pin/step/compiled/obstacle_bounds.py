@@ -154,3 +154,13 @@ def obstacles_accept(qd, ip, fp):
     if fp[OF_LMIN] - fp[OF_REACH] * dt * top - fp[OF_VMAX] * dt >= fp[OF_DS]:
         return 1
     return 0
+
+
+@njit(void(float64, _RI, _RM, _RM, _M), cache=True)
+def linear_motion(t, idx, p0, v, positions):
+    """The obstacles of constant velocity at time ``t`` [s]: ``positions[idx[j]] = p0[j] + t
+    v[j]`` [m] (``p0``, ``v`` (J, 3) [m], [m/s])."""
+    for j in range(idx.shape[0]):
+        i = idx[j]
+        for c in range(3):
+            positions[i, c] = p0[j, c] + t * v[j, c]

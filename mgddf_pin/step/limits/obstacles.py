@@ -89,7 +89,14 @@ import pinocchio as pin
 from ...exceptions import ParameterError
 from ...maths.viability import stopping_distance
 from ..compiled import obstacle_bounds as kernels
-from ..compiled.obstacle_bounds import OS_CHECKS, OS_GATE, OS_IDLE, robot_bounds, sphere_bounds
+from ..compiled.obstacle_bounds import (
+    OS_CHECKS,
+    OS_GATE,
+    OS_IDLE,
+    linear_motion,
+    robot_bounds,
+    sphere_bounds,
+)
 from .collision import (
     BRAKING_RESERVE,
     DEFAULT_GAIN,
@@ -313,7 +320,7 @@ class Obstacle:
         self.external = True
         self._p_set, self._v_set = p, v
         self._t_set = None if t is None else float(t)  # None: the next step's time
-        self.rotation = R
+        self.rotation[...] = R  # (in place: a scene's obstacle is a view of its arrays)
         self.position[...] = p
         self.velocity[...] = v
 
@@ -425,6 +432,8 @@ class ObstacleScene:
         self.o_radius = np.array([o.radius for o in self.obstacles], float)
         self.positions = np.array([o.position for o in self.obstacles], float).reshape(O, 3)
         self.rotations = np.array([o.rotation for o in self.obstacles], float).reshape(O, 3, 3)
+        for i, o in enumerate(self.obstacles):  # their poses: views of the scene's arrays
+            o.position, o.rotation = self.positions[i], self.rotations[i]
         self._sort()
         for i, o in enumerate(self.obstacles):  # a fixed obstacle's pose: its placement
             gm.geometryObjects[G + i].placement = pin.SE3(o.rotation, o.position.copy())
@@ -460,18 +469,12 @@ class ObstacleScene:
         if self._sorted_at != Obstacle.pose_sets:  # a set_pose somewhere: sort again
             self._sort()
         idx, P0, V = self._linear
-        obs, positions = self.obstacles, self.positions
-        if idx.size:
-            P = P0 + t * V
-            positions[idx] = P
-            for j, i in enumerate(idx.tolist()):  # (the obstacles' own view of it)
-                obs[i].position[...] = P[j]
-                obs[i]._t = t
+        if idx.size:  # (the obstacles' positions are views of the scene's: moved with it)
+            linear_motion(t, idx, P0, V, self.positions)
+        obs = self.obstacles
         for i in self._other:
             o = obs[i]
-            o.at(t)
-            positions[i] = o.position
-            self.rotations[i] = o.rotation
+            o.at(t)  # (into its position and rotation: views of the scene's)
             self.speeds[i] = math.sqrt(_dot(o.velocity, o.velocity))
 
     def predict(self, dt: float, out: np.ndarray) -> None:
