@@ -80,7 +80,6 @@ from ..model.robot import DualArm
 from .compiled.fused import (
     CHECK,
     D_COLLISION,
-    D_DUE,
     D_OBSTACLES,
     FAR_TARGETS2,
     PREPARED,
@@ -373,6 +372,9 @@ class Controller:
         self._last_limit = self.limits[-1]
         self._stateful_limits = tuple(lim for lim in (*self.limits, *self.row_limits)
                                       if not getattr(lim, "stateless", False))
+        # (a fused step that solved with the row limits' rows committed them in its kernel)
+        self._stateful_boxes = tuple(lim for lim in self._stateful_limits
+                                     if lim not in self.row_limits)
 
     # ------------------------------------------------------------------ run set-up
     def reset(self, q0: np.ndarray, qd0: np.ndarray | None = None) -> None:
@@ -447,22 +449,20 @@ class Controller:
             # REDO (bad or far targets, a new stretch of the moving limits) runs it here instead
             fused = self._fused  # (it checks q and the targets before it writes anything)
             code = REDO if fused is None else fused(t, q, p_des, v_des, qd)
-            if code >= 0:  # solved by DAQP, clipped into qd, its rows met and verified
-                if self._kernel_rows:
-                    self._kernel_rows_done()
+            committed = False
+            if code >= 0:  # solved by DAQP, clipped into qd, its rows met and verified (and
+                # the row limits' commit done: the command is final)
                 x, solved, iterations, checked = qd, True, code, True
+                committed = self._kernel_rows
             elif code == PREPARED:  # the hands' rows, the box (and cost) written
                 if self._fused_post:  # other tasks, row limits, soft costs; then the solve
                     x, solved, iterations, checked = self._after_kernel(t, q)
                 else:  # ProxSuite's in-place solve
                     x, solved, iterations, checked = self._solve_with(*self._fused_new)
             elif code == CHECK:  # solved by DAQP; its rows or a verify are _accept's to judge
-                self._kernel_rows_done()
                 x, solved, checked = self._fused_x, True, True
                 iterations = self._fused_step.iterations()
             elif code != REDO:  # DAQP did not solve it: relaxation, as below
-                if self._kernel_rows:
-                    self._kernel_rows_done()
                 x, solved, checked = self._fused_x, False, False
                 iterations = 0 if code == UPDATE_FAILED else self._fused_step.iterations()
             else:
@@ -485,7 +485,7 @@ class Controller:
                     conflicts, more = self._safe_stop(q, qd)
                     work += more
             # ---- commit
-            for lim in self._stateful_limits:
+            for lim in (self._stateful_boxes if committed else self._stateful_limits):
                 lim.commit(qd)
             self._qd_prev[...] = qd
             self._t_prev = t
@@ -671,7 +671,7 @@ class Controller:
             done = self._fused_step.done
             for lim, C_rows, l_rows in self._row_writes:
                 if lim is self.collision and done[D_COLLISION]:
-                    lim.finish_write(int(done[D_DUE]))
+                    lim.finish_write()
                 elif not (lim is self.obstacle_limit and done[D_OBSTACLES]):
                     lim.write(t, q, C_rows, l_rows)
         else:
@@ -680,13 +680,6 @@ class Controller:
             self._soft_cost(q, False)
             return self._solve_with(True, True)
         return self._solve_with(*self._fused_new)
-
-    def _kernel_rows_done(self) -> None:
-        """After a fused step that wrote every row (solved, or not): the collision limit's
-        records of its rows (``CollisionLimit.finish_write``; the idle obstacles keep none)."""
-        done = self._fused_step.done
-        if done[D_COLLISION]:
-            self.collision.finish_write(int(done[D_DUE]))
 
     def _count(self, relaxed: tuple[str, ...], budget_hit: bool,
                conflicts: tuple[str, ...]) -> None:

@@ -49,15 +49,17 @@ from .ffi import f64_view, f64_view2, i64_view, i64_view2
  I_SUPPORT, I_IDXV, I_J, I_VJ, I_VWORLD, I_VSTAMP, I_VDUE, I_VW, I_STEP, I_VERTS, I_NVERT,
  I_GUESS, I_C, I_L, I_ROWS, I_MAIN, I_STATE, I_SLOT, I_SLOTTED, I_FREE, I_STARTED, I_PREDK,
  I_PREDD, I_PREDR, I_VMASK, I_KEEP, I_COAL, I_QPLUS, I_NPTR, I_NNPTR, I_NIDX, I_NNIDX,
- I_SIZE) = range(56)
+ I_QDPREV, I_SIZE) = range(57)
 # the state ip[I_STATE] (int64): pairs with a damper row, free rows, predictions, keep stamp,
 # coal's pairs, the inside pairs (-1: not classified yet), whether pairs went without a row;
 # the fused step's gate (1: Python writes the rows: verify's corrective rows to clear, the
 # acceleration limits' braking rows, rows not bound yet) and its accepted checks
-(S_SLOTTED, S_FREE, S_PRED, S_STAMP, S_COAL, S_INSIDE, S_DROPPED, S_GATE, S_CHECKS,
- S_SIZE) = range(10)
-# the scalars fp (float64)
-F_DI, F_DS, F_FRESH, F_ACCEL, F_DT, F_DECAY, F_XI, F_AIM, F_SIZE = range(9)
+# and the run's records (CollisionLimit's properties): steps with a row, most pairs inside at
+# once, steps that left pairs without a row; the last step's due and inside pairs
+(S_SLOTTED, S_FREE, S_PRED, S_STAMP, S_COAL, S_INSIDE, S_DROPPED, S_GATE, S_CHECKS, S_ACTIVE,
+ S_MAX_ACTIVE, S_DROPPED_STEPS, S_DUE, S_M_IN, S_SIZE) = range(15)
+# the scalars fp (float64), and the run's smallest inside distance [m] (a record)
+F_DI, F_DS, F_FRESH, F_ACCEL, F_DT, F_DECAY, F_XI, F_AIM, F_MIN_D, F_SIZE = range(10)
 INACTIVE = -1e30  # lower bound of a row that constrains nothing
 # a geometry's row of the table at ip[I_GEOM] (G, GEOM_WIDTH)
 # (G_V0, G_V1: a hull's rows in the packed vertex table at ip[I_VERTS], (V, 3) [m, its frame])
@@ -325,10 +327,11 @@ def _damper(ip, fp, k, d, g, cap):
             started[k] = 0.0
     lo[r] = min(lb, cap)
     m = state[S_PRED]
-    i64_view(ip[I_PREDK], ip[I_MAIN])[m] = k
-    f64_view(ip[I_PREDD], ip[I_MAIN])[m] = d
-    i64_view(ip[I_PREDR], ip[I_MAIN])[m] = r
-    state[S_PRED] = m + 1
+    if m < ip[I_MAIN]:  # (one per damper row and step; the guard keeps a misuse in bounds)
+        i64_view(ip[I_PREDK], ip[I_MAIN])[m] = k
+        f64_view(ip[I_PREDD], ip[I_MAIN])[m] = d
+        i64_view(ip[I_PREDR], ip[I_MAIN])[m] = r
+        state[S_PRED] = m + 1
 
 
 @njit(int64(int64, float64, int64, float64, int64[::1], float64[::1]), cache=True)
@@ -371,6 +374,86 @@ def write_dampers(m_in, ip, fp):
         j = inside[i]
         _damper(ip, fp, due[j], W[j, W_D], grad[i], math.inf)
     return 1 if m_in > main else 0
+
+
+@njit(cache=True, inline="always")
+def _predictions(qd, ip, fp):
+    """Each damper row's first-order prediction of its pair's next distance, ``d + dt C_r
+    qd`` [m] (skipped where verify wrote a corrective row over it), for the next step's
+    slip; the list cleared. Returns how many were kept."""
+    n, P = ip[I_N], ip[I_P]
+    rows = ip[I_ROWS]
+    C = f64_view2(ip[I_C], rows, n)
+    state = i64_view(ip[I_STATE], S_SIZE)
+    pk, pd = i64_view(ip[I_PREDK], ip[I_MAIN]), f64_view(ip[I_PREDD], ip[I_MAIN])
+    pr, vmask = i64_view(ip[I_PREDR], ip[I_MAIN]), i64_view(ip[I_VMASK], rows)
+    pred = f64_view(ip[I_PRED], P)
+    dt = fp[F_DT]
+    m = state[S_PRED]
+    for i in range(m):
+        r = pr[i]
+        if vmask[r] == 0:
+            s = 0.0
+            for c in range(n):
+                s += C[r, c] * qd[c]
+            pred[pk[i]] = pd[i] + dt * s
+    state[S_PRED] = 0
+    return m
+
+
+@njit(cache=True, inline="always")
+def _record(ip, fp, m_in, dropped):
+    """A step's rows into the run's records: the ``m_in`` inside pairs (the most at once, the
+    nearest one's distance: ``classify``'s first), a step that left pairs without a row
+    (``dropped``)."""
+    state = i64_view(ip[I_STATE], S_SIZE)
+    state[S_M_IN] = m_in
+    if m_in > state[S_MAX_ACTIVE]:
+        state[S_MAX_ACTIVE] = m_in
+    if m_in > 0:
+        P = ip[I_P]
+        d = f64_view2(ip[I_W], P, W_WIDTH)[i64_view(ip[I_INSIDE], P)[0], W_D]
+        if d < fp[F_MIN_D]:
+            fp[F_MIN_D] = d
+        state[S_DROPPED_STEPS] += dropped
+
+
+@njit(int64(int64, int64, int64[::1], float64[::1]), cache=True)
+def record_rows(m_in, dropped, ip, fp):
+    """``_record`` (the rows written in Python: after coal, or braking rows). Returns 0."""
+    _record(ip, fp, m_in, dropped)
+    return 0
+
+
+@njit(cache=True, inline="always")
+def _commit(qd, held, ip, fp):
+    """The step's command ``qd`` (n,) [rad/s] kept (the next step's ``qd_prev``), each damper
+    row's prediction of its pair's next distance (``_predictions``), the step counted
+    active when a pair holds a row (or ``held``: a braking row)."""
+    n = ip[I_N]
+    prev = f64_view(ip[I_QDPREV], n)
+    for i in range(n):
+        prev[i] = qd[i]
+    state = i64_view(ip[I_STATE], S_SIZE)
+    if state[S_PRED] != 0:
+        _predictions(qd, ip, fp)
+    if state[S_SLOTTED] > 0 or held != 0:
+        state[S_ACTIVE] += 1
+
+
+@njit(int64(_RV, int64, int64[::1], float64[::1]), cache=True)
+def commit_rows(qd, held, ip, fp):
+    """``_commit`` (``CollisionLimit.commit``; the fused step commits in its kernel).
+    Returns 0."""
+    _commit(qd, held, ip, fp)
+    return 0
+
+
+@njit(int64(int64, int64[::1]), cache=True)
+def release(k, ip):
+    """``_release`` of pair ``k`` (which has a damper row). Returns 0."""
+    _release(ip, k)
+    return 0
 
 
 @njit(int64(_RV, int64[::1], float64[::1]), cache=True)
@@ -431,6 +514,7 @@ def due_pairs(q, ip, fp):
         lower[k] = slack[k] + d_i
     state[S_COAL] = ncoal
     state[S_INSIDE] = -1
+    state[S_DUE] = count
     if ncoal == 0 and not accel:  # nothing for coal: the rows at once
         m_in = classify(count, ip, fp) if count else 0
         if not count:
@@ -439,40 +523,9 @@ def due_pairs(q, ip, fp):
                 pred[k] = math.nan
         state[S_INSIDE] = m_in
         state[S_DROPPED] = write_dampers(m_in, ip, fp)
+        _record(ip, fp, m_in, state[S_DROPPED])
     return count
 
 
-@njit(int64(int64, int64[::1]), cache=True)
-def release(k, ip):
-    """``_release`` of pair ``k`` (which has a damper row). Returns 0."""
-    _release(ip, k)
-    return 0
-
-
-@njit(int64(_RV, int64[::1], float64[::1]), cache=True)
-def commit_predictions(qd, ip, fp):
-    """Each damper row's first-order prediction of its pair's next distance, ``d + dt C_r
-    qd`` [m] (skipped where verify wrote a corrective row over it), for the next step's
-    slip; the list cleared. Returns how many were kept."""
-    n, P = ip[I_N], ip[I_P]
-    rows = ip[I_ROWS]
-    C = f64_view2(ip[I_C], rows, n)
-    state = i64_view(ip[I_STATE], S_SIZE)
-    pk, pd = i64_view(ip[I_PREDK], ip[I_MAIN]), f64_view(ip[I_PREDD], ip[I_MAIN])
-    pr, vmask = i64_view(ip[I_PREDR], ip[I_MAIN]), i64_view(ip[I_VMASK], rows)
-    pred = f64_view(ip[I_PRED], P)
-    dt = fp[F_DT]
-    m = state[S_PRED]
-    for i in range(m):
-        r = pr[i]
-        if vmask[r] == 0:
-            s = 0.0
-            for c in range(n):
-                s += C[r, c] * qd[c]
-            pred[pk[i]] = pd[i] + dt * s
-    state[S_PRED] = 0
-    return m
-
-
 __all__ = ["due_pairs", "classify", "verify_due", "pair_gradient", "write_dampers",
-           "write_damper", "release", "commit_predictions"]
+           "write_damper", "release", "record_rows", "commit_rows"]

@@ -62,10 +62,20 @@ from ..solvers.daqp_workspace import UPDATE_D, UPDATE_M, UPDATE_RINV, UPDATE_V
 from .collision_pairs import F_SIZE as CF_SIZE
 from .collision_pairs import I_SIZE as CI_SIZE
 from .collision_pairs import I_STATE as CI_STATE
-from .collision_pairs import S_CHECKS, S_GATE, S_INSIDE, S_PRED, S_SIZE, due_pairs, verify_due
+from .collision_pairs import (
+    S_CHECKS,
+    S_GATE,
+    S_INSIDE,
+    S_PRED,
+    S_SIZE,
+    commit_rows,
+    due_pairs,
+    verify_due,
+)
 from .ffi import b_view, call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view, i64_view
 from .obstacle_bounds import (
     OF_SIZE,
+    OI_QDPREV,
     OI_SIZE,
     OI_STATE,
     OS_CHECKS,
@@ -88,8 +98,8 @@ FAR_TARGETS2 = 1e12
 # the scalars fp (float64)
 F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_ADT, F_NU, F_ROW_TOL, F_SIZE = range(11)
 # what the kernel did of the row limits (ip[I_DONE], int64): the collision broad phase ran
-# (due_pairs), its due pairs' count, the obstacles found idle
-D_COLLISION, D_DUE, D_OBSTACLES, D_SIZE = range(4)
+# (due_pairs), the obstacles found idle
+D_COLLISION, D_OBSTACLES, D_SIZE = range(3)
 
 
 _RV = types.Array(float64, 1, "A", readonly=True)  # inputs: any strides, read-only accepted
@@ -110,7 +120,7 @@ def _row_limits(q, ip):
         state = i64_view(cip[CI_STATE], S_SIZE)
         if state[S_GATE] == 0:
             state[S_PRED] = 0
-            done[D_DUE] = due_pairs(q, cip, cfp)
+            due_pairs(q, cip, cfp)  # (and, when complete, the step's records)
             done[D_COLLISION] = 1
             complete = state[S_INSIDE] >= 0
         else:
@@ -139,10 +149,17 @@ def _accepted(q, qd, ip, fp):
     if ip[I_OIP] != 0:
         if obstacles_accept(qd, i64_view(ip[I_OIP], OI_SIZE), f64_view(ip[I_OFP], OF_SIZE)) == 0:
             return False
-        i64_view(i64_view(ip[I_OIP], OI_SIZE)[OI_STATE], OS_SIZE)[OS_CHECKS] += 1
+    # accepted: the command is the step's, committed here as the limits' commit would
+    if ip[I_OIP] != 0:
+        oip = i64_view(ip[I_OIP], OI_SIZE)
+        i64_view(oip[OI_STATE], OS_SIZE)[OS_CHECKS] += 1
+        prev = f64_view(oip[OI_QDPREV], n)
+        for i in range(n):
+            prev[i] = qd[i]
     if ip[I_CIP] != 0:
         cip = i64_view(ip[I_CIP], CI_SIZE)
         i64_view(cip[CI_STATE], S_SIZE)[S_CHECKS] += 1
+        commit_rows(qd, 0, cip, f64_view(ip[I_CFP], CF_SIZE))
     return True
 
 

@@ -180,6 +180,7 @@ from ..compiled.collision_pairs import (
     F_DS,
     F_DT,
     F_FRESH,
+    F_MIN_D,
     F_SIZE,
     F_XI,
     G_I0,
@@ -194,8 +195,13 @@ from ..compiled.collision_pairs import (
     G_V0,
     G_V1,
     GEOM_WIDTH,
+    S_ACTIVE,
     S_CHECKS,
+    S_DROPPED_STEPS,
+    S_DUE,
     S_GATE,
+    S_M_IN,
+    S_MAX_ACTIVE,
     S_SLOTTED,
     W_D,
     W_N,
@@ -203,9 +209,10 @@ from ..compiled.collision_pairs import (
     W_PB,
     W_WIDTH,
     classify,
-    commit_predictions,
+    commit_rows,
     due_pairs,
     pair_gradient,
+    record_rows,
     release,
     verify_due,
     write_damper,
@@ -655,16 +662,44 @@ class CollisionLimit:
         self.model = model
         init_damper(self, model.robot, len(model.all_pairs), security, influence, gain, dt,
                     MAX_ROWS if max_rows is None else int(max_rows), VERIFY_ROWS, a_max)
-        self._clear_counts()
         self._prepare()
+        self._clear_counts()
 
     def _clear_counts(self) -> None:
-        self.active_steps = self.dropped_steps = self.max_active = self.braking_steps = 0
-        self._verify_checks = self.verify_rejections = 0
-        self.min_distance = self.verify_min = math.inf
-        state = getattr(self, "_state", None)
-        if state is not None:
-            state[S_CHECKS] = 0
+        self.braking_steps = self._verify_checks = self.verify_rejections = 0
+        self.verify_min = math.inf
+        for i in (S_CHECKS, S_ACTIVE, S_MAX_ACTIVE, S_DROPPED_STEPS):
+            self._state[i] = 0
+        self._fp[F_MIN_D] = math.inf
+
+    # the records the compiled kernels keep (collision_pairs: the fused step writes them too)
+    @property
+    def active_steps(self) -> int:
+        """Steps with at least one row."""
+        return int(self._state[S_ACTIVE])
+
+    @property
+    def max_active(self) -> int:
+        """The most pairs needing a row at once."""
+        return int(self._state[S_MAX_ACTIVE])
+
+    @property
+    def dropped_steps(self) -> int:
+        """Steps that left pairs inside ``d_i`` without a row (more than the rows)."""
+        return int(self._state[S_DROPPED_STEPS])
+
+    @property
+    def min_distance(self) -> float:
+        """The smallest distance [m] of a pair inside ``d_i`` over the run."""
+        return float(self._fp[F_MIN_D])
+
+    @property
+    def _due_count(self) -> int:  # the last write's due pairs (self._due_list[:count])
+        return int(self._state[S_DUE])
+
+    @property
+    def _m_in(self) -> int:  # the inside pairs: self._inside[:m_in], nearest first
+        return int(self._state[S_M_IN])
 
     @property
     def verify_checks(self) -> int:
@@ -685,7 +720,6 @@ class CollisionLimit:
         self._bslot: dict[int, int] = {}  # kept pair -> its braking row
         self._vfree = list(range(self.main_rows, self.rows))[::-1]
         self._vused: list[int] = []  # rows written by verify this step (cleared by write)
-        self._steps_active = False
         self._C: np.ndarray | None = None  # the rows written (their addresses bound once)
         # verify's own kinematics and geometry data (robot.data holds this step's kinematics)
         self._vdata = m.createData()
@@ -698,7 +732,6 @@ class CollisionLimit:
             if not active[p]:
                 self._vgd.deactivateCollisionPair(p)
         self._qplus = np.zeros(n)
-        self._due_count = 0  # the last write's due pairs (self._due_list[:count])
         if self.a_max is not None:
             self._delta = self.a_max * self.dt  # [rad/s] the most a command changes a step
             self._vstar = np.zeros(n)           # the braking command of this step
@@ -789,7 +822,8 @@ class CollisionLimit:
                      (K.I_STARTED, self._started), (K.I_PREDK, self._predk),
                      (K.I_PREDD, self._predd), (K.I_PREDR, self._predr),
                      (K.I_VMASK, self._vmask), (K.I_KEEP, self._keepstamp),
-                     (K.I_COAL, self._coal_list), (K.I_QPLUS, self._qplus)):
+                     (K.I_COAL, self._coal_list), (K.I_QPLUS, self._qplus),
+                     (K.I_QDPREV, self._qd_prev)):
             if not a.flags.c_contiguous:  # pragma: no cover - every buffer is made so above
                 raise RuntimeError("collision: a kernel buffer is not contiguous")
             ip[i] = a.ctypes.data
@@ -804,6 +838,7 @@ class CollisionLimit:
         ip[K.I_VERTS], ip[K.I_NVERT] = self._verts.ctypes.data, len(self._verts)
         fp = np.zeros(F_SIZE)
         fp[F_DI], fp[F_DS], fp[F_FRESH] = self.d_i, self.d_s, 1.0
+        fp[F_MIN_D] = math.inf
         fp[F_ACCEL], fp[F_DT], fp[F_DECAY] = float(self.a_max is not None), self.dt, SLIP_DECAY
         fp[F_XI], fp[F_AIM] = self.xi, self._aim
         self._ip, self._fp = ip, fp
@@ -897,14 +932,15 @@ class CollisionLimit:
             vs *= np.sign(v)
         # the broad phase and the primitive pairs' distances (compiled); coal for the rest;
         # when coal has nothing to do and there are no braking rows, the rows too
-        self.finish_write(due_pairs(q, self._ip, self._fp))
+        due_pairs(q, self._ip, self._fp)
+        self.finish_write()
 
-    def finish_write(self, count: int) -> None:
+    def finish_write(self) -> None:
         """:meth:`write` after its broad phase (``due_pairs``, here or inside the fused step:
-        :mod:`mgddf_pin.step.compiled.fused`), which found ``count`` due pairs: coal's pairs,
-        the rows (unless the kernel wrote them) and the step's records."""
-        self._due_count = count
+        :mod:`mgddf_pin.step.compiled.fused`): coal's pairs, then the rows and the step's
+        records (unless ``due_pairs`` wrote them: no pair for coal, no braking rows)."""
         state = self._state
+        count = int(state[S_DUE])
         m_in = int(state[kernels.S_INSIDE])
         if m_in >= 0:
             dropped = bool(state[kernels.S_DROPPED])
@@ -922,7 +958,6 @@ class CollisionLimit:
                 m_in = 0
                 self._pred_d.fill(np.nan)
             dropped = False
-        self._m_in = m_in  # (the inside pairs: self._inside[:m_in], nearest first)
         self._write_rows(m_in, dropped, self._C, self._l)
         # the fused step may write the next step's rows (no corrective rows to clear then)
         state[S_GATE] = int(self.a_max is not None)
@@ -943,28 +978,21 @@ class CollisionLimit:
         of the pairs that no longer need them freed first, then the nearest pairs' rows
         written, at most ``main_rows``. Without acceleration limits all of it is compiled
         (:func:`~mgddf_pin.step.compiled.collision_pairs.write_dampers`; ``dropped``: it
-        left pairs without a row); with them, :meth:`_write_braking`."""
-        if m_in > self.max_active:
-            self.max_active = m_in
+        left pairs without a row); with them, :meth:`_write_braking`. Then the step's records
+        (``record_rows``). Nothing when ``due_pairs`` wrote the rows and records itself."""
+        if self._state[kernels.S_INSIDE] >= 0:
+            return
         braking = False
-        if self.a_max is None:
-            if m_in > 0 and self._state[kernels.S_INSIDE] < 0:  # (after coal)
-                dropped = bool(write_dampers(m_in, self._ip, self._fp))
-            elif m_in == 0 and self._state[kernels.S_INSIDE] < 0:
-                write_dampers(0, self._ip, self._fp)
+        if self.a_max is None:  # (after coal)
+            dropped = bool(write_dampers(m_in, self._ip, self._fp))
         else:
             W, due = self._W, self._due_list
             js = self._inside[:m_in].tolist()
             inside = [(float(W[j, W_D]), int(due[j]), i) for i, j in enumerate(js)]
             dropped, braking = self._write_braking(inside, C, l)
-        self._steps_active = bool(self._state[S_SLOTTED] or self._bslot)
-        if not m_in:
-            return
-        d_min = float(self._W[self._inside[0], W_D])
-        if d_min < self.min_distance:
-            self.min_distance = d_min
-        self.braking_steps += braking
-        self.dropped_steps += dropped
+        record_rows(m_in, int(dropped), self._ip, self._fp)
+        if m_in:
+            self.braking_steps += braking
 
     def _write_braking(self, inside: list, C: np.ndarray, l: np.ndarray) -> tuple[bool, bool]:
         """With acceleration limits: the damper inside d_i, and a braking row where one can
@@ -1141,10 +1169,9 @@ class CollisionLimit:
         return r
 
     def commit(self, qd: np.ndarray) -> None:
-        self._qd_prev[...] = qd
-        if self._state[kernels.S_PRED]:  # each damper row's prediction of its pair's next d
-            commit_predictions(qd, self._ip, self._fp)
-        self.active_steps += self._steps_active
+        """The step's command ``qd`` [rad/s] kept, the rows' predictions of the next
+        distances, the step's record (``collision_pairs.commit_rows``)."""
+        commit_rows(qd, 1 if self._bslot else 0, self._ip, self._fp)
 
 
 def validate_collision_params(security: float, influence: float, gain: float,

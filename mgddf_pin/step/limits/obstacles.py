@@ -618,11 +618,13 @@ class ObstacleLimit:
         self._kstate = np.zeros(K.OS_SIZE, np.int64)
         ip = np.zeros(K.OI_SIZE, np.int64)
         ip[K.OI_G], ip[K.OI_O], ip[K.OI_NJ] = G, O, len(self._joints)
+        ip[K.OI_N] = self.robot.n
         for i, a in ((K.OI_JOINT, self._joints), (K.OI_GJ, self._gj), (K.OI_GT, self._gt),
                      (K.OI_CENTERS, scene.centers), (K.OI_RADII, scene.g_radius),
                      (K.OI_KINDS, scene.kinds), (K.OI_POS, scene.positions),
                      (K.OI_ROT, scene.rotations), (K.OI_SIZES, scene.sizes),
-                     (K.OI_BOUNDS, scene.bounds), (K.OI_STATE, self._kstate)):
+                     (K.OI_BOUNDS, scene.bounds), (K.OI_STATE, self._kstate),
+                     (K.OI_QDPREV, self._qd_prev)):
             want = np.int64 if i in (K.OI_JOINT, K.OI_GJ, K.OI_KINDS, K.OI_STATE) else float
             if not a.flags.c_contiguous or a.dtype != want:  # pragma: no cover - made so
                 raise RuntimeError("obstacles: a kernel buffer is not a contiguous array")
