@@ -232,3 +232,60 @@ def test_sphere_lower_bounds_bound_the_distance():
         D.sphere_lower_bounds(centres, cm.radius, cm.all_pairs.astype(np.int64), out)
         d = cm.distances(q, pairs=np.arange(len(cm.all_pairs)))
         assert (out <= d + 1e-12).all()
+
+
+def _random_pose(rng, spread: float):
+    """A pose (R, t) with a uniform random rotation and ``t`` in a ball of ``spread`` m."""
+    quat = rng.normal(size=4)
+    R = pin.Quaternion(*(quat / np.linalg.norm(quat))).toRotationMatrix()
+    return np.ascontiguousarray(R), rng.normal(size=3) * spread
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), cylinder=st.booleans(), box_first=st.booleans())
+def test_segment_shapes_against_boxes_are_coals(seed, cylinder, box_first):
+    """Capsules and cylinders against boxes, in closed form (``distances._segment_box``): on
+    random shapes and poses, coal's distance to 1e-9 m, witness points on the two solids
+    ``d`` apart; a cylinder handed back (NaN) only when its segment is nearest the box at an
+    end at a cap's edge or corner (GJK's) or closer than NEAR."""
+    import coal
+
+    rng = np.random.default_rng(seed)
+    half = rng.uniform(0.02, 0.3, 3)
+    r, h = rng.uniform(0.01, 0.1), rng.uniform(0.01, 0.3)
+    Rb, tb = _random_pose(rng, 0.05)
+    Ra, ta = _random_pose(rng, 0.5)
+    kind = D.CYLINDER if cylinder else D.CAPSULE
+    sa, sb = np.array([r, h, 0.0]), half.copy()
+    none, nidx = np.zeros((0, 3)), np.zeros(0, np.int64)
+    pa, pb, guess = np.zeros(3), np.zeros(3), np.zeros(5)
+    A = (kind, sa, Ra, ta, none, nidx, nidx)
+    B = (D.BOX, sb, Rb, tb, none, nidx, nidx)
+    if box_first:
+        d = D.shape_distance(*B, *A, pb, pa, guess)
+    else:
+        d = D.shape_distance(*A, *B, pa, pb, guess)
+    if guess.any():  # GJK's answer (a cap's edge or corner): test_distances_are_coals' (coal's
+        return  # own cylinders are off by up to 2e-7 m on some of these: measured)
+    shape = coal.Cylinder(r, 2 * h) if cylinder else coal.Capsule(r, 2 * h)
+    req, res = coal.DistanceRequest(), coal.DistanceResult()
+    req.gjk_tolerance = TIGHT
+    coal.distance(shape, coal.Transform3s(Ra, ta), coal.Box(*(2 * half)),
+                  coal.Transform3s(Rb, tb), req, res)
+    ref = res.min_distance
+    if np.isnan(d):  # a capsule only in contact; a cylinder also at its segment's ends
+        assert cylinder or ref <= D.NEAR + TOL, ref
+        return
+    assert abs(d - ref) <= TOL, (d, ref)
+    assert abs(np.linalg.norm(pa - pb) - d) <= 1e-12
+    # the witnesses lie on the solids: in the box's frame within its half sides, in the
+    # shape's frame within its radius of the axis and its half length (+ the capsule's cap)
+    ub = Rb.T @ (pb - tb)
+    assert (np.abs(ub) <= half + 1e-12).all()
+    ua = Ra.T @ (pa - ta)
+    radial = np.hypot(ua[0], ua[1])
+    if cylinder:
+        assert radial <= r + 1e-12 and abs(ua[2]) <= h + 1e-12
+    else:
+        z = np.clip(ua[2], -h, h)
+        assert np.linalg.norm(ua - np.array([0.0, 0.0, z])) <= r + 1e-12

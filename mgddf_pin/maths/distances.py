@@ -17,12 +17,15 @@ kind                    sizes ``s``
 
 :func:`shape_distance` gives the distance ``d = min |x_a - x_b|`` over the two solids and the
 witness points (``x_a`` on ``a``, ``x_b`` on ``b``, world frame) for the pairs it computes in
-closed form: a sphere against any of the four kinds, and two capsules. It returns NaN (and
+closed form: a sphere against any of the four kinds, two capsules, and a capsule or a cylinder
+against a box (:func:`_segment_box`: the segment's piecewise-quadratic distance to the box,
+and for a cylinder nearest at an end the cap that a face of the box decides,
+:func:`_disk_box`). The other pairs (cylinder-cylinder, box-box, capsule-cylinder, a
+cylinder's cap nearest a box's edge or corner, hulls) are GJK's (below). It returns NaN (and
 leaves the witness points undefined) where it does not give the unique answer, so that the
-caller asks coal instead: the other kind pairs (cylinder-cylinder, box-box, box-cylinder,
-capsule-box, capsule-cylinder), any pair closer than ``NEAR`` (contact, penetration: a
-signed depth and its normal are coal's), and two capsules whose axes are parallel within
-``PARALLEL`` (their witness points are not unique).
+caller asks coal instead: any pair closer than ``NEAR`` (contact, penetration: a signed depth
+and its normal are coal's), two capsules whose axes are parallel within ``PARALLEL`` (their
+witness points are not unique), GJK not converged.
 
 *Why it is exact.* Each solid is convex, so ``d = max(dist(c, B) - r, 0)`` for a sphere of
 centre ``c``, radius ``r`` against a solid ``B`` and ``d = dist(S_a, S_b) - r_a - r_b`` for two
@@ -152,6 +155,162 @@ def _capsules(s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b):
     return _unit_and_offset(t_a[0] + s * ux, t_a[1] + s * uy, t_a[2] + s * uz,
                             t_b[0] + w * vx, t_b[1] + w * vy, t_b[2] + w * vz,
                             s_a[0], s_b[0], p_a, p_b)
+
+
+@njit(cache=True, inline="always")
+def _box_excess(x, y, z, a0, a1, a2):
+    """The squared distance [m^2] of the point ``(x, y, z)`` (box frame) to the box of half
+    sides ``a``."""
+    ex = max(abs(x) - a0, 0.0)
+    ey = max(abs(y) - a1, 0.0)
+    ez = max(abs(z) - a2, 0.0)
+    return ex * ex + ey * ey + ez * ez
+
+
+@njit(cache=True, inline="always")
+def _disk_box(ex, ey, ez, ux, uy, uz, r, a0, a1, a2, w):
+    """The distance [m] of the disk (centre ``e``, unit normal ``u``, radius ``r``; box frame)
+    to the box of half sides ``a`` when a face of the box decides it, else NaN; its nearest
+    point into ``w[0:3]`` (box frame).
+
+    *Why it is exact.* The box is the intersection of its six half-spaces ``sigma x_i <= a_i``,
+    so ``d(D, B) >= max`` of the disk's separations from them, ``sigma e_i - a_i - r sqrt(1 -
+    u_i^2)`` (the disk's lowest point along the face normal, attained at its rim point ``x``
+    towards the face). When ``x`` lies within that face's other half sides, ``d(x, B)`` equals
+    that separation: a point of the disk at the lower bound."""
+    best, bi, bs = -math.inf, 0, 1.0
+    for i in range(3):
+        e = ex if i == 0 else (ey if i == 1 else ez)
+        u = ux if i == 0 else (uy if i == 1 else uz)
+        a = a0 if i == 0 else (a1 if i == 1 else a2)
+        rim = r * math.sqrt(max(1.0 - u * u, 0.0))
+        for sg in (-1.0, 1.0):
+            sep = sg * e - a - rim
+            if sep > best:
+                best, bi, bs = sep, i, sg
+    u_i = ux if bi == 0 else (uy if bi == 1 else uz)
+    norm = math.sqrt(max(1.0 - u_i * u_i, 0.0))
+    x, y, z = ex, ey, ez
+    if norm > 1e-12:  # the rim point towards the face: e - r sg (e_i - u_i u) / norm
+        f = r * bs / norm
+        x += f * u_i * ux
+        y += f * u_i * uy
+        z += f * u_i * uz
+        if bi == 0:
+            x -= f
+        elif bi == 1:
+            y -= f
+        else:
+            z -= f
+    w[0], w[1], w[2] = x, y, z
+    if not best > 0.0:
+        return math.nan
+    d = math.sqrt(_box_excess(x, y, z, a0, a1, a2))
+    if d > best + 1e-12:  # x is not over the face: an edge or a corner decides (GJK's)
+        return math.nan
+    return d
+
+
+@njit(cache=True, inline="always")
+def _segment_box(kind, s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b):
+    """A capsule or cylinder ``a`` (radius ``s_a[0]``, half length ``s_a[1]`` along its local
+    z) against a box ``b`` (half sides ``s_b``): the distance [m] and the witness points, or
+    NaN (closer than ``NEAR``; a cylinder nearest the box at a cap's edge or corner: GJK's).
+
+    *Why it is exact.* In the box's frame the segment is ``x(s) = p + s u``, ``s`` in ``[-h,
+    h]``, and its squared distance to the box ``f(s)^2 = sum_i max(|x_i(s)| - a_i, 0)^2`` is
+    convex and, between the breakpoints ``x_i(s) = +-a_i``, one quadratic: its minimiser on
+    each piece is the clamped vertex, and the least of those is the global minimum ``f*`` at
+    ``s*`` (convexity). The capsule is the segment inflated by ``r``: ``d = f* - r``.
+
+    A cylinder lies in that capsule, so ``d_cyl >= f* - r``. When ``s*`` is inside ``(-h, h)``
+    the direction ``n`` from ``x(s*)`` to the box is orthogonal to ``u`` (``d f^2 / ds = 0``
+    there), so ``x(s*) + r n`` is a point of the cylinder's side at ``f* - r``: ``d_cyl = f* -
+    r``. When ``s*`` is an end, the cylinder's nearest point is on a cap (its rim included):
+    were it inside the side, at axial ``s_c``, the segment's point ``x(s_c)`` would project
+    onto the box where that nearest point does (it lies on the same normal ray), so
+    ``f'(s_c) = 0`` and ``s_c`` would minimise the convex ``f`` too -- then ``f`` is flat from
+    ``s_c`` to the end and the end's rim point along ``n`` is as near. So ``d_cyl`` is the
+    nearer cap's distance (:func:`_disk_box`, each cap no nearer than ``f(end) - r``)."""
+    r, h = s_a[0], s_a[1]
+    a0, a1, a2 = s_b[0], s_b[1], s_b[2]
+    d0, d1, d2 = t_a[0] - t_b[0], t_a[1] - t_b[1], t_a[2] - t_b[2]
+    # R_b^T (t_a - t_b) and R_b^T (the axis R_a e_z): the segment in the box's frame
+    px = R_b[0, 0] * d0 + R_b[1, 0] * d1 + R_b[2, 0] * d2
+    py = R_b[0, 1] * d0 + R_b[1, 1] * d1 + R_b[2, 1] * d2
+    pz = R_b[0, 2] * d0 + R_b[1, 2] * d1 + R_b[2, 2] * d2
+    ux = R_b[0, 0] * R_a[0, 2] + R_b[1, 0] * R_a[1, 2] + R_b[2, 0] * R_a[2, 2]
+    uy = R_b[0, 1] * R_a[0, 2] + R_b[1, 1] * R_a[1, 2] + R_b[2, 1] * R_a[2, 2]
+    uz = R_b[0, 2] * R_a[0, 2] + R_b[1, 2] * R_a[1, 2] + R_b[2, 2] * R_a[2, 2]
+    cuts = np.empty(8)
+    cuts[0], m = -h, 1
+    for i in range(3):
+        pi = px if i == 0 else (py if i == 1 else pz)
+        ui = ux if i == 0 else (uy if i == 1 else uz)
+        ai = a0 if i == 0 else (a1 if i == 1 else a2)
+        if ui != 0.0:
+            for sign in (-1.0, 1.0):
+                c = (sign * ai - pi) / ui
+                if -h < c < h:
+                    cuts[m] = c
+                    m += 1
+    cuts[m] = h
+    m += 1
+    cuts[:m].sort()
+    best, s_best = math.inf, 0.0
+    for k in range(m - 1):
+        lo, hi = cuts[k], cuts[k + 1]
+        mid = 0.5 * (lo + hi)
+        qa = qb = 0.0  # the piece's quadratic: qa s^2 + qb s + const
+        for i in range(3):
+            pi = px if i == 0 else (py if i == 1 else pz)
+            ui = ux if i == 0 else (uy if i == 1 else uz)
+            ai = a0 if i == 0 else (a1 if i == 1 else a2)
+            x = pi + mid * ui
+            if x > ai:
+                qa += ui * ui
+                qb += 2.0 * ui * (pi - ai)
+            elif x < -ai:
+                qa += ui * ui
+                qb += 2.0 * ui * (pi + ai)
+        sk = min(max(-qb / (2.0 * qa), lo), hi) if qa > 1e-300 else mid
+        ff = _box_excess(px + sk * ux, py + sk * uy, pz + sk * uz, a0, a1, a2)
+        if ff < best:
+            best, s_best = ff, sk
+    f = math.sqrt(best)
+    if not f - r > NEAR:
+        return math.nan
+    w = np.empty(3)
+    if kind == CYLINDER and not abs(s_best) < h:  # nearest at an end: the caps
+        e = 1.0 if s_best > 0.0 else -1.0
+        d = _disk_box(px + e * h * ux, py + e * h * uy, pz + e * h * uz, ux, uy, uz, r, a0,
+                      a1, a2, w)
+        if not d == d:
+            return math.nan
+        x, y, z = w[0], w[1], w[2]
+        # the other cap, unless its centre's bound f(-end) - r already rules it out
+        fo = math.sqrt(_box_excess(px - e * h * ux, py - e * h * uy, pz - e * h * uz, a0,
+                                   a1, a2))
+        if fo - r < d:
+            do = _disk_box(px - e * h * ux, py - e * h * uy, pz - e * h * uz, ux, uy, uz, r,
+                           a0, a1, a2, w)
+            if not do == do:
+                return math.nan
+            if do < d:
+                d, x, y, z = do, w[0], w[1], w[2]
+        if not d > NEAR:
+            return math.nan
+    else:  # x(s*) moved by r towards its projection b* onto the box
+        x, y, z = px + s_best * ux, py + s_best * uy, pz + s_best * uz
+        bx, by, bz = min(max(x, -a0), a0), min(max(y, -a1), a1), min(max(z, -a2), a2)
+        g = r / f
+        x, y, z = x - g * (x - bx), y - g * (y - by), z - g * (z - bz)
+        d = f - r
+    bx, by, bz = min(max(x, -a0), a0), min(max(y, -a1), a1), min(max(z, -a2), a2)
+    for c in range(3):
+        p_a[c] = R_b[c, 0] * x + R_b[c, 1] * y + R_b[c, 2] * z + t_b[c]
+        p_b[c] = R_b[c, 0] * bx + R_b[c, 1] * by + R_b[c, 2] * bz + t_b[c]
+    return d
 
 
 # ------------------------------------------------------------------------------ GJK
@@ -405,6 +564,14 @@ def _ordered(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N
         return _sphere_first(kind_a, s_a, R_a, t_a, kind_b, s_b, R_b, t_b, p_a, p_b)
     if kind_a == CAPSULE and kind_b == CAPSULE:
         return _capsules(s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b)
+    if (kind_a == CAPSULE or kind_a == CYLINDER) and kind_b == BOX:
+        d = _segment_box(kind_a, s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b)
+        if d == d:
+            return d
+    elif kind_a == BOX and (kind_b == CAPSULE or kind_b == CYLINDER):
+        d = _segment_box(kind_b, s_b, R_b, t_b, s_a, R_a, t_a, p_b, p_a)
+        if d == d:
+            return d
     # GJK on the cores (a sphere's centre, a capsule's segment), then the radii
     ra = s_a[0] if kind_a == SPHERE or kind_a == CAPSULE else 0.0
     rb = s_b[0] if kind_b == SPHERE or kind_b == CAPSULE else 0.0
