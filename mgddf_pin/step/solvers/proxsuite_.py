@@ -4,7 +4,13 @@ One ``proxsuite.proxqp.dense.QP`` object per problem shape, built on the first c
 constraints for the velocity bounds, then updated in place each step and warm-started from the
 previous solution (``WARM_START_WITH_PREVIOUS_RESULT``). General inequality rows
 ``l <= C x <= u`` of the problem (``StepProblem.C``, e.g. the collision dampers) are ProxQP's
-``n_in`` rows; a problem without them builds the QP with ``n_in = 0``, as before.
+``n_in`` rows -- only those that constrain something: a row whose bounds are beyond
+``INACTIVE_BOUND`` (the limits' free rows, ``-1e30 <= C x <= 1e30``) is left out, and the rows
+in use are packed into a QP object of their number (one per count met, each warm-started from
+its own last result). The QP is the same (a row that constrains nothing changes no solution);
+ProxQP's cost grows with its ``n_in`` and its zero rows slowed its convergence (measured on the
+ball catch with the dampers and 20 far obstacles: 40 rows, 2 in use, 33-48 relaxed steps of
+18000 against 0 without the obstacles' free rows).
 """
 
 from __future__ import annotations
@@ -23,6 +29,13 @@ def _is_diagonal(M: np.ndarray) -> bool:
 
 
 MAX_ITER_IN = 1500  # ProxQP's inner-iteration cap per outer iteration
+INACTIVE_BOUND = 1e29  # a row's bound beyond this constrains nothing (the limits write 1e30)
+
+
+def active_rows(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The indices of the rows ``lo <= C x <= hi`` that constrain something (a bound within
+    ``INACTIVE_BOUND``)."""
+    return np.flatnonzero((lo > -INACTIVE_BOUND) | (hi < INACTIVE_BOUND))
 
 
 class ProxSuiteSolver:
@@ -58,28 +71,47 @@ class ProxSuiteSolver:
         self._qps: dict[tuple[int, ...], object] = {}
         self._last_M: dict[tuple[int, ...], np.ndarray] = {}
         self._diagonal: dict[tuple[int, ...], bool] = {}
+        self._rows: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}  # (n, k): C, l, u
 
     def reset(self) -> None:
         self._qps.clear()
         self._last_M.clear()
         self._diagonal.clear()
+        self._rows.clear()
 
     @staticmethod
-    def key(p: StepProblem) -> tuple[int, ...]:
-        """The shape key of ``p``'s QP object: ``(n, m)``, or ``(n, m, n_in)`` with rows."""
-        n_in = p.n_in
-        return (p.n, p.m, n_in) if n_in else (p.n, p.m)
+    def key(p: StepProblem, k: int | None = None) -> tuple[int, ...]:
+        """The shape key of ``p``'s QP object: ``(n, m)``, or ``(n, m, k)`` with ``k`` rows in
+        use (default: counted now)."""
+        if k is None:
+            k = len(active_rows(p.l, p.u)) if p.n_in else 0
+        return (p.n, p.m, k) if k else (p.n, p.m)
+
+    def _packed(self, p: StepProblem, idx: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``p``'s rows in use (``idx``) in this solver's buffers of their count: C, l, u."""
+        k = len(idx)
+        bufs = self._rows.get((p.n, k))
+        if bufs is None:
+            bufs = self._rows[(p.n, k)] = (np.zeros((k, p.n)), np.zeros(k), np.zeros(k))
+        C, lo, hi = bufs
+        np.take(p.C, idx, axis=0, out=C)
+        np.take(p.l, idx, out=lo)
+        np.take(p.u, idx, out=hi)
+        return bufs
 
     def built_diagonal(self, p: StepProblem) -> bool:
         """Whether the QP object for ``p``'s shape was built in ProxQP's diagonal-Hessian mode
         (a Hessian that stops being diagonal then needs ``solve`` to rebuild it)."""
         return bool(self._diagonal.get(self.key(p)))
 
-    def _new_qp(self, p: StepProblem) -> proxsuite.proxqp.dense.QP:
+    def _new_qp(self, p: StepProblem, rows: tuple[np.ndarray, ...] | None = None
+                ) -> proxsuite.proxqp.dense.QP:
+        """A QP object for ``p`` with the packed ``rows`` (C, l, u; None: none in use)."""
+        k = 0 if rows is None else len(rows[1])
         diagonal = self.diagonal_hessian and _is_diagonal(p.M)
-        self._diagonal[self.key(p)] = diagonal
+        self._diagonal[self.key(p, k)] = diagonal
         hessian = _HESSIAN[diagonal]
-        n_in = p.n_in
+        n_in = k
         qp = proxsuite.proxqp.dense.QP(p.n, p.m, n_in, True, hessian)
         qp.settings.eps_abs = self.eps_abs
         qp.settings.eps_rel = 0.0
@@ -92,7 +124,7 @@ class ProxSuiteSolver:
         A = p.A if p.m else None
         b = p.b if p.m else None
         if n_in:
-            qp.init(p.M, p.c, A, b, p.C, p.l, p.u, p.lb, p.ub)
+            qp.init(p.M, p.c, A, b, *rows, p.lb, p.ub)
         else:
             qp.init(p.M, p.c, A, b, None, None, None, p.lb, p.ub)
         return qp
@@ -103,57 +135,82 @@ class ProxSuiteSolver:
         For a caller that updates and solves it in place (the planner's fast loop); built from
         ``problem`` (``init``, no solve) if ``solve`` has not met that shape yet.
         """
-        key = self.key(problem)
+        idx = active_rows(problem.l, problem.u) if problem.n_in else np.zeros(0, int)
+        key = self.key(problem, len(idx))
         qp = self._qps.get(key)
         if qp is None:
-            qp = self._qps[key] = self._new_qp(problem)
+            rows = self._packed(problem, idx) if len(idx) else None
+            qp = self._qps[key] = self._new_qp(problem, rows)
             self._last_M[key] = problem.M
         return qp
 
     def bind(self, problem: StepProblem):
         """An in-place solve of ``problem``'s buffers on its QP (after a first ``solve``):
-        ``f(H_new, g_new) -> (x, solved, iterations)`` updates A, b and the box (H and g
-        only when they changed; no preconditioner update), solves warm-started and reads
-        ``x`` and the status through views cached once (``x`` is ProxQP's own array)."""
-        qp = self.qp_for(problem)
-        update, solve = qp.update, qp.solve
-        x, info = qp.results.x, qp.results.info  # views, refreshed by each solve
+        ``f(H_new, g_new) -> (x, solved, iterations)`` updates A, b, the box and the rows in
+        use (packed: module doc; H and g only when they changed since that QP object last
+        got them; no preconditioner update), solves warm-started and reads ``x`` and the
+        status through views cached once per QP object (``x`` is ProxQP's own array)."""
         H, g, A, b, lb, ub = (problem.M, problem.c, problem.A, problem.b, problem.lb,
                               problem.ub)
         solved = self.SOLVED
-        if problem.n_in:  # the inequality rows too, every step
-            C, l, u = problem.C, problem.l, problem.u
+        if not problem.n_in:
+            qp = self.qp_for(problem)
+            update, solve = qp.update, qp.solve
+            x, info = qp.results.x, qp.results.info  # views, refreshed by each solve
 
-            def solve_rows_in_place(H_new: bool, g_new: bool):
-                update(H=H if H_new else None, g=g if g_new else None, A=A, b=b, C=C, l=l,
-                       u=u, l_box=lb, u_box=ub, update_preconditioner=False)
+            def solve_in_place(H_new: bool, g_new: bool):
+                update(H=H if H_new else None, g=g if g_new else None, A=A, b=b, l_box=lb,
+                       u_box=ub, update_preconditioner=False)
                 solve()
                 return x, info.status is solved, info.iter
 
-            return solve_rows_in_place
+            return solve_in_place
 
-        def solve_in_place(H_new: bool, g_new: bool):
-            update(H=H if H_new else None, g=g if g_new else None, A=A, b=b, l_box=lb,
-                   u_box=ub, update_preconditioner=False)
+        lo_all, hi_all = problem.l, problem.u
+        objects: dict[int, list] = {}  # rows in use -> [update, solve, x, info, H, g sent]
+        sent = [0, 0]  # how many times H, g changed (an object that lags is sent them)
+
+        def solve_rows_in_place(H_new: bool, g_new: bool):
+            sent[0] += H_new
+            sent[1] += g_new
+            idx = active_rows(lo_all, hi_all)
+            k = len(idx)
+            o = objects.get(k)
+            if o is None:
+                qp = self.qp_for(problem)  # (built with these rows if new)
+                o = objects[k] = [qp.update, qp.solve, qp.results.x, qp.results.info, -1, -1]
+            update, solve, x, info = o[0], o[1], o[2], o[3]
+            Hs = H if o[4] != sent[0] else None
+            gs = g if o[5] != sent[1] else None
+            if k:
+                C, lo, hi = self._packed(problem, idx)
+                update(H=Hs, g=gs, A=A, b=b, C=C, l=lo, u=hi, l_box=lb, u_box=ub,
+                       update_preconditioner=False)
+            else:
+                update(H=Hs, g=gs, A=A, b=b, l_box=lb, u_box=ub, update_preconditioner=False)
+            o[4], o[5] = sent
             solve()
             return x, info.status is solved, info.iter
 
-        return solve_in_place
+        return solve_rows_in_place
 
     def solve(self, problem: StepProblem) -> SolverResult:
-        key = self.key(problem)
+        idx = active_rows(problem.l, problem.u) if problem.n_in else np.zeros(0, int)
+        k = len(idx)
+        key = self.key(problem, k)
+        rows = self._packed(problem, idx) if k else None
         qp = self._qps.get(key)
         if qp is None:
-            qp = self._qps[key] = self._new_qp(problem)
+            qp = self._qps[key] = self._new_qp(problem, rows)
         elif self._diagonal.get(key) and self._last_M.get(key) is not problem.M and not (
                 _is_diagonal(problem.M)):
-            qp = self._qps[key] = self._new_qp(problem)  # M is no longer diagonal: rebuild
+            qp = self._qps[key] = self._new_qp(problem, rows)  # M no longer diagonal: rebuild
         else:
             H = None if self._last_M.get(key) is problem.M else problem.M
-            if problem.n_in:
+            if k:
                 qp.update(H=H, g=problem.c, A=problem.A if problem.m else None,
-                          b=problem.b if problem.m else None, C=problem.C, l=problem.l,
-                          u=problem.u, l_box=problem.lb, u_box=problem.ub,
+                          b=problem.b if problem.m else None, C=rows[0], l=rows[1],
+                          u=rows[2], l_box=problem.lb, u_box=problem.ub,
                           update_preconditioner=False)
             elif problem.m:
                 qp.update(H=H, g=problem.c, A=problem.A, b=problem.b,
@@ -168,7 +225,11 @@ class ProxSuiteSolver:
         converged = info.status == self.SOLVED
         # copies: ProxQP's result arrays are overwritten by its next solve
         z_box = np.array(res.z[-problem.n:]) if len(res.z) else np.zeros(problem.n)
-        extra = {"z_in": np.array(res.z[:problem.n_in])} if problem.n_in else {}
+        extra = {}
+        if problem.n_in:  # the rows' multipliers, 0 on the rows left out
+            z_in = np.zeros(problem.n_in)
+            z_in[idx] = res.z[:k]
+            extra["z_in"] = z_in
         return SolverResult(
             x=np.array(res.x), y=np.array(res.y), z=z_box,
             iterations=int(info.iter), converged=bool(converged),
