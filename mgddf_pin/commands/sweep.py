@@ -1163,7 +1163,7 @@ def _close(client: Any, cluster: Any, quiet: bool) -> None:
         if cluster is not None:
             cluster.close()
     finally:
-        for lg, level in zip(loggers, levels):
+        for lg, level in zip(loggers, levels, strict=True):
             lg.setLevel(level)
 
 

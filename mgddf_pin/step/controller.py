@@ -317,6 +317,8 @@ class Controller:
                                self.C, self.l, self.u),
             "hard": StepProblem(eye, self._zero, none_rows, none_b, self._hbox[0],
                                 self._hbox[1], self.C, self.l, self.u)} if m_in else {}
+        # the relaxed QPs (_relax): (the relax solver they were built for, one per level)
+        self._relaxed: tuple[object, list[_RelaxedQP]] | None = None
         # the row limits that check a candidate command (RowLimit.verify), with their rows
         self._verifiers = tuple((lim.verify, C_rows, l_rows) for lim, C_rows, l_rows
                                 in self._row_writes if getattr(lim, "verify", None) is not None)
@@ -737,39 +739,38 @@ class Controller:
         command accepted (:meth:`_accept`, with up to ``MAX_VERIFY`` re-solves when a row
         limit's ``verify`` tightens its rows); the command into ``qd``.
         ``(accepted, iterations, relaxed task names)``. The box and the rows stay hard."""
-        w = self.config.relax_weight
-        tasks = self._hard
         self._shorten()  # absurd targets: a finite, well-scaled relaxed QP
-        order = sorted(range(len(tasks)), key=lambda i: -tasks[i].priority)
-        relaxed: list[int] = []
         work = 0
-        for i in order:
-            relaxed.append(i)
-            keep = [j for j in range(len(tasks)) if j not in relaxed]
-            H, g = self.H.copy(), self.g.copy()
-            for j in relaxed:
-                A_j, b_j = self.A[self._slices[j]], self.b[self._slices[j]]
-                H += w * (A_j.T @ A_j)
-                g -= w * (A_j.T @ b_j)
-            # the same minimiser, scaled so the penalty's 1e6 does not swamp the solver's
-            # absolute tolerance
-            H *= 1.0 / math.sqrt(1.0 + w)
-            g *= 1.0 / math.sqrt(1.0 + w)
-            rows = np.concatenate([np.arange(self.A.shape[0])[self._slices[j]] for j in keep]
-                                  ) if keep else np.zeros(0, int)
-            ineq = (self.C, self.l, self.u) if self.C.shape[0] else ()  # stay hard
-            problem = StepProblem(H, g, np.ascontiguousarray(self.A[rows]),
-                                  np.ascontiguousarray(self.b[rows]), lo, hi, *ineq)
-            for _ in range(1 + MAX_VERIFY):  # the rows a verify tightened are re-read
-                res = self._relax_solver.solve(problem)
-                work += res.iterations
-                if not res.converged:
+        names: tuple[str, ...] = ()
+        for qp in self._relaxed_qps():  # one relaxation level each, lowest priority first
+            names = qp.names
+            qp.load(lo, hi)
+            for attempt in range(1 + MAX_VERIFY):  # the rows a verify tightened are re-read
+                if attempt:
+                    qp.load_rows()
+                x, converged, iterations = qp.solve(attempt == 0)
+                work += iterations
+                if not converged:
                     break
-                if self._accept(q, res.x, lo, hi, qd):
-                    return True, work, tuple(tasks[j].name for j in relaxed)
+                if self._accept(q, x, lo, hi, qd):
+                    return True, work, names
                 if not self._verifiers:
                     break
-        return False, work, tuple(tasks[j].name for j in relaxed)
+        return False, work, names
+
+    def _relaxed_qps(self) -> list[_RelaxedQP]:
+        """The relaxed QPs of :meth:`_relax`, one per level (the tasks relaxed so far, lowest
+        priority first), built on the first relaxed step for the relax solver in use."""
+        levels = self._relaxed
+        if levels is None or levels[0] is not self._relax_solver:
+            tasks = self._hard
+            order = sorted(range(len(tasks)), key=lambda i: -tasks[i].priority)
+            sets = [order[:k + 1] for k in range(len(order))]
+            shapes = [sum(tasks[j].rows for j in range(len(tasks)) if j not in r) for r in sets]
+            bind = len(set(shapes)) == len(shapes)  # one DAQP workspace per level
+            levels = self._relaxed = (self._relax_solver, [
+                _RelaxedQP(self, r, self._relax_solver, bind) for r in sets])
+        return levels[1]
 
     def _hard_box(self, q: np.ndarray) -> np.ndarray:
         """The hard box H (2, n) [rad/s] at ``q`` [rad] (module docstring, C3): with the
@@ -945,6 +946,106 @@ class Controller:
                                  f"hand, xyz")
         self.counters.rejected -= 1
         return a
+
+
+class _InPlaceQP:
+    """A DAQP solve of ``problem`` (DAQP's layout: ``problem.rows``, ``problem.bounds``) on
+    its own buffers: the first call sets up ``solver``'s workspace for its shape
+    (``solver.solve``, copies), later ones re-form that workspace from the buffers
+    (``solver.bind``'s in-place solve) and solve it warm-started. The same DAQP calls on the
+    same numbers as ``solver.solve(problem)`` each time (so the same ``x``, bit for bit),
+    without a copy of the problem. ``bind`` False: always ``solver.solve`` (two problems of
+    one shape share the solver's workspace)."""
+
+    def __init__(self, solver, problem: StepProblem, bind: bool = True) -> None:
+        self.solver, self.problem, self.bind = solver, problem, bind
+        self._fast = self._ws = self._last = None
+
+    def __call__(self, H_new: bool) -> tuple[np.ndarray, bool, int]:
+        """``(x, converged, iterations)``; ``H_new``: the Hessian changed since the last call
+        (its factorisation is re-formed; the bounds, the rows and the linear term always)."""
+        solver, p = self.solver, self.problem
+        fast = self._fast
+        # (a reset solver has dropped the workspace the in-place solve was bound to)
+        if fast is not None and solver.bound_workspace(p) is self._ws:
+            return fast(H_new, True)
+        last = self._last
+        if H_new or last is None:  # a new Hessian object: solve re-forms its factorisation
+            last = self._last = StepProblem(p.M.copy(), p.c, p.A, p.b, p.lb, p.ub, p.C, p.l,
+                                            p.u)
+        res = solver.solve(last)
+        if self.bind:
+            self._fast = solver.bind(p)
+            self._ws = None if self._fast is None else solver.bound_workspace(p)
+        return res.x, res.converged, res.iterations
+
+
+class _RelaxedQP:
+    """One relaxation level of :meth:`Controller._relax`: the hard tasks ``relaxed`` (indices,
+    in relaxation order) become the penalty ``w/2 ||A_i qd - b_i||^2`` (``w``:
+    ``relax_weight``), the other hard tasks keep their rows, the box and the row limits' rows
+    stay hard::
+
+        minimise  1/2 qd^T H_r qd + g_r^T qd,   H_r = (H + w sum_i A_i^T A_i) / sqrt(1 + w),
+                                                g_r = (g - w sum_i A_i^T b_i) / sqrt(1 + w)
+        s.t.      A_keep qd = b_keep,  lo <= qd <= hi,  C qd >= l
+
+    (the same minimiser as unscaled; scaled so that the penalty's 1e6 does not swamp DAQP's
+    absolute tolerance). Its buffers are its own, in DAQP's layout, allocated once; a relaxed
+    step writes them (:meth:`load`) and solves them in place (:class:`_InPlaceQP`)."""
+
+    def __init__(self, ctrl: Controller, relaxed: list[int], solver, bind: bool) -> None:
+        n, tasks = ctrl.n, ctrl._hard
+        self.ctrl = ctrl
+        self.names = tuple(tasks[j].name for j in relaxed)
+        self.scale = 1.0 / math.sqrt(1.0 + ctrl.config.relax_weight)
+        self.w = ctrl.config.relax_weight
+        self.penalties = [(ctrl.A[ctrl._slices[j]], ctrl.b[ctrl._slices[j]]) for j in relaxed]
+        keep = [j for j in range(len(tasks)) if j not in relaxed]
+        self.kept = np.concatenate([np.arange(ctrl.A.shape[0])[ctrl._slices[j]] for j in keep]
+                                   ) if keep else np.zeros(0, np.intp)
+        mk, m_in = len(self.kept), ctrl.C.shape[0]
+        self.H, self.g = np.zeros((n, n)), np.zeros(n)
+        self._AtA, self._Atb = np.zeros((n, n)), np.zeros(n)
+        self.rows, self.bounds = np.zeros((mk + m_in, n)), np.zeros((2, n + mk + m_in))
+        self._A, self._b = self.rows[:mk], self.bounds[1, n:n + mk]
+        self._C, self._l, self._u = (self.rows[mk:], self.bounds[0, n + mk:],
+                                     self.bounds[1, n + mk:])
+        self._lo, self._hi = self.bounds[0, :n], self.bounds[1, :n]
+        ineq = (self._C, self._l, self._u) if m_in else ()
+        self.solve = _InPlaceQP(solver, StepProblem(
+            self.H, self.g, self._A, self._b, self._lo, self._hi, *ineq, rows=self.rows,
+            bounds=self.bounds), bind)
+
+    def load(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        """This step's relaxed QP from the controller's (the cost, the tasks' rows and the
+        row limits' rows, as written this step) and the box ``[lo, hi]`` [rad/s]."""
+        c, w, AtA, Atb = self.ctrl, self.w, self._AtA, self._Atb
+        H, g = self.H, self.g
+        H[...] = c.H
+        g[...] = c.g
+        for A_j, b_j in self.penalties:
+            np.matmul(A_j.T, A_j, out=AtA)
+            AtA *= w
+            H += AtA
+            np.matmul(A_j.T, b_j, out=Atb)
+            Atb *= w
+            g -= Atb
+        H *= self.scale
+        g *= self.scale
+        if len(self.kept):
+            np.take(c.A, self.kept, axis=0, out=self._A)
+            np.take(c.b, self.kept, out=self._b)
+        self._lo[...] = lo
+        self._hi[...] = hi
+        self._u[...] = c.u
+        self.load_rows()
+
+    def load_rows(self) -> None:
+        """The row limits' rows ``C qd >= l`` as they are now (a ``verify`` tightens them)."""
+        c = self.ctrl
+        self._C[...] = c.C
+        self._l[...] = c.l
 
 
 def _real_array(x: object, name: str, hint: str) -> np.ndarray:
