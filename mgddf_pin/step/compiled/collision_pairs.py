@@ -20,7 +20,7 @@ Jacobians ``data.J`` in place (their addresses: a ``pin.Data`` never reallocates
 * :func:`classify` -- after coal: each due pair's slack, lower bound, slip, and whether it is
   *inside* (needs a row), the inside pairs sorted by distance (stable) and their gradients.
 * :func:`verify_due` -- :meth:`.CollisionLimit.verify`'s candidates at ``q + dt qd`` and their
-  closed-form distances there.
+  closed-form distances there; :func:`verify_scan` -- its verdict on them (which fail).
 * :func:`pair_gradient` -- ``g = n^T (J_b(p_b) - J_a(p_a))`` (n,) [m/rad] from ``data.J``.
 
 *Claim (conservative broad phase):* a pair that is not due has ``d - d_i >= slack >= thr``
@@ -267,6 +267,45 @@ def verify_due(stage, q, qd, ip, fp):
     return count
 
 
+@njit(int64(int64, float64, float64, float64[:, ::1], int64[::1], float64[::1], int64[::1],
+            float64[::1]), cache=True)
+def verify_scan(count, d_s, tol, W, vdue, lower, idx, lowest):
+    """:meth:`.CollisionLimit.verify`'s verdict on its ``count`` candidates (W rows ``W``
+    (P, W_WIDTH), at ``q + dt qd``; pair indices ``vdue``; their distances' lower bounds at
+    ``q``, ``lower`` (P,) [m]). A candidate *fails* when its distance ``d < min(d_s,
+    lower[k]) - tol`` (``d <= -1``: coal's EPA failed, no figure: skipped). Returns ``-m``
+    when ``m > 0`` distances are NaN (coal's to compute: their rows' indices in ``idx[:m]``);
+    else the number of failed candidates, their row indices in ``idx`` sorted by distance
+    (stably: ties in row order), and in ``lowest[0]`` the smallest distance of the others
+    [m] (``inf`` when none)."""
+    m = 0
+    for j in range(count):
+        if W[j, W_D] != W[j, W_D]:
+            idx[m] = j
+            m += 1
+    if m:
+        return -m
+    low = math.inf
+    for j in range(count):
+        d = W[j, W_D]
+        if d <= -1.0:
+            continue
+        lk = lower[vdue[j]]
+        target = lk if lk < d_s else d_s  # (Python's min(d_s, lk))
+        if d < target - tol:
+            # insertion in distance order after any equal distance (a stable sort)
+            r = m
+            while r > 0 and W[idx[r - 1], W_D] > d:
+                idx[r] = idx[r - 1]
+                r -= 1
+            idx[r] = j
+            m += 1
+        elif d < low:
+            low = d
+    lowest[0] = low
+    return m
+
+
 @njit(cache=True, inline="always")
 def _release(ip, k):
     """Free pair ``k``'s damper row: a zero row with an inactive bound, back on the stack."""
@@ -470,5 +509,5 @@ def commit_predictions(qd, ip, fp):
     return m
 
 
-__all__ = ["due_pairs", "classify", "verify_due", "pair_gradient", "write_dampers",
-           "write_damper", "release", "commit_predictions"]
+__all__ = ["due_pairs", "classify", "verify_due", "verify_scan", "pair_gradient",
+           "write_dampers", "write_damper", "release", "commit_predictions"]

@@ -206,6 +206,7 @@ from ..compiled.collision_pairs import (
     pair_gradient,
     release,
     verify_due,
+    verify_scan,
     write_damper,
     write_dampers,
 )
@@ -686,6 +687,8 @@ class CollisionLimit:
             if not active[p]:
                 self._vgd.deactivateCollisionPair(p)
         self._qplus = np.zeros(n)
+        self._vidx = np.zeros(max(P, 1), np.int64)  # verify_scan's rows (coal's, or failed)
+        self._vlowest = np.zeros(1)  # verify_scan's smallest distance of the passed [m]
         self._due_count = 0  # the last write's due pairs (self._due_list[:count])
         if self.a_max is not None:
             self._delta = self.a_max * self.dt  # [rad/s] the most a command changes a step
@@ -1043,37 +1046,26 @@ class CollisionLimit:
         config = robot.configuration(qplus)
         pin.forwardKinematics(m, vdata, config)
         verify_due(count, q, qd, self._ip, self._fp)  # the primitive pairs' distances
-        W, vdue = self._VW, self._vdue
-        coal = np.flatnonzero(np.isnan(W[:count, W_D]))
-        if coal.size:
+        W, vdue, lower, idx = self._VW, self._vdue, self._lower, self._vidx
+        failed = verify_scan(count, d_s, VERIFY_TOL, W, vdue, lower, idx, self._vlowest)
+        if failed < 0:  # the distances the kernels left to coal
             pin.updateGeometryPlacements(m, vdata, gm, vgd)
-            for j in coal.tolist():
+            for j in idx[:-failed].tolist():
                 self._coal(gm, vgd, W, j, int(vdue[j]))
-        failed = []
-        lowest = math.inf
-        lower = self._lower
-        for j in range(count):
-            d = float(W[j, W_D])
-            if d <= -1.0:  # coal's EPA failed: no figure, no row
-                continue
-            k = int(vdue[j])
-            # a pair above d_s stays above it; one below it (a start inside, a conceded
-            # step) may not get closer (the lower bound is d itself for the pairs near d_s)
-            target = min(d_s, lower[k])
-            if d < target - VERIFY_TOL:
-                failed.append((d, k, j, target))
-            elif d < lowest:
-                lowest = d
-        if not failed:
+            failed = verify_scan(count, d_s, VERIFY_TOL, W, vdue, lower, idx, self._vlowest)
+        if not failed:  # every candidate at or above its target
+            lowest = float(self._vlowest[0])
             if lowest < self.verify_min:
                 self.verify_min = lowest
             return True
         self.verify_rejections += 1
         pin.computeJointJacobians(m, vdata, config)  # (its forward kinematics: the same oMi)
-        failed.sort(key=lambda e: e[0])
         vJ, g_verify = self._ip[kernels.I_VJ], self._grad[-1]
         accel = self.a_max is not None
-        for d, k, jw, target in failed:
+        for jw in idx[:failed].tolist():  # nearest first
+            k = int(vdue[jw])
+            d = float(W[jw, W_D])
+            target = min(d_s, lower[k])
             r = self._corrective_row()
             if r is None:  # no row left: the pair's own damper row gives way, else the
                 r = self._slot.get(k)  # farthest pair's (write rewrites both next step)
