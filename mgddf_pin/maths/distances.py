@@ -310,13 +310,14 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
     direction to start from (the last call's ``v = p_a - p_b`` of the same pair: temporal
     coherence; zeros: the centres' line) and the hulls' last support vertices, written
     back."""
-    S = np.zeros((4, 3))    # the simplex, points of A - B
-    SA = np.zeros((4, 3))   # their points on A
-    SB = np.zeros((4, 3))   # and on B
-    lam = np.zeros(4)
-    tmp = np.zeros(4)
-    wa = np.zeros(3)
-    wb = np.zeros(3)
+    work = np.zeros(50)  # one allocation for the scratch arrays (zeros, as each was)
+    S = work[0:12].reshape((4, 3))    # the simplex, points of A - B
+    SA = work[12:24].reshape((4, 3))  # their points on A
+    SB = work[24:36].reshape((4, 3))  # and on B
+    lam = work[36:40]
+    tmp = work[40:44]
+    wa = work[44:47]
+    wb = work[47:50]
     # start: the difference of the two shapes' support points along the centres' line
     vx, vy, vz = guess[0], guess[1], guess[2]
     if not vx * vx + vy * vy + vz * vz > 0.0:
