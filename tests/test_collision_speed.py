@@ -52,8 +52,9 @@ def _postures(robot, count: int, seed: int) -> np.ndarray:
     return lo + (hi - lo) * rng.random((count, robot.n))
 
 
-def _ours(cm: CollisionModel, gd, p: int):
-    """Our distance and witness points of geometry pair ``p`` at the placements of ``gd``."""
+def _ours(cm: CollisionModel, gd, p: int, guess: np.ndarray | None = None):
+    """Our distance and witness points of geometry pair ``p`` at the placements of ``gd``
+    (GJK warm-started from ``guess``, read and written; default: a cold start)."""
     T, V = cm.shapes, cm.hull_vertices
     a, b = (int(x) for x in cm.all_pairs[p])
     pa, pb = np.zeros(3), np.zeros(3)
@@ -65,7 +66,7 @@ def _ours(cm: CollisionModel, gd, p: int):
         args += [int(row[K.G_KIND]), row[K.G_S:K.G_S + 3], np.ascontiguousarray(M.rotation),
                  M.translation, V[v0:v1], ptr,
                  cm.hull_neighbours[int(row[K.G_I0]):int(row[K.G_I1])]]
-    d = D.shape_distance(*args, pa, pb, np.zeros(5))
+    d = D.shape_distance(*args, pa, pb, np.zeros(5) if guess is None else guess)
     return d, pa, pb
 
 
@@ -112,6 +113,54 @@ def test_distances_are_coals(name):
                                 cm.geometry_names[int(cm.all_pairs[p][1])], d,
                                 ref.min_distance)
     assert ours >= 0.6 * far, (ours, coal, far)
+
+
+@settings(max_examples=18, deadline=None, derandomize=True,
+          suppress_health_check=list(HealthCheck))
+@given(name=st.sampled_from(["humanoid", "baxter", "talos", "pr2"]),
+       seed=st.integers(0, 2**31 - 1), step=st.sampled_from([1e-4, 1e-3, 1e-2, 0.1, 1.0]))
+def test_warm_started_distances_are_coals(name, seed, step):
+    """GJK warm-started from each pair's last call (its direction, support vertices and
+    simplex, ``GUESS_WIDTH``: what the collision limit keeps) along a random walk of postures
+    (steps of ``step`` rad, from a control period's to arbitrary jumps): every distance the
+    kernels compute is coal's to 1e-9 m, as cold-started ones are, and as many pairs are the
+    kernels' as with a cold start (a warm start hands none more to coal)."""
+    s = _setup(name)
+    robot = s.robot
+    cm = CollisionModel(robot)
+    gm = cm.geom_model
+    gd, gd_loose = pin.GeometryData(gm), pin.GeometryData(gm)
+    for req in gd.distanceRequests:
+        req.gjk_tolerance = TIGHT
+    for req in gd_loose.distanceRequests:
+        req.gjk_tolerance = 1e-9
+    data = robot.model.createData()
+    rng = np.random.default_rng(seed)
+    guesses = np.zeros((len(cm.all_pairs), D.GUESS_WIDTH))
+    q = _postures(robot, 1, seed % 1000)[0]
+    warm_nan = cold_nan = checked = 0
+    for _ in range(5):
+        q = np.clip(q + step * rng.normal(0.0, 1.0, robot.n), robot.q_min, robot.q_max)
+        pin.forwardKinematics(robot.model, data, robot.configuration(q))
+        pin.updateGeometryPlacements(robot.model, data, gm, gd)
+        pin.updateGeometryPlacements(robot.model, data, gm, gd_loose)
+        for p in range(len(cm.all_pairs)):
+            d, pa, pb = _ours(cm, gd, p, guesses[p])
+            cold = _ours(cm, gd, p)[0]
+            warm_nan += bool(np.isnan(d))
+            cold_nan += bool(np.isnan(cold))
+            if np.isnan(d):
+                continue
+            assert abs(np.linalg.norm(pb - pa) - d) <= 1e-12
+            ref = pin.computeDistance(gm, gd, p).min_distance
+            loose = pin.computeDistance(gm, gd_loose, p).min_distance
+            if abs(loose - ref) > 1e-8 or ref <= -1.0:
+                continue  # coal's tight GJK did not converge here: no reference
+            assert abs(d - ref) <= TOL, (cm.geometry_names[int(cm.all_pairs[p][0])],
+                                         cm.geometry_names[int(cm.all_pairs[p][1])], d, ref)
+            checked += 1
+    assert checked > 0
+    assert warm_nan <= cold_nan
 
 
 def test_closed_forms_have_coals_witness_points():

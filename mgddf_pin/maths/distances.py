@@ -156,14 +156,19 @@ def _capsules(s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b):
 
 # ------------------------------------------------------------------------------ GJK
 GJK_MAX_ITER = 128   # a pair not converged by then is coal's
+# a pair's GJK warm start (``guess``): the last direction v (3), the hulls' last support vertices
+# (2), then the last simplex: its size, and its points in a's frame, then in b's (4 x 3 each)
+G_SIMPLEX, G_LOCAL_A, G_LOCAL_B = 5, 6, 18
+GUESS_WIDTH = 30
 GJK_GAP = 1e-11      # [m] stop when the distance is known to within this (duality gap)
 HILL_CLIMB = 32      # hulls with more vertices (and their edge graph) are climbed
 
 
 @njit(cache=True, inline="always")
-def _support(kind, s, R, t, V, Np, Ni, dx, dy, dz, out, o, guess, h):
+def _support(kind, s, R, t, V, Np, Ni, dx, dy, dz, out, o, guess, h, loc):
     """The point of the shape (its *core* for a sphere, a capsule: the centre, the segment)
-    farthest along the world direction ``(dx, dy, dz)`` into ``out[o:o+3]``. A hull with its
+    farthest along the world direction ``(dx, dy, dz)`` into ``out[o:o+3]`` (world frame)
+    and ``loc[0:3]`` (the shape's frame). A hull with its
     vertices' neighbours (``Np`` (V + 1,) offsets into ``Ni``: the hull's edge graph) is
     climbed from vertex ``guess[h]`` (the last support; written back): on a convex polytope a
     vertex no neighbour of which is farther along a direction is a farthest one."""
@@ -206,6 +211,7 @@ def _support(kind, s, R, t, V, Np, Ni, dx, dy, dz, out, o, guess, h):
                 if v > best:
                     best, ib = v, i
         x, y, z = V[ib, 0], V[ib, 1], V[ib, 2]
+    loc[0], loc[1], loc[2] = x, y, z
     out[o] = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]
     out[o + 1] = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]
     out[o + 2] = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
@@ -309,8 +315,16 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
     the simplex degenerates or after ``GJK_MAX_ITER`` iterations. ``guess`` (5,): the search
     direction to start from (the last call's ``v = p_a - p_b`` of the same pair: temporal
     coherence; zeros: the centres' line) and the hulls' last support vertices, written
-    back."""
-    work = np.zeros(50)  # one allocation for the scratch arrays (zeros, as each was)
+    back. A ``guess`` of ``GUESS_WIDTH`` also keeps the last call's simplex (its support
+    points in the two shapes' frames, ``G_SIMPLEX`` of them): the next call starts from those
+    points at the new poses (points of the two cores, so a valid simplex of ``A - B``),
+    and where the nearest features did not change the first support already closes the gap
+    (1 iteration instead of 4-6 on the presets' hulls). The stopping rule is the same (the
+    duality gap under ``GJK_GAP``), so the result is as exact; a simplex that degenerated
+    at the new poses (weights not a partition of 1) falls back to the cold start, and so does
+    a warm start that gave no distance (a large motion can leave the last simplex a poor
+    start): a warm start never hands coal a pair the cold start computes."""
+    work = np.zeros(80)  # one allocation for the scratch arrays (zeros, as each was)
     S = work[0:12].reshape((4, 3))    # the simplex, points of A - B
     SA = work[12:24].reshape((4, 3))  # their points on A
     SB = work[24:36].reshape((4, 3))  # and on B
@@ -318,69 +332,139 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
     tmp = work[40:44]
     wa = work[44:47]
     wb = work[47:50]
-    # start: the difference of the two shapes' support points along the centres' line
-    vx, vy, vz = guess[0], guess[1], guess[2]
-    if not vx * vx + vy * vy + vz * vz > 0.0:
-        vx, vy, vz = ta[0] - tb[0], ta[1] - tb[1], ta[2] - tb[2]
-    if vx * vx + vy * vy + vz * vz == 0.0:
-        vx = 1.0
-    _support(ka, sa, Ra, ta, Va, Na, Ia, -vx, -vy, -vz, SA[0], 0, guess, 3)
-    _support(kb, sb, Rb, tb, Vb, Nb, Ib, vx, vy, vz, SB[0], 0, guess, 4)
-    for c in range(3):
-        S[0, c] = SA[0, c] - SB[0, c]
-    m = 1
-    vx, vy, vz = S[0, 0], S[0, 1], S[0, 2]
-    vv = vx * vx + vy * vy + vz * vz
-    lam[0] = 1.0
+    LA = work[50:62].reshape((4, 3))  # the simplex's points in a's frame
+    LB = work[62:74].reshape((4, 3))  # and in b's
+    la = work[74:77]
+    lb = work[77:80]
+    warm = guess.shape[0] >= GUESS_WIDTH
     converged = False
-    for _ in range(GJK_MAX_ITER):
-        if vv < NEAR * NEAR:
-            return math.nan
-        _support(ka, sa, Ra, ta, Va, Na, Ia, -vx, -vy, -vz, wa, 0, guess, 3)
-        _support(kb, sb, Rb, tb, Vb, Nb, Ib, vx, vy, vz, wb, 0, guess, 4)
-        wx, wy, wz = wa[0] - wb[0], wa[1] - wb[1], wa[2] - wb[2]
-        # |v| is an upper bound of the distance, v.w / |v| a lower one: stop when they meet
-        gap = vv - (vx * wx + vy * wy + vz * wz)
-        if gap <= GJK_GAP * math.sqrt(vv):
-            converged = True
+    vx = vy = vz = vv = 0.0
+    m = 0
+    for attempt in range(2):
+        m = int(guess[G_SIMPLEX]) if warm and attempt == 0 else 0
+        started_warm = False
+        vv = 0.0
+        if 0 < m <= 3:  # the last simplex at the new poses: usually converged at once
+            for i in range(m):
+                for c in range(3):
+                    LA[i, c] = guess[G_LOCAL_A + 3 * i + c]
+                    LB[i, c] = guess[G_LOCAL_B + 3 * i + c]
+                for r in range(3):
+                    SA[i, r] = (Ra[r, 0] * LA[i, 0] + Ra[r, 1] * LA[i, 1] + Ra[r, 2] * LA[i, 2]
+                                + ta[r])
+                    SB[i, r] = (Rb[r, 0] * LB[i, 0] + Rb[r, 1] * LB[i, 1] + Rb[r, 2] * LB[i, 2]
+                                + tb[r])
+                    S[i, r] = SA[i, r] - SB[i, r]
+            for i in range(4):
+                lam[i] = 0.0
+            m = _closest_on_simplex(S, m, lam, tmp)
+            total = 0.0
+            for i in range(m):
+                if not lam[i] >= 0.0:  # (NaN: a degenerate simplex)
+                    m = -1
+                else:
+                    total += lam[i]
+            if m > 0 and abs(total - 1.0) < 1e-9:
+                k = 0
+                for i in range(m):
+                    if lam[i] > 0.0:
+                        if k != i:
+                            for c in range(3):
+                                S[k, c], SA[k, c], SB[k, c] = S[i, c], SA[i, c], SB[i, c]
+                                LA[k, c], LB[k, c] = LA[i, c], LB[i, c]
+                            lam[k] = lam[i]
+                        k += 1
+                m = k
+                vx = vy = vz = 0.0
+                for i in range(m):
+                    vx += lam[i] * S[i, 0]
+                    vy += lam[i] * S[i, 1]
+                    vz += lam[i] * S[i, 2]
+                vv = vx * vx + vy * vy + vz * vz
+            started_warm = vv > 0.0
+        if not started_warm:  # cold: the difference of the support points along the last
+            for i in range(4):  # direction, or the centres' line
+                lam[i] = 0.0
+            vx, vy, vz = guess[0], guess[1], guess[2]
+            if not vx * vx + vy * vy + vz * vz > 0.0:
+                vx, vy, vz = ta[0] - tb[0], ta[1] - tb[1], ta[2] - tb[2]
+            if vx * vx + vy * vy + vz * vz == 0.0:
+                vx = 1.0
+            _support(ka, sa, Ra, ta, Va, Na, Ia, -vx, -vy, -vz, SA[0], 0, guess, 3, LA[0])
+            _support(kb, sb, Rb, tb, Vb, Nb, Ib, vx, vy, vz, SB[0], 0, guess, 4, LB[0])
+            for c in range(3):
+                S[0, c] = SA[0, c] - SB[0, c]
+            m = 1
+            vx, vy, vz = S[0, 0], S[0, 1], S[0, 2]
+            vv = vx * vx + vy * vy + vz * vz
+            lam[0] = 1.0
+        touch = False  # closer than NEAR, or the origin inside the simplex: coal's
+        for _ in range(GJK_MAX_ITER):
+            if vv < NEAR * NEAR:
+                touch = True
+                break
+            _support(ka, sa, Ra, ta, Va, Na, Ia, -vx, -vy, -vz, wa, 0, guess, 3, la)
+            _support(kb, sb, Rb, tb, Vb, Nb, Ib, vx, vy, vz, wb, 0, guess, 4, lb)
+            wx, wy, wz = wa[0] - wb[0], wa[1] - wb[1], wa[2] - wb[2]
+            # |v| is an upper bound of the distance, v.w / |v| a lower one: stop when they meet
+            gap = vv - (vx * wx + vy * wy + vz * wz)
+            if gap <= GJK_GAP * math.sqrt(vv):
+                converged = True
+                break
+            repeat = False
+            for i in range(m):
+                if S[i, 0] == wx and S[i, 1] == wy and S[i, 2] == wz:
+                    repeat = True
+            if repeat or m == 4:  # (no progress to rounding, with the gap still open)
+                break
+            S[m, 0], S[m, 1], S[m, 2] = wx, wy, wz
+            for c in range(3):
+                SA[m, c], SB[m, c] = wa[c], wb[c]
+                LA[m, c], LB[m, c] = la[c], lb[c]
+            m += 1
+            for i in range(4):
+                lam[i] = 0.0
+            if _closest_on_simplex(S, m, lam, tmp) < 0:
+                touch = True
+                break
+            # keep the vertices with weight, in order
+            k = 0
+            for i in range(m):
+                if lam[i] > 0.0:
+                    if k != i:
+                        for c in range(3):
+                            S[k, c], SA[k, c], SB[k, c] = S[i, c], SA[i, c], SB[i, c]
+                            LA[k, c], LB[k, c] = LA[i, c], LB[i, c]
+                        lam[k] = lam[i]
+                    k += 1
+            m = k
+            nx = ny = nz = 0.0
+            for i in range(m):
+                nx += lam[i] * S[i, 0]
+                ny += lam[i] * S[i, 1]
+                nz += lam[i] * S[i, 2]
+            nn = nx * nx + ny * ny + nz * nz
+            if not nn < vv:  # no progress (rounding): the gap decides, at the last v
+                break
+            vx, vy, vz, vv = nx, ny, nz, nn
+        if converged or not started_warm:
+            if touch:
+                return math.nan
             break
-        repeat = False
-        for i in range(m):
-            if S[i, 0] == wx and S[i, 1] == wy and S[i, 2] == wz:
-                repeat = True
-        if repeat or m == 4:  # (no progress to rounding, with the gap still open)
-            break
-        S[m, 0], S[m, 1], S[m, 2] = wx, wy, wz
-        for c in range(3):
-            SA[m, c], SB[m, c] = wa[c], wb[c]
-        m += 1
-        for i in range(4):
-            lam[i] = 0.0
-        if _closest_on_simplex(S, m, lam, tmp) < 0:
-            return math.nan
-        # keep the vertices with weight, in order
-        k = 0
-        for i in range(m):
-            if lam[i] > 0.0:
-                if k != i:
-                    for c in range(3):
-                        S[k, c], SA[k, c], SB[k, c] = S[i, c], SA[i, c], SB[i, c]
-                    lam[k] = lam[i]
-                k += 1
-        m = k
-        nx = ny = nz = 0.0
-        for i in range(m):
-            nx += lam[i] * S[i, 0]
-            ny += lam[i] * S[i, 1]
-            nz += lam[i] * S[i, 2]
-        nn = nx * nx + ny * ny + nz * nz
-        if not nn < vv:  # no progress (rounding): the gap decides, at the last v
-            break
-        vx, vy, vz, vv = nx, ny, nz, nn
+        for i in range(5):  # a warm start that gave no distance: once more, cold (from the
+            guess[i] = 0.0  # centres' line, as a pair's first call)
     if not converged:
         guess[0] = guess[1] = guess[2] = 0.0
+        if warm:
+            guess[G_SIMPLEX] = 0.0
         return math.nan
     guess[0], guess[1], guess[2] = vx, vy, vz
+    if warm:  # the simplex, in the shapes' frames, for the pair's next call
+        guess[G_SIMPLEX] = m if m <= 3 else 0
+        for i in range(min(m, 3)):
+            for c in range(3):
+                guess[G_LOCAL_A + 3 * i + c] = LA[i, c]
+                guess[G_LOCAL_B + 3 * i + c] = LB[i, c]
     for c in range(3):
         x = y = 0.0
         for i in range(m):
@@ -396,6 +480,19 @@ def point_to_solid(p, s, R, t, out):
     cylinder (``s = (radius, half length, -1)``: ``s[2] < 0`` marks the cylinder) posed at
     ``(R, t)``; its nearest point into ``out`` (3,). 0 (and ``out = p``) when ``p`` is inside."""
     return _point_solid(p[0], p[1], p[2], s[0], s[1], s[2], R, t, out)
+
+
+@njit(cache=True, inline="always")
+def _swap_guess(guess):
+    """A pair's warm start for the pair taken the other way round (b first): the direction
+    negated, the hulls' support vertices and the simplex's two frames exchanged."""
+    g0, g1, g2, g3, g4 = guess[0], guess[1], guess[2], guess[3], guess[4]
+    guess[0], guess[1], guess[2], guess[3], guess[4] = -g0, -g1, -g2, g4, g3
+    if guess.shape[0] >= GUESS_WIDTH:
+        for i in range(12):
+            x = guess[G_LOCAL_A + i]
+            guess[G_LOCAL_A + i] = guess[G_LOCAL_B + i]
+            guess[G_LOCAL_B + i] = x
 
 
 @njit(cache=True, inline="always")
@@ -427,17 +524,16 @@ def shape_distance(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, 
     ``N`` (V + 1,) offsets into ``I``, the vertices' neighbours (else empty arrays: every
     vertex is tried)) and shape ``b``; the witness points into ``p_a``, ``p_b`` (3,) [m,
     world]. NaN where the module doc says coal answers (a kind it does not know, closer than
-    ``NEAR``, parallel capsules, GJK not converged). ``guess`` (5,): GJK's warm start for the
-    pair (the last direction and support vertices; read and written; zeros: none)."""
+    ``NEAR``, parallel capsules, GJK not converged). ``guess`` (5,) or (``GUESS_WIDTH``,): GJK's
+    warm start for the pair (the last direction and support vertices, and with the wider one
+    the last simplex; read and written; zeros: none)."""
     if kind_a == OTHER or kind_b == OTHER:
         return math.nan
     if kind_b == SPHERE and kind_a != SPHERE:  # the sphere first; swap the outputs back
-        g0, g1, g2, g3, g4 = guess[0], guess[1], guess[2], guess[3], guess[4]
-        guess[0], guess[1], guess[2], guess[3], guess[4] = -g0, -g1, -g2, g4, g3
+        _swap_guess(guess)
         d = _ordered(kind_b, s_b, R_b, t_b, V_b, N_b, I_b, kind_a, s_a, R_a, t_a, V_a, N_a, I_a,
                      p_b, p_a, guess)
-        g0, g1, g2, g3, g4 = guess[0], guess[1], guess[2], guess[3], guess[4]
-        guess[0], guess[1], guess[2], guess[3], guess[4] = -g0, -g1, -g2, g4, g3
+        _swap_guess(guess)
         return d
     return _ordered(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b,
                     p_a, p_b, guess)
@@ -457,4 +553,4 @@ def sphere_lower_bounds(centres, radii, pairs, out):
 
 
 __all__ = ["SPHERE", "CAPSULE", "CYLINDER", "BOX", "HULL", "OTHER", "NEAR", "PARALLEL",
-           "shape_distance", "point_to_solid", "sphere_lower_bounds"]
+           "GUESS_WIDTH", "shape_distance", "point_to_solid", "sphere_lower_bounds"]

@@ -40,7 +40,7 @@ import math
 
 from numba import float64, int64, njit, types
 
-from ...maths.distances import OTHER, shape_distance
+from ...maths.distances import GUESS_WIDTH, OTHER, shape_distance
 from .ffi import f64_view, f64_view2, i64_view, i64_view2
 
 # the address table ip (int64): sizes, then addresses
@@ -120,7 +120,7 @@ def _narrow(ip, joint_table, world_addr, stamp_addr, k, a, b, out):
                               V[vb0:vb1], Np[max(pb0, 0):max(pb0, 0) + nb],
                               Ni[int(geom[b, G_I0]):int(geom[b, G_I1])],
                               out[W_PA:W_PA + 3], out[W_PB:W_PB + 3],
-                              f64_view2(ip[I_GUESS], ip[I_P], 5)[k])
+                              f64_view2(ip[I_GUESS], ip[I_P], GUESS_WIDTH)[k])
 
 
 @njit(cache=True, inline="always")

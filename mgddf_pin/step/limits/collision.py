@@ -8,7 +8,8 @@ replaced by their convex hulls. Distances and witness points are computed by the
 kernels of :mod:`mgddf_pin.maths.distances` (closed forms for a sphere against a sphere,
 capsule, cylinder or box, and for two capsules; GJK to 1e-11 m on the shapes' support
 functions for the other pairs of spheres, capsules, cylinders, boxes and convex hulls, warm
-started from the pair's last direction and support vertices), and by coal through
+started from the pair's last direction, support vertices and simplex: one iteration where the
+nearest features did not change), and by coal through
 ``pin.computeDistance`` for what those hand back: contact and penetration (closer than
 ``maths.distances.NEAR`` = 1 um; signed: negative when two objects penetrate, coal's normal),
 parallel capsules, a GJK that did not converge, other geometry. Both agree to 1e-9 m
@@ -785,7 +786,7 @@ class CollisionLimit:
             ip[i] = a.ctypes.data
         ip[K.I_J], ip[K.I_VJ] = J.ctypes.data, vJ.ctypes.data
         self._verts = np.ascontiguousarray(cm.hull_vertices)
-        self._guess = np.zeros((max(P, 1), 5))  # per pair: GJK's warm start
+        self._guess = np.zeros((max(P, 1), shapes.GUESS_WIDTH))  # per pair: GJK's warm start
         ip[K.I_GUESS] = self._guess.ctypes.data
         self._nptr = np.ascontiguousarray(cm.hull_offsets, np.int64)
         self._nidx = np.ascontiguousarray(cm.hull_neighbours, np.int64)
