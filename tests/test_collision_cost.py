@@ -1,7 +1,7 @@
 """The crossing's costly paths made cheaper without changing a command (issue 31): the relaxed
-QPs solved in place on their own buffers give what DAQP's copying path gives, bit for bit, and
-``verify_scan`` (the collision limit's verdict on its candidates, compiled) is the Python loop
-it replaced.
+QPs solved in place on their own buffers give what DAQP's copying path gives, bit for bit, their
+cost (``penalised_cost``, compiled) is the relaxed QP's, and ``verify_scan`` (the collision
+limit's verdict on its candidates, compiled) is the Python loop it replaced.
 
 Real parts: Baxter's URDF with Pinocchio and coal, real DAQP solves, no mocks. Nothing here is
 timed (the speed is ``mgddf bench --collision``'s)."""
@@ -16,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mgddf_pin.commands.bench import crossing_setup
+from mgddf_pin.maths.kernels import penalised_cost
 from mgddf_pin.step.compiled.collision_pairs import W_D, W_WIDTH, verify_scan
 from mgddf_pin.step.controller import Controller
 from mgddf_pin.step.solvers import StepProblem, make_solver
@@ -105,3 +106,32 @@ def test_verify_scan_is_the_loop_it_replaced(data, count, P):
     assert got == len(failed) and idx[:got].tolist() == failed
     if not failed:
         assert lowest[0] == low
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 16), sizes=st.lists(
+    st.integers(0, 6), min_size=1, max_size=3), w=st.sampled_from([1.0, 1e3, 1e6]))
+def test_penalised_cost_is_the_relaxed_qps_cost(seed, n, sizes, w):
+    """``penalised_cost`` (the relaxed QP's Hessian and linear term) is ``(H + w sum A_k^T
+    A_k) s`` and ``(g - w sum A_k^T b_k) s`` to rounding, on random blocks of random rows, and
+    its Hessian is exactly symmetric."""
+    rng = np.random.default_rng(seed)
+    m = sum(sizes) + 2
+    A, b = rng.normal(size=(m, n)), rng.normal(size=m)
+    M = rng.normal(size=(n, n))
+    H, g = M @ M.T + np.eye(n), rng.normal(size=n)
+    starts = np.cumsum([1, *sizes])  # row 0 and the last row stay out
+    blocks = np.array([(starts[k], starts[k] + sizes[k]) for k in range(len(sizes))],
+                      np.int64).reshape(-1, 2)
+    scale = 1.0 / math.sqrt(1.0 + w)
+    H_out, g_out = np.zeros((n, n)), np.zeros(n)
+    penalised_cost(H, g, A, b, blocks, w, scale, H_out, g_out)
+    H_ref, g_ref = H.copy(), g.copy()
+    for r0, r1 in blocks:
+        H_ref += w * A[r0:r1].T @ A[r0:r1]
+        g_ref -= w * A[r0:r1].T @ b[r0:r1]
+    H_ref *= scale
+    g_ref *= scale
+    assert np.allclose(H_out, H_ref, rtol=1e-12, atol=1e-12 * np.abs(H_ref).max())
+    assert np.allclose(g_out, g_ref, rtol=1e-12, atol=1e-12 * max(np.abs(g_ref).max(), 1.0))
+    assert np.array_equal(H_out, H_out.T)

@@ -122,3 +122,28 @@ def rows_met(C, l, x, tol):
         if not s >= l[r] - tol:
             return False
     return True
+
+
+@njit(void(_RM, _RV, _RM, _RV, types.Array(types.int64, 2, "A", readonly=True), float64,
+           float64, _M, _V), cache=True)
+def penalised_cost(H, g, A, b, blocks, w, scale, H_out, g_out):
+    """The relaxed QP's cost: ``H_out = (H + w sum_k A_k^T A_k) scale``, ``g_out = (g - w
+    sum_k A_k^T b_k) scale`` (``H`` (n, n), ``g`` (n,); ``A`` (m, n), ``b`` (m,) the equality
+    rows, ``A_k``, ``b_k`` the row blocks ``blocks[k] = (first, stop)`` that are relaxed into
+    the penalty ``w/2 ||A_k x - b_k||^2``). Sums in index order (the same rounding wherever
+    the arrays lie in memory); ``H_out`` is symmetric when ``H`` is (each entry's sum is the
+    same products in the same order as its mirror's)."""
+    n = H.shape[0]
+    for i in range(n):
+        for j in range(i, n):
+            s = 0.0
+            for k in range(blocks.shape[0]):
+                for r in range(blocks[k, 0], blocks[k, 1]):
+                    s += A[r, i] * A[r, j]
+            H_out[i, j] = (H[i, j] + w * s) * scale
+            H_out[j, i] = (H[j, i] + w * s) * scale
+        t = 0.0
+        for k in range(blocks.shape[0]):
+            for r in range(blocks[k, 0], blocks[k, 1]):
+                t += A[r, i] * b[r]
+        g_out[i] = (g[i] - w * t) * scale

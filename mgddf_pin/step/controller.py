@@ -75,7 +75,7 @@ import numpy as np
 from ..exceptions import ControllerUseError, ParameterError, SolverError, StepInputError
 from ..maths.bounds import clip as _clip
 from ..maths.bounds import validate_goal_band, validate_safe_margin, velocity_bounds
-from ..maths.kernels import rows_met
+from ..maths.kernels import penalised_cost, rows_met
 from ..model.robot import DualArm
 from .compiled.fused import FAR_TARGETS2, PREPARED, REDO, UPDATE_FAILED, FusedStep
 from .config import PlannerConfig, solver_options
@@ -1000,18 +1000,19 @@ class _RelaxedQP:
         self.names = tuple(tasks[j].name for j in relaxed)
         self.scale = 1.0 / math.sqrt(1.0 + ctrl.config.relax_weight)
         self.w = ctrl.config.relax_weight
-        self.penalties = [(ctrl.A[ctrl._slices[j]], ctrl.b[ctrl._slices[j]]) for j in relaxed]
+        self.blocks = np.array([(ctrl._slices[j].start, ctrl._slices[j].stop) for j in relaxed],
+                               np.int64).reshape(-1, 2)  # the relaxed tasks' rows of A, b
         keep = [j for j in range(len(tasks)) if j not in relaxed]
         self.kept = np.concatenate([np.arange(ctrl.A.shape[0])[ctrl._slices[j]] for j in keep]
                                    ) if keep else np.zeros(0, np.intp)
         mk, m_in = len(self.kept), ctrl.C.shape[0]
         self.H, self.g = np.zeros((n, n)), np.zeros(n)
-        self._AtA, self._Atb = np.zeros((n, n)), np.zeros(n)
         self.rows, self.bounds = np.zeros((mk + m_in, n)), np.zeros((2, n + mk + m_in))
         self._A, self._b = self.rows[:mk], self.bounds[1, n:n + mk]
         self._C, self._l, self._u = (self.rows[mk:], self.bounds[0, n + mk:],
                                      self.bounds[1, n + mk:])
         self._lo, self._hi = self.bounds[0, :n], self.bounds[1, :n]
+        self._u[...] = ctrl.u  # (+1e30: the rows have no upper bound; never written)
         ineq = (self._C, self._l, self._u) if m_in else ()
         self.solve = _InPlaceQP(solver, StepProblem(
             self.H, self.g, self._A, self._b, self._lo, self._hi, *ineq, rows=self.rows,
@@ -1020,25 +1021,13 @@ class _RelaxedQP:
     def load(self, lo: np.ndarray, hi: np.ndarray) -> None:
         """This step's relaxed QP from the controller's (the cost, the tasks' rows and the
         row limits' rows, as written this step) and the box ``[lo, hi]`` [rad/s]."""
-        c, w, AtA, Atb = self.ctrl, self.w, self._AtA, self._Atb
-        H, g = self.H, self.g
-        H[...] = c.H
-        g[...] = c.g
-        for A_j, b_j in self.penalties:
-            np.matmul(A_j.T, A_j, out=AtA)
-            AtA *= w
-            H += AtA
-            np.matmul(A_j.T, b_j, out=Atb)
-            Atb *= w
-            g -= Atb
-        H *= self.scale
-        g *= self.scale
+        c = self.ctrl
+        penalised_cost(c.H, c.g, c.A, c.b, self.blocks, self.w, self.scale, self.H, self.g)
         if len(self.kept):
             np.take(c.A, self.kept, axis=0, out=self._A)
             np.take(c.b, self.kept, out=self._b)
         self._lo[...] = lo
         self._hi[...] = hi
-        self._u[...] = c.u
         self.load_rows()
 
     def load_rows(self) -> None:
