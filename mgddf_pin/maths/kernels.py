@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from numba import boolean, float64, njit, types, void
+from numba import boolean, float64, int64, njit, types, void
 
 # explicit signatures (any strides; inputs read-only, so a read-only array is accepted too):
 # compiled (or read from the cache) at import, never again in a control loop, whatever arrays
@@ -147,3 +147,17 @@ def penalised_cost(H, g, A, b, blocks, w, scale, H_out, g_out):
             for r in range(blocks[k, 0], blocks[k, 1]):
                 t += A[r, i] * b[r]
         g_out[i] = (g[i] - w * t) * scale
+
+
+@njit(int64(_RM, _RV, _RV, float64, _M, _V, _V), cache=True)
+def pack_rows(C, lo, hi, bound, C_out, lo_out, hi_out):
+    """The rows ``lo <= C x <= hi`` that constrain something (a bound within ``bound``) to the
+    front of ``C_out``, ``lo_out``, ``hi_out``, in order; returns their number."""
+    k = 0
+    for r in range(C.shape[0]):
+        if lo[r] > -bound or hi[r] < bound:
+            for c in range(C.shape[1]):
+                C_out[k, c] = C[r, c]
+            lo_out[k], hi_out[k] = lo[r], hi[r]
+            k += 1
+    return k

@@ -80,6 +80,7 @@ from ..model.robot import DualArm
 from .compiled.fused import (
     CHECK,
     D_COLLISION,
+    D_COMPLETE,
     D_OBSTACLES,
     FAR_TARGETS2,
     PREPARED,
@@ -474,7 +475,11 @@ class Controller:
             conflicts = _NO_CONFLICT
             budget_hit = False
             if solved and x is not qd:  # clipped into the box, finite, meets the rows: accepted
-                solved = self._accept(q, x, lo, hi, qd, checked)
+                if (code == PREPARED and self._kernel_rows
+                        and self._fused_step.done[D_COMPLETE]):  # (ProxSuite's solve)
+                    committed = self._accept_kernel_rows(q, x, lo, hi, qd, checked)
+                if not committed:
+                    solved = self._accept(q, x, lo, hi, qd, checked)
                 if not solved and self._verifiers:  # a row limit tightened its rows: repair
                     x, solved, more = self._repair(q, lo, hi, qd)
                     work += more
@@ -572,6 +577,16 @@ class Controller:
                     ok = False
             return ok
         return True
+
+    def _accept_kernel_rows(self, q: np.ndarray, x: np.ndarray, lo: np.ndarray,
+                            hi: np.ndarray, qd: np.ndarray, checked: bool) -> bool:
+        """:meth:`_accept`'s tests in one compiled call (``fused.accept_rows``) on a step whose
+        rows the fused kernel wrote: True when they pass (the row limits then committed);
+        False leaves the decision to :meth:`_accept`."""
+        _clip(x, lo, hi, qd)
+        if not checked and not math.isfinite(qd.dot(qd)):
+            return False
+        return bool(self._fused_step.accept(q, qd))
 
     def _repair(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, qd: np.ndarray
                 ) -> tuple[np.ndarray, bool, int]:

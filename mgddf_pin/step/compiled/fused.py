@@ -98,8 +98,8 @@ FAR_TARGETS2 = 1e12
 # the scalars fp (float64)
 F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_ADT, F_NU, F_ROW_TOL, F_SIZE = range(11)
 # what the kernel did of the row limits (ip[I_DONE], int64): the collision broad phase ran
-# (due_pairs), the obstacles found idle
-D_COLLISION, D_OBSTACLES, D_SIZE = range(3)
+# (due_pairs), the obstacles found idle, every row written
+D_COLLISION, D_OBSTACLES, D_COMPLETE, D_SIZE = range(4)
 
 
 _RV = types.Array(float64, 1, "A", readonly=True)  # inputs: any strides, read-only accepted
@@ -129,11 +129,12 @@ def _row_limits(q, ip):
         done[D_OBSTACLES] = obstacles_idle(i64_view(ip[I_OIP], OI_SIZE),
                                            f64_view(ip[I_OFP], OF_SIZE))
         complete = complete and done[D_OBSTACLES] != 0
+    done[D_COMPLETE] = 1 if complete else 0
     return complete
 
 
 @njit(cache=True, inline="always")
-def _accepted(q, qd, ip, fp):
+def _accepted(q, qd, ip, fp):  # (accept_rows below: the same from Python)
     """``Controller._accept``'s tests of the clipped command ``qd`` on a step whose rows the
     kernel wrote: every row ``C qd >= l - ROW_TOL``, the collision limit's verify with no pair
     to compute (``verify_due``), the idle obstacles' first test (``obstacles_accept``);
@@ -161,6 +162,15 @@ def _accepted(q, qd, ip, fp):
         i64_view(cip[CI_STATE], S_SIZE)[S_CHECKS] += 1
         commit_rows(qd, 0, cip, f64_view(ip[I_CFP], CF_SIZE))
     return True
+
+
+@njit(int64(_RV, _RV, int64[::1], float64[::1]), cache=True)
+def accept_rows(q, qd, ip, fp):
+    """``_accepted`` for a command ``qd`` (n,) [rad/s], clipped into the box, that Python's
+    solver gave on a step whose rows the kernel wrote (``D_COMPLETE``: ProxSuite's solve
+    after PREPARED): 1 accepted and the row limits committed, else 0 (``Controller._accept``
+    decides; nothing counted or committed)."""
+    return 1 if _accepted(q, qd, ip, fp) else 0
 
 
 @njit(int64(float64, _RV, _RM, _RM, float64[:], int64[::1], float64[::1]), cache=True)
@@ -343,6 +353,7 @@ class FusedStep:
                     ip[i_ip], ip[i_fp] = lim._ip.ctypes.data, lim._fp.ctypes.data
                     self._keep += [lim._ip, lim._fp]
         self.ip, self.fp = ip, fp
+        self.accept = lambda q, qd: accept_rows(q, qd, ip, fp)  # (row limits only)
         self.sync()
         cjj, ufp, kernel = pin.computeJointJacobians, pin.updateFramePlacements, fused_step
 
@@ -403,5 +414,5 @@ def daqp_core(ip):
     return i32_view(ip[6], 2)[0]
 
 
-__all__ = ["FusedStep", "fused_step", "daqp_core", "REDO", "NOT_SOLVED", "PREPARED",
+__all__ = ["FusedStep", "fused_step", "accept_rows", "daqp_core", "REDO", "NOT_SOLVED", "PREPARED",
            "UPDATE_FAILED"]

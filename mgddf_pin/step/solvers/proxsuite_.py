@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import proxsuite
 
+from ...maths.kernels import pack_rows
 from .base import SolverResult, StepProblem
 
 _HESSIAN = {False: proxsuite.proxqp.dense.HessianType.Dense,
@@ -71,7 +72,7 @@ class ProxSuiteSolver:
         self._qps: dict[tuple[int, ...], object] = {}
         self._last_M: dict[tuple[int, ...], np.ndarray] = {}
         self._diagonal: dict[tuple[int, ...], bool] = {}
-        self._rows: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}  # (n, k): C, l, u
+        self._rows: dict[tuple[int, int], tuple] = {}  # (n, n_in): packed C, l, u, views
 
     def reset(self) -> None:
         self._qps.clear()
@@ -87,17 +88,21 @@ class ProxSuiteSolver:
             k = len(active_rows(p.l, p.u)) if p.n_in else 0
         return (p.n, p.m, k) if k else (p.n, p.m)
 
-    def _packed(self, p: StepProblem, idx: np.ndarray) -> tuple[np.ndarray, ...]:
-        """``p``'s rows in use (``idx``) in this solver's buffers of their count: C, l, u."""
-        k = len(idx)
-        bufs = self._rows.get((p.n, k))
-        if bufs is None:
-            bufs = self._rows[(p.n, k)] = (np.zeros((k, p.n)), np.zeros(k), np.zeros(k))
-        C, lo, hi = bufs
-        np.take(p.C, idx, axis=0, out=C)
-        np.take(p.l, idx, out=lo)
-        np.take(p.u, idx, out=hi)
-        return bufs
+    def _packed(self, p: StepProblem) -> tuple[np.ndarray, ...] | None:
+        """``p``'s rows in use packed into this solver's buffers (``kernels.pack_rows``): views
+        C, l, u of their count (the same arrays for the same count), or None (none in use)."""
+        full = self._rows.get((p.n, p.n_in))
+        if full is None:
+            full = self._rows[(p.n, p.n_in)] = (
+                np.zeros((p.n_in, p.n)), np.zeros(p.n_in), np.zeros(p.n_in), {})
+        C, lo, hi, views = full
+        k = pack_rows(p.C, p.l, p.u, INACTIVE_BOUND, C, lo, hi)
+        if not k:
+            return None
+        v = views.get(k)
+        if v is None:
+            v = views[k] = (C[:k], lo[:k], hi[:k])
+        return v
 
     def built_diagonal(self, p: StepProblem) -> bool:
         """Whether the QP object for ``p``'s shape was built in ProxQP's diagonal-Hessian mode
@@ -135,11 +140,10 @@ class ProxSuiteSolver:
         For a caller that updates and solves it in place (the planner's fast loop); built from
         ``problem`` (``init``, no solve) if ``solve`` has not met that shape yet.
         """
-        idx = active_rows(problem.l, problem.u) if problem.n_in else np.zeros(0, int)
-        key = self.key(problem, len(idx))
+        rows = self._packed(problem) if problem.n_in else None
+        key = self.key(problem, 0 if rows is None else len(rows[1]))
         qp = self._qps.get(key)
         if qp is None:
-            rows = self._packed(problem, idx) if len(idx) else None
             qp = self._qps[key] = self._new_qp(problem, rows)
             self._last_M[key] = problem.M
         return qp
@@ -166,15 +170,15 @@ class ProxSuiteSolver:
 
             return solve_in_place
 
-        lo_all, hi_all = problem.l, problem.u
+        packed = self._packed
         objects: dict[int, list] = {}  # rows in use -> [update, solve, x, info, H, g sent]
         sent = [0, 0]  # how many times H, g changed (an object that lags is sent them)
 
         def solve_rows_in_place(H_new: bool, g_new: bool):
             sent[0] += H_new
             sent[1] += g_new
-            idx = active_rows(lo_all, hi_all)
-            k = len(idx)
+            rows = packed(problem)
+            k = 0 if rows is None else len(rows[1])
             o = objects.get(k)
             if o is None:
                 qp = self.qp_for(problem)  # (built with these rows if new)
@@ -183,9 +187,8 @@ class ProxSuiteSolver:
             Hs = H if o[4] != sent[0] else None
             gs = g if o[5] != sent[1] else None
             if k:
-                C, lo, hi = self._packed(problem, idx)
-                update(H=Hs, g=gs, A=A, b=b, C=C, l=lo, u=hi, l_box=lb, u_box=ub,
-                       update_preconditioner=False)
+                update(H=Hs, g=gs, A=A, b=b, C=rows[0], l=rows[1], u=rows[2], l_box=lb,
+                       u_box=ub, update_preconditioner=False)
             else:
                 update(H=Hs, g=gs, A=A, b=b, l_box=lb, u_box=ub, update_preconditioner=False)
             o[4], o[5] = sent
@@ -198,7 +201,7 @@ class ProxSuiteSolver:
         idx = active_rows(problem.l, problem.u) if problem.n_in else np.zeros(0, int)
         k = len(idx)
         key = self.key(problem, k)
-        rows = self._packed(problem, idx) if k else None
+        rows = self._packed(problem) if k else None
         qp = self._qps.get(key)
         if qp is None:
             qp = self._qps[key] = self._new_qp(problem, rows)
