@@ -20,14 +20,25 @@ input checks, with the same compiled functions (:mod:`mgddf_pin.maths.kernels`):
     RMP: c = lambda (q - q0);  MKE: M = CRBA(q)'s upper triangle, mirrored (CRBA: before),
       plus the torso weight's diagonal w_t P_t (MVN's and RMP's constant M holds it already)
       (no cost with soft tasks: the controller writes M + their rows)
+    the row limits, when the step has only the collision and obstacle limits (_row_limits):
+      the collision broad phase and, with no pair for coal and no braking rows, its rows
+      and records (collision_pairs.due_pairs, as CollisionLimit.write runs it);
+      the obstacles' bounds from the joint placements: every pair at or beyond d_i with no
+      row held is an idle step (obstacle_bounds.obstacles_idle: write would add nothing)
+      rows left to Python (coal's pairs, rows held, braking rows)?   PREPARED
     DAQP: daqp_update_ldp + daqp_solve, warm       (else return PREPARED: see below)
     qd = clip(x, box)                               solved: its iteration count (>= 0)
+    with rows: Controller._accept's tests (_accepted: every row met to ROW_TOL, the
+      collision verify with no pair to compute, the idle obstacles' first test) and the
+      row limits' commit; a test that does not pass returns CHECK (_accept decides)
 
 PREPARED: the solve is ProxSuite's, or Python work is left before it -- further tasks
-(orientation, relative, user tasks), row limits (the collision dampers), soft costs -- which
-the controller then does in the interpreted step's order (``Controller._after_kernel``) before
-the solver's in-place solve. The kernel's order differs from the interpreted step's only in
-writing the box before those rows, and neither reads the other.
+(orientation, relative, user tasks), the row limits' rows the kernel left (``done``: what
+it did), a user's row limit, soft costs -- which the controller then does in the interpreted
+step's order (``Controller._after_kernel``) before the solver's in-place solve; a ProxSuite
+command on a step whose rows the kernel wrote is accepted by the same tests in one call
+(:func:`accept_rows`). The kernel's order differs from the interpreted step's only in writing
+the box before those rows, and neither reads the other.
 
 What it does not cover it hands back (REDO before anything is written, NOT_SOLVED after the
 solve): the controller then runs its interpreted code for that step — the error of bad input,
