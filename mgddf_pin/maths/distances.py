@@ -468,6 +468,22 @@ def _triangle(S, ia, ib, ic, lam):
 
 
 @njit(cache=True, inline="always")
+def _keep_weighted(S, SA, SB, LA, LB, lam, m):
+    """The simplex's vertices with weight (``lam > 0``) moved to the front, in order, with
+    their points on A and B (world and local) and weights; returns their number."""
+    k = 0
+    for i in range(m):
+        if lam[i] > 0.0:
+            if k != i:
+                for c in range(3):
+                    S[k, c], SA[k, c], SB[k, c] = S[i, c], SA[i, c], SB[i, c]
+                    LA[k, c], LB[k, c] = LA[i, c], LB[i, c]
+                lam[k] = lam[i]
+            k += 1
+    return k
+
+
+@njit(cache=True, inline="always")
 def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess):
     """GJK (Gilbert, Johnson, Keerthi 1988) on the two shapes' cores: their distance and
     nearest points into ``p_a``, ``p_b``; NaN when they touch (closer than ``NEAR``), when
@@ -524,16 +540,7 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
                 else:
                     total += lam[i]
             if m > 0 and abs(total - 1.0) < 1e-9:
-                k = 0
-                for i in range(m):
-                    if lam[i] > 0.0:
-                        if k != i:
-                            for c in range(3):
-                                S[k, c], SA[k, c], SB[k, c] = S[i, c], SA[i, c], SB[i, c]
-                                LA[k, c], LB[k, c] = LA[i, c], LB[i, c]
-                            lam[k] = lam[i]
-                        k += 1
-                m = k
+                m = _keep_weighted(S, SA, SB, LA, LB, lam, m)
                 vx = vy = vz = 0.0
                 for i in range(m):
                     vx += lam[i] * S[i, 0]
@@ -586,17 +593,7 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
             if _closest_on_simplex(S, m, lam, tmp) < 0:
                 touch = True
                 break
-            # keep the vertices with weight, in order
-            k = 0
-            for i in range(m):
-                if lam[i] > 0.0:
-                    if k != i:
-                        for c in range(3):
-                            S[k, c], SA[k, c], SB[k, c] = S[i, c], SA[i, c], SB[i, c]
-                            LA[k, c], LB[k, c] = LA[i, c], LB[i, c]
-                        lam[k] = lam[i]
-                    k += 1
-            m = k
+            m = _keep_weighted(S, SA, SB, LA, LB, lam, m)  # (in order)
             nx = ny = nz = 0.0
             for i in range(m):
                 nx += lam[i] * S[i, 0]
