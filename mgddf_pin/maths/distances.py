@@ -18,9 +18,9 @@ kind                    sizes ``s``
 :func:`shape_distance` gives the distance ``d = min |x_a - x_b|`` over the two solids and the
 witness points (``x_a`` on ``a``, ``x_b`` on ``b``, world frame) for the pairs it computes in
 closed form: a sphere against any of the four kinds, two capsules, and a capsule or a cylinder
-against a box (:func:`_segment_box`: the segment's piecewise-quadratic distance to the box,
+against a box (``_segment_box``: the segment's piecewise-quadratic distance to the box,
 and for a cylinder nearest at an end the cap that a face of the box decides,
-:func:`_disk_box`). The other pairs (cylinder-cylinder, box-box, capsule-cylinder, a
+``_disk_box``). The other pairs (cylinder-cylinder, box-box, capsule-cylinder, a
 cylinder's cap nearest a box's edge or corner, hulls) are GJK's (below). It returns NaN (and
 leaves the witness points undefined) where it does not give the unique answer, so that the
 caller asks coal instead: any pair closer than ``NEAR`` (contact, penetration: a signed depth
@@ -231,7 +231,7 @@ def _segment_box(kind, s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b):
     onto the box where that nearest point does (it lies on the same normal ray), so
     ``f'(s_c) = 0`` and ``s_c`` would minimise the convex ``f`` too -- then ``f`` is flat from
     ``s_c`` to the end and the end's rim point along ``n`` is as near. So ``d_cyl`` is the
-    nearer cap's distance (:func:`_disk_box`, each cap no nearer than ``f(end) - r``)."""
+    nearer cap's distance (``_disk_box``, each cap no nearer than ``f(end) - r``)."""
     r, h = s_a[0], s_a[1]
     a0, a1, a2 = s_b[0], s_b[1], s_b[2]
     d0, d1, d2 = t_a[0] - t_b[0], t_a[1] - t_b[1], t_a[2] - t_b[2]

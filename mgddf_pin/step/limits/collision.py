@@ -705,7 +705,7 @@ class CollisionLimit:
 
     @property
     def verify_checks(self) -> int:
-        """Candidate commands checked: by :meth:`verify`, and by the fused step's kernel
+        """The candidate commands checked, by :meth:`verify` and by the fused step's kernel
         (:mod:`mgddf_pin.step.compiled.fused`), which accepts without a call here the
         commands no pair's motion bound lets below ``d_s``."""
         return self._verify_checks + int(self._state[S_CHECKS])

@@ -649,7 +649,7 @@ class ObstacleLimit:
 
     @property
     def verify_checks(self) -> int:
-        """Candidate commands checked: by :meth:`verify`, and by the fused step's kernel on
+        """The candidate commands checked, by :meth:`verify` and by the fused step's kernel on
         the steps it found idle (``obstacle_bounds.obstacles_accept``: verify's first test)."""
         return self._verify_checks + int(self._kstate[OS_CHECKS])
 
