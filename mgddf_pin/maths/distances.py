@@ -651,7 +651,11 @@ def _swap_guess(guess):
             guess[G_LOCAL_B + i] = x
 
 
-@njit(cache=True, inline="always")
+# (compiled on its own, not inlined: shape_distance's callers -- the collision kernels, the
+# fused step -- then link it instead of compiling GJK again each; the first import's compile
+# went from 242 s to 87 s of CPU, at ~5-8 % on a step with GJK pairs)
+@njit(float64(int64, _RV, _RM, _RV, _RM, _RI, _RI, int64, _RV, _RM, _RV, _RM, _RI, _RI, _V, _V,
+              _V), cache=True)
 def _ordered(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b, p_a,
              p_b, guess):
     """:func:`shape_distance` with a sphere, if any, first."""
