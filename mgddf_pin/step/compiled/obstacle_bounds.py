@@ -88,8 +88,8 @@ def sphere_bounds(centers, radii, kinds, positions, rotations, sizes, out):
 
 
 # the obstacle limit's table (ip, int64; kept alive by ObstacleLimit): sizes, then addresses
-(OI_G, OI_O, OI_NJ, OI_N, OI_JOINT, OI_GJ, OI_GT, OI_CENTERS, OI_RADII, OI_KINDS, OI_POS,
- OI_ROT, OI_SIZES, OI_BOUNDS, OI_STATE, OI_QDPREV, OI_SIZE) = range(17)
+(OI_G, OI_O, OI_NJ, OI_JOINT, OI_GJ, OI_GT, OI_CENTERS, OI_RADII, OI_KINDS, OI_POS, OI_ROT,
+ OI_SIZES, OI_BOUNDS, OI_STATE, OI_QDPREV, OI_SIZE) = range(16)
 # its state (int64): 1 while Python must write the rows (rows held, or no fused rows: the
 # acceleration limits), 1 after a step the fused kernel found idle, that kernel's accepted
 # checks (ObstacleLimit.verify_checks counts them)

@@ -489,17 +489,15 @@ class ObstacleScene:
             out[i] = o.motion(o._t + dt)[0]
 
     def place(self, data: pin.Data, gd: pin.GeometryData | None = None,
-              positions: np.ndarray | None = None, obstacles: bool = True) -> None:
+              positions: np.ndarray | None = None) -> None:
         """The geometry placements: the robot's from ``data.oMi`` (kinematics done), the
-        obstacles' from ``positions`` (O, 3) [m] (default: now) and their rotations (unless
-        ``obstacles`` is False: :meth:`place_obstacles` later, before a distance call); the
-        robot geometries' origins into ``centers``."""
+        obstacles' from ``positions`` (O, 3) [m] (default: now) and their rotations; the robot
+        geometries' origins into ``centers``."""
         gd = gd or self.geom_data
         pin.updateGeometryPlacements(self.robot.model, data, self.geom_model, gd)
         views = self._place_views(gd)
         self.centers[...] = views[1]
-        if obstacles:
-            self.place_obstacles(gd, positions)
+        self.place_obstacles(gd, positions)
 
     def _place_views(self, gd: pin.GeometryData) -> tuple:
         views = self._views.get(id(gd))
@@ -618,7 +616,6 @@ class ObstacleLimit:
         self._kstate = np.zeros(K.OS_SIZE, np.int64)
         ip = np.zeros(K.OI_SIZE, np.int64)
         ip[K.OI_G], ip[K.OI_O], ip[K.OI_NJ] = G, O, len(self._joints)
-        ip[K.OI_N] = self.robot.n
         for i, a in ((K.OI_JOINT, self._joints), (K.OI_GJ, self._gj), (K.OI_GT, self._gt),
                      (K.OI_CENTERS, scene.centers), (K.OI_RADII, scene.g_radius),
                      (K.OI_KINDS, scene.kinds), (K.OI_POS, scene.positions),
