@@ -4,6 +4,12 @@ The method of Zhang et al., "Modification of Gesture-Determined-Dynamic Function
 Consideration of Margins for Motion Planning of Humanoid Robots", on Pinocchio and ProxSuite.
 """
 
+from pathlib import Path as _Path
+
+from ._jit_cache import clear_stale as _clear_stale
+
+_clear_stale(_Path(__file__).parent)  # before any kernel is loaded from numba's cache
+
 from .exceptions import (
     ControllerUseError,
     FrameError,

@@ -1,0 +1,78 @@
+"""numba's on-disk cache kept in step with the sources (mgddf_pin._jit_cache): a kernel whose
+own module is unchanged but which reads a constant of another module that changed."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from mgddf_pin._jit_cache import STAMP, clear_stale
+
+_CONST = "K = {}\n"
+_KERNEL = """from numba import njit
+
+from .const import K
+
+
+@njit(cache=True)
+def read():
+    return K
+"""
+_RUN = """import sys
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+if sys.argv[2] == "guard":
+    from mgddf_pin._jit_cache import clear_stale
+    clear_stale(Path(sys.argv[1]) / "pkg")
+from pkg.kernel import read
+print(read())
+"""
+
+
+def _package(root: Path, k: int) -> Path:
+    pkg = root / "pkg"
+    pkg.mkdir(exist_ok=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "const.py").write_text(_CONST.format(k))
+    (pkg / "kernel.py").write_text(_KERNEL)
+    return pkg
+
+
+def _read(root: Path, mode: str) -> int:
+    script = root / "run.py"
+    script.write_text(_RUN)
+    out = subprocess.run([sys.executable, str(script), str(root), mode], capture_output=True,
+                         text=True, timeout=300, check=True)
+    return int(out.stdout.split()[-1])
+
+
+def test_a_changed_constant_reaches_the_cached_kernel(tmp_path):
+    """numba alone keeps the old constant (the kernel's own file did not change): the case
+    this guards against. With clear_stale first, the kernel reads the new one."""
+    bare, guarded = tmp_path / "bare", tmp_path / "guarded"
+    for root, mode in ((bare, "bare"), (guarded, "guard")):
+        root.mkdir()
+        _package(root, 1)
+        assert _read(root, mode) == 1
+        (root / "pkg" / "const.py").write_text(_CONST.format(2))
+    assert _read(bare, "bare") == 1  # numba's stale kernel (if this fails, numba now checks)
+    assert _read(guarded, "guard") == 2
+
+
+def test_clear_stale_deletes_only_when_the_sources_change(tmp_path):
+    pkg = _package(tmp_path, 1)
+    cached = [pkg / "__pycache__" / "kernel.read-5.py311.nbi",
+              pkg / "__pycache__" / "kernel.read-5.py311.1.nbc"]
+    for f in cached:
+        f.parent.mkdir(exist_ok=True)
+        f.write_bytes(b"x")
+    assert clear_stale(pkg) == 2  # no stamp yet: whatever is cached may be stale
+    assert (pkg / "__pycache__" / STAMP).is_file()
+    for f in cached:
+        f.write_bytes(b"x")
+    assert clear_stale(pkg) == 0  # the same sources: the cache is kept
+    assert all(f.exists() for f in cached)
+    (pkg / "const.py").write_text(_CONST.format(3))
+    assert clear_stale(pkg) == 2
+    assert not any(f.exists() for f in cached)
