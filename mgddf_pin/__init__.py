@@ -6,9 +6,11 @@ Consideration of Margins for Motion Planning of Humanoid Robots", on Pinocchio a
 
 from pathlib import Path as _Path
 
-from ._jit_cache import clear_stale as _clear_stale
+from .maths.jit_cache import KERNEL_PARTS as _KERNEL_PARTS
+from .maths.jit_cache import clear_stale as _clear_stale
 
-_clear_stale(_Path(__file__).parent)  # before any kernel is loaded from numba's cache
+# before any kernel is loaded from numba's cache
+_clear_stale(_Path(__file__).parent, _KERNEL_PARTS)
 
 from .exceptions import (
     ControllerUseError,

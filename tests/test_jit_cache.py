@@ -1,4 +1,4 @@
-"""numba's on-disk cache kept in step with the sources (mgddf_pin._jit_cache): a kernel whose
+"""numba's on-disk cache kept in step with the sources (mgddf_pin.maths.jit_cache): a kernel whose
 own module is unchanged but which reads a constant of another module that changed."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from mgddf_pin._jit_cache import STAMP, clear_stale
+from mgddf_pin.maths.jit_cache import STAMP, clear_stale
 
 _CONST = "K = {}\n"
 _KERNEL = """from numba import njit
@@ -23,7 +23,7 @@ _RUN = """import sys
 from pathlib import Path
 sys.path.insert(0, sys.argv[1])
 if sys.argv[2] == "guard":
-    from mgddf_pin._jit_cache import clear_stale
+    from mgddf_pin.maths.jit_cache import clear_stale
     clear_stale(Path(sys.argv[1]) / "pkg")
 from pkg.kernel import read
 print(read())
@@ -76,3 +76,18 @@ def test_clear_stale_deletes_only_when_the_sources_change(tmp_path):
     (pkg / "const.py").write_text(_CONST.format(3))
     assert clear_stale(pkg) == 2
     assert not any(f.exists() for f in cached)
+
+
+def test_an_edit_outside_the_kernels_parts_keeps_the_cache(tmp_path):
+    pkg = _package(tmp_path, 1)
+    (pkg / "commands.py").write_text("X = 1\n")
+    parts = ("const.py", "kernel.py")
+    cached = pkg / "__pycache__" / "kernel.read-5.py311.nbi"
+    cached.parent.mkdir(exist_ok=True)
+    cached.write_bytes(b"x")
+    assert clear_stale(pkg, parts) == 1
+    cached.write_bytes(b"x")
+    (pkg / "commands.py").write_text("X = 2\n")  # a layer no kernel reads
+    assert clear_stale(pkg, parts) == 0 and cached.exists()
+    (pkg / "const.py").write_text(_CONST.format(5))
+    assert clear_stale(pkg, parts) == 1 and not cached.exists()

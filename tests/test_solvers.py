@@ -400,3 +400,37 @@ def test_proxsuite_results_are_not_overwritten_by_the_next_solve():
     x1 = first.x.copy()
     s.solve(StepProblem(np.eye(n), np.zeros(n), A, -np.ones(m), -np.ones(n) * 5, np.ones(n) * 5))
     assert np.array_equal(first.x, x1)
+
+
+def test_proxsuite_in_place_rows_solve_is_the_qp_with_its_rows() -> None:
+    """The bound ProxSuite solve with rows ``C x >= l`` (packed: only the rows in use, one QP
+    object per count, each warm-started from its own last result and sent the H and g it
+    missed): along a sequence of problems whose rows are loose, binding, free (1e30) and loose
+    again, each answer is the cold solve of the QP with its rows, within the solver's
+    tolerance, and meets the rows."""
+    rng = np.random.default_rng(11)
+    base = _random_qp(3, m=4)
+    n, k = base.n, 3
+    C = rng.standard_normal((k, n))
+    p = StepProblem(base.M.copy(), base.c.copy(), base.A.copy(), base.b.copy(), base.lb.copy(),
+                    base.ub.copy(), C=C.copy(), l=np.full(k, -1e30), u=np.full(k, 1e30))
+    solver = ProxSuiteSolver()
+    assert solver.solve(p).converged
+    fast = solver.bind(p)
+    kinds = []
+    for step in range(40):
+        kind = ("loose", "binding", "free", "loose")[step // 10]
+        p.c[...] = base.c + 0.05 * np.sin(0.3 * step + np.arange(n))
+        x_free = _reference(StepProblem(p.M, p.c, p.A, p.b, p.lb, p.ub)).x
+        if kind == "free":
+            p.l[...] = -1e30
+        else:  # loose: the free minimiser meets every row by 0.1; binding: it misses by 0.2
+            p.l[...] = C @ x_free + (-0.1 if kind == "loose" else 0.2)
+        x, solved, _ = fast(False, True)
+        assert solved, step
+        ref = _reference(StepProblem(p.M, p.c, p.A, p.b, p.lb, p.ub, C=C, l=p.l.copy(),
+                                     u=p.u))
+        assert _rel_err(x, ref.x) <= REL_TOL, (step, kind)
+        assert (C @ x >= p.l - 1e-7).all(), (step, kind)
+        kinds.append((kind, bool(np.allclose(x, x_free, atol=1e-7))))
+    assert ("binding", False) in kinds and ("loose", True) in kinds

@@ -9,9 +9,9 @@ does not (an edited checkout, a reused environment, an upgrade that keeps a file
 cached ``fused_step`` reads the old indices: wrong addresses, then a segmentation fault (seen
 in CI on a reused virtual environment).
 
-:func:`clear_stale` fixes that at import: a digest of every source file of the package is kept
-beside the cache; when it differs, every cached kernel of the package is deleted before any is
-loaded, and numba compiles them afresh (about 85 s of CPU, once).
+:func:`clear_stale` fixes that at import: a digest of the source files the kernels can read
+(``KERNEL_PARTS``) is kept beside the cache; when it differs, every cached kernel of the package
+is deleted before any is loaded, and numba compiles them afresh (about 85 s of CPU, once).
 """
 
 from __future__ import annotations
@@ -21,13 +21,27 @@ import os
 from pathlib import Path
 
 STAMP = "mgddf-jit-sources.sha256"  # in the package's top __pycache__
+# what the kernels can read: they live in maths/ and step/, which import only the layers below
+# them (tests/test_layers.py): an edit of io/, loops/ or commands/ keeps the cache
+KERNEL_PARTS = ("exceptions.py", "checks", "maths", "model", "step")
 
 
-def sources_digest(package: Path) -> str:
-    """The SHA-256 of the package's Python sources: each file's path (relative, POSIX) and
-    bytes, in sorted order."""
+def _sources(package: Path, parts: tuple[str, ...] | None) -> list[Path]:
+    """The package's Python files, or those of its top-level ``parts`` (files or folders)."""
+    if parts is None:
+        return sorted(package.rglob("*.py"))
+    out = []
+    for part in parts:
+        path = package / part
+        out += [path] if path.is_file() else sorted(path.rglob("*.py"))
+    return sorted(out)
+
+
+def sources_digest(package: Path, parts: tuple[str, ...] | None = None) -> str:
+    """The SHA-256 of the package's Python sources (of its ``parts`` only, when given): each
+    file's path (relative, POSIX) and bytes, in sorted order."""
     h = hashlib.sha256()
-    for path in sorted(package.rglob("*.py")):
+    for path in _sources(package, parts):
         h.update(path.relative_to(package).as_posix().encode())
         h.update(b"\0")
         h.update(path.read_bytes())
@@ -72,12 +86,13 @@ def _stamps(package: Path) -> list[Path]:
             *(root / f"{STAMP}-{key}" for root in _numba_roots())]
 
 
-def clear_stale(package: Path) -> int:
+def clear_stale(package: Path, parts: tuple[str, ...] | None = None) -> int:
     """Delete the package's cached kernels when its sources changed since they were written
     (no stamp of :func:`_stamps` holds the sources' digest), then record the digest where it
-    can be written. Returns the files deleted. Never raises: on a read-only install it
-    deletes and records what it can."""
-    digest = sources_digest(package)
+    can be written. ``parts``: the sources the kernels can read (:func:`sources_digest`; None:
+    all). Returns the files deleted. Never raises: on a read-only install it deletes and
+    records what it can."""
+    digest = sources_digest(package, parts)
     stamps = _stamps(package)
     for stamp in stamps:
         try:
