@@ -66,7 +66,7 @@ def _numba_roots() -> list[Path]:
 
 def _cache_dirs(package: Path) -> list[Path]:
     """Where numba may keep the package's kernels: each ``__pycache__`` of the package, and
-    each source directory's mirror under :func:`_numba_roots` (numba's
+    each source directory's mirror under ``_numba_roots`` (numba's
     ``get_suitable_cache_subpath``: the directory's name, ``_``, the SHA-1 of its absolute
     path)."""
     dirs = [package, *(d for d in package.rglob("*") if d.is_dir() and d.name != "__pycache__")]
@@ -88,7 +88,7 @@ def _stamps(package: Path) -> list[Path]:
 
 def clear_stale(package: Path, parts: tuple[str, ...] | None = None) -> int:
     """Delete the package's cached kernels when its sources changed since they were written
-    (no stamp of :func:`_stamps` holds the sources' digest), then record the digest where it
+    (no stamp of ``_stamps`` holds the sources' digest), then record the digest where it
     can be written. ``parts``: the sources the kernels can read (:func:`sources_digest`; None:
     all). Returns the files deleted. Never raises: on a read-only install it deletes and
     records what it can."""
