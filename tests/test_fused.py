@@ -46,6 +46,8 @@ def _record_codes(ctrl: Controller, codes: list[int]) -> None:
         codes.append(code)
         return code
 
+    if ctrl._express is call:  # the step's express path makes the same call
+        ctrl._express = recorded
     ctrl._fused = recorded
 
 

@@ -284,8 +284,8 @@ def test_brake_stops_inside_every_limit(setup, accel):
     q = q0.copy()
     for k in range(100):
         p, v = path.sample(k * DT)
-        q = q + DT * ctrl.step(k * DT, q, p + 0.02 * k, v)  # the hands moving off fast
-    moving = ctrl._qd_prev.copy()
+        moving = ctrl.step(k * DT, q, p + 0.02 * k, v)  # the hands moving off fast
+        q = q + DT * moving
     assert np.abs(moving).max() > 0.05
     prev = moving
     for k in range(100, 400):

@@ -92,10 +92,32 @@ def test_copy_deepcopy_and_pickle_are_refused(setup):
     ctrl.step(*_inputs(setup, 1))  # still works
 
 
-def test_a_dual_arm_copy_gets_its_own_lock():
+def test_a_dual_arm_copy_gets_its_own_step_slot():
     robot = DualArm(embedded_urdf(), humanoid.LEFT_FRAME, humanoid.RIGHT_FRAME)
     twin = pickle.loads(pickle.dumps(robot))
-    assert twin.step_lock is not robot.step_lock and twin.n == robot.n
+    assert twin.step_slot is not robot.step_slot and twin.n == robot.n
+
+
+def test_the_step_slot_is_taken_once_and_given_back():
+    """The robot's slot (StepSlot): taken, a second take is refused; given back after the
+    block, even when it raised; a step that raised gives it back too."""
+    robot = DualArm(embedded_urdf(), humanoid.LEFT_FRAME, humanoid.RIGHT_FRAME)
+    slot = robot.step_slot
+    with slot:
+        assert len(slot) == 0
+        with pytest.raises(ControllerUseError, match="another thread"), slot:
+            pass
+        assert len(slot) == 0  # the refused take gave nothing back
+    assert list(slot) == [True]
+    with pytest.raises(KeyError), slot:
+        raise KeyError("inside the block")
+    assert list(slot) == [True]
+    q0 = humanoid.start_posture()
+    ctrl = Controller(robot, *humanoid.goal_band(), PlannerConfig(solver="daqp"), duration=1.0)
+    ctrl.reset(q0)
+    with pytest.raises(StepInputError):
+        ctrl.step(0.0, np.full(robot.n, np.nan), np.zeros((2, 3)), np.zeros((2, 3)))
+    assert list(slot) == [True]
 
 
 def test_a_step_while_another_thread_steps_is_refused(setup):
@@ -110,7 +132,7 @@ def test_a_step_while_another_thread_steps_is_refused(setup):
     release = threading.Event()
 
     def holder():
-        with robot.step_lock:
+        with robot.step_slot:
             held.set()
             release.wait(5.0)
 

@@ -157,9 +157,9 @@ class Planner:
                     P, V = path.sample(np.arange(k, min(k + CHUNK, K)) * dt)
                     j1 = int(np.searchsorted(kept, k + len(P)))
                     PDES[j:j1] = P[kept[j:j1] - k]  # the kept samples' targets, at once
-                t = k * dt
+                t, p_k, v_k = k * dt, P[c], V[c]  # (the path's rows: the loop's, not timed)
                 t0 = clock()
-                step(t, q, P[c], V[c], out=qd)
+                step(t, q, p_k, v_k, out=qd)
                 step_ns[k] = clock() - t0
                 if info.limit_conflicts:
                     gave_way.update(info.limit_conflicts)

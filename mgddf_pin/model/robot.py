@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-import threading
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
@@ -41,7 +40,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..checks.names import close_names
-from ..exceptions import FrameError, JointError, RobotModelError
+from ..exceptions import ControllerUseError, FrameError, JointError, RobotModelError
 
 DEFAULT_VELOCITY_LIMIT = 2.0  # [rad/s or m/s] for joints whose URDF gives none (or 0)
 START_MARGIN = 0.1  # default start posture: neutral clipped into the middle 80% of each range
@@ -54,6 +53,34 @@ def _close(name: str, options: Sequence[str], what: str = "names") -> str:
     """``close frames: ...`` or ``none of the N frames is close``
     (:func:`mgddf_pin.checks.names.close_names`)."""
     return close_names(name, options, what)
+
+
+class StepSlot(list):
+    """A robot's one stepping slot (its Pinocchio ``data`` serves one step at a time): a list
+    that holds one token while the slot is free.
+
+    ``slot.pop()`` takes the token (``IndexError``: another thread holds it) and
+    ``slot.append(True)`` gives it back. Each is one C call on the list, atomic under the GIL
+    (and under free-threaded CPython's per-object lock), so two threads cannot both take it:
+    a non-blocking mutex at ~0.1 us a step, where a ``threading.Lock``'s ``acquire(False)``
+    and ``release`` cost ~0.7 us in the step (measured on the ball catch). ``with slot:``
+    takes it for a block, raising :class:`.ControllerUseError` when it is held.
+    """
+
+    def __init__(self) -> None:
+        super().__init__((True,))
+
+    def __enter__(self) -> StepSlot:
+        try:
+            self.pop()
+        except IndexError:
+            raise ControllerUseError(
+                "another thread is stepping a controller on this robot (DualArm) right now; "
+                "give each thread its own DualArm and Controller") from None
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.append(True)
 
 
 class DualArm:
@@ -192,16 +219,16 @@ class DualArm:
         self._q_pin = pin.neutral(m)
         # held by Controller.step while it uses ``data``: a second thread stepping a controller
         # on this robot at the same time is refused (ControllerUseError), not a data race
-        self.step_lock = threading.Lock()
+        self.step_slot = StepSlot()
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        del state["step_lock"]  # a lock is not copied: the copy gets its own
+        del state["step_slot"]  # the slot is not copied: the copy gets its own
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self.step_lock = threading.Lock()
+        self.step_slot = StepSlot()
 
     # ---------------------------------------------------------------- loading
     @staticmethod

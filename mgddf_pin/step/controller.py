@@ -310,7 +310,6 @@ class Controller:
         self._box = self._bounds[:, :n]     # the intersected box, rows lo / hi [rad/s]
         self._raw = np.zeros((2, n))        # one limit's raw box
         self._full = np.zeros((2, 2, n))    # the box so far, each row repeated (for the clip)
-        self._qd_prev = np.zeros(n)         # the last command [rad/s] (fallback)
         self._qd = np.zeros(n)
         self._p2 = self.position.p_des.reshape(2, 3)
         self._v2 = self.position.v_des.reshape(2, 3)
@@ -337,7 +336,7 @@ class Controller:
         self.info = StepInfo(box=self._box)
         self.counters = StepCounters()
         self.problem_log: list[StepProblem] | None = None
-        self._lock = robot.step_lock
+        self._slot = robot.step_slot  # (StepSlot: pop takes it, append gives it back)
         self._out_checked: np.ndarray | None = None  # the last out buffer that passed the check
         self._watchdog = cfg.watchdog
         self._t_prev = math.inf  # no step before reset
@@ -346,6 +345,8 @@ class Controller:
         self._fast = None  # the solver's bound in-place solve, after the first step
         self._fused_step: FusedStep | None = None  # compiled.fused, after the first step
         self._fused = self._fused_x = None  # its call, its solver's x
+        self._express = None  # the fused call for step's express path (no watchdog)
+        self._express_commits: tuple = ()  # the limits it commits after a solved call
         self._diagonal = False
         self._qshape = (n,)
         self._targets = self.position._y[:12]  # [p_des | v_des] of the step
@@ -364,7 +365,7 @@ class Controller:
         them: the first box when it is constant (each row repeated, for the projection clip),
         the later limits, the ones with a ``commit``."""
         self.limits = list(limits)
-        self._fused_step = self._fused = self._fused_x = None  # built for the old limits
+        self._fused_step = self._fused = self._fused_x = self._express = None  # old limits
         first = self.limits[0]
         self._first_lo_hi: tuple = (None, None)
         if getattr(first, "constant", False):
@@ -397,8 +398,7 @@ class Controller:
         for solver in (self.solver, self._relax_solver, self._repair_solver, self._stop_solver):
             solver.reset()
         self._fast = None
-        self._fused_step = self._fused = self._fused_x = None
-        self._qd_prev[...] = qd0
+        self._fused_step = self._fused = self._fused_x = self._express = None
         self._t_prev = 0.0
         self.counters = StepCounters()
         self.info.t, self.info.relaxed, self.info.relaxed_tasks = math.nan, False, ()
@@ -416,99 +416,138 @@ class Controller:
         a new array. Raises :class:`.StepInputError` (controller unchanged) on bad input, and
         :class:`.ControllerUseError` when another thread is stepping a controller on the same
         robot at the same time. The command obeys the module docstring's contract (C1)-(C3).
+
+        *The express path.* With a fused step whose kernel solves (DAQP) and no watchdog, a
+        float ``t`` in order is handed straight to the fused call: its kernel checks the shapes
+        of ``q``, the targets and ``out`` (numba's signature their dtype, dimensions and
+        ``out``'s writeability) and their finiteness before it reads or writes anything. A
+        solved step (code >= 0) is then committed here exactly as :meth:`_checked_step`
+        commits one; every other outcome -- an input the call refused (REDO, or a type
+        numba or Pinocchio does not take: nothing written), or a kernel that stopped
+        (PREPARED, CHECK, NOT_SOLVED, UPDATE_FAILED) -- continues in :meth:`_checked_step`
+        from that code, which names the problem of a bad input before anything is changed.
+        Only the order of the checks differs, never a command (``tests/test_fused.py``).
         """
-        lock = self._lock
-        if not lock.acquire(False):
+        slot = self._slot
+        try:
+            slot.pop()
+        except IndexError:
             raise ControllerUseError(
                 "another thread is stepping a controller on this robot (DualArm) right now: "
                 "a controller and its robot's Pinocchio data serve one thread at a time; give "
-                "each thread its own DualArm and Controller")
+                "each thread its own DualArm and Controller") from None
         try:
-            watchdog = self._watchdog
-            t0 = 0 if watchdog is None else _clock()
-            # ---- inputs, checked before anything changes
-            if type(t) is not float:
-                t = self._time(t)
-            if not t >= self._t_prev or not t <= MAX_TIME:
-                self._reject_time(t)
-            if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype is not _F64:
-                q = self._measured(q)
-            if type(p_des) is not np.ndarray or p_des.shape != (2, 3) or p_des.dtype is not _F64:
-                p_des = self._target(p_des, "p_des")
-            if type(v_des) is not np.ndarray or v_des.shape != (2, 3) or v_des.dtype is not _F64:
-                v_des = self._target(v_des, "v_des")
-            if out is None:
-                qd = self._qd
-            else:  # writeable: checked once per buffer object (its flags are ~0.1 us)
-                if (out is not self._out_checked or out.shape != self._qshape
-                        or out.dtype is not _F64):
-                    if (type(out) is not np.ndarray or out.shape != self._qshape
-                            or out.dtype is not _F64 or not out.flags.writeable):
-                        self._reject_out(out)
-                    self._out_checked = out
-                qd = out
-            lo, hi = self._lo, self._hi
-            # ---- the fused step (compiled.fused): what follows up to the solve, in one call;
-            # REDO (bad or far targets, a new stretch of the moving limits) runs it here instead
+            express = self._express
+            code = None
+            if (express is not None and type(t) is float and t >= self._t_prev
+                    and t <= MAX_TIME and self.problem_log is None):
+                qd = self._qd if out is None else out
+                try:
+                    code = express(t, q, p_des, v_des, qd)
+                except Exception:  # noqa: BLE001 - a type the call refuses: the checked path's
+                    code = None    # error (nothing was written)
+                if code is not None and code >= 0:  # solved: committed as _checked_step does
+                    for lim in self._express_commits:
+                        lim.commit(qd)
+                    self._t_prev = t
+                    info = self.info
+                    info.t = t
+                    info.iterations = info.work = code
+                    self.counters.steps += 1
+                    if self._flagged:
+                        self._count(_NO_CONFLICT, False, _NO_CONFLICT)
+                    return qd if out is not None else qd.copy()
+            return self._checked_step(t, q, p_des, v_des, out, code)
+        finally:
+            slot.append(True)
+
+    def _checked_step(self, t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
+                      out: np.ndarray | None, code: int | None) -> np.ndarray:
+        """:meth:`step` after its lock: the inputs checked, then the fused call (unless the
+        express path made it: its ``code``), the interpreted step, the acceptance,
+        relaxation, safe stop and commit."""
+        watchdog = self._watchdog
+        t0 = 0 if watchdog is None else _clock()
+        # ---- inputs, checked before anything changes
+        if type(t) is not float:
+            t = self._time(t)
+        if not t >= self._t_prev or not t <= MAX_TIME:
+            self._reject_time(t)
+        if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype is not _F64:
+            q = self._measured(q)
+        if type(p_des) is not np.ndarray or p_des.shape != (2, 3) or p_des.dtype is not _F64:
+            p_des = self._target(p_des, "p_des")
+        if type(v_des) is not np.ndarray or v_des.shape != (2, 3) or v_des.dtype is not _F64:
+            v_des = self._target(v_des, "v_des")
+        if out is None:
+            qd = self._qd
+        else:  # writeable: checked once per buffer object (its flags are ~0.1 us)
+            if (out is not self._out_checked or out.shape != self._qshape
+                    or out.dtype is not _F64):
+                if (not isinstance(out, np.ndarray) or out.shape != self._qshape
+                        or out.dtype is not _F64 or not out.flags.writeable):
+                    self._reject_out(out)
+                self._out_checked = out
+            qd = out
+        lo, hi = self._lo, self._hi
+        # ---- the fused step (compiled.fused): what follows up to the solve, in one call;
+        # REDO (bad or far targets, a new stretch of the moving limits) runs it here instead
+        if code is None:
             fused = self._fused  # (it checks q and the targets before it writes anything)
             code = REDO if fused is None else fused(t, q, p_des, v_des, qd)
-            committed = False
-            if code >= 0:  # solved by DAQP, clipped into qd, its rows met and verified (and
-                # the row limits' commit done: the command is final)
-                x, solved, iterations, checked = qd, True, code, True
-                committed = self._kernel_rows
-            elif code == PREPARED:  # the hands' rows, the box (and cost) written
-                if self._fused_post:  # other tasks, row limits, soft costs; then the solve
-                    x, solved, iterations, checked = self._after_kernel(t, q)
-                else:  # ProxSuite's in-place solve
-                    x, solved, iterations, checked = self._solve_with(*self._fused_new)
-            elif code == CHECK:  # solved by DAQP; its rows or a verify are _accept's to judge
-                x, solved, checked = self._fused_x, True, True
-                iterations = self._fused_step.iterations()
-            elif code != REDO:  # DAQP did not solve it: relaxation, as below
-                x, solved, checked = self._fused_x, False, False
-                iterations = 0 if code == UPDATE_FAILED else self._fused_step.iterations()
-            else:
-                x, solved, iterations, checked = self._assemble_and_solve(t, q, p_des, v_des)
-            work = iterations
-            relaxed: tuple[str, ...] = ()
-            conflicts = _NO_CONFLICT
-            budget_hit = False
-            if solved and x is not qd:  # clipped into the box, finite, meets the rows: accepted
-                if (code == PREPARED and self._kernel_rows
-                        and self._fused_step.done[D_COMPLETE]):  # (ProxSuite's solve)
-                    committed = self._accept_kernel_rows(q, x, lo, hi, qd, checked)
-                if not committed:
-                    solved = self._accept(q, x, lo, hi, qd, checked)
-                if not solved and self._verifiers:  # a row limit tightened its rows: repair
-                    x, solved, more = self._repair(q, lo, hi, qd)
-                    work += more
-            if not solved:
-                if watchdog is None or (_clock() - t0) * 1e-9 < watchdog:
-                    solved, more, relaxed = self._relax(q, lo, hi, qd)
-                    work += more
-                if not solved:  # the braking command inside every hard limit (C3)
-                    budget_hit = True
-                    conflicts, more = self._safe_stop(q, qd)
-                    work += more
-            # ---- commit
-            for lim in (self._stateful_boxes if committed else self._stateful_limits):
-                lim.commit(qd)
-            self._qd_prev[...] = qd
-            self._t_prev = t
-            info = self.info
-            info.t, info.iterations, info.work = t, iterations, work
-            self.counters.steps += 1
-            if relaxed or budget_hit or self._flagged:
-                self._count(relaxed, budget_hit, conflicts)
-            if self.problem_log is not None:
-                rows = (self.C.copy(), self.l.copy(), self.u.copy()) if self.C.shape[0] else ()
-                self.problem_log.append(StepProblem(self.H.copy(), self.g.copy(), self.A.copy(),
-                                                    self.b.copy(), lo.copy(), hi.copy(), *rows))
-            return qd if out is not None else qd.copy()
-        finally:
-            lock.release()
-
+        committed = False
+        if code >= 0:  # solved by DAQP, clipped into qd, its rows met and verified (and
+            # the row limits' commit done: the command is final)
+            x, solved, iterations, checked = qd, True, code, True
+            committed = self._kernel_rows
+        elif code == PREPARED:  # the hands' rows, the box (and cost) written
+            if self._fused_post:  # other tasks, row limits, soft costs; then the solve
+                x, solved, iterations, checked = self._after_kernel(t, q)
+            else:  # ProxSuite's in-place solve
+                x, solved, iterations, checked = self._solve_with(*self._fused_new)
+        elif code == CHECK:  # solved by DAQP; its rows or a verify are _accept's to judge
+            x, solved, checked = self._fused_x, True, True
+            iterations = self._fused_step.iterations()
+        elif code != REDO:  # DAQP did not solve it: relaxation, as below
+            x, solved, checked = self._fused_x, False, False
+            iterations = 0 if code == UPDATE_FAILED else self._fused_step.iterations()
+        else:
+            x, solved, iterations, checked = self._assemble_and_solve(t, q, p_des, v_des)
+        work = iterations
+        relaxed: tuple[str, ...] = ()
+        conflicts = _NO_CONFLICT
+        budget_hit = False
+        if solved and x is not qd:  # clipped into the box, finite, meets the rows: accepted
+            if (code == PREPARED and self._kernel_rows
+                    and self._fused_step.done[D_COMPLETE]):  # (ProxSuite's solve)
+                committed = self._accept_kernel_rows(q, x, lo, hi, qd, checked)
+            if not committed:
+                solved = self._accept(q, x, lo, hi, qd, checked)
+            if not solved and self._verifiers:  # a row limit tightened its rows: repair
+                x, solved, more = self._repair(q, lo, hi, qd)
+                work += more
+        if not solved:
+            if watchdog is None or (_clock() - t0) * 1e-9 < watchdog:
+                solved, more, relaxed = self._relax(q, lo, hi, qd)
+                work += more
+            if not solved:  # the braking command inside every hard limit (C3)
+                budget_hit = True
+                conflicts, more = self._safe_stop(q, qd)
+                work += more
+        # ---- commit
+        for lim in (self._stateful_boxes if committed else self._stateful_limits):
+            lim.commit(qd)
+        self._t_prev = t
+        info = self.info
+        info.t, info.iterations, info.work = t, iterations, work
+        self.counters.steps += 1
+        if relaxed or budget_hit or self._flagged:
+            self._count(relaxed, budget_hit, conflicts)
+        if self.problem_log is not None:
+            rows = (self.C.copy(), self.l.copy(), self.u.copy()) if self.C.shape[0] else ()
+            self.problem_log.append(StepProblem(self.H.copy(), self.g.copy(), self.A.copy(),
+                                                self.b.copy(), lo.copy(), hi.copy(), *rows))
+        return qd if out is not None else qd.copy()
 
     def brake(self, t: float, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The safe stop at time ``t`` [s] and measured posture ``q`` (n,) [rad]: the braking
@@ -522,11 +561,13 @@ class Controller:
         counted in ``counters.steps`` and ``counters.brakes``; ``info.limit_conflicts`` as for
         a step.
         """
-        lock = self._lock
-        if not lock.acquire(False):
+        slot = self._slot
+        try:
+            slot.pop()
+        except IndexError:
             raise ControllerUseError(
                 "another thread is stepping a controller on this robot (DualArm) right now; "
-                "give each thread its own DualArm and Controller")
+                "give each thread its own DualArm and Controller") from None
         try:
             if type(t) is not float:
                 t = self._time(t)
@@ -536,7 +577,7 @@ class Controller:
                 q = self._measured(q)
             if not math.isfinite(q.dot(q)):
                 self._check_finite(q)
-            if out is not None and (type(out) is not np.ndarray or out.shape != self._qshape
+            if out is not None and (not isinstance(out, np.ndarray) or out.shape != self._qshape
                                     or out.dtype is not _F64 or not out.flags.writeable):
                 self._reject_out(out)
             qd = self._qd if out is None else out
@@ -545,7 +586,6 @@ class Controller:
             conflicts, work = self._safe_stop(q, qd)
             for lim in self._stateful_limits:
                 lim.commit(qd)
-            self._qd_prev[...] = qd
             self._t_prev = t
             info = self.info
             info.t, info.iterations, info.work = t, 0, work
@@ -555,7 +595,7 @@ class Controller:
             self._flagged = True  # the next step clears the info
             return qd if out is not None else qd.copy()
         finally:
-            lock.release()
+            slot.append(True)
 
     def _accept(self, q: np.ndarray, x: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                 qd: np.ndarray, checked: bool = False) -> bool:
@@ -741,6 +781,10 @@ class Controller:
         if self._fused_step is not None:
             self._fused, self._fused_x = self._fused_step.call, self._fused_step.x
             self._fused_new = (self._fused_step.H_new, self._fused_step.g_new)
+            if self._watchdog is None:  # the express path (step)
+                self._express = self._fused
+                self._express_commits = (self._stateful_boxes if self._kernel_rows
+                                         else self._stateful_limits)
         return res.x, res.converged and bool(np.isfinite(res.x).all()), res.iterations
 
     def _fuse(self) -> FusedStep | None:
@@ -938,7 +982,7 @@ class Controller:
         (nothing written, the controller unchanged)."""
         self.counters.rejected += 1
         n = self.n
-        if type(out) is not np.ndarray:
+        if not isinstance(out, np.ndarray):
             raise StepInputError(f"out is a {type(out).__name__}, not a numpy array; give a "
                                  f"writeable float64 array of shape ({n},), or no out")
         if out.shape != self._qshape:

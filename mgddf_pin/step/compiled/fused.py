@@ -47,8 +47,9 @@ each. Only the Python of the step is removed, not a case: ``tests/test_fused.py`
 the same inputs and compares every command.
 
 The kernel reads the controller's buffers through a table of addresses (``ip``, int64) and its
-scalars from ``fp`` (float64); :class:`FusedStep` keeps every addressed array referenced, and
-is dropped by the controller's ``reset`` (rebuilt on the first step of the run).
+scalars from ``fp`` (float64, its address at ``ip[I_FP]``); :class:`FusedStep` keeps every
+addressed array referenced, and is dropped by the controller's ``reset`` (rebuilt on the first
+step of the run).
 """
 
 from __future__ import annotations
@@ -105,7 +106,7 @@ FAR_TARGETS2 = 1e12
  I_DAQP, I_UPDATE, I_SOLVE, I_WORK, I_QP, I_RES, I_FLAGS, I_MASK, I_RMP, I_C, I_Q0, I_MKE,
  I_INERTIA, I_H, I_ACC, I_GL, I_L, I_QDPREV, I_QMIN, I_QMAX, I_QDMAX, I_AMAX, I_HLO, I_HHI,
  I_SLO, I_SHI, I_CONC, I_TW, I_NIN, I_CBLK, I_LBLK, I_CIP, I_CFP, I_OIP, I_OFP, I_DONE,
- I_SIZE) = range(51)
+ I_FP, I_SIZE) = range(52)
 # the scalars fp (float64)
 F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_ADT, F_NU, F_ROW_TOL, F_SIZE = range(11)
 # what the kernel did of the row limits (ip[I_DONE], int64): the collision broad phase ran
@@ -184,12 +185,21 @@ def accept_rows(q, qd, ip, fp):
     return 1 if _accepted(q, qd, ip, fp) else 0
 
 
-@njit(int64(float64, _RV, _RM, _RM, float64[:], int64[::1], float64[::1]), cache=True)
-def fused_step(t, q, p_des, v_des, out, ip, fp):
+@njit(int64(float64, _RV, _RM, _RM, float64[:], int64[::1]), cache=True)
+def fused_step(t, q, p_des, v_des, out, ip):
     """One step (module docstring) for time ``t`` [s], posture ``q`` (n,) [rad], targets
-    ``p_des`` [m], ``v_des`` [m/s] (2, 3); the command into ``out`` (n,) [rad/s]. Returns the
-    iteration count (solved), or REDO, NOT_SOLVED, UPDATE_FAILED or PREPARED."""
+    ``p_des`` [m], ``v_des`` [m/s] (2, 3); the command into ``out`` (n,) [rad/s]; the scalars
+    ``fp`` at ``ip[I_FP]`` (one array argument less: each costs the call ~0.1 us). Returns the
+    iteration count (solved), or REDO, NOT_SOLVED, UPDATE_FAILED or PREPARED.
+
+    A ``q``, ``out`` or target of another shape returns REDO before anything is read or
+    written (the controller's express path hands such a call to the checked one, which
+    names the problem): numba's signature checks only the dtype and the dimensions."""
     n, nb = ip[I_N], ip[I_NB]
+    if (q.shape[0] != n or out.shape[0] != n or p_des.shape[0] != 2 or p_des.shape[1] != 3
+            or v_des.shape[0] != 2 or v_des.shape[1] != 3):
+        return REDO
+    fp = f64_view(ip[I_FP], F_SIZE)
     acc = 0.0
     for i in range(2):
         for j in range(3):
@@ -363,6 +373,7 @@ class FusedStep:
                 if lim is not None:
                     ip[i_ip], ip[i_fp] = lim._ip.ctypes.data, lim._fp.ctypes.data
                     self._keep += [lim._ip, lim._fp]
+        ip[I_FP] = _address(fp, (F_SIZE,))
         self.ip, self.fp = ip, fp
         self.accept = lambda q, qd: accept_rows(q, qd, ip, fp)  # (row limits only)
         self.sync()
@@ -375,7 +386,7 @@ class FusedStep:
                  out: np.ndarray) -> int:
             cjj(m, d, q)
             ufp(m, d)
-            return kernel(t, q, p_des, v_des, out, ip, fp)
+            return kernel(t, q, p_des, v_des, out, ip)
 
         if move is not None:
             plain = call
