@@ -4,6 +4,7 @@ same run gives the same trajectory on a quiet machine and beside two busy proces
 
 from __future__ import annotations
 
+import gc
 import subprocess
 import sys
 import time
@@ -57,7 +58,15 @@ def test_no_step_costs_more_than_its_cap(case, monkeypatch, capsys):
     argv = EXTREMES[case]
     if not argv[0].endswith(".toml"):
         argv = ["--duration", "0.05", *argv]
-    code = main(["run", *argv, "--json"])
+    # the step's own cost: no collection of the suite's garbage inside a timed step (a full
+    # collection after hundreds of tests took a step to 20.2 ms; a control loop would
+    # freeze or disable the collector too)
+    gc.collect()
+    gc.disable()
+    try:
+        code = main(["run", *argv, "--json"])
+    finally:
+        gc.enable()
     capsys.readouterr()
     assert code in (0, 1) and cost
     cpu, work = max(c for c, _ in cost), max(w for _, w in cost)

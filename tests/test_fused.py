@@ -237,6 +237,57 @@ def test_a_rejected_input_leaves_the_fused_controller_as_it_was(setup):
                                                                            V[k]))
 
 
+ODD_INPUTS = {  # (what, how it is odd): each goes through the express path's call first
+    "q one joint short": lambda q, p, v: (q[:-1], p, v),
+    "q one joint long": lambda q, p, v: (np.append(q, 0.0), p, v),
+    "q as a column": lambda q, p, v: (q[:, None], p, v),
+    "q as a list": lambda q, p, v: (list(q), p, v),
+    "q as float32": lambda q, p, v: (q.astype(np.float32), p, v),
+    "q strided": lambda q, p, v: (np.repeat(q, 2)[::2], p, v),
+    "q with inf": lambda q, p, v: (np.where(np.arange(q.size) == 3, np.inf, q), p, v),
+    "p_des transposed": lambda q, p, v: (q, p.T.copy(), v),
+    "p_des flat": lambda q, p, v: (q, p.ravel(), v),
+    "v_des as int": lambda q, p, v: (q, p, v.astype(np.int64)),
+    "v_des read-only": lambda q, p, v: (q, p, np.broadcast_to(v[:1], (2, 3))),
+}
+
+
+@pytest.mark.parametrize("odd", list(ODD_INPUTS))
+def test_the_express_path_hands_odd_inputs_to_the_checked_step(setup, odd):
+    """Whatever the express path's call refuses (a shape its kernel checks, a type numba or
+    Pinocchio does not take) or takes (a strided or read-only array), the step gives what the
+    interpreted step gives: the same error or the same command; a refused input leaves the
+    controller as it was (its next commands are a twin's that never saw it)."""
+    robot, q0, _path, _gl, _gu = setup
+    t, P, V = _ball_catch_inputs(setup, 16)
+    fused, plain = _pair(setup, solver="daqp")
+    twin, _ = _pair(setup, solver="daqp")
+    q = q0.copy()
+    for k in range(8):
+        for c in (fused, plain, twin):
+            c.step(float(t[k]), q, P[k], V[k])
+    assert fused._express is not None  # the express path is built
+    args = ODD_INPUTS[odd](q, P[8], V[8])
+    outs = []
+    for c in (fused, plain):
+        try:
+            outs.append(c.step(float(t[8]), *args))
+        except StepInputError as exc:
+            outs.append(str(exc))
+    if isinstance(outs[0], str):
+        assert outs[0] == outs[1]
+        start = 8
+    else:
+        assert np.array_equal(outs[0], outs[1])
+        twin.step(float(t[8]), *args)
+        start = 9
+    for k in range(start, 16):
+        a = fused.step(float(t[k]), q, P[k], V[k])
+        assert np.array_equal(a, twin.step(float(t[k]), q, P[k], V[k]))
+        assert np.array_equal(a, plain.step(float(t[k]), q, P[k], V[k]))
+    assert fused.counters == plain.counters
+
+
 def test_reset_rebuilds_the_fused_step_and_repeats_the_run(setup):
     robot, q0, _path, _gl, _gu = setup
     fused, _ = _pair(setup, solver="daqp")

@@ -17,6 +17,8 @@ from mgddf_pin.io.taskfile import DEFAULT_TASK, load_task
 from mgddf_pin.loops.ros2.live import START_TOL, LiveController
 from mgddf_pin.step.controller import Controller
 
+pytestmark = pytest.mark.xdist_group("dds")  # one worker: DDS traffic on lo, one test at a time
+
 MS = 1_000_000  # [ns]
 STAMP0 = 1_734_000_000 * 10**9  # the robot's clock at the start [ns]
 EXTRA = ("torso_yaw", "head_yaw", "zz_gripper")  # joints the controller does not control

@@ -41,6 +41,8 @@ from mgddf_pin.io.ros2 import messages as m  # noqa: E402
 from mgddf_pin.io.taskfile import DEFAULT_TASK, load_task  # noqa: E402
 from mgddf_pin.loops import sim  # noqa: E402
 
+pytestmark = pytest.mark.xdist_group("dds")  # one worker: DDS traffic on lo, one test at a time
+
 DURATION = 3.0  # [s] the ball catch of tests/test_sim.py: the whole gesture and path
 HANG = 300  # [s] limits that only catch a hang
 _DOMAINS = itertools.count()

@@ -18,6 +18,8 @@ from hypothesis import strategies as st  # noqa: E402
 from mgddf_pin.io.ros2 import Ros2Error, dds  # noqa: E402
 from mgddf_pin.io.ros2 import messages as m  # noqa: E402
 
+pytestmark = pytest.mark.xdist_group("dds")  # one worker: DDS traffic on lo, one test at a time
+
 STORES = [rosbags_typesys.Stores.ROS2_HUMBLE, rosbags_typesys.Stores.ROS2_JAZZY]
 BASE = {m.t.int32: "int32", m.t.uint32: "uint32", m.t.float64: "float64", m.t.byte: "byte",
         str: "string"}

@@ -421,10 +421,10 @@ class Controller:
         float ``t`` in order is handed straight to the fused call: its kernel checks the shapes
         of ``q``, the targets and ``out`` (numba's signature their dtype, dimensions and
         ``out``'s writeability) and their finiteness before it reads or writes anything. A
-        solved step (code >= 0) is then committed here exactly as :meth:`_checked_step`
+        solved step (code >= 0) is then committed here exactly as ``_checked_step``
         commits one; every other outcome -- an input the call refused (REDO, or a type
         numba or Pinocchio does not take: nothing written), or a kernel that stopped
-        (PREPARED, CHECK, NOT_SOLVED, UPDATE_FAILED) -- continues in :meth:`_checked_step`
+        (PREPARED, CHECK, NOT_SOLVED, UPDATE_FAILED) -- continues in ``_checked_step``
         from that code, which names the problem of a bad input before anything is changed.
         Only the order of the checks differs, never a command (``tests/test_fused.py``).
         """
