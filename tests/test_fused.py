@@ -414,6 +414,35 @@ def test_compiled_inertia_and_rmp_cost_equal_their_numpy_formulas(humanoid_robot
 
 
 
+_FINITE = st.floats(-1e3, 1e3, allow_nan=False, allow_subnormal=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(n=st.integers(1, 20), nu=st.floats(0.01, 50.0), data=st.data())
+def test_the_moving_box_product_is_the_full_products_value(n, nu, data):
+    """``kernels.moving_box_into`` (the box's four phi terms and its one q term per row) is
+    ``affine_into``'s row-by-row sum over all 4 + n terms, in value, on ``GestureLimit``'s
+    structure ``[nu P | -nu I]`` with any P, phi and q (zeros and signs included); a G with
+    another structure is not what it computes (so the test can fail)."""
+    from mgddf_pin.maths.kernels import affine_into, moving_box_into
+
+    G = np.zeros((2 * n, 4 + n))
+    G[:n, 4:] = G[n:, 4:] = -nu * np.eye(n)
+    G[:, :4] = np.array(data.draw(st.lists(_FINITE | st.just(0.0), min_size=8 * n,
+                                           max_size=8 * n))).reshape(2 * n, 4) * nu
+    x = np.array(data.draw(st.lists(_FINITE | st.just(0.0) | st.just(-0.0), min_size=4 + n,
+                                    max_size=4 + n)))
+    full, fast = np.empty(2 * n), np.empty(2 * n)
+    affine_into(G, x, full)
+    moving_box_into(G, x, fast)
+    assert np.array_equal(full, fast)  # (== : -0.0 equals 0.0)
+    if n > 1:  # an off-diagonal q coefficient is outside its structure
+        G[0, 5], x[5] = 1e3, 1.0  # (a term no sum of these sizes absorbs)
+        affine_into(G, x, full)
+        moving_box_into(G, x, fast)
+        assert not np.array_equal(full, fast)
+
+
 @pytest.mark.parametrize(("name", "cross"), [("baxter", 0.55), ("talos", 0.45)])
 def test_fused_step_on_other_robots_gives_the_interpreted_commands(tmp_path, name, cross):
     """example-robot-data presets (their arms reduced from the full model): the fused step

@@ -110,6 +110,28 @@ def affine_into(G, x, out):
         i += 1
 
 
+@njit(void(_RM, _RV, _V), cache=True)
+def moving_box_into(G, x, out):
+    """The moving-limit box's product ``out = G @ x`` (2n,) for ``x = [phi | q]`` (4 + n,)
+    and ``G = [[nu P_lo, -nu I], [nu P_hi, -nu I]]`` (2n, 4 + n) (``GestureLimit``: eq. 34's
+    ``nu (L(t) - q)`` on both rows), using its structure: row ``i`` is its four ``phi`` terms
+    in order, then its one ``q`` term ``G[i, 4 + j] q[j]`` (``j = i mod n``)::
+
+        out[i] = (((G[i,0] x[0] + G[i,1] x[1]) + G[i,2] x[2]) + G[i,3] x[3]) + G[i,4+j] x[4+j]
+
+    This is the full row sum in index order (``affine_into``) without its off-diagonal
+    ``q`` terms, each a product with a zero coefficient (``+-0``): adding ``+-0`` leaves a
+    non-zero sum as it is, so the two agree in value and can differ only in the sign of a zero.
+    28 x 5 products for the humanoid instead of 28 x 18 (0.39 -> ~0.1 us of the step).
+    """
+    r = G.shape[0]
+    n = r // 2
+    for i in range(r):
+        j = i - n if i >= n else i
+        out[i] = ((((G[i, 0] * x[0] + G[i, 1] * x[1]) + G[i, 2] * x[2]) + G[i, 3] * x[3])
+                  + G[i, 4 + j] * x[4 + j])
+
+
 @njit(void(_RV, _RV, float64, _V), cache=True)
 def rmp_linear(q, q0, lam, c):
     """RMP's linear term ``c = lambda (q - q0)`` (n,) [rad/s] for posture ``q``, start ``q0``

@@ -64,6 +64,7 @@ from ...maths.kernels import (
     affine_into,
     hand_kinematics,
     hand_rhs,
+    moving_box_into,
     rmp_linear,
     rows_met,
     sigmoid_phi,
@@ -231,7 +232,7 @@ def fused_step(t, q, p_des, v_des, out, ip):
         for i in range(n):
             gx[4 + i] = q[i]
         raw = f64_view2(ip[I_RAW], 2, n)
-        affine_into(f64_view2(ip[I_G], 2 * n, 4 + n), gx, raw.reshape(2 * n))
+        moving_box_into(f64_view2(ip[I_G], 2 * n, 4 + n), gx, raw.reshape(2 * n))
         vbox = f64_view2(ip[I_VBOX], 2, n)
         for r in range(2):
             for i in range(n):

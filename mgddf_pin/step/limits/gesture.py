@@ -40,7 +40,7 @@ from ...maths.bounds import (
     margin_terms,
     sigmoid_basis,
 )
-from ...maths.kernels import affine_into, sigmoid_phi
+from ...maths.kernels import affine_into, moving_box_into, sigmoid_phi
 
 BIG = 1e300  # [rad] finite stand-in for an unbounded limit
 
@@ -137,7 +137,7 @@ class GestureLimit:
             self._out, self._out_flat = out, out.reshape(-1)
             if not out.flags.c_contiguous:
                 raise ValueError("GestureLimit.box: out must be C-contiguous (2, n)")
-        affine_into(self._G, self._x, self._out_flat)
+        moving_box_into(self._G, self._x, self._out_flat)  # (its structure: kernels)
 
     def limits_into(self, t: float, out: np.ndarray) -> np.ndarray:
         """``L(t)`` (2, n) [rad] into ``out`` the way ``box`` evaluates it (its segment),
