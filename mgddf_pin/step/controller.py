@@ -417,16 +417,17 @@ class Controller:
         :class:`.ControllerUseError` when another thread is stepping a controller on the same
         robot at the same time. The command obeys the module docstring's contract (C1)-(C3).
 
-        *The express path.* With a fused step whose kernel solves (DAQP) and no watchdog, a
-        float ``t`` in order is handed straight to the fused call: its kernel checks the shapes
-        of ``q``, the targets and ``out`` (numba's signature their dtype, dimensions and
-        ``out``'s writeability) and their finiteness before it reads or writes anything. A
-        solved step (code >= 0) is then committed here exactly as ``_checked_step``
-        commits one; every other outcome -- an input the call refused (REDO, or a type
-        numba or Pinocchio does not take: nothing written), or a kernel that stopped
-        (PREPARED, CHECK, NOT_SOLVED, UPDATE_FAILED) -- continues in ``_checked_step``
-        from that code, which names the problem of a bad input before anything is changed.
-        Only the order of the checks differs, never a command (``tests/test_fused.py``).
+        *The express path.* With a fused step (its kernel solves with DAQP; with ProxSuite it
+        stops at PREPARED) and no watchdog, a float ``t`` in order is handed straight to the
+        fused call: its kernel checks the shapes of ``q``, the targets and ``out`` (numba's
+        signature their dtype, dimensions and ``out``'s writeability) and their finiteness
+        before it reads or writes anything. A solved step (code >= 0) is then committed here
+        exactly as ``_checked_step`` commits one; every other outcome -- an input the call
+        refused (REDO, or a type numba or Pinocchio does not take: nothing written), or a
+        kernel that stopped (PREPARED, CHECK, NOT_SOLVED, UPDATE_FAILED) -- continues in
+        ``_checked_step`` from that code, which names the problem of a bad input before
+        anything is changed. Only the order of the checks differs, never a command
+        (``tests/test_fused.py``).
         """
         slot = self._slot
         try:
@@ -463,9 +464,9 @@ class Controller:
 
     def _checked_step(self, t: float, q: np.ndarray, p_des: np.ndarray, v_des: np.ndarray,
                       out: np.ndarray | None, code: int | None) -> np.ndarray:
-        """:meth:`step` after its lock: the inputs checked, then the fused call (unless the
-        express path made it: its ``code``), the interpreted step, the acceptance,
-        relaxation, safe stop and commit."""
+        """:meth:`step` once it holds the robot's step slot: the inputs checked, then the
+        fused call (unless the express path made it: its ``code``), the interpreted step, the
+        acceptance, relaxation, safe stop and commit."""
         watchdog = self._watchdog
         t0 = 0 if watchdog is None else _clock()
         # ---- inputs, checked before anything changes
