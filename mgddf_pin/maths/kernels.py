@@ -122,7 +122,7 @@ def moving_box_into(G, x, out):
     This is the full row sum in index order (``affine_into``) without its off-diagonal
     ``q`` terms, each a product with a zero coefficient (``+-0``): adding ``+-0`` leaves a
     non-zero sum as it is, so the two agree in value and can differ only in the sign of a zero.
-    28 x 5 products for the humanoid instead of 28 x 18 (0.39 -> ~0.1 us of the step).
+    28 x 5 products for the humanoid instead of 28 x 18 (0.59 -> 0.21 us of the step).
     """
     r = G.shape[0]
     n = r // 2
