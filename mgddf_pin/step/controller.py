@@ -470,12 +470,7 @@ class Controller:
         watchdog = self._watchdog
         t0 = 0 if watchdog is None else _clock()
         # ---- inputs, checked before anything changes
-        if type(t) is not float:
-            t = self._time(t)
-        if not t >= self._t_prev or not t <= MAX_TIME:
-            self._reject_time(t)
-        if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype is not _F64:
-            q = self._measured(q)
+        t, q = self._time_and_posture(t, q)
         if type(p_des) is not np.ndarray or p_des.shape != (2, 3) or p_des.dtype is not _F64:
             p_des = self._target(p_des, "p_des")
         if type(v_des) is not np.ndarray or v_des.shape != (2, 3) or v_des.dtype is not _F64:
@@ -570,12 +565,7 @@ class Controller:
                 "another thread is stepping a controller on this robot (DualArm) right now; "
                 "give each thread its own DualArm and Controller") from None
         try:
-            if type(t) is not float:
-                t = self._time(t)
-            if not t >= self._t_prev or not t <= MAX_TIME:
-                self._reject_time(t)
-            if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype is not _F64:
-                q = self._measured(q)
+            t, q = self._time_and_posture(t, q)
             if not math.isfinite(q.dot(q)):
                 self._check_finite(q)
             if out is not None and (not isinstance(out, np.ndarray) or out.shape != self._qshape
@@ -947,6 +937,18 @@ class Controller:
         return ("gesture", *self._row_names), work
 
     # ------------------------------------------------------------------ input checks
+    def _time_and_posture(self, t: object, q: object) -> tuple[float, np.ndarray]:
+        """``t`` [s] as a float, not before the last step nor past ``MAX_TIME``, and ``q``
+        as a float64 (n,) array [rad] (step's and brake's first checks), else
+        :class:`.StepInputError` (counted in ``counters.rejected``)."""
+        if type(t) is not float:
+            t = self._time(t)
+        if not t >= self._t_prev or not t <= MAX_TIME:
+            self._reject_time(t)
+        if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype is not _F64:
+            q = self._measured(q)
+        return t, q  # type: ignore[return-value]
+
     def _reject_time(self, t: object) -> None:
         self.counters.rejected += 1
         if math.isinf(self._t_prev) and self._t_prev > 0:
