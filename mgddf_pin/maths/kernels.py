@@ -82,32 +82,13 @@ def sigmoid_phi(t, tau, two_rho, dt, safe, phi):
 
 @njit(void(_RM, _RV, _V), cache=True)
 def affine_into(G, x, out):
-    """``out = G @ x``: (r, c) by (c,) into (r,); each ``out[i]`` summed in index order
-    ``j = 0 .. c - 1``, starting from 0.0.
-
-    Four rows at a time: four sums advance side by side in registers instead of one chain
-    of dependent additions (for the moving-limit box, 28 x 18: 0.59 -> 0.3 us of the step),
-    and each sum takes the same additions in the same order as a row-by-row loop (the same
-    bits).
-    """
+    """``out = G @ x``: (r, c) by (c,) into (r,)."""
     r, c = G.shape
-    i = 0
-    while i + 4 <= r:
-        v0 = v1 = v2 = v3 = 0.0
-        for j in range(c):
-            xj = x[j]
-            v0 += G[i, j] * xj
-            v1 += G[i + 1, j] * xj
-            v2 += G[i + 2, j] * xj
-            v3 += G[i + 3, j] * xj
-        out[i], out[i + 1], out[i + 2], out[i + 3] = v0, v1, v2, v3
-        i += 4
-    while i < r:
+    for i in range(r):
         v = 0.0
         for j in range(c):
             v += G[i, j] * x[j]
         out[i] = v
-        i += 1
 
 
 @njit(void(_RM, _RV, _V), cache=True)
