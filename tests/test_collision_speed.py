@@ -103,7 +103,9 @@ def test_distances_are_coals(name):
                 continue
             ours += 1
             assert d > D.NEAR
-            assert abs(np.linalg.norm(pb - pa) - d) <= 1e-12
+            # the witness points are d apart; after a GJK stall (D.GJK_STALL_GAP) d is the
+            # lower bound, at most that much closer
+            assert -1e-12 <= np.linalg.norm(pb - pa) - d <= D.GJK_STALL_GAP
             loose = pin.computeDistance(gm, gd_loose, p).min_distance
             if abs(loose - ref.min_distance) > 1e-8 or ref.min_distance <= -1.0:
                 continue  # coal's tight GJK did not converge here: no reference
@@ -113,6 +115,51 @@ def test_distances_are_coals(name):
                                 cm.geometry_names[int(cm.all_pairs[p][1])], d,
                                 ref.min_distance)
     assert ours >= 0.6 * far, (ours, coal, far)
+
+
+# two postures of the Baxter crossing (``mgddf bench --collision``) where the damper holds an
+# upper elbow's cylinder at d_s = 10 mm from the torso's hull
+CROSSING_POSTURES = np.array([
+    [-4.4457359200542867e-01, -4.3215686130962666e-01, -3.4313226480175024e-01,
+     1.7815905378724319e+00, -5.8055259709408807e-02, 2.9349370421778870e-01, 0.0,
+     4.6271269522229941e-01, -3.5862745931925144e-01, 3.2573191407404706e-01,
+     1.7363550324417811e+00, 5.1206054271494848e-02, 2.5236213869240520e-01, 0.0],
+    [-4.2800286381091923e-01, -4.7944191841977762e-01, -2.3536672111224377e-01,
+     1.8094226366683346e+00, -4.0078989584397443e-02, 3.1305889910533158e-01, 0.0,
+     4.4151451537412739e-01, -4.2811166149520224e-01, 2.2370432872194454e-01,
+     1.7788551871629061e+00, 3.6184134878898669e-02, 2.8394912451550780e-01, 0.0]])
+
+
+def test_gjk_stalled_by_rounding_gives_a_lower_bound_not_nan():
+    """At those postures GJK, cold, on an upper elbow's cylinder against the torso hull
+    converges slowly (the cylinder's curved side) and rounding stops its progress at a gap of
+    ~1e-11 m, above ``GJK_GAP``: before ``GJK_STALL_GAP`` that pair went to coal (1223 times
+    in the crossing's 3000 steps). Every pair is the kernels' here but those in contact. The
+    stalled ones (witness points further apart than the distance, which is then the lower
+    bound) include the torso and an elbow, each within 1e-10 m of coal's tight distance and
+    never above it."""
+    s = _setup("baxter")
+    robot = s.robot
+    cm = CollisionModel(robot)
+    gm = cm.geom_model
+    gd = pin.GeometryData(gm)
+    for req in gd.distanceRequests:
+        req.gjk_tolerance = TIGHT
+    data = robot.model.createData()
+    names = cm.geometry_names
+    for q in CROSSING_POSTURES:
+        pin.forwardKinematics(robot.model, data, robot.configuration(q))
+        pin.updateGeometryPlacements(robot.model, data, gm, gd)
+        stalled = set()
+        for p in range(len(cm.all_pairs)):
+            d, pa, pb = _ours(cm, gd, p)
+            if d != d:  # coal's: only pairs in contact (structural ones: torso|lower_shoulder)
+                assert pin.computeDistance(gm, gd, p).min_distance <= D.NEAR, p
+            elif np.linalg.norm(pb - pa) - d > 1e-13:
+                ref = pin.computeDistance(gm, gd, p).min_distance
+                assert ref - D.GJK_STALL_GAP <= d <= ref, (d, ref)
+                stalled |= {names[int(i)] for i in cm.all_pairs[p]}
+        assert "torso_0" in stalled and stalled & {"left_upper_elbow_0", "right_upper_elbow_0"}
 
 
 @settings(max_examples=18, deadline=None, derandomize=True,
@@ -151,7 +198,7 @@ def test_warm_started_distances_are_coals(name, seed, step):
             cold_nan += bool(np.isnan(cold))
             if np.isnan(d):
                 continue
-            assert abs(np.linalg.norm(pb - pa) - d) <= 1e-12
+            assert -1e-12 <= np.linalg.norm(pb - pa) - d <= D.GJK_STALL_GAP  # (a stall: d below)
             ref = pin.computeDistance(gm, gd, p).min_distance
             loose = pin.computeDistance(gm, gd_loose, p).min_distance
             if abs(loose - ref) > 1e-8 or ref <= -1.0:

@@ -320,6 +320,12 @@ GJK_MAX_ITER = 128   # a pair not converged by then is coal's
 G_SIMPLEX, G_LOCAL_A, G_LOCAL_B = 5, 6, 18
 GUESS_WIDTH = 30
 GJK_GAP = 1e-11      # [m] stop when the distance is known to within this (duality gap)
+# [m] where rounding stops the progress first (a support point already in the simplex, a full
+# simplex, |v| no longer falling) the distance is kept when known to within this, a tenth of
+# coal's 1e-9 m, and it is then the lower bound (else the pair is coal's): a cylinder's
+# curved side against a hull's face converges slowly (~25 iterations on Baxter's torso) and
+# stalls at ~1e-11 to 1e-10 m
+GJK_STALL_GAP = 1e-10
 HILL_CLIMB = 32      # hulls with more vertices (and their edge graph) are climbed
 
 
@@ -487,7 +493,11 @@ def _keep_weighted(S, SA, SB, LA, LB, lam, m):
 def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess):
     """GJK (Gilbert, Johnson, Keerthi 1988) on the two shapes' cores: their distance and
     nearest points into ``p_a``, ``p_b``; NaN when they touch (closer than ``NEAR``), when
-    the simplex degenerates or after ``GJK_MAX_ITER`` iterations. ``guess`` (5,): the search
+    the simplex degenerates, after ``GJK_MAX_ITER`` iterations, or when rounding stops the
+    progress with the distance known to worse than ``GJK_STALL_GAP``. It stops when the upper
+    bound ``|v|`` and the best lower bound ``v.w / |v|`` seen so far are within ``GJK_GAP``
+    (and returns ``|v|``); after a stall within ``GJK_STALL_GAP``, it returns that lower
+    bound, so the distance is never overstated. ``guess`` (5,): the search
     direction to start from (the last call's ``v = p_a - p_b`` of the same pair: temporal
     coherence; zeros: the centres' line) and the hulls' last support vertices, written
     back. A ``guess`` of ``GUESS_WIDTH`` also keeps the last call's simplex (its support
@@ -565,6 +575,8 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
             vv = vx * vx + vy * vy + vz * vz
             lam[0] = 1.0
         touch = False  # closer than NEAR, or the origin inside the simplex: coal's
+        low = -math.inf  # the best lower bound of the distance so far
+        stalled = False  # rounding stopped the progress first
         for _ in range(GJK_MAX_ITER):
             if vv < NEAR * NEAR:
                 touch = True
@@ -572,9 +584,14 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
             _support(ka, sa, Ra, ta, Va, Na, Ia, -vx, -vy, -vz, wa, 0, guess, 3, la)
             _support(kb, sb, Rb, tb, Vb, Nb, Ib, vx, vy, vz, wb, 0, guess, 4, lb)
             wx, wy, wz = wa[0] - wb[0], wa[1] - wb[1], wa[2] - wb[2]
-            # |v| is an upper bound of the distance, v.w / |v| a lower one: stop when they meet
-            gap = vv - (vx * wx + vy * wy + vz * wz)
-            if gap <= GJK_GAP * math.sqrt(vv):
+            # |v| is an upper bound of the distance, v.w / |v| a lower one (the plane normal
+            # to v through w separates the shapes' cores), and so is the best of those seen:
+            # stop when |v| and the best lower bound meet
+            nv = math.sqrt(vv)
+            below = (vx * wx + vy * wy + vz * wz) / nv
+            if below > low:
+                low = below
+            if nv - low <= GJK_GAP:
                 converged = True
                 break
             repeat = False
@@ -582,6 +599,8 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
                 if S[i, 0] == wx and S[i, 1] == wy and S[i, 2] == wz:
                     repeat = True
             if repeat or m == 4:  # (no progress to rounding, with the gap still open)
+                stalled = True
+                converged = nv - low <= GJK_STALL_GAP
                 break
             S[m, 0], S[m, 1], S[m, 2] = wx, wy, wz
             for c in range(3):
@@ -600,7 +619,10 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
                 ny += lam[i] * S[i, 1]
                 nz += lam[i] * S[i, 2]
             nn = nx * nx + ny * ny + nz * nz
-            if not nn < vv:  # no progress (rounding): the gap decides, at the last v
+            if not nn < vv:  # no progress (rounding): the new simplex's point (the witness
+                stalled = True  # points are its); the distance within |v| - low of low
+                converged = nv - low <= GJK_STALL_GAP
+                vx, vy, vz, vv = nx, ny, nz, nn
                 break
             vx, vy, vz, vv = nx, ny, nz, nn
         if converged or not started_warm:
@@ -627,7 +649,7 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
             x += lam[i] * SA[i, c]
             y += lam[i] * SB[i, c]
         p_a[c], p_b[c] = x, y
-    return math.sqrt(vv)
+    return low if stalled else math.sqrt(vv)  # (a stall: its lower bound, never above d)
 
 
 @njit(float64(_RV, _RV, _RM, _RV, _V), cache=True)

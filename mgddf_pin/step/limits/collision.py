@@ -9,7 +9,8 @@ kernels of :mod:`mgddf_pin.maths.distances` (closed forms for a sphere against a
 capsule, cylinder or box, and for two capsules; GJK to 1e-11 m on the shapes' support
 functions for the other pairs of spheres, capsules, cylinders, boxes and convex hulls, warm
 started from the pair's last direction, support vertices and simplex: one iteration where the
-nearest features did not change), and by coal through
+nearest features did not change; where rounding stops it first, its lower bound when known
+to 1e-10 m), and by coal through
 ``pin.computeDistance`` for what those hand back: contact and penetration (closer than
 ``maths.distances.NEAR`` = 1 um; signed: negative when two objects penetrate, coal's normal),
 parallel capsules, a GJK that did not converge, other geometry. Both agree to 1e-9 m
