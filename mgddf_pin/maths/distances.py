@@ -46,8 +46,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-from numba import float64, int64, njit, types, void
+from llvmlite import ir
+from numba import carray, float64, int64, njit, types, void
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 SPHERE, CAPSULE, CYLINDER, BOX, HULL = 0, 1, 2, 3, 4
 OTHER = -1  # a shape these kernels do not compute (a mesh that is not a convex hull): coal's
@@ -59,6 +61,23 @@ _RM = types.Array(float64, 2, "A", readonly=True)
 _V = float64[:]
 _RI2 = types.Array(int64, 2, "A", readonly=True)
 _RI = types.Array(int64, 1, "A", readonly=True)
+
+
+@intrinsic
+def _stack_f64(typingctx, size):
+    """A pointer to ``size`` (a literal int) float64 zeros on the calling function's stack
+    (allocated once in its entry block, zeroed here at each use). Views of it (``carray``)
+    have no memory record, so numba keeps no reference count for them: a heap scratch array
+    cost GJK an atomic increment and decrement per use of each of its views (a third of a
+    cylinder pair's time)."""
+    if not isinstance(size, types.IntegerLiteral):
+        return None
+    count = size.literal_value
+
+    def codegen(context, builder, signature, args):
+        return cgutils.alloca_once(builder, ir.DoubleType(), size=count, zfill=True)
+
+    return types.CPointer(types.float64)(size), codegen
 
 
 @njit(cache=True, inline="always")
@@ -242,7 +261,7 @@ def _segment_box(kind, s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b):
     ux = R_b[0, 0] * R_a[0, 2] + R_b[1, 0] * R_a[1, 2] + R_b[2, 0] * R_a[2, 2]
     uy = R_b[0, 1] * R_a[0, 2] + R_b[1, 1] * R_a[1, 2] + R_b[2, 1] * R_a[2, 2]
     uz = R_b[0, 2] * R_a[0, 2] + R_b[1, 2] * R_a[1, 2] + R_b[2, 2] * R_a[2, 2]
-    cuts = np.empty(8)
+    cuts = carray(_stack_f64(8), (8,))  # (scratch on the stack: no reference counts)
     cuts[0], m = -h, 1
     for i in range(3):
         pi = px if i == 0 else (py if i == 1 else pz)
@@ -280,7 +299,7 @@ def _segment_box(kind, s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b):
     f = math.sqrt(best)
     if not f - r > NEAR:
         return math.nan
-    w = np.empty(3)
+    w = carray(_stack_f64(3), (3,))
     if kind == CYLINDER and not abs(s_best) < h:  # nearest at an end: the caps
         e = 1.0 if s_best > 0.0 else -1.0
         d = _disk_box(px + e * h * ux, py + e * h * uy, pz + e * h * uz, ux, uy, uz, r, a0,
@@ -509,18 +528,18 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
     at the new poses (weights not a partition of 1) falls back to the cold start, and so does
     a warm start that gave no distance (a large motion can leave the last simplex a poor
     start): a warm start never hands coal a pair the cold start computes."""
-    work = np.zeros(80)  # one allocation for the scratch arrays (zeros, as each was)
-    S = work[0:12].reshape((4, 3))    # the simplex, points of A - B
-    SA = work[12:24].reshape((4, 3))  # their points on A
-    SB = work[24:36].reshape((4, 3))  # and on B
-    lam = work[36:40]
-    tmp = work[40:44]
-    wa = work[44:47]
-    wb = work[47:50]
-    LA = work[50:62].reshape((4, 3))  # the simplex's points in a's frame
-    LB = work[62:74].reshape((4, 3))  # and in b's
-    la = work[74:77]
-    lb = work[77:80]
+    # the scratch arrays, zeros on the stack (_stack_f64: no reference counts, no allocation)
+    S = carray(_stack_f64(12), (4, 3))   # the simplex, points of A - B
+    SA = carray(_stack_f64(12), (4, 3))  # their points on A
+    SB = carray(_stack_f64(12), (4, 3))  # and on B
+    lam = carray(_stack_f64(4), (4,))
+    tmp = carray(_stack_f64(4), (4,))
+    wa = carray(_stack_f64(3), (3,))
+    wb = carray(_stack_f64(3), (3,))
+    LA = carray(_stack_f64(12), (4, 3))  # the simplex's points in a's frame
+    LB = carray(_stack_f64(12), (4, 3))  # and in b's
+    la = carray(_stack_f64(3), (3,))
+    lb = carray(_stack_f64(3), (3,))
     warm = guess.shape[0] >= GUESS_WIDTH
     converged = False
     vx = vy = vz = vv = 0.0
