@@ -614,10 +614,8 @@ class Controller:
         """:meth:`_accept`'s tests in one compiled call (``fused.accept_rows``) on a step whose
         rows the fused kernel wrote: True when they pass (the row limits then committed);
         False leaves the decision to :meth:`_accept`."""
-        _clip(x, lo, hi, qd)
-        if not checked and not math.isfinite(qd.dot(qd)):
-            return False
-        return bool(self._fused_step.accept(q, qd))
+        fs = self._fused_step  # (the clip, the finiteness test and the tests: one call)
+        return fs.accept(q, x, lo, hi, qd, fs.ip, fs.fp) == 1
 
     def _repair(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, qd: np.ndarray
                 ) -> tuple[np.ndarray, bool, int]:

@@ -177,12 +177,26 @@ def _accepted(q, qd, ip, fp):  # (accept_rows below: the same from Python)
     return True
 
 
-@njit(int64(_RV, _RV, int64[::1], float64[::1]), cache=True)
-def accept_rows(q, qd, ip, fp):
-    """``_accepted`` for a command ``qd`` (n,) [rad/s], clipped into the box, that Python's
-    solver gave on a step whose rows the kernel wrote (``D_COMPLETE``: ProxSuite's solve
-    after PREPARED): 1 accepted and the row limits committed, else 0 (``Controller._accept``
+@njit(int64(_RV, _RV, _RV, _RV, float64[::1], int64[::1], float64[::1]), cache=True)
+def accept_rows(q, x, lo, hi, qd, ip, fp):
+    """The command of Python's solver ``x`` (n,) [rad/s] on a step whose rows the kernel
+    wrote (``D_COMPLETE``: ProxSuite's solve after PREPARED), clipped into the box ``[lo,
+    hi]`` into ``qd`` (``Controller._accept``'s clip), then ``_accepted``: 1 accepted and the
+    row limits committed, else 0 (not finite, or a test failed: ``Controller._accept``
     decides; nothing counted or committed)."""
+    n = qd.shape[0]
+    finite = True
+    for i in range(n):  # np.maximum, then np.minimum, as numpy computes them (NaN kept)
+        v = x[i]
+        if not (v >= lo[i] or v != v):
+            v = lo[i]
+        if not (v <= hi[i] or v != v):
+            v = hi[i]
+        qd[i] = v
+        if not math.isfinite(v):
+            finite = False
+    if not finite:
+        return 0
     return 1 if _accepted(q, qd, ip, fp) else 0
 
 
@@ -376,7 +390,7 @@ class FusedStep:
                     self._keep += [lim._ip, lim._fp]
         ip[I_FP] = _address(fp, (F_SIZE,))
         self.ip, self.fp = ip, fp
-        self.accept = lambda q, qd: accept_rows(q, qd, ip, fp)  # (row limits only)
+        self.accept = accept_rows  # (row limits only: accept(q, x, lo, hi, qd, ip, fp))
         self.sync()
         cjj, ufp, kernel = pin.computeJointJacobians, pin.updateFramePlacements, fused_step
 

@@ -945,25 +945,23 @@ class CollisionLimit:
         :mod:`mgddf_pin.step.compiled.fused`): coal's pairs, then the rows and the step's
         records (unless ``due_pairs`` wrote them: no pair for coal, no braking rows)."""
         state = self._state
+        if state[kernels.S_INSIDE] >= 0:  # due_pairs wrote the rows and the records (no
+            state[S_GATE] = 0  # pair for coal, no acceleration limit: no braking rows)
+            return
+        if state[kernels.S_COAL]:
+            cm = self.model
+            gm, gd = cm.geom_model, cm.geom_data
+            pin.updateGeometryPlacements(self.robot.model, self.robot.data, gm, gd)
+            due, W = self._due_list, self._W
+            for j in self._coal_list[:state[kernels.S_COAL]].tolist():
+                self._coal(gm, gd, W, j, int(due[j]))
         count = int(state[S_DUE])
-        m_in = int(state[kernels.S_INSIDE])
-        if m_in >= 0:
-            dropped = bool(state[kernels.S_DROPPED])
+        if count:
+            m_in = classify(count, self._ip, self._fp)
         else:
-            if state[kernels.S_COAL]:
-                cm = self.model
-                gm, gd = cm.geom_model, cm.geom_data
-                pin.updateGeometryPlacements(self.robot.model, self.robot.data, gm, gd)
-                due, W = self._due_list, self._W
-                for j in self._coal_list[:state[kernels.S_COAL]].tolist():
-                    self._coal(gm, gd, W, j, int(due[j]))
-            if count:
-                m_in = classify(count, self._ip, self._fp)
-            else:
-                m_in = 0
-                self._pred_d.fill(np.nan)
-            dropped = False
-        self._write_rows(m_in, dropped, self._C, self._l)
+            m_in = 0
+            self._pred_d.fill(np.nan)
+        self._write_rows(m_in, False, self._C, self._l)
         # the fused step may write the next step's rows (no corrective rows to clear then)
         state[S_GATE] = int(self.a_max is not None)
 
