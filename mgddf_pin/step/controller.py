@@ -516,7 +516,7 @@ class Controller:
         if solved and x is not qd:  # clipped into the box, finite, meets the rows: accepted
             if (code == PREPARED and self._kernel_rows
                     and self._fused_step.done[D_COMPLETE]):  # (ProxSuite's solve)
-                committed = self._accept_kernel_rows(q, x, lo, hi, qd, checked)
+                committed = self._accept_kernel_rows(q, x, lo, hi, qd)
             if not committed:
                 solved = self._accept(q, x, lo, hi, qd, checked)
             if not solved and self._verifiers:  # a row limit tightened its rows: repair
@@ -610,7 +610,7 @@ class Controller:
         return True
 
     def _accept_kernel_rows(self, q: np.ndarray, x: np.ndarray, lo: np.ndarray,
-                            hi: np.ndarray, qd: np.ndarray, checked: bool) -> bool:
+                            hi: np.ndarray, qd: np.ndarray) -> bool:
         """:meth:`_accept`'s tests in one compiled call (``fused.accept_rows``) on a step whose
         rows the fused kernel wrote: True when they pass (the row limits then committed);
         False leaves the decision to :meth:`_accept`."""

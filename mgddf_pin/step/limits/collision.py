@@ -961,7 +961,7 @@ class CollisionLimit:
         else:
             m_in = 0
             self._pred_d.fill(np.nan)
-        self._write_rows(m_in, False, self._C, self._l)
+        self._write_rows(m_in, self._C, self._l)
         # the fused step may write the next step's rows (no corrective rows to clear then)
         state[S_GATE] = int(self.a_max is not None)
 
@@ -976,15 +976,13 @@ class CollisionLimit:
         self._C, self._l = C, l
         self._ip[kernels.I_C], self._ip[kernels.I_L] = C.ctypes.data, l.ctypes.data
 
-    def _write_rows(self, m_in: int, dropped: bool, C: np.ndarray, l: np.ndarray) -> None:
+    def _write_rows(self, m_in: int, C: np.ndarray, l: np.ndarray) -> None:
         """The damper (and braking) rows of the ``m_in`` inside pairs (nearest first): the rows
         of the pairs that no longer need them freed first, then the nearest pairs' rows
         written, at most ``main_rows``. Without acceleration limits all of it is compiled
         (:func:`~mgddf_pin.step.compiled.collision_pairs.write_dampers`; ``dropped``: it
         left pairs without a row); with them, :meth:`_write_braking`. Then the step's records
-        (``record_rows``). Nothing when ``due_pairs`` wrote the rows and records itself."""
-        if self._state[kernels.S_INSIDE] >= 0:
-            return
+        (``record_rows``). (:meth:`finish_write`'s, when ``due_pairs`` did not write them.)"""
         braking = False
         if self.a_max is None:  # (after coal)
             dropped = bool(write_dampers(m_in, self._ip, self._fp))
