@@ -13,7 +13,7 @@ from functools import cache
 import numpy as np
 import pinocchio as pin
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from mgddf_pin.io.taskfile import load_task, parse_task
@@ -166,6 +166,9 @@ def test_gjk_stalled_by_rounding_gives_a_lower_bound_not_nan():
           suppress_health_check=list(HealthCheck))
 @given(name=st.sampled_from(["humanoid", "baxter", "talos", "pr2"]),
        seed=st.integers(0, 2**31 - 1), step=st.sampled_from([1e-4, 1e-3, 1e-2, 0.1, 1.0]))
+# a stall whose new simplex point had grown 5e-9 m past the lower bound: its witness points
+# were kept with it (found by CI)
+@example(name="baxter", seed=152, step=1e-4)
 def test_warm_started_distances_are_coals(name, seed, step):
     """GJK warm-started from each pair's last call (its direction, support vertices and
     simplex, ``GUESS_WIDTH``: what the collision limit keeps) along a random walk of postures

@@ -638,9 +638,11 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
                 ny += lam[i] * S[i, 1]
                 nz += lam[i] * S[i, 2]
             nn = nx * nx + ny * ny + nz * nz
-            if not nn < vv:  # no progress (rounding): the new simplex's point (the witness
-                stalled = True  # points are its); the distance within |v| - low of low
-                converged = nv - low <= GJK_STALL_GAP
+            if not nn < vv:  # no progress (rounding): the new simplex's point, which the
+                # witness points are now, kept only when it too is within GJK_STALL_GAP of
+                # the lower bound (a point that grew more: a degenerate simplex, coal's)
+                stalled = True
+                converged = math.sqrt(nn) - low <= GJK_STALL_GAP
                 vx, vy, vz, vv = nx, ny, nz, nn
                 break
             vx, vy, vz, vv = nx, ny, nz, nn
