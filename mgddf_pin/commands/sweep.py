@@ -1086,7 +1086,20 @@ def _client(scheduler: str | None, workers: int | None, threads: bool) -> tuple[
     finally:
         if main:
             signal.signal(signal.SIGINT, old)
-    return Client(cluster), cluster
+    client = Client(cluster)
+    if not threads:  # the worker processes' own loggers, beyond _close's reach
+        client.run(_quiet_worker_logs)
+    return client, cluster
+
+
+def _quiet_worker_logs() -> None:
+    """In each worker process of the sweep's own cluster: Dask's loggers at CRITICAL. After a
+    Ctrl-C a worker whose heartbeat met the closing scheduler logged an ERROR with a traceback
+    (``silence_logs`` reaches only the worker's nanny logger there); a run that fails is
+    reported in the sweep's table (LOST, with its exception), not in a log."""
+    names = [n for n in list(logging.root.manager.loggerDict) if n.split(".")[0] == "distributed"]
+    for name in ["distributed", *names]:
+        logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
 def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None,
