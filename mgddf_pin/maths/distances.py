@@ -302,21 +302,21 @@ def _segment_box(kind, s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b):
     w = carray(_stack_f64(3), (3,))
     if kind == CYLINDER and not abs(s_best) < h:  # nearest at an end: the caps
         e = 1.0 if s_best > 0.0 else -1.0
-        d = _disk_box(px + e * h * ux, py + e * h * uy, pz + e * h * uz, ux, uy, uz, r, a0,
-                      a1, a2, w)
-        if not d == d:
-            return math.nan
-        x, y, z = w[0], w[1], w[2]
-        # the other cap, unless its centre's bound f(-end) - r already rules it out
-        fo = math.sqrt(_box_excess(px - e * h * ux, py - e * h * uy, pz - e * h * uz, a0,
-                                   a1, a2))
-        if fo - r < d:
-            do = _disk_box(px - e * h * ux, py - e * h * uy, pz - e * h * uz, ux, uy, uz, r,
+        d = math.inf
+        x = y = z = 0.0
+        for cap in range(2):  # the nearer end's cap, then the other one (one call site:
+            if cap == 1:  # the disk's code compiled once), unless its centre's bound
+                e = -e  # f(-end) - r already rules it out
+                fo = math.sqrt(_box_excess(px + e * h * ux, py + e * h * uy, pz + e * h * uz,
+                                           a0, a1, a2))
+                if not fo - r < d:
+                    break
+            dc = _disk_box(px + e * h * ux, py + e * h * uy, pz + e * h * uz, ux, uy, uz, r,
                            a0, a1, a2, w)
-            if not do == do:
+            if not dc == dc:
                 return math.nan
-            if do < d:
-                d, x, y, z = do, w[0], w[1], w[2]
+            if dc < d:
+                d, x, y, z = dc, w[0], w[1], w[2]
         if not d > NEAR:
             return math.nan
     else:  # x(s*) moved by r towards its projection b* onto the box
@@ -417,21 +417,25 @@ def _closest_on_simplex(S, m, lam, tmp):
         u = min(max(u, 0.0), 1.0)
         lam[0], lam[1] = 1.0 - u, u
         return 2
-    if m == 3:
-        _triangle(S, 0, 1, 2, lam)
-        return 3
-    # tetrahedron: the nearest of the faces whose plane has the origin outside
+    # a triangle: its own nearest point; a tetrahedron: the nearest of the faces whose plane
+    # has the origin outside (one call site of _triangle: its code compiled once)
     best = math.inf
     out = False
-    for f in range(4):
-        i0, i1, i2 = (f + 1) % 4, (f + 2) % 4, (f + 3) % 4
-        # the plane of (i0, i1, i2); the origin and vertex f on opposite sides?
-        ux, uy, uz = S[i1, 0] - S[i0, 0], S[i1, 1] - S[i0, 1], S[i1, 2] - S[i0, 2]
-        vx, vy, vz = S[i2, 0] - S[i0, 0], S[i2, 1] - S[i0, 1], S[i2, 2] - S[i0, 2]
-        nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-        so = -(nx * S[i0, 0] + ny * S[i0, 1] + nz * S[i0, 2])
-        sf = nx * (S[f, 0] - S[i0, 0]) + ny * (S[f, 1] - S[i0, 1]) + nz * (S[f, 2] - S[i0, 2])
-        if so * sf < 0.0:
+    for f in range(1 if m == 3 else 4):
+        if m == 3:
+            i0, i1, i2 = 0, 1, 2
+            face = True
+        else:
+            i0, i1, i2 = (f + 1) % 4, (f + 2) % 4, (f + 3) % 4
+            # the plane of (i0, i1, i2); the origin and vertex f on opposite sides?
+            ux, uy, uz = S[i1, 0] - S[i0, 0], S[i1, 1] - S[i0, 1], S[i1, 2] - S[i0, 2]
+            vx, vy, vz = S[i2, 0] - S[i0, 0], S[i2, 1] - S[i0, 1], S[i2, 2] - S[i0, 2]
+            nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+            so = -(nx * S[i0, 0] + ny * S[i0, 1] + nz * S[i0, 2])
+            sf = (nx * (S[f, 0] - S[i0, 0]) + ny * (S[f, 1] - S[i0, 1])
+                  + nz * (S[f, 2] - S[i0, 2]))
+            face = so * sf < 0.0
+        if face:
             out = True
             tmp[:] = 0.0
             _triangle(S, i0, i1, i2, tmp)
@@ -439,10 +443,12 @@ def _closest_on_simplex(S, m, lam, tmp):
             py = tmp[i0] * S[i0, 1] + tmp[i1] * S[i1, 1] + tmp[i2] * S[i2, 1]
             pz = tmp[i0] * S[i0, 2] + tmp[i1] * S[i1, 2] + tmp[i2] * S[i2, 2]
             dd = px * px + py * py + pz * pz
-            if dd < best:
+            if dd < best or m == 3:  # (a triangle's weights even when NaN)
                 best = dd
                 for i in range(4):
                     lam[i] = tmp[i]
+    if m == 3:
+        return 3
     return 4 if out else -1
 
 
@@ -577,31 +583,38 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
                     vz += lam[i] * S[i, 2]
                 vv = vx * vx + vy * vy + vz * vz
             started_warm = vv > 0.0
-        if not started_warm:  # cold: the difference of the support points along the last
-            for i in range(4):  # direction, or the centres' line
+        cold = not started_warm
+        if cold:  # cold: the difference of the support points along the last direction,
+            for i in range(4):  # or the centres' line (the loop's first pass)
                 lam[i] = 0.0
             vx, vy, vz = guess[0], guess[1], guess[2]
             if not vx * vx + vy * vy + vz * vz > 0.0:
                 vx, vy, vz = ta[0] - tb[0], ta[1] - tb[1], ta[2] - tb[2]
             if vx * vx + vy * vy + vz * vz == 0.0:
                 vx = 1.0
-            _support(ka, sa, Ra, ta, Va, Na, Ia, -vx, -vy, -vz, SA[0], 0, guess, 3, LA[0])
-            _support(kb, sb, Rb, tb, Vb, Nb, Ib, vx, vy, vz, SB[0], 0, guess, 4, LB[0])
-            for c in range(3):
-                S[0, c] = SA[0, c] - SB[0, c]
-            m = 1
-            vx, vy, vz = S[0, 0], S[0, 1], S[0, 2]
-            vv = vx * vx + vy * vy + vz * vz
-            lam[0] = 1.0
         touch = False  # closer than NEAR, or the origin inside the simplex: coal's
         low = -math.inf  # the best lower bound of the distance so far
         stalled = False  # rounding stopped the progress first
-        for _ in range(GJK_MAX_ITER):
-            if vv < NEAR * NEAR:
+        iterations = 0
+        while iterations < GJK_MAX_ITER:
+            if not cold and vv < NEAR * NEAR:
                 touch = True
                 break
+            # (the only two call sites of _support: its code compiled twice, not four times)
             _support(ka, sa, Ra, ta, Va, Na, Ia, -vx, -vy, -vz, wa, 0, guess, 3, la)
             _support(kb, sb, Rb, tb, Vb, Nb, Ib, vx, vy, vz, wb, 0, guess, 4, lb)
+            if cold:  # the simplex's first point
+                for c in range(3):
+                    SA[0, c], SB[0, c] = wa[c], wb[c]
+                    LA[0, c], LB[0, c] = la[c], lb[c]
+                    S[0, c] = wa[c] - wb[c]
+                m = 1
+                vx, vy, vz = S[0, 0], S[0, 1], S[0, 2]
+                vv = vx * vx + vy * vy + vz * vz
+                lam[0] = 1.0
+                cold = False
+                continue
+            iterations += 1
             wx, wy, wz = wa[0] - wb[0], wa[1] - wb[1], wa[2] - wb[2]
             # |v| is an upper bound of the distance, v.w / |v| a lower one (the plane normal
             # to v through w separates the shapes' cores), and so is the best of those seen:
@@ -706,12 +719,12 @@ def _ordered(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N
         return _sphere_first(kind_a, s_a, R_a, t_a, kind_b, s_b, R_b, t_b, p_a, p_b)
     if kind_a == CAPSULE and kind_b == CAPSULE:
         return _capsules(s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b)
-    if (kind_a == CAPSULE or kind_a == CYLINDER) and kind_b == BOX:
-        d = _segment_box(kind_a, s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b)
-        if d == d:
-            return d
-    elif kind_a == BOX and (kind_b == CAPSULE or kind_b == CYLINDER):
-        d = _segment_box(kind_b, s_b, R_b, t_b, s_a, R_a, t_a, p_b, p_a)
+    swap = kind_a == BOX and (kind_b == CAPSULE or kind_b == CYLINDER)
+    if swap or ((kind_a == CAPSULE or kind_a == CYLINDER) and kind_b == BOX):
+        k1, s1, R1, t1, s2, R2, t2, q1, q2 = kind_a, s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b
+        if swap:  # the box second (one call site: the code compiled once)
+            k1, s1, R1, t1, s2, R2, t2, q1, q2 = kind_b, s_b, R_b, t_b, s_a, R_a, t_a, p_b, p_a
+        d = _segment_box(k1, s1, R1, t1, s2, R2, t2, q1, q2)
         if d == d:
             return d
     # GJK on the cores (a sphere's centre, a capsule's segment), then the radii
