@@ -2,15 +2,17 @@
 
 The method of Zhang et al., "Modification of Gesture-Determined-Dynamic Function with
 Consideration of Margins for Motion Planning of Humanoid Robots", on Pinocchio and ProxSuite.
+
+The public names below are loaded on first use (PEP 562): ``import mgddf_pin`` itself loads
+only the exceptions, so a command that refuses its input does so before numba, Pinocchio and
+the compiled kernels are loaded (~2 s). The kernels still load (or compile) when the modules
+that hold them are imported -- ``mgddf_pin.Controller``, ``mgddf_pin.Planner`` -- never at a
+step.
 """
 
+from importlib import import_module as _import_module
 from pathlib import Path as _Path
-
-from .maths.jit_cache import KERNEL_PARTS as _KERNEL_PARTS
-from .maths.jit_cache import clear_stale as _clear_stale
-
-# before any kernel is loaded from numba's cache
-_clear_stale(_Path(__file__).parent, _KERNEL_PARTS)
+from typing import TYPE_CHECKING
 
 from .exceptions import (
     ControllerUseError,
@@ -24,16 +26,58 @@ from .exceptions import (
     StepInputError,
     TaskError,
 )
-from .io import humanoid
-from .io.record import Metrics, Trajectory
-from .loops.planner import Planner
-from .maths.bounds import BoundParams, gesture_band, margined_band, moving_limits, velocity_bounds
-from .maths.hand_paths import HandPath, ball_catch
-from .model.robot import DualArm, embedded_urdf, load_humanoid
-from .step.config import PlannerConfig
-from .step.controller import Controller, StepInfo
+from .maths.jit_cache import KERNEL_PARTS as _KERNEL_PARTS
+from .maths.jit_cache import clear_stale as _clear_stale
+
+# before any kernel is loaded from numba's cache
+_clear_stale(_Path(__file__).parent, _KERNEL_PARTS)
 
 __version__ = "0.1.0"
+
+# public name -> the module that holds it (loaded by __getattr__ on first use)
+_LAZY = {
+    "humanoid": ".io.humanoid",
+    "Metrics": ".io.record", "Trajectory": ".io.record",
+    "Planner": ".loops.planner",
+    "BoundParams": ".maths.bounds", "gesture_band": ".maths.bounds",
+    "margined_band": ".maths.bounds", "moving_limits": ".maths.bounds",
+    "velocity_bounds": ".maths.bounds",
+    "HandPath": ".maths.hand_paths", "ball_catch": ".maths.hand_paths",
+    "DualArm": ".model.robot", "embedded_urdf": ".model.robot", "load_humanoid": ".model.robot",
+    "PlannerConfig": ".step.config",
+    "Controller": ".step.controller", "StepInfo": ".step.controller",
+}
+
+
+def __getattr__(name: str) -> object:
+    where = _LAZY.get(name)
+    if where is None:
+        raise AttributeError(f"module 'mgddf_pin' has no attribute {name!r}")
+    module = _import_module(where, __name__)
+    value = module if name == "humanoid" else getattr(module, name)
+    globals()[name] = value  # (the next use is a plain global)
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
+
+if TYPE_CHECKING:  # (for type checkers and IDEs: the same names, eagerly)
+    from .io import humanoid
+    from .io.record import Metrics, Trajectory
+    from .loops.planner import Planner
+    from .maths.bounds import (
+        BoundParams,
+        gesture_band,
+        margined_band,
+        moving_limits,
+        velocity_bounds,
+    )
+    from .maths.hand_paths import HandPath, ball_catch
+    from .model.robot import DualArm, embedded_urdf, load_humanoid
+    from .step.config import PlannerConfig
+    from .step.controller import Controller, StepInfo
 
 __all__ = [
     "BoundParams", "Controller", "ControllerUseError", "DualArm", "FrameError", "GestureError",

@@ -16,8 +16,6 @@ import sys
 from collections.abc import Sequence
 
 from ..exceptions import MGDDFError
-from ..io.record import summary
-from ..loops.planner import plan_task, run_embedded
 from .cliargs import (
     OneLineParser,
     add_task_args,
@@ -30,17 +28,35 @@ from .cliargs import (
     task_from_args,
 )
 
-__all__ = ["build_parser", "main", "run_embedded", "summary"]
+__all__ = ["build_parser", "main"]
 
-# modules that add subcommands beside `run`, each with register(subparsers)
+# modules that add subcommands beside `run`, each with register(subparsers); only the one on
+# the command line is imported (build_parser(only=...)): some load the compiled step, and a
+# command that refuses its flags or files does so without it (~0.5 s instead of ~2.5 s)
 SUBCOMMAND_MODULES = ("compare", "replay", "bench", "export", "sim", "sweep", "serve")
+
+
+def __getattr__(name: str) -> object:  # (the names this module once re-exported)
+    if name == "run_embedded":
+        from ..loops.planner import run_embedded
+
+        return run_embedded
+    if name == "summary":
+        from ..io.record import summary
+
+        return summary
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     check_run_outputs(args)
     task = task_from_args(args)
     config = config_from_args(args, task.planner_config())
-    robot, traj = plan_task(task, config, record_every=args.record_every)
+    setup = task.setup(config)  # the task's checks, before the compiled step is loaded
+    from ..io.record import summary
+    from ..loops.planner import plan_task
+
+    robot, traj = plan_task(task, record_every=args.record_every, setup=setup)
     out = traj.save(args.out) if args.out is not None else None
     if args.export:
         from ..io.export import export_trajectory
@@ -64,10 +80,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return limit_exit(traj)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``mgddf`` parser with every subcommand, or with ``only`` that one (a name of
+    :func:`subcommand`: the other subcommands' modules are then not imported)."""
     parser = OneLineParser(
         prog="mgddf", description="Joint-limit-safe dual-arm motion planning (MGDDF).")
     sub = parser.add_subparsers(dest="command", required=True)
+    if only not in (None, "run"):
+        importlib.import_module(f"{__package__}.{only}").register(sub)
+        return parser
     run = sub.add_parser(
         "run", help="plan a task (default: the ball catch on the embedded humanoid)",
         description="Plan a task file (default robots/ball_catch.toml), or the ball-catch "
@@ -83,9 +104,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="write an animation of the run (mgddf_pin.commands.replay)")
     run.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     run.set_defaults(func=_cmd_run)
-    for name in SUBCOMMAND_MODULES:
-        importlib.import_module(f"{__package__}.{name}").register(sub)
+    if only is None:
+        for name in SUBCOMMAND_MODULES:
+            importlib.import_module(f"{__package__}.{name}").register(sub)
     return parser
+
+
+def subcommand(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` starts with, or None (no subcommand, an option first such as
+    ``--help``, an unknown name: argparse then answers with every subcommand's parser built)."""
+    first = argv[0] if argv else None
+    return first if first in ("run", *SUBCOMMAND_MODULES) else None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -96,7 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"mgddf: error: {flag} needs a value, got '--' (see mgddf --help)",
                   file=sys.stderr)
             return 2
-    parser = build_parser()
+    parser = build_parser(only=subcommand(argv))
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

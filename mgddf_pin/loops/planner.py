@@ -29,7 +29,7 @@ import numpy as np
 from ..checks.counts import MAX_STEPS, available_memory, check_count
 from ..exceptions import ParameterError
 from ..io.record import Trajectory, relaxed_task_bits
-from ..io.taskfile import DEFAULT_TASK, Task, load_task, override_trajectory
+from ..io.taskfile import DEFAULT_TASK, Task, TaskSetup, load_task, override_trajectory
 from ..maths.bounds import gesture_band, validate_goal_band, validate_safe_margin
 from ..maths.hand_paths import HandPath
 from ..model.robot import DualArm
@@ -293,15 +293,18 @@ def obstacle_metrics(ctrl: Controller, Q: np.ndarray, t: np.ndarray) -> dict:
 
 
 def plan_task(task: Task, config: PlannerConfig | None = None, check_reach: bool = True,
-              record_every: int = 1) -> tuple[DualArm, Trajectory]:
+              record_every: int = 1, setup: TaskSetup | None = None
+              ) -> tuple[DualArm, Trajectory]:
     """Build ``task``'s robot and plan it (what ``mgddf run TASK`` does); ``config`` default:
-    the task's ``[planner]`` (:meth:`~mgddf_pin.io.taskfile.Task.planner_config`).
+    the task's ``[planner]`` (:meth:`~mgddf_pin.io.taskfile.Task.planner_config`). ``setup``:
+    ``task.setup(config)`` when the caller made it already (``mgddf run`` does, so that a bad
+    task is refused before this module's compiled step is loaded); ``config`` is then unused.
 
     With ``check_reach`` the path is checked first (:meth:`~.Task.check_reach`: one warning line
     when part of it is out of reach). ``record_every``: keep
     every k-th sample of the record (:meth:`Planner.run`). Returns the robot and the record.
     """
-    s = task.setup(config)
+    s = task.setup(config) if setup is None else setup
     planner = Planner(s.robot, s.goal_lower, s.goal_upper, s.config, s.obstacles)
     planner.check(s.path, s.q0, s.duration, record_every)  # bad input: no warning first
     if check_reach:

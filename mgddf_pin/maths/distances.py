@@ -634,6 +634,9 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
                 stalled = True
                 converged = nv - low <= GJK_STALL_GAP
                 break
+            # w appended; the simplex before it (its first m rows and weights) is kept
+            m_old = m
+            l0, l1, l2, l3 = lam[0], lam[1], lam[2], lam[3]
             S[m, 0], S[m, 1], S[m, 2] = wx, wy, wz
             for c in range(3):
                 SA[m, c], SB[m, c] = wa[c], wb[c]
@@ -644,20 +647,21 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
             if _closest_on_simplex(S, m, lam, tmp) < 0:
                 touch = True
                 break
-            m = _keep_weighted(S, SA, SB, LA, LB, lam, m)  # (in order)
             nx = ny = nz = 0.0
             for i in range(m):
                 nx += lam[i] * S[i, 0]
                 ny += lam[i] * S[i, 1]
                 nz += lam[i] * S[i, 2]
             nn = nx * nx + ny * ny + nz * nz
-            if not nn < vv:  # no progress (rounding): the new simplex's point, which the
-                # witness points are now, kept only when it too is within GJK_STALL_GAP of
-                # the lower bound (a point that grew more: a degenerate simplex, coal's)
+            if not nn < vv:  # no progress (rounding, or a degenerate simplex): back to the
+                # simplex before w, whose point |v| is the nearer one and which the witness
+                # points are then of; kept when |v| is within GJK_STALL_GAP of the bound
                 stalled = True
-                converged = math.sqrt(nn) - low <= GJK_STALL_GAP
-                vx, vy, vz, vv = nx, ny, nz, nn
+                m = m_old
+                lam[0], lam[1], lam[2], lam[3] = l0, l1, l2, l3
+                converged = nv - low <= GJK_STALL_GAP
                 break
+            m = _keep_weighted(S, SA, SB, LA, LB, lam, m)  # (in order)
             vx, vy, vz, vv = nx, ny, nz, nn
         if converged or not started_warm:
             if touch:

@@ -93,6 +93,11 @@ def clear_stale(package: Path, parts: tuple[str, ...] | None = None) -> int:
     all). Returns the files deleted. Never raises: on a read-only install it deletes and
     records what it can."""
     digest = sources_digest(package, parts)
+    try:  # the usual case first: the package's own stamp, read without importing numba (~0.5
+        if (package / "__pycache__" / STAMP).read_text() == digest:  # s: the commands that
+            return 0  # refuse their input do so before numba is loaded)
+    except OSError:
+        pass
     stamps = _stamps(package)
     for stamp in stamps:
         try:

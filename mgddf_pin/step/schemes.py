@@ -23,7 +23,6 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from ..exceptions import ParameterError
-from ..maths.kernels import rmp_linear
 
 if TYPE_CHECKING:
     from ..model.robot import DualArm
@@ -75,12 +74,17 @@ class RMP:
         self.q0 = np.array(q0, float)
         self.lam = float(lam)
         self.extra = _extra(extra, self.q0.size)
+        # the compiled kernel, loaded here rather than with the module: the scheme names
+        # (SCHEMES) are read by the configuration's checks before numba need be loaded
+        from ..maths.kernels import rmp_linear
+
+        self._linear = rmp_linear
 
     def write(self, q: np.ndarray, H: np.ndarray, g: np.ndarray, first: bool = False
               ) -> tuple[bool, bool]:
         if first:
             H[...] = np.diag(1.0 + self.extra)
-        rmp_linear(q, self.q0, self.lam, g)
+        self._linear(q, self.q0, self.lam, g)
         return first, True
 
 
