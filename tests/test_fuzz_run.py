@@ -642,6 +642,9 @@ def random_cases() -> list[Case]:
 RANDOM_CASES = random_cases()
 
 
+# the random cases and the test that counts their outcomes on one xdist worker (OUTCOMES is
+# per process: split across two workers, the count was under its floor and the test skipped)
+@pytest.mark.xdist_group("fuzz_random")
 @pytest.mark.parametrize("case", RANDOM_CASES, ids=[f"fuzz{i:03d}" for i in range(N_RANDOM)])
 def test_random_case(case, capsys, monkeypatch, tmp_path):
     check(case, capsys, monkeypatch, tmp_path)
@@ -743,6 +746,7 @@ def test_any_float(flag, value, others, dt, duration, scheme, method, capsys, mo
         check(Case(argv, note="hypothesis"), capsys, m, tmp_path)
 
 
+@pytest.mark.xdist_group("fuzz_random")
 def test_the_fuzz_also_runs_plans():
     """Most fuzz cases are refused; enough of them must plan for the step bound to mean
     something (checked when the random cases ran in this session and passed)."""
