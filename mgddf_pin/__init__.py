@@ -10,7 +10,6 @@ that hold them are imported -- ``mgddf_pin.Controller``, ``mgddf_pin.Planner`` -
 step.
 """
 
-from importlib import import_module as _import_module
 from pathlib import Path as _Path
 from typing import TYPE_CHECKING
 
@@ -28,6 +27,7 @@ from .exceptions import (
 )
 from .maths.jit_cache import KERNEL_PARTS as _KERNEL_PARTS
 from .maths.jit_cache import clear_stale as _clear_stale
+from .maths.lazy_names import lazy_names as _lazy_names
 
 # before any kernel is loaded from numba's cache
 _clear_stale(_Path(__file__).parent, _KERNEL_PARTS)
@@ -49,18 +49,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> object:
-    where = _LAZY.get(name)
-    if where is None:
-        raise AttributeError(f"module 'mgddf_pin' has no attribute {name!r}")
-    module = _import_module(where, __name__)
-    value = module if name == "humanoid" else getattr(module, name)
-    globals()[name] = value  # (the next use is a plain global)
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = _lazy_names(__name__, _LAZY, modules=frozenset({"humanoid"}))
 
 
 if TYPE_CHECKING:  # (for type checkers and IDEs: the same names, eagerly)

@@ -4,21 +4,16 @@ The names are loaded on first use (PEP 562), so that a module that needs one tas
 (``orientation.rotation_angle_deg`` for a record's metrics) does not load the compiled kernels
 of the others."""
 
-from importlib import import_module as _import_module
 from typing import TYPE_CHECKING
+
+from ...maths.lazy_names import lazy_names
 
 _LAZY = {"EqualityTask": ".base", "HandPositionTask": ".hand_position",
          "HandOrientationTask": ".orientation", "OrientationPath": ".orientation",
          "RelativePoseTask": ".relative"}
 
 
-def __getattr__(name: str) -> object:
-    where = _LAZY.get(name)
-    if where is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(_import_module(where, __name__), name)
-    globals()[name] = value
-    return value
+__getattr__, __dir__ = lazy_names(__name__, _LAZY)
 
 
 if TYPE_CHECKING:
