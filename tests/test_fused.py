@@ -610,7 +610,8 @@ def test_fused_row_limits_give_the_interpreted_commands(setup, solver, collision
 @pytest.mark.parametrize("name", ["baxter", "talos"])
 def test_fused_collision_rows_on_a_crossing(name):
     """The hands driven through each other (``mgddf bench``'s crossing, coal's meshes): the
-    kernel's rows, the commands it leaves to ``_accept`` (a pair near ``d_s``: CHECK), its
+    kernel's rows, its verify of the commands at ``q + dt qd`` (the compiled kinematics and
+    distances), the commands it leaves to ``_accept`` (a verify that fails: CHECK), its
     relaxed steps, all bit for bit the interpreted step's."""
     from dataclasses import replace
 
@@ -637,4 +638,9 @@ def test_fused_collision_rows_on_a_crossing(name):
     _closed_loop(fused, plain, s.q0, t, P, V, 0.0, dt=dt, after_step=after_step)
     assert fused.counters == plain.counters
     assert _records(fused) == _records(plain)
-    assert CHECK in codes and any(c >= 0 for c in codes)
+    assert NOT_SOLVED in codes and any(c >= 0 for c in codes)
+    assert CHECK in codes or name == "talos"  # (Talos: no kernel verify fails)
+    # the kernel verified most candidates itself (Python's verify: the rest)
+    kernel_checks = fused.collision.verify_checks - fused.collision._verify_checks
+    assert kernel_checks > 1000
+    assert fused.collision.verify_checks == plain.collision.verify_checks > 1000

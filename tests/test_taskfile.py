@@ -10,7 +10,7 @@ import pytest
 from test_robots import two_arm_urdf  # tests/ is on sys.path under pytest
 
 from mgddf_pin.commands.cli import main
-from mgddf_pin.exceptions import TaskError
+from mgddf_pin.exceptions import ParameterError, TaskError
 from mgddf_pin.io import humanoid
 from mgddf_pin.io.taskfile import DEFAULT_TASK, load_gesture, load_task, parse_task
 from mgddf_pin.loops.planner import PlannerConfig, plan_task
@@ -95,6 +95,14 @@ def test_waypoints_relative_or_absolute(tmp_path, relative):
     assert np.allclose(traj.p_des[-1], start + offs[-1])
     m = traj.metrics()
     assert m.max_limit_excess_deg == 0.0 and m.max_tracking_error_m < 1e-3
+
+
+def test_plan_task_takes_a_config_or_a_setup_not_both(tmp_path):
+    """A setup holds the config it was made with: a second config beside it would be
+    ignored, so it is refused (the package's own error) before anything is planned."""
+    task = load_task(write_task(tmp_path, ""))
+    with pytest.raises(ParameterError, match="config or setup, not both"):
+        plan_task(task, PlannerConfig(), setup=task.setup())
 
 
 def test_gesture_in_task_and_gesture_file(tmp_path, capsys):

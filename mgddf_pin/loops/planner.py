@@ -298,12 +298,16 @@ def plan_task(task: Task, config: PlannerConfig | None = None, check_reach: bool
     """Build ``task``'s robot and plan it (what ``mgddf run TASK`` does); ``config`` default:
     the task's ``[planner]`` (:meth:`~mgddf_pin.io.taskfile.Task.planner_config`). ``setup``:
     ``task.setup(config)`` when the caller made it already (``mgddf run`` does, so that a bad
-    task is refused before this module's compiled step is loaded); ``config`` is then unused.
+    task is refused before this module's compiled step is loaded): it holds its config, so
+    ``config`` is not given with it (:class:`.ParameterError` when both are).
 
     With ``check_reach`` the path is checked first (:meth:`~.Task.check_reach`: one warning line
     when part of it is out of reach). ``record_every``: keep
     every k-th sample of the record (:meth:`Planner.run`). Returns the robot and the record.
     """
+    if setup is not None and config is not None:
+        raise ParameterError("plan_task: give config or setup, not both (a setup holds the "
+                             "config it was made with: task.setup(config))")
     s = task.setup(config) if setup is None else setup
     planner = Planner(s.robot, s.goal_lower, s.goal_upper, s.config, s.obstacles)
     planner.check(s.path, s.q0, s.duration, record_every)  # bad input: no warning first

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 STAMP = "mgddf-jit-sources.sha256"  # in the package's top __pycache__
@@ -78,12 +79,13 @@ def _cache_dirs(package: Path) -> list[Path]:
     return [d for d in out if d.is_dir()]
 
 
-def _stamps(package: Path) -> list[Path]:
-    """Where the digest may be kept: the package's top ``__pycache__``, else (a read-only
-    install) numba's own cache directories."""
+def _stamps(package: Path) -> Iterator[Path]:
+    """Where the digest may be kept: the package's top ``__pycache__`` first (yielded before
+    numba is imported), then (a read-only install) numba's own cache directories."""
+    yield package / "__pycache__" / STAMP
     key = hashlib.sha1(os.path.abspath(package).encode()).hexdigest()
-    return [package / "__pycache__" / STAMP,
-            *(root / f"{STAMP}-{key}" for root in _numba_roots())]
+    for root in _numba_roots():
+        yield root / f"{STAMP}-{key}"
 
 
 def clear_stale(package: Path, parts: tuple[str, ...] | None = None) -> int:
@@ -91,15 +93,11 @@ def clear_stale(package: Path, parts: tuple[str, ...] | None = None) -> int:
     (no stamp of ``_stamps`` holds the sources' digest), then record the digest where it
     can be written. ``parts``: the sources the kernels can read (:func:`sources_digest`; None:
     all). Returns the files deleted. Never raises: on a read-only install it deletes and
-    records what it can."""
+    records what it can. The usual case -- the package's own stamp holds the digest -- reads
+    one file and does not import numba (~0.5 s: the commands that refuse their input do so
+    before numba is loaded)."""
     digest = sources_digest(package, parts)
-    try:  # the usual case first: the package's own stamp, read without importing numba (~0.5
-        if (package / "__pycache__" / STAMP).read_text() == digest:  # s: the commands that
-            return 0  # refuse their input do so before numba is loaded)
-    except OSError:
-        pass
-    stamps = _stamps(package)
-    for stamp in stamps:
+    for stamp in _stamps(package):
         try:
             if stamp.read_text() == digest:
                 return 0
@@ -113,7 +111,7 @@ def clear_stale(package: Path, parts: tuple[str, ...] | None = None) -> int:
                 deleted += 1
             except OSError:
                 pass
-    for stamp in stamps:
+    for stamp in _stamps(package):
         try:
             stamp.parent.mkdir(parents=True, exist_ok=True)
             tmp = stamp.with_name(f"{stamp.name}.{os.getpid()}.tmp")

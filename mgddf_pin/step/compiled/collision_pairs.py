@@ -19,8 +19,9 @@ Jacobians ``data.J`` in place (their addresses: a ``pin.Data`` never reallocates
   (:func:`~mgddf_pin.maths.distances.shape_distance`), else marked NaN for coal.
 * :func:`classify` -- after coal: each due pair's slack, lower bound, slip, and whether it is
   *inside* (needs a row), the inside pairs sorted by distance (stable) and their gradients.
-* :func:`verify_due` -- :meth:`.CollisionLimit.verify`'s candidates at ``q + dt qd`` and their
-  closed-form distances there; :func:`verify_scan` -- its verdict on them (which fail).
+* :func:`verify_check` -- :meth:`.CollisionLimit.verify`'s candidates at ``q + dt qd``, the
+  joints' placements there (compiled), their closed-form distances there and
+  :func:`verify_scan`'s verdict on them (which fail).
 * :func:`pair_gradient` -- ``g = n^T (J_b(p_b) - J_a(p_a))`` (n,) [m/rad] from ``data.J``.
 
 *Claim (conservative broad phase):* a pair that is not due has ``d - d_i >= slack >= thr``
@@ -41,6 +42,7 @@ import math
 from numba import float64, int64, njit, types
 
 from ...maths.distances import GUESS_WIDTH, OTHER, shape_distance
+from ...maths.joint_placements import JOINT_WIDTH, joint_placements
 from .ffi import f64_view, f64_view2, i64_view, i64_view2
 
 # the address table ip (int64): sizes, then addresses
@@ -49,17 +51,24 @@ from .ffi import f64_view, f64_view2, i64_view, i64_view2
  I_SUPPORT, I_IDXV, I_J, I_VJ, I_VWORLD, I_VSTAMP, I_VDUE, I_VW, I_STEP, I_VERTS, I_NVERT,
  I_GUESS, I_C, I_L, I_ROWS, I_MAIN, I_STATE, I_SLOT, I_SLOTTED, I_FREE, I_STARTED, I_PREDK,
  I_PREDD, I_PREDR, I_VMASK, I_KEEP, I_COAL, I_QPLUS, I_NPTR, I_NNPTR, I_NIDX, I_NNIDX,
- I_QDPREV, I_SIZE) = range(57)
+ I_QDPREV, I_TREE, I_NTREE, I_VFK, I_VIDX, I_VLOWEST, I_VMQ, I_VMQD, I_SIZE) = range(64)
 # the state ip[I_STATE] (int64): pairs with a damper row, free rows, predictions, keep stamp,
 # coal's pairs, the inside pairs (-1: not classified yet), whether pairs went without a row;
 # the fused step's gate (1: Python writes the rows: verify's corrective rows to clear, the
 # acceleration limits' braking rows, rows not bound yet) and its accepted checks
 # and the run's records (CollisionLimit's properties): steps with a row, most pairs inside at
-# once, steps that left pairs without a row; the last step's due and inside pairs
+# once, steps that left pairs without a row; the last step's due and inside pairs; whether
+# verify_check's last verdict is kept for its (q, qd), that verdict and its candidates' number
 (S_SLOTTED, S_FREE, S_PRED, S_STAMP, S_COAL, S_INSIDE, S_DROPPED, S_GATE, S_CHECKS, S_ACTIVE,
- S_MAX_ACTIVE, S_DROPPED_STEPS, S_DUE, S_M_IN, S_SIZE) = range(15)
-# the scalars fp (float64), and the run's smallest inside distance [m] (a record)
-F_DI, F_DS, F_FRESH, F_ACCEL, F_DT, F_DECAY, F_XI, F_AIM, F_MIN_D, F_SIZE = range(10)
+ S_MAX_ACTIVE, S_DROPPED_STEPS, S_DUE, S_M_IN, S_VMEMO, S_VVERDICT, S_VCOUNT,
+ S_SIZE) = range(18)
+# the scalars fp (float64), the run's smallest inside distance [m] and smallest distance of an
+# accepted candidate [m] (records), verify's tolerance [m]
+(F_DI, F_DS, F_FRESH, F_ACCEL, F_DT, F_DECAY, F_XI, F_AIM, F_MIN_D, F_VMIN, F_VTOL,
+ F_SIZE) = range(12)
+# verify_check: the candidates need the joints' placements at q + dt qd, which the compiled
+# kinematics does not compute for this model (a joint it does not know): Pinocchio's
+NEEDS_KINEMATICS = -(1 << 40)
 INACTIVE = -1e30  # lower bound of a row that constrains nothing
 # a geometry's row of the table at ip[I_GEOM] (G, GEOM_WIDTH)
 # (G_V0, G_V1: a hull's rows in the packed vertex table at ip[I_VERTS], (V, 3) [m, its frame])
@@ -230,49 +239,6 @@ def pair_gradient(J_addr, j, ip):
     return 0
 
 
-@njit(int64(int64, _RV, _RV, int64[::1], float64[::1]), cache=True)
-def verify_due(stage, q, qd, ip, fp):
-    """:meth:`.CollisionLimit.verify`'s candidates for the command ``qd`` (n,) [rad/s] at
-    ``q`` (n,) [rad], ``stage`` 0: ``q + dt qd`` into ``ip[I_QPLUS]``, and the pairs whose
-    lower bound ``lower - (m_a + m_b)`` (the motions ``m_g = R_g |dt qd|``) is under ``d_s``,
-    into ``ip[I_VDUE]``; returns their number. ``stage``
-    ``count > 0``: their closed-form distances at ``q + dt qd`` (verify's ``oMi``, forward
-    kinematics done) into the W rows at ``ip[I_VW]``; returns ``count``."""
-    n, G, P = ip[I_N], ip[I_G], ip[I_P]
-    pairs = i64_view2(ip[I_PAIRS], P, 2)
-    vdue = i64_view(ip[I_VDUE], P)
-    if stage > 0:
-        stamp = i64_view(ip[I_VSTAMP], G + 1)
-        stamp[G] += 1
-        W = f64_view2(ip[I_VW], P, W_WIDTH)
-        for j in range(stage):
-            k = vdue[j]
-            _narrow(ip, ip[I_VJOINT], ip[I_VWORLD], ip[I_VSTAMP], k, pairs[k, 0], pairs[k, 1],
-                    W[j])
-        return stage
-    step, qplus = f64_view(ip[I_STEP], n), f64_view(ip[I_QPLUS], n)
-    dt = fp[F_DT]
-    for i in range(n):
-        x = qd[i] * dt
-        qplus[i] = q[i] + x
-        step[i] = abs(x)
-    R = f64_view2(ip[I_REACH], G, n)
-    move = f64_view(ip[I_MOVE], G)
-    lower = f64_view(ip[I_LOWER], P)
-    for g in range(G):
-        s = 0.0
-        for i in range(n):
-            s += R[g, i] * step[i]
-        move[g] = s
-    d_s = fp[F_DS]
-    count = 0
-    for k in range(P):
-        if lower[k] - (move[pairs[k, 0]] + move[pairs[k, 1]]) < d_s:
-            vdue[count] = k
-            count += 1
-    return count
-
-
 @njit(int64(int64, float64, float64, float64[:, ::1], int64[::1], float64[::1], int64[::1],
             float64[::1]), cache=True)
 def verify_scan(count, d_s, tol, W, vdue, lower, idx, lowest):
@@ -310,6 +276,101 @@ def verify_scan(count, d_s, tol, W, vdue, lower, idx, lowest):
             low = d
     lowest[0] = low
     return m
+
+
+@njit(cache=True, inline="always")
+def _candidates(q, qd, ip, fp):
+    """:func:`verify_check`'s first part: ``q + dt qd`` into ``ip[I_QPLUS]`` and the pairs
+    whose lower bound ``lower - (m_a + m_b)`` (the motions ``m_g = R_g |dt qd|``) is under
+    ``d_s`` into ``ip[I_VDUE]``; returns their number."""
+    n, G, P = ip[I_N], ip[I_G], ip[I_P]
+    pairs = i64_view2(ip[I_PAIRS], P, 2)
+    vdue = i64_view(ip[I_VDUE], P)
+    step, qplus = f64_view(ip[I_STEP], n), f64_view(ip[I_QPLUS], n)
+    dt = fp[F_DT]
+    for i in range(n):
+        x = qd[i] * dt
+        qplus[i] = q[i] + x
+        step[i] = abs(x)
+    R = f64_view2(ip[I_REACH], G, n)
+    move = f64_view(ip[I_MOVE], G)
+    lower = f64_view(ip[I_LOWER], P)
+    for g in range(G):
+        s = 0.0
+        for i in range(n):
+            s += R[g, i] * step[i]
+        move[g] = s
+    d_s = fp[F_DS]
+    count = 0
+    for k in range(P):
+        if lower[k] - (move[pairs[k, 0]] + move[pairs[k, 1]]) < d_s:
+            vdue[count] = k
+            count += 1
+    return count
+
+
+@njit(int64(_RV, _RV, int64, int64[::1], float64[::1]), cache=True)
+def verify_check(q, qd, placed, ip, fp):
+    """:meth:`.CollisionLimit.verify`'s computation for the command ``qd`` (n,) [rad/s] at
+    ``q`` (n,) [rad]: the candidates (``_candidates``), the joints' placements at ``q + dt
+    qd`` (the compiled kinematics, :func:`~mgddf_pin.maths.joint_placements.joint_placements`,
+    into verify's ``pin.Data.oMi`` in place, so that coal reads them too; ``placed`` 1: the
+    caller has put Pinocchio's there), their closed-form distances there (W rows at
+    ``ip[I_VW]``) and :func:`verify_scan`'s verdict, returned: 0 accepted (``F_VMIN``
+    lowered to the smallest candidate distance), ``m > 0`` failed candidates, ``-m`` coal's
+    distances to compute, or ``NEEDS_KINEMATICS`` (candidates, no compiled kinematics for
+    this model, ``placed`` 0).
+
+    The verdict is kept with its ``(q, qd)`` until the next step's broad phase
+    (:func:`due_pairs`): asked again for the same ``(q, qd)`` (the fused step's kernel, then
+    ``Controller._accept`` on a step it left to Python) it is returned without computing
+    again, so the distances -- and the GJK warm starts they update -- are computed once per
+    candidate on either path, and the two paths give the same bits (``tests/test_fused.py``)."""
+    n, G, P = ip[I_N], ip[I_G], ip[I_P]
+    state = i64_view(ip[I_STATE], S_SIZE)
+    mq, mqd = f64_view(ip[I_VMQ], n), f64_view(ip[I_VMQD], n)
+    if state[S_VMEMO] != 0:
+        same = True
+        for i in range(n):
+            if q[i] != mq[i] or qd[i] != mqd[i]:
+                same = False
+                break
+        if same:
+            return state[S_VVERDICT]
+    count = _candidates(q, qd, ip, fp)
+    state[S_VCOUNT] = count
+    if count == 0:
+        return 0
+    if placed == 0:
+        nt = ip[I_NTREE]
+        if nt == 0:
+            return NEEDS_KINEMATICS
+        fk = f64_view2(ip[I_VFK], nt, 12)
+        joint_placements(f64_view(ip[I_QPLUS], n), f64_view2(ip[I_TREE], nt, JOINT_WIDTH), fk)
+        table = i64_view(ip[I_VJOINT], nt)
+        for j in range(nt):
+            o = f64_view(table[j], 12)
+            for i in range(12):
+                o[i] = fk[j, i]
+    pairs = i64_view2(ip[I_PAIRS], P, 2)
+    vdue = i64_view(ip[I_VDUE], P)
+    stamp = i64_view(ip[I_VSTAMP], G + 1)
+    stamp[G] += 1
+    W = f64_view2(ip[I_VW], P, W_WIDTH)
+    for j in range(count):
+        k = vdue[j]
+        _narrow(ip, ip[I_VJOINT], ip[I_VWORLD], ip[I_VSTAMP], k, pairs[k, 0], pairs[k, 1], W[j])
+    lowest = f64_view(ip[I_VLOWEST], 1)
+    verdict = verify_scan(count, fp[F_DS], fp[F_VTOL], W, vdue, f64_view(ip[I_LOWER], P),
+                          i64_view(ip[I_VIDX], P if P > 0 else 1), lowest)
+    if verdict == 0 and lowest[0] < fp[F_VMIN]:
+        fp[F_VMIN] = lowest[0]
+    for i in range(n):
+        mq[i] = q[i]
+        mqd[i] = qd[i]
+    state[S_VMEMO] = 1
+    state[S_VVERDICT] = verdict
+    return verdict
 
 
 @njit(cache=True, inline="always")
@@ -524,12 +585,13 @@ def due_pairs(q, ip, fp):
             slack[k] -= move[pairs[k, 0]] + move[pairs[k, 1]]
     for i in range(n):
         qprev[i] = q[i]
+    state = i64_view(ip[I_STATE], S_SIZE)
+    state[S_VMEMO] = 0  # (verify's bounds change with this step's)
     stamp = i64_view(ip[I_STAMP], G + 1)
     stamp[G] += 1
     due = i64_view(ip[I_DUE], P)
     W = f64_view2(ip[I_W], P, W_WIDTH)
     coal = i64_view(ip[I_COAL], P)
-    state = i64_view(ip[I_STATE], S_SIZE)
     ncoal = 0
     count = 0
     for k in range(P):
@@ -566,5 +628,5 @@ def due_pairs(q, ip, fp):
     return count
 
 
-__all__ = ["due_pairs", "classify", "verify_due", "verify_scan", "pair_gradient",
+__all__ = ["due_pairs", "classify", "verify_check", "verify_scan", "pair_gradient",
            "write_dampers", "write_damper", "release", "record_rows", "commit_rows"]

@@ -29,8 +29,10 @@ input checks, with the same compiled functions (:mod:`mgddf_pin.maths.kernels`):
     DAQP: daqp_update_ldp + daqp_solve, warm       (else return PREPARED: see below)
     qd = clip(x, box)                               solved: its iteration count (>= 0)
     with rows: Controller._accept's tests (_accepted: every row met to ROW_TOL, the
-      collision verify with no pair to compute, the idle obstacles' first test) and the
-      row limits' commit; a test that does not pass returns CHECK (_accept decides)
+      collision verify at q + dt qd with the compiled kinematics and distances, the idle
+      obstacles' first test) and the row limits' commit; a test that does not pass, or a
+      distance left to coal, returns CHECK (_accept decides; the verify's verdict is kept
+      for it: collision_pairs.verify_check)
 
 PREPARED: the solve is ProxSuite's, or Python work is left before it -- further tasks
 (orientation, relative, user tasks), the row limits' rows the kernel left (``done``: what
@@ -83,7 +85,7 @@ from .collision_pairs import (
     S_SIZE,
     commit_rows,
     due_pairs,
-    verify_due,
+    verify_check,
 )
 from .ffi import b_view, call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view, i64_view
 from .obstacle_bounds import (
@@ -149,8 +151,9 @@ def _row_limits(q, ip):
 @njit(cache=True, inline="always")
 def _accepted(q, qd, ip, fp):  # (accept_rows below: the same from Python)
     """``Controller._accept``'s tests of the clipped command ``qd`` on a step whose rows the
-    kernel wrote: every row ``C qd >= l - ROW_TOL``, the collision limit's verify with no pair
-    to compute (``verify_due``), the idle obstacles' first test (``obstacles_accept``);
+    kernel wrote: every row ``C qd >= l - ROW_TOL``, the collision limit's verify
+    (``verify_check``: accepted with no distance left to coal), the idle obstacles' first
+    test (``obstacles_accept``);
     counted as the limits' checks. False: Python's ``_accept`` decides (CHECK)."""
     n, nin = ip[I_N], ip[I_NIN]
     if not rows_met(f64_view2(ip[I_CBLK], nin, n), f64_view(ip[I_LBLK], nin), qd,
@@ -158,7 +161,7 @@ def _accepted(q, qd, ip, fp):  # (accept_rows below: the same from Python)
         return False
     if ip[I_CIP] != 0:
         cip = i64_view(ip[I_CIP], CI_SIZE)
-        if verify_due(0, q, qd, cip, f64_view(ip[I_CFP], CF_SIZE)) != 0:
+        if verify_check(q, qd, 0, cip, f64_view(ip[I_CFP], CF_SIZE)) != 0:
             return False
     if ip[I_OIP] != 0:
         if obstacles_accept(qd, i64_view(ip[I_OIP], OI_SIZE), f64_view(ip[I_OFP], OF_SIZE)) == 0:

@@ -40,7 +40,11 @@ integrates exactly this). The controller accepts a command only when every row l
 ``q + dt qd`` of every pair whose lower bound ``d_low - R_p |dt qd| < d_s`` (``d_low``: the
 distance computed this step, or the broad phase's bound; ``R_p`` the pair's reach, below:
 ``|d(q') - d(q)| <= R_p |q' - q|`` for any two postures), and accepts iff each is ``>= min(d_s,
-d_k) - 1e-9 m``.
+d_k) - 1e-9 m``. The joints' placements at ``q + dt qd`` come from the compiled forward
+kinematics (:mod:`mgddf_pin.maths.joint_placements`: Pinocchio's ``oMi`` to 1e-12, for models
+of revolute joints; Pinocchio's ``forwardKinematics`` for the others), so the fused step checks
+a command itself and leaves to Python only a verify that fails or a pair for coal
+(:func:`~mgddf_pin.step.compiled.collision_pairs.verify_check`).
 *Claim:* in a run without a collision conflict, a kept pair with ``d_0 >= d_s`` has ``d_k >=
 d_s - 1e-9 m`` at every step, on any geometry coal computes (capsules, boxes, convex hulls), and
 a pair that started closer than ``d_s`` never gets closer. *Proof:* induction on k; the pairs
@@ -172,6 +176,7 @@ from numba import float64, njit, types
 from ...exceptions import ParameterError
 from ...maths import distances as shapes
 from ...maths.viability import stopping_distance
+from ...model.kinematic_tree import joint_table
 from ...model.robot import DualArm
 from ..compiled import collision_pairs as kernels
 from ..compiled.collision_pairs import (
@@ -184,6 +189,8 @@ from ..compiled.collision_pairs import (
     F_FRESH,
     F_MIN_D,
     F_SIZE,
+    F_VMIN,
+    F_VTOL,
     F_XI,
     G_I0,
     G_I1,
@@ -197,6 +204,7 @@ from ..compiled.collision_pairs import (
     G_V0,
     G_V1,
     GEOM_WIDTH,
+    NEEDS_KINEMATICS,
     S_ACTIVE,
     S_CHECKS,
     S_DROPPED_STEPS,
@@ -205,6 +213,8 @@ from ..compiled.collision_pairs import (
     S_M_IN,
     S_MAX_ACTIVE,
     S_SLOTTED,
+    S_VCOUNT,
+    S_VVERDICT,
     W_D,
     W_N,
     W_PA,
@@ -216,7 +226,7 @@ from ..compiled.collision_pairs import (
     pair_gradient,
     record_rows,
     release,
-    verify_due,
+    verify_check,
     verify_scan,
     write_damper,
     write_dampers,
@@ -670,10 +680,9 @@ class CollisionLimit:
 
     def _clear_counts(self) -> None:
         self.braking_steps = self._verify_checks = self.verify_rejections = 0
-        self.verify_min = math.inf
         for i in (S_CHECKS, S_ACTIVE, S_MAX_ACTIVE, S_DROPPED_STEPS):
             self._state[i] = 0
-        self._fp[F_MIN_D] = math.inf
+        self._fp[F_MIN_D] = self._fp[F_VMIN] = math.inf
 
     # the records the compiled kernels keep (collision_pairs: the fused step writes them too)
     @property
@@ -695,6 +704,12 @@ class CollisionLimit:
     def min_distance(self) -> float:
         """The smallest distance [m] of a pair inside ``d_i`` over the run."""
         return float(self._fp[F_MIN_D])
+
+    @property
+    def verify_min(self) -> float:
+        """The smallest predicted distance [m] of a candidate command :meth:`verify` (or the
+        fused step's kernel) accepted after computing it (``inf``: none computed)."""
+        return float(self._fp[F_VMIN])
 
     @property
     def _due_count(self) -> int:  # the last write's due pairs (self._due_list[:count])
@@ -833,6 +848,17 @@ class CollisionLimit:
                 raise RuntimeError("collision: a kernel buffer is not contiguous")
             ip[i] = a.ctypes.data
         ip[K.I_J], ip[K.I_VJ] = J.ctypes.data, vJ.ctypes.data
+        # verify's kinematics at q + dt qd, compiled (maths.joint_placements) when every joint
+        # is a revolute joint it knows and q is Pinocchio's configuration; else Pinocchio's
+        tree = joint_table(m) if robot._identity else None
+        self._tree = np.zeros((1, 1)) if tree is None else tree
+        self._vfk = np.zeros((m.njoints, 12))
+        self._vmq, self._vmqd = np.zeros(n), np.zeros(n)  # verify_check's kept (q, qd)
+        for i, a in ((K.I_TREE, self._tree), (K.I_VFK, self._vfk), (K.I_VIDX, self._vidx),
+                     (K.I_VLOWEST, self._vlowest), (K.I_VMQ, self._vmq),
+                     (K.I_VMQD, self._vmqd)):
+            ip[i] = a.ctypes.data
+        ip[K.I_NTREE] = 0 if tree is None else m.njoints
         self._verts = np.ascontiguousarray(cm.hull_vertices)
         self._guess = np.zeros((max(P, 1), shapes.GUESS_WIDTH))  # per pair: GJK's warm start
         ip[K.I_GUESS] = self._guess.ctypes.data
@@ -846,6 +872,7 @@ class CollisionLimit:
         fp[F_MIN_D] = math.inf
         fp[F_ACCEL], fp[F_DT], fp[F_DECAY] = float(self.a_max is not None), self.dt, SLIP_DECAY
         fp[F_XI], fp[F_AIM] = self.xi, self._aim
+        fp[F_VMIN], fp[F_VTOL] = math.inf, VERIFY_TOL
         self._ip, self._fp = ip, fp
 
     @staticmethod
@@ -1083,32 +1110,32 @@ class CollisionLimit:
         row (its distance linearised at ``q + dt qd``: module doc) into free rows of
         ``C_rows``, ``l_rows`` (the views :meth:`write` got this step) and return False."""
         self._verify_checks += 1
-        d_s = self.d_s
-        qplus = self._qplus  # q + dt qd (the kernel's)
-        count = verify_due(0, q, qd, self._ip, self._fp)  # d(q + dt qd) >= lower - motion < d_s
-        if not count:
+        ip, fp = self._ip, self._fp
+        failed = verify_check(q, qd, 0, ip, fp)  # (compiled: candidates, kinematics, distances)
+        if not failed:  # every candidate at or above its target (or none)
             return True
         robot, cm = self.robot, self.model
         m, vdata, gm, vgd = robot.model, self._vdata, cm.geom_model, self._vgd
-        config = robot.configuration(qplus)
-        pin.forwardKinematics(m, vdata, config)
-        verify_due(count, q, qd, self._ip, self._fp)  # the primitive pairs' distances
+        config = robot.configuration(self._qplus)  # q + dt qd (verify_check's)
+        if failed == NEEDS_KINEMATICS:  # a joint the compiled kinematics does not know
+            pin.forwardKinematics(m, vdata, config)
+            failed = verify_check(q, qd, 1, ip, fp)
         W, vdue, lower, idx = self._VW, self._vdue, self._lower, self._vidx
-        failed = verify_scan(count, d_s, VERIFY_TOL, W, vdue, lower, idx, self._vlowest)
-        if failed < 0:  # the distances the kernels left to coal
+        if failed < 0:  # the distances the kernels left to coal (verify's oMi: q + dt qd)
             pin.updateGeometryPlacements(m, vdata, gm, vgd)
             for j in idx[:-failed].tolist():
                 self._coal(gm, vgd, W, j, int(vdue[j]))
-            failed = verify_scan(count, d_s, VERIFY_TOL, W, vdue, lower, idx, self._vlowest)
-        if not failed:  # every candidate at or above its target
-            lowest = float(self._vlowest[0])
-            if lowest < self.verify_min:
-                self.verify_min = lowest
+            failed = verify_scan(int(self._state[S_VCOUNT]), self.d_s, VERIFY_TOL, W, vdue,
+                                 lower, idx, self._vlowest)
+            self._state[S_VVERDICT] = failed  # (kept with its (q, qd): the W rows now coal's)
+            if not failed:
+                fp[F_VMIN] = min(fp[F_VMIN], float(self._vlowest[0]))
+        if not failed:
             return True
         self.verify_rejections += 1
-        pin.computeJointJacobians(m, vdata, config)  # (its forward kinematics: the same oMi)
+        pin.computeJointJacobians(m, vdata, config)  # (its own kinematics: oMi to 1e-12)
         vJ, g_verify = self._ip[kernels.I_VJ], self._grad[-1]
-        accel = self.a_max is not None
+        accel, d_s = self.a_max is not None, self.d_s
         for jw in idx[:failed].tolist():  # nearest first
             k = int(vdue[jw])
             d = float(W[jw, W_D])
