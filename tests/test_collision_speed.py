@@ -287,7 +287,9 @@ def test_broad_phase_never_skips_a_pair_inside_the_influence_distance(name, seed
     """After a step at ``q`` and one at ``q + jump * noise`` (any motion: the bound uses the
     measured postures), every pair the broad phase skipped (not due) has coal's distance
     ``>= d_i`` and ``>= its lower bound``, up to coal's 1e-9 m (the claim of
-    :mod:`mgddf_pin.step.compiled.collision_pairs`)."""
+    :mod:`mgddf_pin.step.compiled.collision_pairs`); every due pair it did not compute
+    (more due pairs than rows) has at least as many computed pairs nearer than it as there
+    are damper rows, so it could not have had a row (``due_pairs``' claim)."""
     s = _setup(name)
     robot = s.robot
     lim = _limit(name)
@@ -302,10 +304,15 @@ def test_broad_phase_never_skips_a_pair_inside_the_influence_distance(name, seed
     cm = lim.model
     d = cm.distances(q2)  # coal, every kept pair
     due = set(lim._due_list[:lim._due_count].tolist())
-    skipped = np.array([k for k in range(len(d)) if k not in due], int)
-    if skipped.size:
-        assert (d[skipped] >= lim.d_i - 1e-9).all()
-        assert (d[skipped] >= lim._lower[skipped] - 1e-9).all()
+    ranked = lim._skip[:int(lim._state[K.S_SKIPPED])]  # due, not computed: no row possible
+    far = np.array([k for k in range(len(d)) if k not in due and k not in set(ranked)], int)
+    if far.size:
+        assert (d[far] >= lim.d_i - 1e-9).all()
+        assert (d[far] >= lim._lower[far] - 1e-9).all()
+    computed = np.array(sorted(due), int)
+    for k in ranked.tolist():
+        assert d[k] >= lim._lower[k] - 1e-9
+        assert (d[computed] < d[k] + 1e-9).sum() >= lim.main_rows
     # every pair's lower bound is one (coal: 1e-9 m apart; a penetration depth: its EPA's
     # 1e-6 m, which two calls on one posture do not repeat to better than that)
     assert (d >= lim._lower - np.where(d > 0.0, 1e-8, 2e-6)).all()
@@ -388,3 +395,43 @@ def test_segment_shapes_against_boxes_are_coals(seed, cylinder, box_first):
     else:
         z = np.clip(ua[2], -h, h)
         assert np.linalg.norm(ua - np.array([0.0, 0.0, z])) <= r + 1e-12
+
+
+def test_pairs_that_cannot_get_a_row_are_not_computed():
+    """On the Baxter crossing (30-45 pairs due at once for 20 damper rows) the broad phase
+    leaves uncomputed the due pairs that cannot get a row: at every 10th such step, coal's
+    distance of each is above its lower bound and above the distances of at least as many
+    computed pairs as there are rows (``due_pairs``' claim), and the pairs that got a row
+    are the nearest of all the pairs by coal's distances."""
+    from dataclasses import replace
+
+    from mgddf_pin.commands.bench import crossing_setup
+    from mgddf_pin.step.controller import Controller
+
+    s = crossing_setup("baxter")
+    cfg = replace(s.config, solver="daqp", collision=True)
+    ctrl = Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration)
+    ctrl.reset(s.q0)
+    lim = ctrl.collision
+    dt = cfg.dt
+    K_steps = int(round(s.duration / dt))
+    P, V = s.path.sample(np.arange(K_steps) * dt)
+    q = s.q0.copy()
+    steps_skipping = checked = 0
+    for k in range(K_steps):
+        qd = ctrl.step(k * dt, q, P[k], V[k])
+        skipped = lim._skip[:int(lim._state[K.S_SKIPPED])].copy()
+        if skipped.size:
+            steps_skipping += 1
+            if steps_skipping % 10 == 1:
+                checked += 1
+                d = lim.model.distances(q)  # coal, every kept pair, at this step's posture
+                due = lim._due_list[:lim._due_count]
+                for j in skipped.tolist():
+                    assert d[j] >= lim._lower[j] - 1e-9
+                    assert (d[due] < d[j] + 1e-9).sum() >= lim.main_rows
+                held = np.array(list(lim._slot), int)  # the pairs with a damper row
+                if held.size == lim.main_rows:  # every row taken: the nearest pairs hold them
+                    assert d[held].max() <= np.sort(d)[lim.main_rows - 1] + 1e-9
+        q += dt * qd
+    assert steps_skipping > 500 and checked > 50

@@ -51,17 +51,23 @@ from .ffi import f64_view, f64_view2, i64_view, i64_view2
  I_SUPPORT, I_IDXV, I_J, I_VJ, I_VWORLD, I_VSTAMP, I_VDUE, I_VW, I_STEP, I_VERTS, I_NVERT,
  I_GUESS, I_C, I_L, I_ROWS, I_MAIN, I_STATE, I_SLOT, I_SLOTTED, I_FREE, I_STARTED, I_PREDK,
  I_PREDD, I_PREDR, I_VMASK, I_KEEP, I_COAL, I_QPLUS, I_NPTR, I_NNPTR, I_NIDX, I_NNIDX,
- I_QDPREV, I_TREE, I_NTREE, I_VFK, I_VIDX, I_VLOWEST, I_VMQ, I_VMQD, I_SIZE) = range(64)
+ I_QDPREV, I_TREE, I_NTREE, I_VFK, I_VIDX, I_VLOWEST, I_VMQ, I_VMQD, I_WLOC, I_UB, I_TOP,
+ I_SKIP, I_SIZE) = range(68)
 # the state ip[I_STATE] (int64): pairs with a damper row, free rows, predictions, keep stamp,
 # coal's pairs, the inside pairs (-1: not classified yet), whether pairs went without a row;
 # the fused step's gate (1: Python writes the rows: verify's corrective rows to clear, the
 # acceleration limits' braking rows, rows not bound yet) and its accepted checks
 # and the run's records (CollisionLimit's properties): steps with a row, most pairs inside at
 # once, steps that left pairs without a row; the last step's due and inside pairs; whether
-# verify_check's last verdict is kept for its (q, qd), that verdict and its candidates' number
+# verify_check's last verdict is kept for its (q, qd), that verdict and its candidates' number;
+# the pairs the broad phase left uncomputed because they cannot get a row (due_pairs), and
+# whether one of them may be inside d_i
 (S_SLOTTED, S_FREE, S_PRED, S_STAMP, S_COAL, S_INSIDE, S_DROPPED, S_GATE, S_CHECKS, S_ACTIVE,
- S_MAX_ACTIVE, S_DROPPED_STEPS, S_DUE, S_M_IN, S_VMEMO, S_VVERDICT, S_VCOUNT,
- S_SIZE) = range(18)
+ S_MAX_ACTIVE, S_DROPPED_STEPS, S_DUE, S_M_IN, S_VMEMO, S_VVERDICT, S_VCOUNT, S_SKIPPED,
+ S_SKIPIN, S_SIZE) = range(20)
+# a pair whose lower bound is this far [m] above the main-th smallest upper bound is not
+# computed (due_pairs: the upper bounds' rounding, ~1e-16 m, is far below it)
+ROW_RANK_MARGIN = 1e-9
 # the scalars fp (float64), the run's smallest inside distance [m] and smallest distance of an
 # accepted candidate [m] (records), verify's tolerance [m]
 (F_DI, F_DS, F_FRESH, F_ACCEL, F_DT, F_DECAY, F_XI, F_AIM, F_MIN_D, F_VMIN, F_VTOL,
@@ -449,8 +455,9 @@ def write_damper(k, d, i, cap, ip, fp):
 def write_dampers(m_in, ip, fp):
     """Without acceleration limits: the damper rows of the nearest ``min(m_in, main rows)``
     inside pairs (:func:`classify`'s order), the rows of the pairs that no longer need one
-    freed first (in the order they were taken). Returns 1 when pairs were left without a row
-    (more inside than rows), else 0."""
+    freed first (in the order they were taken). Returns 1 when pairs were, or may have been,
+    left without a row (more inside than rows; as many as rows and a pair :func:`due_pairs`
+    did not compute whose lower bound is under ``d_i``), else 0."""
     n, P = ip[I_N], ip[I_P]
     main = ip[I_MAIN]
     take = m_in if m_in < main else main
@@ -473,7 +480,9 @@ def write_dampers(m_in, ip, fp):
     for i in range(take):
         j = inside[i]
         _damper(ip, fp, due[j], W[j, W_D], grad[i], math.inf)
-    return 1 if m_in > main else 0
+    if m_in > main or (m_in == main and state[S_SKIPIN] != 0):  # (an uncomputed pair that
+        return 1  # may be inside d_i: due_pairs)
+    return 0
 
 
 @njit(cache=True, inline="always")
@@ -556,11 +565,74 @@ def release(k, ip):
     return 0
 
 
+@njit(cache=True, inline="always")
+def _upper_bound(local, wa, wb):
+    """An upper bound [m] of a pair's distance: the distance between two points of its solids,
+    the witness points of its last exact distance (``local``: in each geometry's frame, as
+    ``_keep_witness`` kept them) placed at the geometries' poses ``wa``, ``wb`` (world table
+    rows: R row-major, t); ``inf`` before the first."""
+    if local[0] != local[0]:
+        return math.inf
+    s = 0.0
+    for r in range(3):
+        pa = (wa[3 * r] * local[0] + wa[3 * r + 1] * local[1] + wa[3 * r + 2] * local[2]
+              + wa[9 + r])
+        pb = (wb[3 * r] * local[3] + wb[3 * r + 1] * local[4] + wb[3 * r + 2] * local[5]
+              + wb[9 + r])
+        s += (pa - pb) * (pa - pb)
+    return math.sqrt(s)
+
+
+@njit(cache=True, inline="always")
+def _keep_witness(local, w, wa, wb):
+    """The witness points of the W row ``w`` in the two geometries' frames (``R^T (p - t)``
+    for the poses ``wa``, ``wb``) into ``local`` (6,): points of the two solids at any
+    posture, for ``_upper_bound``."""
+    for c in range(3):
+        sa = sb = 0.0
+        for r in range(3):
+            sa += wa[3 * r + c] * (w[W_PA + r] - wa[9 + r])
+            sb += wb[3 * r + c] * (w[W_PB + r] - wb[9 + r])
+        local[c] = sa
+        local[3 + c] = sb
+
+
+@njit(cache=True, inline="always")
+def _smallest(values, count, top, m):
+    """The ``m``-th smallest of ``values[:count]`` (``count > m``), by insertion into the
+    sorted scratch ``top`` (m,)."""
+    for i in range(m):
+        top[i] = math.inf
+    for j in range(count):
+        v = values[j]
+        if v < top[m - 1]:
+            r = m - 1
+            while r > 0 and top[r - 1] > v:
+                top[r] = top[r - 1]
+                r -= 1
+            top[r] = v
+    return top[m - 1]
+
+
 @njit(int64(_RV, int64[::1], float64[::1]), cache=True)
 def due_pairs(q, ip, fp):
     """The broad phase at posture ``q`` (n,) [rad] (module doc); returns the number of due
     pairs, their indices at ``ip[I_DUE]`` and, per due pair, a W row (closed-form distance
-    and witness points, or NaN: coal's). Keeps ``q`` as the next step's ``q_prev``."""
+    and witness points, or NaN: coal's). Keeps ``q`` as the next step's ``q_prev``.
+
+    *Pairs that cannot get a row.* Without acceleration limits, when more pairs are due than
+    there are damper rows (``main``), a due pair whose lower bound ``L_k`` is above ``U* +
+    ROW_RANK_MARGIN`` is not computed (listed at ``ip[I_SKIP]``, ``S_SKIPPED`` of them;
+    ``S_SKIPIN`` when one of them has ``L_k < d_i``): ``U*`` is the ``main``-th smallest of
+    the due pairs' upper bounds ``U_j`` (``_upper_bound``: the distance between the pair's
+    last witness points, which lie on the two solids, at the current poses). *Claim:* such a
+    pair gets no row with or without computing it, so the rows are the same. *Proof:* at least
+    ``main`` due pairs have ``d_j <= U_j <= U*``, and the skipped pair has ``d_k >= L_k >
+    U*``; the rows go to the ``main`` nearest inside pairs (:func:`write_dampers`), sorted by
+    distance, and every one of those ``main`` pairs is nearer, so the skipped pair ranks after
+    them, whether it is inside ``d_i`` or not. Its lower bound stays a lower bound (the
+    broad phase's), so ``verify`` and the next step use it as before.
+    ``tests/test_collision_speed.py`` tries to break it with coal's distances."""
     n, G, P = ip[I_N], ip[I_G], ip[I_P]
     qprev = f64_view(ip[I_QPREV], n)
     slack, lower = f64_view(ip[I_SLACK], P), f64_view(ip[I_LOWER], P)
@@ -594,6 +666,8 @@ def due_pairs(q, ip, fp):
     coal = i64_view(ip[I_COAL], P)
     ncoal = 0
     count = 0
+    wloc = f64_view2(ip[I_WLOC], P, 6)
+    ub = f64_view(ip[I_UB], P)
     for k in range(P):
         thr = (extra[pairs[k, 0]] + extra[pairs[k, 1]] - reach_gap) if accel else 0.0
         if slack[k] < thr:
@@ -607,12 +681,38 @@ def due_pairs(q, ip, fp):
                 slack[k] = bound
             if slack[k] < thr:
                 due[count] = k
-                _narrow(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], k, a, b, W[count])
-                if W[count, W_D] != W[count, W_D]:
-                    coal[ncoal] = count
-                    ncoal += 1
+                ub[count] = _upper_bound(wloc[k], wa, wb)
                 count += 1
         lower[k] = slack[k] + d_i
+    main = ip[I_MAIN]
+    skipped = 0
+    state[S_SKIPIN] = 0
+    if not accel and count > main:  # pairs that cannot be among the main nearest: no row
+        cut = _smallest(ub, count, f64_view(ip[I_TOP], main), main) + ROW_RANK_MARGIN
+        skip = i64_view(ip[I_SKIP], P)
+        kept = 0
+        for j in range(count):
+            k = due[j]
+            if lower[k] > cut:
+                skip[skipped] = k
+                skipped += 1
+                if lower[k] < d_i:
+                    state[S_SKIPIN] = 1
+            else:
+                due[kept] = k
+                kept += 1
+        count = kept
+    state[S_SKIPPED] = skipped
+    for j in range(count):
+        k = due[j]
+        a, b = pairs[k, 0], pairs[k, 1]
+        _narrow(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], k, a, b, W[j])
+        if W[j, W_D] != W[j, W_D]:
+            coal[ncoal] = j
+            ncoal += 1
+        else:
+            _keep_witness(wloc[k], W[j], f64_view2(ip[I_WORLD], G, 12)[a],
+                          f64_view2(ip[I_WORLD], G, 12)[b])
     state[S_COAL] = ncoal
     state[S_INSIDE] = -1
     state[S_DUE] = count

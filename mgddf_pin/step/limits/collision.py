@@ -154,7 +154,10 @@ computed only when both are below. *Claim:* a skipped pair is not inside ``d_i``
 braking reach). *Proof:* both bounds are lower bounds of ``d`` at the current posture (the
 reach bound by induction, the spheres' by the triangle inequality), so the larger is; a pair
 skipped has it ``>= d_i`` (:mod:`mgddf_pin.step.compiled.collision_pairs`; the property test
-``test_broad_phase_never_skips_a_pair_inside_the_influence_distance`` tries to break it). The
+``test_broad_phase_never_skips_a_pair_inside_the_influence_distance`` tries to break it).
+With more pairs inside than rows, a due pair whose lower bound is above the upper bounds of
+as many pairs as there are rows (their last witness points, at the current poses) cannot get
+a row, and its distance is not computed either (``due_pairs``' proof; the same rows). The
 bound uses the measured postures, so it holds however the robot moved between steps. The
 per-step work is one compiled call (:func:`~mgddf_pin.step.compiled.collision_pairs.due_pairs`:
 the bounds, the distances, and without acceleration limits the rows) whose cost is ``O(G n +
@@ -659,8 +662,9 @@ class CollisionLimit:
     Reads the joint Jacobians and placements of ``robot.data`` that the hands' kinematics
     computed in the same step; :meth:`verify` works on its own ``pin.Data`` and
     ``pin.GeometryData``. Records per run: ``active_steps`` (steps with at least one row),
-    ``max_active`` (most pairs needing a row at once), ``min_distance`` [m] (over the pairs
-    inside), ``braking_steps`` (steps with a braking row),
+    ``max_active`` (most pairs needing a row at once, of the pairs computed: with more due
+    pairs than rows, a pair that cannot get a row is not computed, ``due_pairs``),
+    ``min_distance`` [m] (over the pairs inside), ``braking_steps`` (steps with a braking row),
     ``verify_checks`` (candidate commands checked), ``verify_rejections`` (rejected ones: a
     pair would have gone below ``d_s``) and ``verify_min`` [m] (the smallest predicted
     distance of an accepted command).
@@ -697,7 +701,8 @@ class CollisionLimit:
 
     @property
     def dropped_steps(self) -> int:
-        """Steps that left pairs inside ``d_i`` without a row (more than the rows)."""
+        """Steps that left pairs inside ``d_i`` without a row (more than the rows), or may have
+        (as many as the rows, and a pair not computed whose lower bound is under ``d_i``)."""
         return int(self._state[S_DROPPED_STEPS])
 
     @property
@@ -854,9 +859,15 @@ class CollisionLimit:
         self._tree = np.zeros((1, 1)) if tree is None else tree
         self._vfk = np.zeros((m.njoints, 12))
         self._vmq, self._vmqd = np.zeros(n), np.zeros(n)  # verify_check's kept (q, qd)
+        # per pair its last witness points in its geometries' frames (NaN: none yet), and
+        # due_pairs' scratch: the upper bounds, the smallest ones, the pairs not computed
+        self._wloc = np.full((max(P, 1), 6), np.nan)
+        self._ub, self._skip = np.zeros(max(P, 1)), np.zeros(max(P, 1), np.int64)
+        self._top = np.zeros(max(rows, 1))
         for i, a in ((K.I_TREE, self._tree), (K.I_VFK, self._vfk), (K.I_VIDX, self._vidx),
                      (K.I_VLOWEST, self._vlowest), (K.I_VMQ, self._vmq),
-                     (K.I_VMQD, self._vmqd)):
+                     (K.I_VMQD, self._vmqd), (K.I_WLOC, self._wloc), (K.I_UB, self._ub),
+                     (K.I_TOP, self._top), (K.I_SKIP, self._skip)):
             ip[i] = a.ctypes.data
         ip[K.I_NTREE] = 0 if tree is None else m.njoints
         self._verts = np.ascontiguousarray(cm.hull_vertices)
