@@ -5,8 +5,8 @@ kernels that need the joints' placements at a posture Pinocchio has not been cal
 collision limit's check of a candidate command at ``q + dt qd``
 (:mod:`mgddf_pin.step.compiled.collision_pairs`). Units: rad, m.
 
-**The tree** (``JOINT_WIDTH`` numbers per joint, :func:`joint_table` of
-:mod:`mgddf_pin.model.kinematic_tree` builds it from a ``pin.Model``): joint ``j`` hangs from
+**The tree** (``JOINT_WIDTH`` numbers per joint;
+:func:`mgddf_pin.model.kinematic_tree.joint_table` builds it from a ``pin.Model``): joint ``j`` hangs from
 joint ``parent[j] < j`` (joint 0 is the world), at the fixed placement ``(R_j, t_j)`` in its
 parent's frame (Pinocchio's ``model.jointPlacements[j]``), and turns by ``q[iq[j]]`` about
 the unit axis ``a_j`` of its own frame: ``kind`` ``REVOLUTE_X``, ``REVOLUTE_Y``,
