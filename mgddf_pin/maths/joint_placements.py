@@ -6,13 +6,13 @@ collision limit's check of a candidate command at ``q + dt qd``
 (:mod:`mgddf_pin.step.compiled.collision_pairs`). Units: rad, m.
 
 **The tree** (``JOINT_WIDTH`` numbers per joint;
-:func:`mgddf_pin.model.kinematic_tree.joint_table` builds it from a ``pin.Model``): joint ``j`` hangs from
-joint ``parent[j] < j`` (joint 0 is the world), at the fixed placement ``(R_j, t_j)`` in its
-parent's frame (Pinocchio's ``model.jointPlacements[j]``), and turns by ``q[iq[j]]`` about
-the unit axis ``a_j`` of its own frame: ``kind`` ``REVOLUTE_X``, ``REVOLUTE_Y``,
-``REVOLUTE_Z`` (``a`` a unit vector of the frame: Pinocchio's ``JointModelRX/RY/RZ``) or
-``REVOLUTE_AXIS`` (any unit ``a``: ``JointModelRevoluteUnaligned``). Then (Pinocchio's
-``forwardKinematics``, its ``oMi``)::
+:func:`mgddf_pin.model.kinematic_tree.joint_table` builds it from a ``pin.Model``): joint ``j``
+hangs from joint ``parent[j] < j`` (joint 0 is the world), at the fixed placement
+``(R_j, t_j)`` in its parent's frame (Pinocchio's ``model.jointPlacements[j]``), and turns by
+``q[iq[j]]`` about the unit axis ``a_j`` of its own frame: ``kind`` ``REVOLUTE_X``,
+``REVOLUTE_Y``, ``REVOLUTE_Z`` (``a`` a unit vector of the frame: Pinocchio's
+``JointModelRX/RY/RZ``) or ``REVOLUTE_AXIS`` (any unit ``a``: ``JointModelRevoluteUnaligned``).
+Then (Pinocchio's ``forwardKinematics``, its ``oMi``)::
 
     oR_j = oR_parent R_j Rot(a_j, q_j),      ot_j = oR_parent t_j + ot_parent,
     Rot(a, q) = cos q I + sin q [a]_x + (1 - cos q) a a^T     (Rodrigues)
