@@ -828,6 +828,17 @@ class CollisionLimit:
                 raise RuntimeError(f"collision: pin.Data.J is {a.shape}, not a (6, nv) "
                                    f"column-major matrix")
         self._keep = [J, vJ]
+        # verify's kinematics at q + dt qd, compiled (maths.joint_placements) when every joint
+        # is a revolute joint it knows and q is Pinocchio's configuration; else Pinocchio's
+        tree = joint_table(m) if robot._identity else None
+        self._tree = np.zeros((1, 1)) if tree is None else tree
+        self._vfk = np.zeros((m.njoints, 12))
+        self._vmq, self._vmqd = np.zeros(n), np.zeros(n)  # verify_check's kept (q, qd)
+        # per pair its last witness points in its geometries' frames (NaN: none yet), and
+        # due_pairs' scratch: the upper bounds, the smallest ones, the pairs not computed
+        self._wloc = np.full((max(P, 1), 6), np.nan)
+        self._ub, self._skip = np.zeros(max(P, 1)), np.zeros(max(P, 1), np.int64)
+        self._top = np.zeros(max(rows, 1))
         ip = np.zeros(K.I_SIZE, np.int64)
         ip[K.I_N], ip[K.I_G], ip[K.I_P], ip[K.I_NJ], ip[K.I_NV] = n, G, P, m.njoints, m.nv
         ip[K.I_ROWS], ip[K.I_MAIN] = self.rows, rows
@@ -848,27 +859,15 @@ class CollisionLimit:
                      (K.I_PREDD, self._predd), (K.I_PREDR, self._predr),
                      (K.I_VMASK, self._vmask), (K.I_KEEP, self._keepstamp),
                      (K.I_COAL, self._coal_list), (K.I_QPLUS, self._qplus),
-                     (K.I_QDPREV, self._qd_prev)):
+                     (K.I_QDPREV, self._qd_prev), (K.I_TREE, self._tree),
+                     (K.I_VFK, self._vfk), (K.I_VIDX, self._vidx),
+                     (K.I_VLOWEST, self._vlowest), (K.I_VMQ, self._vmq),
+                     (K.I_VMQD, self._vmqd), (K.I_WLOC, self._wloc), (K.I_UB, self._ub),
+                     (K.I_TOP, self._top), (K.I_SKIP, self._skip)):
             if not a.flags.c_contiguous:  # pragma: no cover - every buffer is made so above
                 raise RuntimeError("collision: a kernel buffer is not contiguous")
             ip[i] = a.ctypes.data
         ip[K.I_J], ip[K.I_VJ] = J.ctypes.data, vJ.ctypes.data
-        # verify's kinematics at q + dt qd, compiled (maths.joint_placements) when every joint
-        # is a revolute joint it knows and q is Pinocchio's configuration; else Pinocchio's
-        tree = joint_table(m) if robot._identity else None
-        self._tree = np.zeros((1, 1)) if tree is None else tree
-        self._vfk = np.zeros((m.njoints, 12))
-        self._vmq, self._vmqd = np.zeros(n), np.zeros(n)  # verify_check's kept (q, qd)
-        # per pair its last witness points in its geometries' frames (NaN: none yet), and
-        # due_pairs' scratch: the upper bounds, the smallest ones, the pairs not computed
-        self._wloc = np.full((max(P, 1), 6), np.nan)
-        self._ub, self._skip = np.zeros(max(P, 1)), np.zeros(max(P, 1), np.int64)
-        self._top = np.zeros(max(rows, 1))
-        for i, a in ((K.I_TREE, self._tree), (K.I_VFK, self._vfk), (K.I_VIDX, self._vidx),
-                     (K.I_VLOWEST, self._vlowest), (K.I_VMQ, self._vmq),
-                     (K.I_VMQD, self._vmqd), (K.I_WLOC, self._wloc), (K.I_UB, self._ub),
-                     (K.I_TOP, self._top), (K.I_SKIP, self._skip)):
-            ip[i] = a.ctypes.data
         ip[K.I_NTREE] = 0 if tree is None else m.njoints
         self._verts = np.ascontiguousarray(cm.hull_vertices)
         self._guess = np.zeros((max(P, 1), shapes.GUESS_WIDTH))  # per pair: GJK's warm start
