@@ -104,7 +104,13 @@ def test_each_fault_brakes_is_counted_and_stepping_resumes(ball):
     assert live.joint_state(STAMP0 + 100 * MS, bot.names, pos, [], 100 * MS).cause == "nan"
     pos = bot.state()
     pos[bot.names.index("zz_gripper")] = math.nan
-    assert live.joint_state(STAMP0 + 101 * MS, bot.names, pos, [], 101 * MS).cause == "step"
+    step = live.joint_state(STAMP0 + 101 * MS, bot.names, pos, [], 101 * MS)
+    assert step.cause == "step"
+    qd = step.qd.copy()
+    # that state again (its command lost on the way): its command again, no second step
+    again = live.joint_state(STAMP0 + 101 * MS, bot.names, pos, [], 101 * MS)
+    assert again.cause == "resend" and again.stamp_ns == STAMP0 + 101 * MS
+    assert np.array_equal(again.qd, qd)
     # a controlled joint missing; positions not one per name: incomplete
     names = [j for j in bot.names if j != "L_elbow"]
     pos = np.delete(bot.state(), bot.names.index("L_elbow"))
@@ -112,19 +118,19 @@ def test_each_fault_brakes_is_counted_and_stepping_resumes(ball):
     assert live.joint_state(STAMP0 + 102 * MS, bot.names, bot.state()[:-1], [],
                             102 * MS).cause == "incomplete"
     assert live.joint_state(None, bot.names, bot.state(), [], 102 * MS).cause == "incomplete"
-    # an older stamp, the same stamp with other positions: out of order; the last good state
-    # again (a resend): ignored, its command stands
+    # an older stamp, the same stamp with other positions: out of order
     assert live.joint_state(STAMP0 + 50 * MS, bot.names, bot.state(), [],
                             103 * MS).cause == "out_of_order"
     assert live.joint_state(STAMP0 + 101 * MS, bot.names, bot.state(bot.q + 1e-9), [],
                             103 * MS).cause == "out_of_order"
+    # ... and again after those safe stops: nothing, the last stop's command stands
     assert live.joint_state(STAMP0 + 101 * MS, bot.names, bot.state(), [], 103 * MS) is None
-    assert c.repeated == 1
+    assert c.repeated == 2
     # a stamp 40 years on: the controller rejects the step (t beyond its range), a brake
     assert live.joint_state(STAMP0 + 40 * 365 * 86400 * 10**9, bot.names, bot.state(), [],
                             104 * MS).cause == "rejected"
     assert (c.nan, c.incomplete, c.out_of_order, c.rejected, c.stale) == (1, 3, 2, 1, 0)
-    assert c.brakes == 7 and c.steps == 101 and c.states == 109
+    assert c.brakes == 7 and c.steps == 101 and c.states == 110
     assert live.ctrl.counters.rejected == 1 and live.ctrl.counters.brakes == 7
     assert live.new_notes() and not live.new_notes()  # each problem reported once
     # stale: nothing within the timeout, then a brake per period

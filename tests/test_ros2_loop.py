@@ -165,6 +165,75 @@ class Robot:
             self.ws.wait(100_000_000)
 
 
+def test_a_state_sent_again_gets_its_command_again():
+    """The robot's copy of a command can be lost (best-effort readers): the robot writes the
+    state again, and `mgddf serve` answers with the same command and stamp, without a second
+    step. (Before, it sent nothing, and the lock-step waited until --ros-wait.)"""
+    d = _domain()
+    serve = _mgddf("serve", "--domain-id", str(d), "--timeout", "600", "--json")
+    try:
+        bot = Robot(d)
+        from mgddf_pin.model.robot import load_humanoid
+
+        names = list(load_humanoid().joint_names)
+        pos = load_task(DEFAULT_TASK).setup().q0
+        s0 = 2_000 * 10**9
+        for k in range(3):
+            bot.send(s0 + k * 10**6, names, pos + 1e-3 * k)
+        first = [data for ts, data in bot.received if ts == s0 + 2 * 10**6]
+        bot.send(s0 + 2 * 10**6, names, pos + 2e-3)  # the last state again: waits for its answer
+        again = [data for ts, data in bot.received if ts == s0 + 2 * 10**6]
+        assert len(again) > len(first) and all(np.array_equal(a, first[0]) for a in again)
+    finally:
+        out, _ = _stop(serve)
+    c = json.loads(out)
+    assert c["steps"] == 3 and c["brakes"] == 0 and c["repeated"] >= 1
+
+
+def test_the_simulation_writes_an_unanswered_state_again(tmp_path):
+    """`mgddf sim --ros` against this test as the controller, which ignores the first copy of
+    one state and answers another twice: the simulation writes the ignored state again and
+    goes on, counts the second answer in ``repeats``, applies neither twice."""
+    d = _domain()
+    from mgddf_pin.model.robot import load_humanoid
+
+    n = load_humanoid().n
+    dp = dds.participant(d)
+    js = dds.reader(dp, "/joint_states", m.JointState)
+    cmd = dds.writer(dp, "/velocity_controller/commands", m.Float64MultiArray)
+    ws = WaitSet(dp)
+    ws.attach(ReadCondition(js, SampleState.Any | ViewState.Any | InstanceState.Any))
+    out = tmp_path / "sim.npz"
+    robot = _mgddf("sim", "--ros", "--ros-wait", str(HANG), "--duration", "0.02", "--out",
+                   str(out), "--json", "--domain-id", str(d))
+    zero = m.Float64MultiArray(data=np.zeros(n))
+    stamps: list[int] = []
+    try:
+        end = time.monotonic() + HANG
+        while robot.poll() is None:
+            assert time.monotonic() < end, "the simulation hangs"
+            for s in js.take(N=100):
+                if not s.sample_info.valid_data:
+                    continue
+                stamp = dds.stamp_ns(s.header)
+                stamps.append(stamp)
+                if len(stamps) == 6:
+                    continue  # the 6th state's first copy: "lost"
+                cmd.write(zero, timestamp=stamp)
+                if len(stamps) == 9:
+                    cmd.write(zero, timestamp=stamp)  # answered twice
+            ws.wait(100_000_000)
+        sim_out, sim_err = robot.communicate(timeout=HANG)
+    finally:
+        if robot.poll() is None:
+            robot.kill()
+    assert robot.returncode == 0, sim_err
+    assert json.loads(sim_out)["steps"] == 20
+    assert stamps[5] == stamps[6] and len(set(stamps)) == 20  # the 6th written again
+    ros2 = Trajectory.load(out).meta["ros2"]
+    assert ros2["resent"] >= 1 and ros2["repeats"] == 1 and ros2["unmatched"] == 0
+
+
 def test_faults_over_dds_brake_are_counted_and_stepping_resumes():
     """A robot on DDS sends good joint states, then a NaN one, one missing a joint, one out of
     order, falls silent, sends good ones again with targets: every case answered, counted,

@@ -205,5 +205,6 @@ def simulate_over_dds(task: Task, config: PlannerConfig, sim: SimConfig, faults:
     run = simulate(task, config, sim, faults, command=source)
     run.traj.meta["ros2"] = {"domain_id": source.domain, "joint_states": topics.joint_states,
                              "commands": topics.commands, "unmatched": source.unmatched,
+                             "repeats": source.repeats,
                              "resent": source.resent}
     return run

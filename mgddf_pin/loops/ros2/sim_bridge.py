@@ -10,8 +10,12 @@ record) with :class:`DdsCommands` as its command source. Each control period ``k
    [rad or m] with the measurement noise, MuJoCo's velocities [rad/s] and actuator forces
    [N m], stamped ``stamp_0 + k dt`` (``stamp_0``: the wall clock at the start, whole ms);
 2. the period waits for *its* command: the first one on the command topic whose DDS source
-   timestamp is that stamp (:mod:`~mgddf_pin.loops.ros2.node` writes each step's command so); any
-   other command (a safe stop) is counted in ``unmatched`` and not applied;
+   timestamp is that stamp (:mod:`~mgddf_pin.loops.ros2.node` writes each step's command so).
+   The state is written again every ``RESEND_S`` until its command comes (both sides read best
+   effort: a sample lost on the way would otherwise hold the lock-step until ``wait``), and
+   ``mgddf serve`` answers a state it gets twice with its command again; such a second answer
+   (to this state or the one before) is counted in ``repeats``, any other command (a safe stop) in
+   ``unmatched``, and neither is applied;
 3. the command (in ``command_joints`` order) goes to the actuators as in the in-process loop
    (delay and drops included), and the physics runs to ``(k + 1) dt``.
 
@@ -19,8 +23,8 @@ So the loop runs in lock-step on simulated time: its result does not depend on h
 either process runs, only that each command comes within ``wait`` seconds (else
 :class:`~mgddf_pin.io.ros2.Ros2Error`: the controller is gone). Before the first period it waits
 for both endpoints to match ``mgddf serve``'s (then ``SETTLE_S`` more, for the other side
-to match ours); the first state is written again every ``RESEND_S`` until answered (a
-best-effort reader may drop what comes before it has matched the writer).
+to match ours); the resends of 2. also cover the first state, which a best-effort reader
+may drop before it has matched the writer.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from ...io.ros2.messages import Float64MultiArray, Header, JointState
 from ...model.robot import DualArm
 
 SETTLE_S = 0.5  # [s] after both endpoints matched, before the first state
-RESEND_S = 2.0  # [s] the first state is written again after this long without its command
+RESEND_S = 2.0  # [s] a state is written again after this long without its command
 _ANY = SampleState.Any | ViewState.Any | InstanceState.Any
 
 
@@ -54,7 +58,8 @@ class DdsCommands:
         self.topics, self.domain = topics, dds.domain_id(domain)
         self.wait, self.command_joints = float(wait), command_joints
         self.unmatched = 0  # commands that answered no state of ours (safe stops)
-        self.resent = 0  # first states written again
+        self.repeats = 0  # second answers to a state (to a resend of it)
+        self.resent = 0  # states written again
         self.dp = None
 
     def bind(self, robot: DualArm, sm: Any) -> None:
@@ -90,7 +95,7 @@ class DdsCommands:
             time.sleep(0.01)
         time.sleep(SETTLE_S)
         self._stamp0 = (time.time_ns() // 1_000_000) * 1_000_000
-        self._first = True
+        self._answered = None  # the stamp of the last state answered
 
     def __call__(self, t: float, q_meas: np.ndarray, out: np.ndarray) -> None:
         """Write the joint state of time ``t`` [s] (posture ``q_meas`` [rad]) and its command
@@ -112,16 +117,22 @@ class DdsCommands:
     def _answer(self, stamp: int) -> np.ndarray:
         now = time.monotonic()
         end = now + self.wait
-        resend = now + RESEND_S if self._first else float("inf")
+        resend = now + RESEND_S
         while True:
-            for s in self._reader.take(N=dds.DEPTH):
+            answer = None
+            for s in self._reader.take(N=dds.DEPTH):  # every sample taken is counted
                 info = s.sample_info
                 if not info.valid_data:
                     continue
-                if info.source_timestamp == stamp:
-                    self._first = False
-                    return np.asarray(s.data, dtype=float)
-                self.unmatched += 1
+                if info.source_timestamp == stamp and answer is None:
+                    answer = np.asarray(s.data, dtype=float)
+                elif info.source_timestamp in (stamp, self._answered):
+                    self.repeats += 1
+                else:
+                    self.unmatched += 1
+            if answer is not None:
+                self._answered = stamp
+                return answer
             now = time.monotonic()
             if now > end:
                 raise Ros2Error(f"no command for the joint state stamped {stamp} ns within "
