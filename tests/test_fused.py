@@ -644,3 +644,50 @@ def test_fused_collision_rows_on_a_crossing(name):
     kernel_checks = fused.collision.verify_checks - fused.collision._verify_checks
     assert kernel_checks > 1000
     assert fused.collision.verify_checks == plain.collision.verify_checks > 1000
+
+
+def test_verify_taking_damper_rows_on_a_crossing(monkeypatch):
+    """No rows kept for verify (``VERIFY_ROWS = 0``) on Baxter's crossing: a corrective row
+    must take a damper row (its pair's own, else the farthest pair's). Such a row is masked
+    until the next write, so no pair's next-distance prediction (its slip) is read from a
+    corrective row; the fused and interpreted steps still agree bit for bit."""
+    from dataclasses import replace
+
+    from mgddf_pin.commands.bench import crossing_setup
+    from mgddf_pin.step.limits import collision
+
+    monkeypatch.setattr(collision, "VERIFY_ROWS", 0)
+    s = crossing_setup("baxter")
+    made = []
+    for compiled in (True, False):
+        cfg = replace(s.config, solver="daqp", collision=True, compiled=compiled)
+        ctrl = Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration)
+        ctrl.reset(s.q0)
+        made.append(ctrl)
+    fused, plain = made
+    assert fused.collision.rows == fused.collision.main_rows  # none kept for verify
+    dt = fused.config.dt
+    K = int(round(s.duration / dt))
+    t = np.arange(K) * dt
+    P, V = s.path.sample(t)
+    taken = {"steps": 0, "own": 0}
+
+    def after_step(k: int) -> None:
+        for ctrl in made:
+            lim = ctrl.collision
+            if not lim._vtaken:
+                continue
+            taken["steps"] += ctrl is fused
+            owner = {row: pair for pair, row in lim._slot.items()}
+            for r in lim._vtaken:
+                assert lim._vmask[r] == 1
+                pair = owner.get(r)
+                if pair is not None:  # its prediction was not read from the corrective row
+                    assert np.isnan(lim._pred_d[pair]), (k, r, pair)
+                    taken["own"] += 1
+
+    _closed_loop(fused, plain, s.q0, t, P, V, 0.0, dt=dt, after_step=after_step)
+    assert taken["steps"] > 0 and taken["own"] > 0  # the branch ran
+    assert fused.counters == plain.counters
+    assert _records(fused) == _records(plain)
+    assert fused.collision.min_distance >= fused.collision.d_s

@@ -104,7 +104,10 @@ most half of what the acceleration box can push the pair apart (``c qd_(k-1) + |
 relaxed to the braking command instead, a pair sliding along ``d_s`` (curvature) was refused
 three times and stopped in 108 steps of ``hands_cross --accel-max 5`` (9.9968 mm); so, none
 (10.000 mm). ``VERIFY_ROWS`` rows are kept free for them (then free damper rows; then the
-pair's own damper row, or the farthest pair's).
+pair's own damper row, or the farthest pair's, each taken at most once a step). A damper row
+taken so is masked until the next write, which rewrites it in Python: the pair it belonged
+to gets no next-distance prediction from it (its slip is not measured against another
+pair's row).
 
 **Braking rows (acceleration limits, issue 26).** With ``|qd_k - qd_(k-1)| <= delta = a_max
 dt`` per joint, a pair that approaches fast cannot stop at once: as the joints' viable box does
@@ -743,6 +746,7 @@ class CollisionLimit:
         self._bslot: dict[int, int] = {}  # kept pair -> its braking row
         self._vfree = list(range(self.main_rows, self.rows))[::-1]
         self._vused: list[int] = []  # rows written by verify this step (cleared by write)
+        self._vtaken: list[int] = []  # damper rows verify wrote over this step (write: its)
         self._C: np.ndarray | None = None  # the rows written (their addresses bound once)
         # verify's own kinematics and geometry data (robot.data holds this step's kinematics)
         self._vdata = m.createData()
@@ -959,6 +963,9 @@ class CollisionLimit:
             else:
                 self._push_free(r)
         self._vused.clear()
+        for r in self._vtaken:  # damper rows verify took over: rewritten below, predicted again
+            self._vmask[r] = 0
+        self._vtaken.clear()
         if self.a_max is not None:  # the pairs within braking reach of d_s are due too
             v = self._qd_prev
             np.abs(v, out=self._reach)
@@ -1152,14 +1159,17 @@ class CollisionLimit:
             target = min(d_s, lower[k])
             r = self._corrective_row()
             if r is None:  # no row left: the pair's own damper row gives way, else the
-                r = self._slot.get(k)  # farthest pair's (write rewrites both next step)
-                if r is None:
-                    taken = {int(row) for row in self._vused}
+                taken = set(self._vused) | set(self._vtaken)  # farthest pair's (write
+                r = self._slot.get(k)  # rewrites both next step: Python's, the gate)
+                if r is None or r in taken:
                     rest = [(self._lower[j], row) for j, row in self._slot.items()
                             if row not in taken]
                     if not rest:
                         break
                     r = max(rest)[1]
+                self._vtaken.append(r)
+                self._vmask[r] = 1  # (its pair's prediction is not read from this row)
+                self._state[S_GATE] = 1
             pair_gradient(vJ, jw, self._ip)  # into g_verify
             g = g_verify
             # the secant along the candidate: d(q + s dt qd) >= d0 + s (d - d0) on [0, 1]
