@@ -279,6 +279,21 @@ def test_collision_bench_smoke():
     assert "median" in format_collision_table(res)
 
 
+def test_collision_targets_split_each_crossing_by_relaxation():
+    """``mgddf bench --collision``'s targets (one round, a 1 s ball catch): each crossing's
+    median with its relaxed and other steps apart. Both kinds occur on both crossings, and
+    the median of all steps lies between the two kinds' medians."""
+    from mgddf_pin.commands.bench import format_collision_targets, run_collision_targets
+
+    t = run_collision_targets(rounds=1, warmup=200, duration=1.0)
+    for name in ("baxter", "talos"):
+        c = t["crossing_paths"][name]
+        assert 0.05 < c["relaxed_share"] < 0.95
+        lo, hi = sorted((c["relaxed_us"], c["unrelaxed_us"]))
+        assert lo <= t[f"{name}_cross_us"] <= hi
+    assert "talos crossing: " in format_collision_targets({"targets": t})
+
+
 @pytest.mark.parametrize("path", [HANDS_CROSS, str(ROBOTS_DIR / "ball_catch.toml")])
 def test_min_distance_metric_equals_every_sample(path):
     """The run's ``min_collision_distance_m`` search (coarse samples, then around the lowest)

@@ -605,10 +605,11 @@ def crossing_setup(name: str, torso: str = "off"):
         "right": [[0.1, c, -0.03]], "duration": CROSS_DURATION}}, ROBOTS_DIR).setup()
 
 
-def timed_steps(s, cfg) -> tuple[np.ndarray, np.ndarray]:
+def timed_steps(s, cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A closed loop of :meth:`.Controller.step` on set-up ``s`` with config ``cfg`` (``q <-
-    q + dt qd``, as the planner integrates): per step its ns and how many pairs had a damper
-    row (:attr:`.CollisionLimit.pairs_with_rows`; 0 without the limit)."""
+    q + dt qd``, as the planner integrates): per step its ns, how many pairs had a damper
+    row (:attr:`.CollisionLimit.pairs_with_rows`; 0 without the limit) and whether it was
+    relaxed (``info.relaxed``)."""
     from ..step.controller import Controller
 
     ctrl = Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration)
@@ -618,7 +619,8 @@ def timed_steps(s, cfg) -> tuple[np.ndarray, np.ndarray]:
     P, V = s.path.sample(np.arange(K) * dt)
     q, qd = s.q0.copy(), np.empty(n)
     ns, rows = np.empty(K, np.int64), np.zeros(K, np.int64)
-    lim, step, clock = ctrl.collision, ctrl.step, time.perf_counter_ns
+    relaxed = np.zeros(K, bool)
+    lim, step, clock, info = ctrl.collision, ctrl.step, time.perf_counter_ns, ctrl.info
     for k in range(K):
         t, p_k, v_k = k * dt, P[k], V[k]  # (the path's rows: the loop's, not timed)
         t0 = clock()
@@ -626,8 +628,9 @@ def timed_steps(s, cfg) -> tuple[np.ndarray, np.ndarray]:
         ns[k] = clock() - t0
         if lim is not None:
             rows[k] = lim.pairs_with_rows
+        relaxed[k] = info.relaxed
         q += dt * qd
-    return ns, rows
+    return ns, rows, relaxed
 
 
 def run_collision_targets(rounds: int = 3, warmup: int = 200,
@@ -636,7 +639,9 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
     step with and without the dampers (DAQP, ProxSuite), the Baxter and Talos crossings with
     the dampers (DAQP). Returns the medians, the ratios and the JSON keys
     ``collision_ratio`` (DAQP, with / without), ``collision_ratio_proxsuite``,
-    ``baxter_cross_us``, ``talos_cross_us``."""
+    ``baxter_cross_us``, ``talos_cross_us``, and per crossing (``crossing_paths``) the share
+    of relaxed steps and the medians of the relaxed and the other steps: a crossing's median
+    lies where the faster kind ends, and moves between the two with the share."""
     from dataclasses import replace
 
     setup = make_setup(duration)
@@ -644,6 +649,7 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
     variants = {f"ball catch, {sv}, {'dampers' if col else 'no collision'}": (sv, col)
                 for sv in ORIENT_SOLVERS for col in (False, True)}
     times: dict[str, list[np.ndarray]] = {k: [] for k in variants}
+    relaxed: dict[str, list[np.ndarray]] = {name: [] for name in crossings}
     for name in crossings:
         times[f"{name} crossing, daqp, dampers"] = []
     for _ in range(rounds):
@@ -651,8 +657,16 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
             traj, _wall = run_ours(setup, "mvn", solver=sv, collision=col)
             times[key].append(traj.step_us[warmup:])
         for name, cs in crossings.items():
-            ns, _rows = timed_steps(cs, replace(cs.config, collision=True, solver="daqp"))
+            ns, _rows, rx = timed_steps(cs, replace(cs.config, collision=True, solver="daqp"))
             times[f"{name} crossing, daqp, dampers"].append(ns[warmup:] / 1e3)
+            relaxed[name].append(rx[warmup:])
+    paths = {}  # a crossing's median falls where its unrelaxed steps end: both, apart
+    for name in crossings:
+        us = np.concatenate(times[f"{name} crossing, daqp, dampers"])
+        rx = np.concatenate(relaxed[name])
+        paths[name] = {"relaxed_share": float(rx.mean()),
+                       "relaxed_us": float(np.median(us[rx])) if rx.any() else math.nan,
+                       "unrelaxed_us": float(np.median(us[~rx])) if not rx.all() else math.nan}
     med = {k: float(np.median(np.concatenate(v))) for k, v in times.items()}
     p90 = {k: float(np.percentile(np.concatenate(v), 90)) for k, v in times.items()}
     ratio = med["ball catch, daqp, dampers"] / med["ball catch, daqp, no collision"]
@@ -662,6 +676,7 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
             "collision_ratio_proxsuite": ratio_px,
             "baxter_cross_us": med["baxter crossing, daqp, dampers"],
             "talos_cross_us": med["talos crossing, daqp, dampers"],
+            "crossing_paths": paths,
             "targets": {"collision_ratio": 2.0, "collision_ratio_proxsuite": 1.5,
                         "baxter_cross_us": 15.0, "talos_cross_us": 30.0}}
 
@@ -683,8 +698,8 @@ def run_collision_scaling(warmup: int = 200) -> dict:
     tasks["talos+torso"] = crossing_setup("talos", torso="auto")
     robots, by_rows = {}, {}
     for name, s in tasks.items():
-        off, _ = timed_steps(s, replace(s.config, collision=False, solver="daqp"))
-        ns, rows = timed_steps(s, replace(s.config, collision=True, solver="daqp"))
+        off, _, _ = timed_steps(s, replace(s.config, collision=False, solver="daqp"))
+        ns, rows, _ = timed_steps(s, replace(s.config, collision=True, solver="daqp"))
         ns, rows, off = ns[warmup:] / 1e3, rows[warmup:], off[warmup:] / 1e3
         cm = checked_pairs_model(s.robot, s.config.collision_ignore, s.q0)
         robots[name] = {"joints": s.robot.n, "pairs": 0 if cm is None else len(cm.index),
@@ -713,6 +728,10 @@ def format_collision_targets(res: dict) -> str:
         f"(<= {g['collision_ratio_proxsuite']:g}x); Baxter crossing {t['baxter_cross_us']:.1f}"
         f" us (<= {g['baxter_cross_us']:g}); Talos crossing {t['talos_cross_us']:.1f} us "
         f"(<= {g['talos_cross_us']:g})")
+    for name, c in t.get("crossing_paths", {}).items():
+        lines.append(f"{name} crossing: {100 * c['relaxed_share']:.0f} % of the steps relaxed "
+                     f"(median {c['relaxed_us']:.1f} us: two QPs), the others' median "
+                     f"{c['unrelaxed_us']:.1f} us")
     sc = res.get("scaling")
     if sc:
         lines += ["", f"{'robot':12s}{'joints':>7s}{'pairs':>7s}{'no coll.':>10s}"
