@@ -112,7 +112,7 @@ class Command:
     """A command to publish: ``qd`` (n,) [rad/s] in the command's joint order (a buffer reused
     by the next call: send or copy it), ``stamp_ns`` the robot time [ns] it is for (a step's:
     its joint state's stamp), ``cause``: ``"step"``, ``"resend"`` (a step's command again, for
-its joint state sent again) or the safe stop's cause."""
+    its joint state sent again) or the safe stop's cause."""
 
     qd: np.ndarray
     stamp_ns: int
