@@ -121,10 +121,15 @@ def test_each_fault_brakes_is_counted_and_stepping_resumes(ball):
     # an older stamp, the same stamp with other positions: out of order
     assert live.joint_state(STAMP0 + 50 * MS, bot.names, bot.state(), [],
                             103 * MS).cause == "out_of_order"
-    assert live.joint_state(STAMP0 + 101 * MS, bot.names, bot.state(bot.q + 1e-9), [],
-                            103 * MS).cause == "out_of_order"
-    # ... and again after those safe stops: nothing, the last stop's command stands
-    assert live.joint_state(STAMP0 + 101 * MS, bot.names, bot.state(), [], 103 * MS) is None
+    stop = live.joint_state(STAMP0 + 101 * MS, bot.names, bot.state(bot.q + 1e-9), [],
+                            103 * MS)
+    assert stop.cause == "out_of_order"
+    stop_qd = stop.qd.copy()
+    # ... and again after those safe stops: the last command (the stop's) with its stamp, so
+    # that a robot waiting for that state's answer gets one
+    again = live.joint_state(STAMP0 + 101 * MS, bot.names, bot.state(), [], 103 * MS)
+    assert again.cause == "resend" and again.stamp_ns == STAMP0 + 101 * MS
+    assert np.array_equal(again.qd, stop_qd) and not np.array_equal(stop_qd, qd)
     assert c.repeated == 2
     # a stamp 40 years on: the controller rejects the step (t beyond its range), a brake
     assert live.joint_state(STAMP0 + 40 * 365 * 86400 * 10**9, bot.names, bot.state(), [],

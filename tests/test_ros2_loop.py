@@ -165,12 +165,14 @@ class Robot:
             self.ws.wait(100_000_000)
 
 
-def test_a_state_sent_again_gets_its_command_again():
+def test_a_state_sent_again_gets_the_last_command_again():
     """The robot's copy of a command can be lost (best-effort readers): the robot writes the
-    state again, and `mgddf serve` answers with the same command and stamp, without a second
-    step. (Before, it sent nothing, and the lock-step waited until --ros-wait.)"""
+    state again, and `mgddf serve` answers it with the last command it sent, stamped as that
+    state, without a second step: the step's command when it comes at once, the safe stop's
+    after the stale brakes of a pause (before, nothing came, and a robot waiting for that
+    state's answer -- `mgddf sim --ros` -- waited until --ros-wait)."""
     d = _domain()
-    serve = _mgddf("serve", "--domain-id", str(d), "--timeout", "600", "--json")
+    serve = _mgddf("serve", "--domain-id", str(d), "--json")  # the 50 ms stale timeout
     try:
         bot = Robot(d)
         from mgddf_pin.model.robot import load_humanoid
@@ -180,14 +182,18 @@ def test_a_state_sent_again_gets_its_command_again():
         s0 = 2_000 * 10**9
         for k in range(3):
             bot.send(s0 + k * 10**6, names, pos + 1e-3 * k)
-        first = [data for ts, data in bot.received if ts == s0 + 2 * 10**6]
-        bot.send(s0 + 2 * 10**6, names, pos + 2e-3)  # the last state again: waits for its answer
-        again = [data for ts, data in bot.received if ts == s0 + 2 * 10**6]
-        assert len(again) > len(first) and all(np.array_equal(a, first[0]) for a in again)
+        last = s0 + 2 * 10**6
+        for pause in (0.0, 0.3):  # 0.3 s: stale brakes, one per period, before the resend
+            time.sleep(pause)
+            start = len(bot.received)
+            bot.send(last, names, pos + 2e-3)  # the last state again: waits for its answer
+            got = bot.received
+            i = next(j for j in range(len(got) - 1, start - 1, -1) if got[j][0] == last)
+            assert i > 0 and np.array_equal(got[i][1], got[i - 1][1])  # the last one sent
     finally:
         out, _ = _stop(serve)
     c = json.loads(out)
-    assert c["steps"] == 3 and c["brakes"] == 0 and c["repeated"] >= 1
+    assert c["steps"] == 3 and c["repeated"] >= 2 and c["stale"] >= 1
 
 
 def test_the_simulation_writes_an_unanswered_state_again(tmp_path):

@@ -16,8 +16,8 @@ enough that the controller's time never goes back. The first good state starts t
 ``not_started``).
 
 **The safe stop.** A joint state that is *out of order* (stamp not after the last good one;
-the last good state itself again, same stamp and positions, is a resend: its step's command is
-written again, unless a safe stop came after it, whose command then stands),
+the last good state itself again, same stamp and positions, is a resend: the last command sent
+is written again with that stamp, its step's or a safe stop's sent since),
 *incomplete* (a controlled joint missing or named twice, positions not one per name, a stamp
 that is not a time, bytes that do not decode) or *NaN* (a controlled joint's position not
 finite), a step the controller *rejects* (:class:`.StepInputError`, or any other
@@ -80,8 +80,8 @@ Play = Callable[[np.ndarray], tuple[HandPath, OrientationPath | None]]
 @dataclass
 class LiveCounters:
     """Counts since the start: ``states`` received, ``repeated`` (the last good state again,
-    same stamp and positions: a resend, answered by its step's command again unless a safe
-    stop came since; not stepped), ``steps`` (commands from a step),
+    same stamp and positions: a resend, answered by the last command again with its stamp;
+    not stepped), ``steps`` (commands from a step),
     ``brakes`` (commands from the safe stop), the safe stops' causes (``stale``: episodes of no
     joint state for ``timeout``, each braked once per period; ``out_of_order``, ``incomplete``,
     ``nan``: states; ``rejected``: steps the controller refused), ``shutdown``: the commands
@@ -111,8 +111,8 @@ class LiveCounters:
 class Command:
     """A command to publish: ``qd`` (n,) [rad/s] in the command's joint order (a buffer reused
     by the next call: send or copy it), ``stamp_ns`` the robot time [ns] it is for (a step's:
-    its joint state's stamp), ``cause``: ``"step"``, ``"resend"`` (a step's command again, for
-    its joint state sent again) or the safe stop's cause."""
+    its joint state's stamp), ``cause``: ``"step"``, ``"resend"`` (the last command again, for
+    the last good joint state sent again) or the safe stop's cause."""
 
     qd: np.ndarray
     stamp_ns: int
@@ -166,7 +166,6 @@ class LiveController:
         self._offset = self._t = self._t_good = 0.0
         self._now_msg = self._now_good = self._next_brake = 0
         self._stale = False
-        self._resendable = False  # the last command was the last good state's step's
         self._q_hat, self._qd, self._cmd = np.zeros(n), np.zeros(n), np.zeros(n)
         self._q_good = np.full(n, np.nan)  # the last good state's posture
         self.step_ns = 0  # the last Controller.step's duration [ns]
@@ -199,8 +198,8 @@ class LiveController:
                 bad = [self.joint_names[i] for i in np.flatnonzero(~np.isfinite(q))]
                 self.note(f"a joint state has non-finite positions for {bad}")
             elif self.started and stamp_ns == self._stamp_good and np.array_equal(q, self._q_good):
-                c.repeated += 1  # the last good state again (a resend): its command again
-                return Command(self._cmd, stamp_ns, "resend") if self._resendable else None
+                c.repeated += 1  # the last good state again (a resend): the last command
+                return Command(self._cmd, stamp_ns, "resend")  # again, with its stamp
             elif self.started and stamp_ns <= self._stamp_good:
                 cause = "out_of_order"
                 self.note("a joint state's stamp is not after the last good one (out of "
@@ -447,7 +446,6 @@ class LiveController:
 
     def _brake(self, now_ns: int, cause: str) -> Command | None:
         """The safe stop at ``t_b`` from ``q_hat`` (module doc)."""
-        self._resendable = False  # a state wanting a stop: no step's command again after it
         t_b = max(self._t, self._t_good + (now_ns - self._now_good) / 1e9)
         self._q_hat += self._qd * (t_b - self._t)  # the last command, held until now
         try:
@@ -462,7 +460,6 @@ class LiveController:
         return self._command(stamp, cause)
 
     def _command(self, stamp_ns: int, cause: str) -> Command:
-        self._resendable = cause == "step"
         np.take(self._qd, self._perm, out=self._cmd)
         return Command(self._cmd, stamp_ns, cause)
 

@@ -13,7 +13,7 @@ record) with :class:`DdsCommands` as its command source. Each control period ``k
    timestamp is that stamp (:mod:`~mgddf_pin.loops.ros2.node` writes each step's command so).
    The state is written again every ``RESEND_S`` until its command comes (both sides read best
    effort: a sample lost on the way would otherwise hold the lock-step until ``wait``), and
-   ``mgddf serve`` answers a state it gets twice with its command again; such a second answer
+   ``mgddf serve`` answers a state it gets twice with its last command; such a second answer
    (to this state or the one before) is counted in ``repeats``, any other command (a safe stop) in
    ``unmatched``, and neither is applied;
 3. the command (in ``command_joints`` order) goes to the actuators as in the in-process loop
