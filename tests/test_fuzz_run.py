@@ -28,9 +28,10 @@ Design:
   ``HANG_S`` of wall time (only to stop a runaway case; a loaded machine does not trip it),
   under an address-space limit (so a giant allocation is a MemoryError here, not the
   machine's OOM killer), and with ``Controller.step`` wrapped in a CPU timer that aborts the
-  run at the first step costlier than ``STEP_MAX_S``; such a case is run again, up to
-  ``RUNS`` times (the same steps: a neighbour on a shared host slows a thread's own CPU time
-  too), and fails when no run is free of such a step.
+  run at the first step costlier than ``STEP_MAX_S``; such a case, or one over its CPU
+  bound, is run again, up to ``RUNS`` times (the same steps: a neighbour on a shared host
+  slows a thread's own CPU time too), and fails when no run is free of such a step or within
+  its bound (``run_measured``).
 """
 
 from __future__ import annotations
@@ -64,9 +65,10 @@ from mgddf_pin.step import controller as controller_module
 BASE_S = 1.0  # fixed cost of a case: argument and file checks, URDF, start search, reach check
 PER_STEP_S = 0.02  # CPU time allowed per planned step, on average
 STEP_MAX_S = 0.02  # no single control step may cost more CPU time (issue 26: bounded work)
-# a case with a step over STEP_MAX_S is run again, up to RUNS times, and passes if one run has
-# none: a shared host slows a thread's own work too (cores and caches shared with its
-# neighbours: a step at LVI's iteration cap measured 13-22 ms within an hour on one VM)
+# a case with a step over STEP_MAX_S or over its CPU bound is run again, up to RUNS times, and
+# passes if one run is within both: a shared host slows a thread's own work too (cores and
+# caches shared with its neighbours: a step at LVI's iteration cap measured 13-22 ms within an
+# hour on one VM; a 10-step case's 1.0 s bound measured 1.28 s beside two busy processes)
 RUNS = 3
 HANG_FACTOR, HANG_S = 10.0, 60.0  # the wall-clock watchdog: a hang, not a slow machine
 AS_HEADROOM = 3 << 30  # address space a case may add (bytes)
@@ -230,6 +232,50 @@ def run_cli(argv: list[str], capsys, monkeypatch, bound_s: float) -> Outcome:
 OUTCOMES: Counter[str] = Counter()  # of the cases that passed: how many ran, how many refused
 
 
+def cpu_limit(o: Outcome) -> float | None:
+    """The CPU time [s] outcome ``o`` may take: ``BASE_S + PER_STEP_S`` per step run (exit 0
+    with its JSON summary's ``steps``), ``BASE_S`` (exit 2); None for any other outcome (the
+    checks fail it on its own count)."""
+    if o.error is not None:
+        return None
+    if o.code == 2:
+        return BASE_S
+    if o.code == 0:
+        steps = _steps(o)
+        return BASE_S + PER_STEP_S * steps if isinstance(steps, int) else None
+    return None
+
+
+def run_measured(argv: list[str], capsys, monkeypatch, bound_s: float) -> Outcome:
+    """:func:`run_cli`, run again (up to ``RUNS`` times) while a step is over ``STEP_MAX_S``
+    or the run is over its :func:`cpu_limit`: a neighbour on a shared host slows a thread's
+    own CPU time too, and the same case runs the same steps (the repeats' exit code and step
+    count are asserted equal). The outcome of the fastest run without a slow step, else the
+    last."""
+    best = o = None
+    for _ in range(RUNS):
+        o = run_cli(argv, capsys, monkeypatch, bound_s)
+        if isinstance(o.error, SlowStep):
+            continue
+        if best is not None:
+            assert (o.code, _steps(o)) == (best.code, _steps(best)), (
+                f"mgddf {' '.join(argv)}: a second run gave another result")
+        if best is None or o.seconds < best.seconds:
+            best = o
+        limit = cpu_limit(best)
+        if limit is None or best.seconds <= limit:
+            break
+    return best if best is not None else o
+
+
+def _steps(o: Outcome) -> int | None:
+    """The ``steps`` of an exit-0 outcome's JSON summary (None otherwise)."""
+    try:
+        return json.loads(o.out.strip().splitlines()[0]).get("steps")
+    except (ValueError, IndexError, AttributeError):
+        return None
+
+
 def check(case: Case, capsys, monkeypatch, tmp_path: Path) -> dict | None:
     """Run ``case`` and assert the contract of the module doc; the JSON summary if exit 0."""
     task_path = tmp_path / "task.toml"
@@ -240,11 +286,7 @@ def check(case: Case, capsys, monkeypatch, tmp_path: Path) -> dict | None:
     argv = [a.replace("{task}", str(task_path)) for a in case.argv]
     planned = case.extra.get("max_steps", 500 if case.task is not None else
                              planned_steps(_flag(argv, "--duration"), _flag(argv, "--dt", "1e-3")))
-    bound = BASE_S + PER_STEP_S * planned + 0.05
-    for _ in range(RUNS):  # a slow step is measured again: the same case, the same steps
-        o = run_cli(argv, capsys, monkeypatch, bound)
-        if not isinstance(o.error, SlowStep):
-            break
+    o = run_measured(argv, capsys, monkeypatch, BASE_S + PER_STEP_S * planned + 0.05)
     what = case.describe(task_path)
     if o.error is not None:
         first = "\n".join(o.tb.strip().splitlines()[-6:])
@@ -716,7 +758,7 @@ def test_issue_case(name, capsys, monkeypatch, tmp_path):
 @pytest.mark.parametrize("name", list(MEMORY_CASES))
 def test_record_too_big_is_refused(name, capsys, monkeypatch, tmp_path):
     argv = MEMORY_CASES[name]
-    o = run_cli(argv, capsys, monkeypatch, BASE_S)
+    o = run_measured(argv, capsys, monkeypatch, BASE_S)
     what = "mgddf " + " ".join(argv)
     assert o.error is None, f"{type(o.error).__name__}:\n{what}\n{o.tb}"
     lines = o.err.splitlines()
