@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -213,7 +214,9 @@ def test_the_simulation_writes_an_unanswered_state_again(tmp_path):
     robot = _mgddf("sim", "--ros", "--ros-wait", str(HANG), "--duration", "0.02", "--out",
                    str(out), "--json", "--domain-id", str(d))
     zero = m.Float64MultiArray(data=np.zeros(n))
-    stamps: list[int] = []
+    stamps: list[int] = []  # the states, in order (a state written again: a copy)
+    copies: Counter[int] = Counter()
+    answers = 0
     try:
         end = time.monotonic() + HANG
         while robot.poll() is None:
@@ -222,22 +225,29 @@ def test_the_simulation_writes_an_unanswered_state_again(tmp_path):
                 if not s.sample_info.valid_data:
                     continue
                 stamp = dds.stamp_ns(s.header)
-                stamps.append(stamp)
-                if len(stamps) == 6:
-                    continue  # the 6th state's first copy: "lost"
+                copies[stamp] += 1
+                if copies[stamp] == 1:
+                    stamps.append(stamp)
+                    if len(stamps) == 6:
+                        continue  # the 6th state's first copy: "lost"
                 cmd.write(zero, timestamp=stamp)
-                if len(stamps) == 9:
+                answers += 1
+                if len(stamps) == 9 and copies[stamp] == 1:
                     cmd.write(zero, timestamp=stamp)  # answered twice
+                    answers += 1
             ws.wait(100_000_000)
         sim_out, sim_err = robot.communicate(timeout=HANG)
     finally:
         if robot.poll() is None:
             robot.kill()
     assert robot.returncode == 0, sim_err
-    assert json.loads(sim_out)["steps"] == 20
-    assert stamps[5] == stamps[6] and len(set(stamps)) == 20  # the 6th written again
+    assert json.loads(sim_out)["steps"] == 20 == len(stamps)
+    assert copies[stamps[5]] >= 2  # the 6th written again
     ros2 = Trajectory.load(out).meta["ros2"]
-    assert ros2["resent"] >= 1 and ros2["repeats"] == 1 and ros2["unmatched"] == 0
+    # an answer beyond one a state (the 9th's second; any to a copy written again while this
+    # loop was slow) is a repeat, not applied (fewer repeats only if a sample was lost)
+    assert ros2["resent"] >= 1 and 1 <= ros2["repeats"] <= answers - 20
+    assert ros2["unmatched"] == 0
 
 
 def test_faults_over_dds_brake_are_counted_and_stepping_resumes():
