@@ -607,12 +607,9 @@ def test_fused_row_limits_give_the_interpreted_commands(setup, solver, collision
         assert fused.obstacle_limit.active_steps > 0
 
 
-@pytest.mark.parametrize("name", ["baxter", "talos"])
-def test_fused_collision_rows_on_a_crossing(name):
-    """The hands driven through each other (``mgddf bench``'s crossing, coal's meshes): the
-    kernel's rows, its verify of the commands at ``q + dt qd`` (the compiled kinematics and
-    distances), the commands it leaves to ``_accept`` (a verify that fails: CHECK), its
-    relaxed steps, all bit for bit the interpreted step's."""
+def _crossing_pair(name: str):
+    """``mgddf bench``'s crossing of preset ``name`` with the dampers (DAQP), fused and
+    interpreted: ``(setup, fused, plain, dt, t, P, V)``, the path sampled at the steps' times."""
     from dataclasses import replace
 
     from mgddf_pin.commands.bench import crossing_setup
@@ -624,11 +621,19 @@ def test_fused_collision_rows_on_a_crossing(name):
         ctrl = Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration)
         ctrl.reset(s.q0)
         made.append(ctrl)
-    fused, plain = made
-    dt = fused.config.dt
-    K = int(round(s.duration / dt))
-    t = np.arange(K) * dt
+    dt = made[0].config.dt
+    t = np.arange(int(round(s.duration / dt))) * dt
     P, V = s.path.sample(t)
+    return s, made[0], made[1], dt, t, P, V
+
+
+@pytest.mark.parametrize("name", ["baxter", "talos"])
+def test_fused_collision_rows_on_a_crossing(name):
+    """The hands driven through each other (``mgddf bench``'s crossing, coal's meshes): the
+    kernel's rows, its verify of the commands at ``q + dt qd`` (the compiled kinematics and
+    distances), the commands it leaves to ``_accept`` (a verify that fails: CHECK), its
+    relaxed steps, all bit for bit the interpreted step's."""
+    s, fused, plain, dt, t, P, V = _crossing_pair(name)
     codes: list[int] = []
 
     def after_step(k: int) -> None:
@@ -651,25 +656,12 @@ def test_verify_taking_damper_rows_on_a_crossing(monkeypatch):
     must take a damper row (its pair's own, else the farthest pair's). Such a row is masked
     until the next write, so no pair's next-distance prediction (its slip) is read from a
     corrective row; the fused and interpreted steps still agree bit for bit."""
-    from dataclasses import replace
-
-    from mgddf_pin.commands.bench import crossing_setup
     from mgddf_pin.step.limits import collision
 
     monkeypatch.setattr(collision, "VERIFY_ROWS", 0)
-    s = crossing_setup("baxter")
-    made = []
-    for compiled in (True, False):
-        cfg = replace(s.config, solver="daqp", collision=True, compiled=compiled)
-        ctrl = Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration)
-        ctrl.reset(s.q0)
-        made.append(ctrl)
-    fused, plain = made
+    s, fused, plain, dt, t, P, V = _crossing_pair("baxter")
+    made = [fused, plain]
     assert fused.collision.rows == fused.collision.main_rows  # none kept for verify
-    dt = fused.config.dt
-    K = int(round(s.duration / dt))
-    t = np.arange(K) * dt
-    P, V = s.path.sample(t)
     taken = {"steps": 0, "own": 0}
 
     def after_step(k: int) -> None:
