@@ -45,6 +45,10 @@ def _run(capsys, argv: list[str]) -> dict:
     return out
 
 
+# the costly module fixtures, each built on one xdist worker (conftest.py)
+ONE_WORKER_FIXTURES = ('hands_cross_runs',)
+
+
 @pytest.fixture(scope="module")
 def hands_cross_runs():
     """``mgddf run robots/hands_cross.toml --json`` without and with ``--collision``."""

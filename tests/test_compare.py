@@ -23,6 +23,10 @@ RUN_KEYS = {"robot", "method", "scheme", "steps", "max_limit_excess_deg", "max_b
 TIMING = {"median_step_us", "p99_step_us", "max_step_us"}  # wall time: differs run to run
 
 
+# the costly module fixtures, each built on one xdist worker (conftest.py)
+ONE_WORKER_FIXTURES = ('study', 'reference')
+
+
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     """One small study through the CLI: group (2, 2), three methods, 2 s, figures on."""

@@ -30,6 +30,10 @@ TYPES = {"/joint_states": "sensor_msgs/msg/JointState",
 LOCKED = ["torso_yaw", "head_yaw"]      # the embedded humanoid's joints off the arms
 
 
+# the costly module fixtures, each built on one xdist worker (conftest.py)
+ONE_WORKER_FIXTURES = ('run',)
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory) -> tuple[object, Trajectory, Path]:
     """(robot, trajectory, its .npz) of a real short run."""

@@ -8,14 +8,12 @@ the runs are the embedded humanoid's ball catch (18 s) and the Baxter / Talos pr
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
+from browser import changed, needs_chromium, screenshot
 
 from mgddf_pin import Controller
 from mgddf_pin.commands.cli import main
@@ -36,10 +34,6 @@ from mgddf_pin.step.tasks.orientation import (
 from mgddf_pin.step.tasks.relative import relative_pose
 
 needs_erd = pytest.mark.skipif(erd.prefix() is None, reason="example-robot-data not installed")
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-needs_chromium = pytest.mark.skipif(
-    CHROMIUM is None and not os.environ.get("CI"),
-    reason="chromium is not on PATH (apt-get install -y chromium)")
 
 
 def poses(robot, q):
@@ -54,6 +48,10 @@ def bound_rows(task, robot, q):
     robot.kinematics(q)
     task.write(0.0, q)
     return A, b
+
+
+# the costly module fixtures, each built on one xdist worker (conftest.py)
+ONE_WORKER_FIXTURES = ('ball_catch_runs', 'axes_run')
 
 
 @pytest.fixture(scope="module")
@@ -418,23 +416,8 @@ def test_scene_has_hand_axes_at_the_recorded_placements(axes_run, axes_page):
 
 @needs_chromium
 def test_page_draws_hand_axes_that_move(axes_page, tmp_path):
-    from PIL import Image
-
     def shot(query: str, name: str) -> np.ndarray:
-        out = tmp_path / f"{name}.png"
-        profile = tmp_path / f"{name}.profile"
-        cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
-               "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-               "--disable-background-networking", "--disable-component-update",
-               "--no-first-run", f"--user-data-dir={profile}", f"--screenshot={out}",
-               "--window-size=800,600", "--virtual-time-budget=5000",
-               f"{axes_page.resolve().as_uri()}?{query}"]
-        subprocess.run(cmd, check=True, capture_output=True, timeout=60)
-        shutil.rmtree(profile, ignore_errors=True)
-        return np.asarray(Image.open(out).convert("RGB"), dtype=np.int16)
-
-    def changed(a, b):
-        return int(np.count_nonzero(np.abs(a - b).max(axis=2) > 30))
+        return screenshot(axes_page, tmp_path / f"{name}.png", query)
 
     others = "robot,ball,paths,limits"
     axes0 = shot(f"t=0.1&gui=0&hide={others}", "a0")

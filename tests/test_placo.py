@@ -27,6 +27,10 @@ TRACKING_BOUND_M = 1e-6
 PATH_REACH_M = 0.06 * np.sqrt(2)  # the hands' farthest point from the start (up + left)
 
 
+# the costly module fixtures, each built on one xdist worker (conftest.py)
+ONE_WORKER_FIXTURES = ('placo_run',)
+
+
 @pytest.fixture(scope="module")
 def placo_python() -> str:
     try:

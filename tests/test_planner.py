@@ -31,6 +31,10 @@ def check_invariants(traj: Trajectory, tol: float = 1e-9) -> None:
     assert (traj.qd >= traj.qd_lower - 1e-12).all() and (traj.qd <= traj.qd_upper + 1e-12).all()
 
 
+# the costly module fixtures, each built on one xdist worker (conftest.py)
+ONE_WORKER_FIXTURES = ('default_runs',)
+
+
 @pytest.fixture(scope="module")
 def default_runs(humanoid_robot):
     return {method: plan(humanoid_robot, PlannerConfig(BoundParams(method)))

@@ -10,6 +10,7 @@ from functools import cache
 from pathlib import Path
 
 import pytest
+from browser import changed, needs_chromium, screenshot
 
 from mgddf_pin.commands.cli import main
 from mgddf_pin.io.taskfile import load_task, override_trajectory
@@ -81,15 +82,10 @@ def test_export_writes_obstacle_markers(tmp_path):
     assert abs(z[0.0] - 1.1) < 1e-9 and abs(z[8.0] - 0.6) < 1e-9 and abs(z[12.0] + 0.4) < 1e-9
 
 
+@needs_chromium
 def test_replay_page_draws_the_moving_obstacle(tmp_path):
     """The obstacle's node is on the page and moves: with everything but the obstacles hidden,
     the frames at 7.9 s and 8.6 s differ, and hiding the obstacles leaves an empty scene."""
-    import shutil
-
-    from test_viz import changed, screenshot
-
-    if shutil.which("chromium") is None and shutil.which("chromium-browser") is None:
-        pytest.skip("chromium is not on PATH")
     rec = _moving_record(str(tmp_path))
     page = tmp_path / "moving.html"
     assert main(["replay", str(rec), "--html", str(page)]) == 0

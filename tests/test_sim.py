@@ -25,6 +25,10 @@ def short_task():
     return task
 
 
+# the costly module fixtures, each built on one xdist worker (conftest.py)
+ONE_WORKER_FIXTURES = ('clean_run',)
+
+
 @pytest.fixture(scope="module")
 def clean_run() -> sim.SimRun:
     return sim.simulate(short_task())

@@ -36,6 +36,10 @@ REACH = ROBOTS_DIR / "talos_reach.toml"
 TORSO = ["torso_1_joint", "torso_2_joint"]
 
 
+# the costly module fixtures, each built on one xdist worker (conftest.py)
+ONE_WORKER_FIXTURES = ('reach_runs',)
+
+
 @pytest.fixture(scope="module")
 def talos():
     return presets.load("talos", torso="auto")

@@ -12,12 +12,11 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from browser import changed, needs_chromium, screenshot
 
 from mgddf_pin.commands import replay as viz
 from mgddf_pin.commands.cli import main
@@ -28,12 +27,11 @@ from mgddf_pin.maths.hand_paths import ball_catch
 from mgddf_pin.model.robot import DualArm
 
 MAX_PAGE_BYTES = 10_000_000
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-# In CI (CI=true, where .ci/run installs chromium) a missing browser fails instead of skipping.
-needs_chromium = pytest.mark.skipif(
-    CHROMIUM is None and not os.environ.get("CI"),
-    reason="chromium is not on PATH (apt-get install -y chromium)")
 ALL_PARTS = "robot,ball,paths,limits,closest"
+
+
+# the costly module fixtures, each built on one xdist worker (conftest.py)
+ONE_WORKER_FIXTURES = ('short_run', 'talos_run', 'crossing_run')
 
 
 @pytest.fixture(scope="module")
@@ -45,27 +43,6 @@ def short_run() -> tuple[DualArm, Trajectory]:
 def short_page(short_run, tmp_path_factory) -> Path:
     robot, traj = short_run
     return viz.write_html(robot, traj, tmp_path_factory.mktemp("page") / "replay.html")
-
-
-def screenshot(page: Path, out: Path, query: str, budget_ms: int = 5000) -> np.ndarray:
-    """RGB pixels (600, 800, 3) of ``page?query`` rendered by headless Chromium after
-    ``budget_ms`` of virtual time."""
-    from PIL import Image
-
-    profile = out.with_suffix(".profile")
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-           "--enable-unsafe-swiftshader", "--disable-background-networking",
-           "--disable-component-update", "--no-first-run", f"--user-data-dir={profile}",
-           f"--screenshot={out}", "--window-size=800,600", f"--virtual-time-budget={budget_ms}",
-           f"{page.resolve().as_uri()}?{query}"]
-    subprocess.run(cmd, check=True, capture_output=True, timeout=60)
-    shutil.rmtree(profile, ignore_errors=True)
-    return np.asarray(Image.open(out).convert("RGB"), dtype=np.int16)
-
-
-def changed(a: np.ndarray, b: np.ndarray, tol: int = 30) -> int:
-    """Number of pixels whose colour differs by more than ``tol`` in some channel."""
-    return int(np.count_nonzero(np.abs(a - b).max(axis=2) > tol))
 
 
 def red(a: np.ndarray) -> int:
