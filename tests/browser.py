@@ -3,11 +3,13 @@ DevTools protocol on a pipe (``--remote-debugging-pipe``), one fresh tab per scr
 
 A ``chromium --headless --screenshot`` launch per picture cost ~3 s (the browser's start), and
 the suite takes ~20 pictures; here the browser starts once per xdist worker and a picture costs
-its page's load and render. Each picture is what ``--screenshot --window-size=800,600
---virtual-time-budget=B`` gives: a new 800 x 600 tab whose virtual time is paused while it
-loads, then runs ``B`` ms (``Emulation.setVirtualTimePolicy``, the flag's own mechanism) before
-the capture. The browser runs with the flags the environment notes give (``--no-sandbox
---disable-gpu --use-angle=swiftshader --enable-unsafe-swiftshader``, a fresh profile folder).
+its page's load and render (~1.3 s). A picture is taken as ``--screenshot --window-size=800,600
+--virtual-time-budget=B`` takes one: a new 800 x 600 tab whose virtual time is paused, the page
+navigated, then ``B`` ms of virtual time (``Emulation.setVirtualTimePolicy``, the flag's own
+mechanism; here counted from the navigation's commit) before the capture. A still frame
+(``?t=...``) is the flag's picture pixel for pixel; a playing page is a little further on.
+The browser runs with the flags the environment notes give (``--no-sandbox --disable-gpu
+--use-angle=swiftshader --enable-unsafe-swiftshader``, a fresh profile folder).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import base64
 import io
 import json
 import os
+import select
 import shutil
 import subprocess
 import tempfile
@@ -76,8 +79,6 @@ class Browser:
         return self._next_id
 
     def _read(self) -> dict:
-        import select
-
         while b"\0" not in self._buffer:
             ready, _, _ = select.select([self._from_child], [], [], REPLY_TIMEOUT_S)
             chunk = os.read(self._from_child, 1 << 20) if ready else b""
@@ -120,16 +121,26 @@ class Browser:
                        {"policy": "pauseIfNetworkFetchesPending", "budget": budget_ms}, session)
             self._wait_event("Emulation.virtualTimeBudgetExpired", session)
             data = self.call("Page.captureScreenshot", {"format": "png"}, session)["data"]
-        finally:
-            self.call("Target.closeTarget", {"targetId": target})
+        except BaseException:
+            self.close()  # a browser in an unknown state: the next picture starts a new one
+            raise
+        self.call("Target.closeTarget", {"targetId": target})
         return base64.b64decode(data)
 
+    @property
+    def alive(self) -> bool:
+        return self._proc.poll() is None and self._to_child >= 0
+
     def close(self) -> None:
+        """Kill the browser, close the pipe, remove the profile (once; again does nothing)."""
+        if self._to_child < 0:
+            return
         if self._proc.poll() is None:
             self._proc.kill()
         self._proc.wait()
         for fd in (self._to_child, self._from_child):
             os.close(fd)
+        self._to_child = self._from_child = -1
         shutil.rmtree(self._profile, ignore_errors=True)
 
 
@@ -142,7 +153,9 @@ def screenshot(page: Path, out: Path, query: str, budget_ms: int = 5000) -> np.n
     from PIL import Image
 
     global _BROWSER
-    if _BROWSER is None or _BROWSER._proc.poll() is not None:
+    if _BROWSER is None or not _BROWSER.alive:
+        if _BROWSER is not None:
+            _BROWSER.close()
         _BROWSER = Browser()
         atexit.register(_BROWSER.close)
     png = _BROWSER.screenshot(f"{page.resolve().as_uri()}?{query}", budget_ms)
