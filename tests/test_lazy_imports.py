@@ -1,6 +1,7 @@
 """What a command loads before it refuses its input: ``import mgddf_pin`` loads no numba, and
 ``mgddf`` refuses a bad record, export, sweep spec or task without loading the compiled step
-(each refusal was ~2.5 s of imports; the I/O fuzz runs 73 of them). Each check runs in a fresh
+(each refusal was ~2.5 s of imports; the I/O fuzz runs 73 of them); a bad planner parameter
+likewise. Each check runs in a fresh
 interpreter, since this one has the step loaded."""
 
 from __future__ import annotations
@@ -37,6 +38,9 @@ def test_import_mgddf_pin_loads_no_compiled_code(tmp_path):
     ["run", "missing.toml"],
     ["run", "--robot", "no_such_robot"],
     ["run", "--out", "/nonexistent/dir/x.npz"],
+    ["run", "--scheme", "nope"],  # the planner's parameters (PlannerConfig.validate)
+    ["run", "--gain", "-1"],
+    ["run", "--dt", "0"],
 ])
 def test_a_refusal_loads_no_compiled_step(argv, tmp_path):
     code = ("import contextlib, io\nfrom mgddf_pin.commands.cli import main\n"

@@ -53,6 +53,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     task = task_from_args(args)
     config = config_from_args(args, task.planner_config())
     setup = task.setup(config)  # the task's checks, before the compiled step is loaded
+    setup.config.validate(setup.duration)  # the planner's own (again in plan_task: ~1 s sooner)
     from ..io.record import summary
     from ..loops.planner import plan_task
 
