@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import atexit
 import base64
-import io
 import json
 import os
 import select
 import shutil
 import subprocess
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -81,10 +81,12 @@ class Browser:
     def _read(self) -> dict:
         while b"\0" not in self._buffer:
             ready, _, _ = select.select([self._from_child], [], [], REPLY_TIMEOUT_S)
-            chunk = os.read(self._from_child, 1 << 20) if ready else b""
+            if not ready:
+                raise BrowserError(f"chromium did not answer in {REPLY_TIMEOUT_S:.0f} s")
+            chunk = os.read(self._from_child, 1 << 20)
             if not chunk:
-                raise BrowserError("chromium closed its DevTools pipe or did not answer in "
-                                   f"{REPLY_TIMEOUT_S:.0f} s")
+                raise BrowserError(f"chromium closed its DevTools pipe (exit code "
+                                   f"{self._proc.poll()})")
             self._buffer += chunk
         raw, self._buffer = self._buffer.split(b"\0", 1)
         return json.loads(raw)
@@ -108,10 +110,10 @@ class Browser:
     # ------------------------------------------------------------------ a picture
     def screenshot(self, url: str, budget_ms: int) -> bytes:
         """PNG bytes of ``url`` in a fresh 800 x 600 tab after ``budget_ms`` of virtual time."""
-        target = self.call("Target.createTarget", {"url": "about:blank"})["targetId"]
-        session = self.call("Target.attachToTarget",
-                            {"targetId": target, "flatten": True})["sessionId"]
         try:
+            target = self.call("Target.createTarget", {"url": "about:blank"})["targetId"]
+            session = self.call("Target.attachToTarget",
+                                {"targetId": target, "flatten": True})["sessionId"]
             self.call("Emulation.setDeviceMetricsOverride",
                       {"width": WIDTH, "height": HEIGHT, "deviceScaleFactor": 1,
                        "mobile": False}, session)
@@ -120,6 +122,7 @@ class Browser:
             self._send("Emulation.setVirtualTimePolicy",
                        {"policy": "pauseIfNetworkFetchesPending", "budget": budget_ms}, session)
             self._wait_event("Emulation.virtualTimeBudgetExpired", session)
+            self.call("Page.bringToFront", None, session)  # (a background tab draws no frame)
             data = self.call("Page.captureScreenshot", {"format": "png"}, session)["data"]
         except BaseException:
             self.close()  # a browser in an unknown state: the next picture starts a new one
@@ -158,9 +161,30 @@ def screenshot(page: Path, out: Path, query: str, budget_ms: int = 5000) -> np.n
             _BROWSER.close()
         _BROWSER = Browser()
         atexit.register(_BROWSER.close)
-    png = _BROWSER.screenshot(f"{page.resolve().as_uri()}?{query}", budget_ms)
-    out.write_bytes(png)
-    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
+    url = f"{page.resolve().as_uri()}?{query}"
+    try:
+        out.write_bytes(_BROWSER.screenshot(url, budget_ms))
+    except BrowserError as exc:  # (closed by screenshot: the next picture starts a new one)
+        # once seen beside two busy processes: a capture that did not answer in 60 s. The
+        # picture is taken again the flag's way, a browser of its own, and the test says so
+        warnings.warn(f"the DevTools picture of {page.name}?{query} failed ({exc}); taken "
+                      f"again by a chromium --screenshot launch", stacklevel=2)
+        _launch_screenshot(url, out, budget_ms)
+    return np.asarray(Image.open(out).convert("RGB"), dtype=np.int16)
+
+
+def _launch_screenshot(url: str, out: Path, budget_ms: int) -> None:
+    """``url`` as a PNG at ``out`` by one ``chromium --headless --screenshot`` launch."""
+    profile = tempfile.mkdtemp(prefix="mgddf-chromium-")
+    try:
+        subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
+                        "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                        "--disable-background-networking", "--disable-component-update",
+                        "--no-first-run", f"--user-data-dir={profile}", f"--screenshot={out}",
+                        f"--window-size={WIDTH},{HEIGHT}", f"--virtual-time-budget={budget_ms}",
+                        url], check=True, capture_output=True, timeout=120)
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)
 
 
 def changed(a: np.ndarray, b: np.ndarray, tol: int = 30) -> int:
