@@ -46,7 +46,7 @@ def _run(capsys, argv: list[str]) -> dict:
 
 
 # the costly module fixtures, each built on one xdist worker (conftest.py)
-ONE_WORKER_FIXTURES = ('hands_cross_runs',)
+ONE_WORKER_FIXTURES = ("hands_cross_runs",)
 
 
 @pytest.fixture(scope="module")

@@ -24,7 +24,7 @@ TIMING = {"median_step_us", "p99_step_us", "max_step_us"}  # wall time: differs 
 
 
 # the costly module fixtures, each built on one xdist worker (conftest.py)
-ONE_WORKER_FIXTURES = ('study', 'reference')
+ONE_WORKER_FIXTURES = ("study", "reference")
 
 
 @pytest.fixture(scope="module")

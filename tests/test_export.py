@@ -31,7 +31,7 @@ LOCKED = ["torso_yaw", "head_yaw"]      # the embedded humanoid's joints off the
 
 
 # the costly module fixtures, each built on one xdist worker (conftest.py)
-ONE_WORKER_FIXTURES = ('run',)
+ONE_WORKER_FIXTURES = ("run",)
 
 
 @pytest.fixture(scope="module")

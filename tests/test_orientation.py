@@ -51,7 +51,7 @@ def bound_rows(task, robot, q):
 
 
 # the costly module fixtures, each built on one xdist worker (conftest.py)
-ONE_WORKER_FIXTURES = ('ball_catch_runs', 'axes_run')
+ONE_WORKER_FIXTURES = ("ball_catch_runs", "axes_run")
 
 
 @pytest.fixture(scope="module")

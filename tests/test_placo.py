@@ -28,7 +28,7 @@ PATH_REACH_M = 0.06 * np.sqrt(2)  # the hands' farthest point from the start (up
 
 
 # the costly module fixtures, each built on one xdist worker (conftest.py)
-ONE_WORKER_FIXTURES = ('placo_run',)
+ONE_WORKER_FIXTURES = ("placo_run",)
 
 
 @pytest.fixture(scope="module")

@@ -32,7 +32,7 @@ def check_invariants(traj: Trajectory, tol: float = 1e-9) -> None:
 
 
 # the costly module fixtures, each built on one xdist worker (conftest.py)
-ONE_WORKER_FIXTURES = ('default_runs',)
+ONE_WORKER_FIXTURES = ("default_runs",)
 
 
 @pytest.fixture(scope="module")

@@ -26,7 +26,7 @@ def short_task():
 
 
 # the costly module fixtures, each built on one xdist worker (conftest.py)
-ONE_WORKER_FIXTURES = ('clean_run',)
+ONE_WORKER_FIXTURES = ("clean_run",)
 
 
 @pytest.fixture(scope="module")

@@ -37,7 +37,7 @@ TORSO = ["torso_1_joint", "torso_2_joint"]
 
 
 # the costly module fixtures, each built on one xdist worker (conftest.py)
-ONE_WORKER_FIXTURES = ('reach_runs',)
+ONE_WORKER_FIXTURES = ("reach_runs",)
 
 
 @pytest.fixture(scope="module")

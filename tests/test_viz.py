@@ -31,7 +31,7 @@ ALL_PARTS = "robot,ball,paths,limits,closest"
 
 
 # the costly module fixtures, each built on one xdist worker (conftest.py)
-ONE_WORKER_FIXTURES = ('short_run', 'talos_run', 'crossing_run')
+ONE_WORKER_FIXTURES = ("short_run", "talos_run", "crossing_run")
 
 
 @pytest.fixture(scope="module")
