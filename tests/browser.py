@@ -34,6 +34,10 @@ needs_chromium = pytest.mark.skipif(
     CHROMIUM is None and not os.environ.get("CI"),
     reason="chromium is not on PATH (apt-get install -y chromium)")
 WIDTH, HEIGHT = 800, 600
+# both ways of taking a picture (a DevTools tab, a --screenshot launch) start Chromium so
+FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+         "--enable-unsafe-swiftshader", "--disable-background-networking",
+         "--disable-component-update", "--no-first-run", f"--window-size={WIDTH},{HEIGHT}")
 REPLY_TIMEOUT_S = 60.0  # a page that never renders fails the test, it does not hang it
 
 
@@ -57,10 +61,7 @@ class Browser:
             os.dup2(w, 4)
 
         self._proc = subprocess.Popen(
-            [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-             "--enable-unsafe-swiftshader", "--disable-background-networking",
-             "--disable-component-update", "--no-first-run", "--remote-debugging-pipe",
-             f"--user-data-dir={self._profile}", f"--window-size={WIDTH},{HEIGHT}",
+            [CHROMIUM, *FLAGS, "--remote-debugging-pipe", f"--user-data-dir={self._profile}",
              "about:blank"],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
             preexec_fn=as_fds_3_and_4, pass_fds=(3, 4))  # (kept open after preexec_fn)
@@ -177,12 +178,9 @@ def _launch_screenshot(url: str, out: Path, budget_ms: int) -> None:
     """``url`` as a PNG at ``out`` by one ``chromium --headless --screenshot`` launch."""
     profile = tempfile.mkdtemp(prefix="mgddf-chromium-")
     try:
-        subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
-                        "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-                        "--disable-background-networking", "--disable-component-update",
-                        "--no-first-run", f"--user-data-dir={profile}", f"--screenshot={out}",
-                        f"--window-size={WIDTH},{HEIGHT}", f"--virtual-time-budget={budget_ms}",
-                        url], check=True, capture_output=True, timeout=120)
+        subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}",
+                        f"--virtual-time-budget={budget_ms}", url],
+                       check=True, capture_output=True, timeout=120)
     finally:
         shutil.rmtree(profile, ignore_errors=True)
 

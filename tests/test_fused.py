@@ -660,12 +660,11 @@ def test_verify_taking_damper_rows_on_a_crossing(monkeypatch):
 
     monkeypatch.setattr(collision, "VERIFY_ROWS", 0)
     s, fused, plain, dt, t, P, V = _crossing_pair("baxter")
-    made = [fused, plain]
     assert fused.collision.rows == fused.collision.main_rows  # none kept for verify
     taken = {"steps": 0, "own": 0}
 
     def after_step(k: int) -> None:
-        for ctrl in made:
+        for ctrl in (fused, plain):
             lim = ctrl.collision
             if not lim._vtaken:
                 continue
