@@ -24,20 +24,6 @@ def setup(humanoid_robot):
     return humanoid_robot, q0, path, gl, gu
 
 
-def pytest_configure(config: pytest.Config) -> None:
-    """Load the compiled step once, in the process that starts the xdist workers, before they
-    start (``.ci/run`` does the same before ``pytest``).
-
-    After a fresh ``pip install`` numba's cache is empty: without this, each worker and each
-    test's ``mgddf`` subprocess compiled the kernels at the same time (~110 s of CPU each);
-    beside two busy processes the ball catch over DDS, whose two processes both compiled,
-    ran out of its 300 s. Compiled once here, everyone loads them from the cache."""
-    if hasattr(config, "workerinput"):  # an xdist worker: the controller has compiled them
-        return
-    import mgddf_pin.step.controller  # noqa: F401
-    import mgddf_pin.step.solvers.lvi  # noqa: F401
-
-
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Keep the users of a test module's costly module-scoped fixtures on one xdist worker.
 
