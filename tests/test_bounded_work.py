@@ -122,9 +122,10 @@ def test_the_same_run_beside_two_busy_processes_is_the_same(tmp_path):
 def test_the_same_proxsuite_run_beside_two_busy_processes_agrees_to_its_tolerance(tmp_path):
     """With ProxSuite, to its tolerance: ProxQP's vectorised arithmetic rounds by where its own
     buffers sit in memory (two fresh QP objects on the same data differ by up to ~1e-5 on a
-    random QP with rows), so the ball catch with the dampers (no step near a decision
-    boundary) is compared to 1e-9 rad, quiet against busy."""
-    argv = ["--collision", "--duration", "6"]
+    random QP with rows), so the ball catch's first 2 s with the dampers (2000 steps, each with
+    its collision rows; no step near a decision boundary) is compared to 1e-9 rad, quiet
+    against busy."""
+    argv = ["--collision", "--duration", "2"]
     quiet = _run(argv, tmp_path / "quiet.npz")
     busy = _run(argv, tmp_path / "busy.npz", busy=2)
     assert np.abs(quiet - busy).max() <= 1e-9

@@ -41,6 +41,9 @@ def test_import_mgddf_pin_loads_no_compiled_code(tmp_path):
     ["run", "--scheme", "nope"],  # the planner's parameters (PlannerConfig.validate)
     ["run", "--gain", "-1"],
     ["run", "--dt", "0"],
+    ["run", "--duration", "1e6"],  # 1e9 steps: over MAX_STEPS
+    ["sim", "--timestep", "1e-9"],  # the simulation's flags (loops.sim_settings)
+    ["sim", "--out", "/nonexistent/dir/x.npz"],
 ])
 def test_a_refusal_loads_no_compiled_step(argv, tmp_path):
     code = ("import contextlib, io\nfrom mgddf_pin.commands.cli import main\n"

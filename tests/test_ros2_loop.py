@@ -46,12 +46,17 @@ pytestmark = pytest.mark.xdist_group("dds")  # one worker: DDS traffic on lo, on
 
 DURATION = 3.0  # [s] the ball catch of tests/test_sim.py: the whole gesture and path
 HANG = 300  # [s] limits that only catch a hang
+WAIT = 120  # [s] `mgddf sim --ros --ros-wait`: below HANG, so that a stalled loop ends in the
+# simulation's own error (which state went unanswered), not in this test's timeout
 _DOMAINS = itertools.count()
 
 
 def _domain() -> int:
-    """A domain id for this test in this run (pid-based, so that runs side by side differ)."""
-    return 1 + (os.getpid() * 7 + next(_DOMAINS)) % 230
+    """A domain id for this test in this run (pid-based, so that runs side by side differ), in
+    [1, 101]: a domain's UDP ports are 7400 + 250 d + ..., and above d = 101 they fall in
+    Linux's ephemeral range (32768-60999), where any other process's socket can hold them
+    (ROS 2's own advice: domain ids 0-101 on Linux)."""
+    return 1 + (os.getpid() * 7 + next(_DOMAINS)) % 101
 
 
 def _env() -> dict:
@@ -93,7 +98,7 @@ def test_ball_catch_over_dds_is_the_in_process_sim(tmp_path):
     common = ["--duration", str(DURATION), "--domain-id", d, "--command-joints", order]
     serve = _mgddf("serve", "--play", "--timeout", "600", "--json", *common)
     out = tmp_path / "dds.npz"
-    robot = _mgddf("sim", "--ros", "--ros-wait", str(HANG), "--out", str(out), "--json",
+    robot = _mgddf("sim", "--ros", "--ros-wait", str(WAIT), "--out", str(out), "--json",
                    *common)
     try:
         task.trajectory.duration = DURATION
@@ -103,7 +108,7 @@ def test_ball_catch_over_dds_is_the_in_process_sim(tmp_path):
         if robot.poll() is None:
             robot.kill()
         served, banner = _stop(serve)
-    assert robot.returncode == 0, sim_err
+    assert robot.returncode == 0, f"{sim_err}\nmgddf serve: {served}\n{banner[-2000:]}"
     ref_m = ref.metrics()
     got = json.loads(sim_out)
     assert got["steps"] == ref_m["steps"] == 3000

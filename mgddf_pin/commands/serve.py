@@ -19,7 +19,8 @@ from .cliargs import add_task_args, number, task_from_args
 
 if TYPE_CHECKING:  # the simulation's types, without importing MuJoCo's module here
     from ..io.taskfile import Task
-    from ..loops.sim import Faults, SimConfig, SimRun
+    from ..loops.sim import SimRun
+    from ..loops.sim_settings import Faults, SimConfig
     from ..step.config import PlannerConfig
 
 DEFAULTS = {"joint_states": "/joint_states", "commands": "/velocity_controller/commands",

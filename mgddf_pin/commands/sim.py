@@ -12,15 +12,13 @@ import argparse
 import sys
 
 from ..exceptions import MGDDFError, ParameterError
-from ..loops.planner import plan_task
-from ..loops.sim import (
+from ..loops.sim_settings import (  # light: the flags are checked before the step is loaded
     POSITION_TOL,
     VELOCITY_TOL,
     Faults,
     Push,
     SimConfig,
     require_mujoco,
-    simulate,
 )
 
 
@@ -108,6 +106,9 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     config = config_from_args(args, task.planner_config())
     sim.validate(config.dt)
     require_mujoco()
+    from ..loops.planner import plan_task  # the compiled step, once the flags are good
+    from ..loops.sim import simulate
+
     if args.ros:  # the controller in its own process, over DDS (mgddf serve)
         from .serve import simulate_over_dds
 

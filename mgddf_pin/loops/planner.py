@@ -26,7 +26,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..checks.counts import MAX_STEPS, available_memory, check_count
+from ..checks.counts import available_memory
 from ..exceptions import ParameterError
 from ..io.record import Trajectory, relaxed_task_bits
 from ..io.taskfile import DEFAULT_TASK, Task, TaskSetup, load_task, override_trajectory
@@ -80,9 +80,10 @@ class Planner:
 
     def check(self, path: HandPath, q0: np.ndarray, duration: float | None = None,
               record_every: int = 1) -> tuple[float, int]:
-        """Every check of :meth:`run` before it plans: the parameters, the start posture, the
-        solver's name, the number of steps (at most ``MAX_STEPS``) and the record's size
-        against the memory available. Returns ``(T_d, steps)``; raises the package's errors."""
+        """Every check of :meth:`run` before it plans: the parameters and the number of steps
+        (:meth:`.PlannerConfig.validate`), the start posture, the solver's name and the
+        record's size against the memory available. Returns ``(T_d, steps)``; raises the
+        package's errors."""
         cfg, robot = self.config, self.robot
         T_d = path.duration if duration is None else float(duration)
         cfg.validate(T_d)
@@ -96,8 +97,6 @@ class Planner:
                                  self.goal_upper, robot.qd_max, cfg.dt,
                                  names=robot.joint_names, q0=q0, duration=T_d)
         make_solver(cfg.solver, **solver_options(cfg))  # an unknown name: a one-line error
-        check_count(f"the run's number of steps (duration {T_d:g} s / dt {cfg.dt:g} s)",
-                    T_d / cfg.dt, MAX_STEPS, "shorten the run or raise dt")
         K = int(round(T_d / cfg.dt))
         need, have = record_bytes(K, robot.n, record_every), available_memory()
         if need > have // 2:

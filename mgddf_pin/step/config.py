@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from ..checks.counts import MAX_STEPS, check_count
 from ..exceptions import ParameterError
 from ..maths.bounds import BoundParams, is_finite_number
 from .schemes import SCHEMES
@@ -79,11 +80,15 @@ class PlannerConfig:
     compiled: bool = True
 
     def validate(self, duration: float | None = None) -> None:
-        """Raise :class:`.ParameterError` naming the first bad parameter."""
+        """Raise :class:`.ParameterError` naming the first bad parameter; with a task time
+        ``duration`` [s], also a run shorter than one step or longer than ``MAX_STEPS``."""
         self.bounds.validate(self.dt, duration)
         if duration is not None and duration < self.dt:
             raise ParameterError(f"duration = {duration} s is shorter than one step "
                                  f"(dt = {self.dt} s); give a longer task time")
+        if duration is not None:
+            check_count(f"the run's number of steps (duration {duration:g} s / dt {self.dt:g} "
+                        f"s)", duration / self.dt, MAX_STEPS, "shorten the run or raise dt")
         if self.scheme not in SCHEMES:
             raise ParameterError(
                 f"unknown scheme {self.scheme!r}; choose one of: {', '.join(SCHEMES)}")
