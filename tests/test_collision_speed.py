@@ -435,3 +435,51 @@ def test_pairs_that_cannot_get_a_row_are_not_computed():
                     assert d[held].max() <= np.sort(d)[lim.main_rows - 1] + 1e-9
         q += dt * qd
     assert steps_skipping > 500 and checked > 50
+
+
+@pytest.mark.parametrize("name", list(ROBOTS))
+def test_nearest_pair_is_the_full_scans(name, monkeypatch):
+    """The run's collision figures (``CollisionModel._nearest``: coal on the pairs whose
+    bounding-sphere bound can hold the minimum, in increasing bound) give what coal's scan of
+    every kept pair gives, on random postures of every shipped robot: the smallest distance to
+    coal's tolerances (EPA's 1e-6 m), on a pair whose scanned distance is that minimum; on the
+    meshes' robots often with coal on under half the pairs and no scan (else the pruning did
+    nothing). The scan
+    runs on its own GeometryData (coal warm-starts each pair from its own last call)."""
+    s = _setup(name)
+    robot = s.robot
+    cm = CollisionModel(robot)
+    cm._prune = True  # the bounds' path on every robot, primitives too
+    gm, gd_scan = cm.geom_model, pin.GeometryData(cm.geom_model)
+    for req in gd_scan.distanceRequests:
+        req.gjk_tolerance = cm.geom_data.distanceRequests[0].gjk_tolerance
+    data, data_scan = robot.model.createData(), robot.model.createData()
+    calls, compute, scan = [0, 0], pin.computeDistance, pin.computeDistances
+
+    def counted(*args):  # coal on one pair
+        calls[0] += 1
+        return compute(*args)
+
+    def counted_scan(*args):  # coal on every pair
+        calls[1] += 1
+        return scan(*args)
+
+    monkeypatch.setattr(pin, "computeDistance", counted)
+    monkeypatch.setattr(pin, "computeDistances", counted_scan)
+    pruned = 0
+    for q in _postures(robot, 30, 7):
+        scan(robot.model, data_scan, gm, gd_scan, robot.configuration(q))
+        d_all = np.array([gd_scan.distanceResults[int(p)].min_distance for p in cm.index])
+        sane = d_all > -1.0
+        calls[:] = [0, 0]
+        k, res = cm._nearest(q, data)
+        if not sane.any():
+            assert k == -1 and res is None
+            continue
+        best = d_all[sane].min()
+        assert abs(res.min_distance - best) <= 2e-6, (k, res.min_distance, best)
+        i = int(np.searchsorted(cm.index, k))
+        assert cm.index[i] == k and abs(d_all[i] - best) <= 2e-6
+        pruned += calls[1] == 0 and 0 < calls[0] < len(cm.index) // 2
+    if name in ("talos", "romeo", "baxter"):  # meshes: in a third of these postures at least,
+        assert pruned >= 10, pruned  # the bounds leave half the pairs out (Baxter: 17 of 30)

@@ -244,6 +244,9 @@ DEFAULT_INFLUENCE = 0.05  # [m]
 DEFAULT_GAIN = 1.0  # [m/s]
 SAFETY_FACTOR = 2.0  # xi dt <= (d_i - d_s) / SAFETY_FACTOR
 GJK_TOLERANCE = 1e-9  # [m] coal's GJK tolerance (its default 1e-6 is a 1e-6 m noise)
+NEAREST_SLACK = 1e-5  # [m] CollisionModel._nearest: pairs whose sphere bound is this far above
+# the best distance found are not computed (far above coal's own tolerances)
+NEAREST_SCAN_SHARE = 0.25  # CollisionModel._nearest: above this share of candidate pairs, one scan
 MAX_ROWS = 24  # rows of the collision limit: dampers, braking rows and VERIFY_ROWS
 VERIFY_ROWS = 4  # rows kept free for CollisionLimit.verify's corrective rows
 VERIFY_TOL = 1e-9  # [m] a predicted distance this far under d_s is coal's noise (accepted)
@@ -444,8 +447,12 @@ class CollisionModel:
         for req in self.geom_data.distanceRequests:  # coal's 1e-6 default: 1e-6 m of noise
             req.gjk_tolerance = GJK_TOLERANCE  # (EPA keeps its 1e-6: tighter, it fails)
         self.radius = np.array([_bounding_radius(o.geometry) for o in objs])
+        self._reach_radius = self.radius + np.array([_swept(o.geometry) for o in objs])
         self.shapes, self.hull_vertices, self.hull_offsets, self.hull_neighbours = (
             _shape_table(objs, self.radius))
+        # meshes (coal's own distance, or a hull's GJK): dear enough per pair for _nearest to
+        # leave pairs out; closed forms of primitives cost less than the bounds
+        self._prune = bool(np.isin(self.shapes[:, G_KIND], (shapes.HULL, shapes.OTHER)).any())
         self.empty = G == 0 or not pairs
         self.structural: list[str] = []
         self.set_active(np.ones(len(pairs), bool))
@@ -545,22 +552,66 @@ class CollisionModel:
                 np.array(res.getNearestPoint2()), name)
 
     def _nearest(self, q: np.ndarray, data: pin.Data):
-        """``(pair index, coal result)`` of the kept pair nearest at ``q`` (all active pairs
-        in one C++ call); ``(-1, None)`` when coal's EPA failed on every pair."""
+        """``(pair index, coal result)`` of the kept pair nearest at ``q``; ``(-1, None)`` when
+        coal's EPA failed on every pair (a result of ``min_distance <= -1`` m is a failure).
+
+        What a scan of coal on every kept pair gives (the first of the smallest distances),
+        from coal on the pairs that can hold it: a pair's bounding-sphere bound ``b_p = |c_a -
+        c_b| - (r_a + s_a) - (r_b + s_b)`` (centres ``c`` at the geometries' origins, radii
+        ``CollisionModel.radius``, swept-sphere radii ``s``) is below its distance ``d_p``
+        (triangle inequality). Coal runs on the pair of the lowest bound, then on the others
+        in increasing ``b_p`` until ``b_p > best + NEAREST_SLACK``. *Claim:* a pair left out
+        has ``d_p > best``, so the minimum and its pair (the lowest index among equal
+        distances, as the scan's strict ``<``) are the scan's. *Proof:* it has ``d_p >= b_p >
+        best + NEAREST_SLACK``, and coal's result is within its tolerances (GJK 1e-9 m, EPA
+        1e-6 m) of ``d_p``, far below ``NEAREST_SLACK``. The scan itself runs, in one C++ call,
+        on a model of primitives only (their closed forms cost less than the bounds) and when
+        more than ``NEAREST_SCAN_SHARE`` of the pairs have ``b_p`` within that of the first
+        distance: calling coal pair by pair from Python would cost more. Coal warm-starts each
+        pair's GJK from its last call (``enable_cached_gjk_guess``), so a distance agrees with
+        a scan's to those tolerances, not bit for bit (``test_nearest_pair_is_the_full_scans``:
+        random postures of every shipped robot)."""
         robot, gm, gd = self.robot, self.geom_model, self.geom_data
-        k = int(pin.computeDistances(robot.model, data, gm, gd, robot.configuration(q)))
-        res = gd.distanceResults[k]
-        if not res.min_distance > -1.0:  # coal's EPA failed on it: the nearest sane pair
-            best = None
-            for p in self.index.tolist():
-                r = pin.computeDistance(gm, gd, p)
-                if r.min_distance > -1.0 and (best is None or r.min_distance < best[1]):
-                    best = (p, r.min_distance)
-            if best is None:
-                return -1, None
-            k = best[0]
-            res = pin.computeDistance(gm, gd, k)
-        return k, res
+        if not self._prune:
+            return self._scan(int(pin.computeDistances(robot.model, data, gm, gd,
+                                                       robot.configuration(q))))
+        pin.forwardKinematics(robot.model, data, robot.configuration(q))
+        pin.updateGeometryPlacements(robot.model, data, gm, gd)
+        c = np.array([m.translation for m in gd.oMg])
+        a, b = self.pairs[:, 0], self.pairs[:, 1]
+        bound = (np.linalg.norm(c[a] - c[b], axis=1) - self._reach_radius[a]
+                 - self._reach_radius[b])
+        order = np.argsort(bound, kind="stable")
+        k0 = int(self.index[order[0]])
+        r0 = pin.computeDistance(gm, gd, k0)
+        d0 = r0.min_distance
+        if d0 > -1.0 and (np.count_nonzero(bound <= d0 + NEAREST_SLACK)
+                          <= NEAREST_SCAN_SHARE * len(bound)):
+            best_d, best_k, best = d0, k0, r0
+            for i in order[1:].tolist():
+                if bound[i] > best_d + NEAREST_SLACK:
+                    break
+                k = int(self.index[i])
+                r = pin.computeDistance(gm, gd, k)
+                d = r.min_distance
+                if d > -1.0 and (d < best_d or (d == best_d and k < best_k)):
+                    best_d, best_k, best = d, k, r
+            return best_k, best
+        return self._scan(int(pin.computeDistances(gm, gd)))  # (placements done above)
+
+    def _scan(self, k: int):
+        """:meth:`_nearest` after coal's scan of every kept pair gave ``k``."""
+        gm, gd = self.geom_model, self.geom_data
+        if k < len(gd.distanceResults) and gd.distanceResults[k].min_distance > -1.0:
+            return k, gd.distanceResults[k]
+        best = None  # coal's EPA failed on the nearest: the nearest sane pair
+        for p in self.index.tolist():
+            r = pin.computeDistance(gm, gd, p)
+            if r.min_distance > -1.0 and (best is None or r.min_distance < best[1]):
+                best = (p, r.min_distance)
+        if best is None:
+            return -1, None
+        return best[0], pin.computeDistance(gm, gd, best[0])
 
     def min_distance(self, Q: np.ndarray, coarse: int = 1000,
                      window: float = 0.02, refine: int = 20) -> float:
