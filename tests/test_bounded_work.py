@@ -93,49 +93,76 @@ def test_no_step_costs_more_than_its_cap(case, monkeypatch, capsys):
                                     f"time (its best of {RUNS} runs)")
 
 
-def _run(argv: list[str], out: Path, busy: int = 0) -> np.ndarray:
-    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
-               for _ in range(busy)]
+# The runs compared quiet and under load, each a fresh `mgddf run` process.
+CROSSING = [str(ROBOTS / "hands_cross.toml"), "--collision", "--accel-max", "5", "--solver",
+            "daqp"]
+RUNS_QUIET = {
+    # the crossing with the dampers and an acceleration limit (relaxed steps, verify's
+    # re-solves, braking rows) with DAQP
+    "crossing": CROSSING,
+    # ProxSuite: the ball catch's first 2 s with the dampers (2000 steps, each with its
+    # collision rows; no step near a decision boundary)
+    "ball_catch_proxsuite": ["--collision", "--duration", "2"],
+}
+RUNS_BUSY = {
+    **RUNS_QUIET,
+    "fused": ["--duration", "0.5", "--solver", "daqp"],
+    "interpreted": ["--duration", "0.5", "--solver", "daqp", "--interpreted"],
+}
+ONE_WORKER_FIXTURES = ("runs",)
+
+
+def _start(argv: list[str], out: Path) -> tuple[subprocess.Popen, Path]:
+    return subprocess.Popen([sys.executable, "-m", "mgddf_pin.commands.cli", "run", *argv,
+                             "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True), out
+
+
+def _finish(started: dict[str, tuple[subprocess.Popen, Path]]) -> dict[str, np.ndarray]:
+    q = {}
+    for name, (proc, out) in started.items():
+        _, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, f"{name}: {err}"  # (exit 1: a hard limit was crossed)
+        with np.load(out) as z:
+            q[name] = z["q"].copy()
+    return q
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[str, dict[str, np.ndarray]]:
+    """``{"quiet": {name: q}, "busy": {name: q}}``: the ``RUNS_QUIET`` side by side with no
+    other load of ours, then every run of ``RUNS_BUSY`` at once beside two CPU-bound
+    processes (started first, killed when the last run ends), so that each busy run shares
+    the two cores with the burners and the other runs."""
+    folder = tmp_path_factory.mktemp("bounded")
+    quiet = _finish({n: _start(a, folder / f"quiet-{n}.npz") for n, a in RUNS_QUIET.items()})
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     try:
-        res = subprocess.run([sys.executable, "-m", "mgddf_pin.commands.cli", "run", *argv, "--out",
-                              str(out)], capture_output=True, text=True, timeout=600)
-        assert res.returncode == 0, res.stderr  # (exit 1: a hard limit was crossed)
+        busy = _finish({n: _start(a, folder / f"busy-{n}.npz") for n, a in RUNS_BUSY.items()})
     finally:
         for p in burners:
             p.kill()
             p.wait()
-    with np.load(out) as z:
-        return z["q"].copy()
+    return {"quiet": quiet, "busy": busy}
 
 
-def test_the_same_run_beside_two_busy_processes_is_the_same(tmp_path):
-    """The crossing with the dampers and an acceleration limit (relaxed steps, verify's
-    re-solves, braking rows) with DAQP: quiet, and beside two CPU-bound processes, in fresh
-    processes: the same trajectory, bit for bit (no clock decides a command)."""
-    argv = [str(ROBOTS / "hands_cross.toml"), "--collision", "--accel-max", "5",
-            "--solver", "daqp"]
-    quiet = _run(argv, tmp_path / "quiet.npz")
-    busy = _run(argv, tmp_path / "busy.npz", busy=2)
-    assert np.array_equal(quiet, busy)
+def test_the_same_run_beside_two_busy_processes_is_the_same(runs):
+    """The crossing (DAQP), quiet and beside two CPU-bound processes and three other runs:
+    the same trajectory, bit for bit (no clock decides a command)."""
+    assert np.array_equal(runs["quiet"]["crossing"], runs["busy"]["crossing"])
 
 
-def test_the_same_proxsuite_run_beside_two_busy_processes_agrees_to_its_tolerance(tmp_path):
+def test_the_same_proxsuite_run_beside_two_busy_processes_agrees_to_its_tolerance(runs):
     """With ProxSuite, to its tolerance: ProxQP's vectorised arithmetic rounds by where its own
     buffers sit in memory (two fresh QP objects on the same data differ by up to ~1e-5 on a
-    random QP with rows), so the ball catch's first 2 s with the dampers (2000 steps, each with
-    its collision rows; no step near a decision boundary) is compared to 1e-9 rad, quiet
+    random QP with rows), so the ball catch with the dampers is compared to 1e-9 rad, quiet
     against busy."""
-    argv = ["--collision", "--duration", "2"]
-    quiet = _run(argv, tmp_path / "quiet.npz")
-    busy = _run(argv, tmp_path / "busy.npz", busy=2)
+    quiet, busy = runs["quiet"]["ball_catch_proxsuite"], runs["busy"]["ball_catch_proxsuite"]
     assert np.abs(quiet - busy).max() <= 1e-9
 
 
-def test_fused_and_interpreted_agree_bit_for_bit_under_load(tmp_path):
-    argv = ["--duration", "0.5", "--solver", "daqp"]
-    fused = _run(argv, tmp_path / "fused.npz", busy=2)
-    plain = _run([*argv, "--interpreted"], tmp_path / "plain.npz", busy=2)
-    assert np.array_equal(fused, plain)
+def test_fused_and_interpreted_agree_bit_for_bit_under_load(runs):
+    assert np.array_equal(runs["busy"]["fused"], runs["busy"]["interpreted"])
 
 
 def test_no_compiled_function_compiles_inside_a_step():
