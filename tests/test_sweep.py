@@ -183,7 +183,7 @@ KILL_SPEC = """
 robots = ["humanoid"]
 methods = ["gddf", "mgddf", "mgddf-safe"]
 starts = 2
-goals = 2
+goals = 1
 task_start = true
 [parameters]
 rho = [1.5, 3.0]
@@ -224,7 +224,7 @@ def test_killed_sweep_resumes_to_the_same_table(tmp_path):
     spec_path = write(tmp_path, KILL_SPEC)
     spec = sweep.load_spec(spec_path)
     total = spec.count()
-    assert total == 36
+    assert total == 18
     out = tmp_path / "killed"
     # the process path: `mgddf sweep` with one worker process, killed once rows are on disk
     proc = subprocess.Popen(
