@@ -1,12 +1,23 @@
-"""Shared fixtures: the embedded humanoid is loaded once per session."""
+"""Shared fixtures: the embedded humanoid is loaded once per session. Child Pythons run the
+installed package (``PYTHONSAFEPATH``, below)."""
 
 from __future__ import annotations
+
+import os
 
 import pytest
 
 from mgddf_pin.io import humanoid
 from mgddf_pin.maths.hand_paths import ball_catch
 from mgddf_pin.model.robot import DualArm, embedded_urdf
+
+# Every child Python of the tests imports the installed package, as the tests do: `python -m
+# mgddf_pin...` and `python -c` put the working directory first on sys.path, and from the
+# repository that is the source tree. After `pip install '.[test]'` (CI) its numba cache is
+# empty, so each of the first subprocesses compiled every kernel again (~110 s of CPU each,
+# several at once: the DDS ball catch's two processes spun for minutes and once ran out of its
+# 300 s). An editable install is the source tree either way.
+os.environ["PYTHONSAFEPATH"] = "1"
 
 
 @pytest.fixture(scope="session")

@@ -91,3 +91,17 @@ def test_an_edit_outside_the_kernels_parts_keeps_the_cache(tmp_path):
     assert clear_stale(pkg, parts) == 0 and cached.exists()
     (pkg / "const.py").write_text(_CONST.format(5))
     assert clear_stale(pkg, parts) == 1 and not cached.exists()
+
+
+def test_a_child_started_in_the_repository_runs_the_installed_package():
+    """A `python -c` (or `python -m mgddf_pin...`) started from the repository imports the
+    package the tests import, not the source tree beside it: after a plain `pip install .`
+    (CI) the source tree has no compiled kernels, and each such child compiled them all again
+    (``PYTHONSAFEPATH`` in ``tests/conftest.py``)."""
+    import mgddf_pin
+
+    root = Path(__file__).resolve().parents[1]
+    child = subprocess.run([sys.executable, "-c", "import mgddf_pin; print(mgddf_pin.__file__)"],
+                           cwd=root, capture_output=True, text=True, timeout=120)
+    assert child.returncode == 0, child.stderr
+    assert Path(child.stdout.strip()).resolve() == Path(mgddf_pin.__file__).resolve()
