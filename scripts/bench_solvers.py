@@ -27,7 +27,8 @@ from types import ModuleType
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+if importlib.util.find_spec("mgddf_pin") is None:  # not installed: this checkout's
+    sys.path.insert(0, str(ROOT))  # (else the installed one, with its compiled kernels)
 
 from mgddf_pin.step.solvers import StepProblem, make_solver
 from mgddf_pin.step.solvers.proxsuite_ import ProxSuiteSolver

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import ctypes
 import gc
+import importlib.util
 import json
 import math
 import os
@@ -52,7 +53,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+if importlib.util.find_spec("mgddf_pin") is None:  # not installed: this checkout's
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # (else the installed one)
 
 from mgddf_pin import Controller, MGDDFError, ParameterError
 from mgddf_pin.commands.cliargs import (

@@ -12,12 +12,14 @@ With a trajectory file (from ``mgddf run --out run.npz``) this is ``mgddf replay
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+if importlib.util.find_spec("mgddf_pin") is None:  # not installed: this checkout's
+    sys.path.insert(0, str(ROOT))  # (else the installed one, with its compiled kernels)
 
 from mgddf_pin.commands import replay as viz
 from mgddf_pin.exceptions import MGDDFError

@@ -11,12 +11,14 @@ table (band excess in degrees against the GDDF band of eq. 18) on stdout.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import shutil
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+if importlib.util.find_spec("mgddf_pin") is None:  # not installed: this checkout's
+    sys.path.insert(0, str(ROOT))  # (else the installed one, with its compiled kernels)
 
 from mgddf_pin.commands.compare import compare, markdown_table
 
