@@ -295,7 +295,8 @@ def test_collision_targets_split_each_crossing_by_relaxation():
         assert 0.05 < c["relaxed_share"] < 0.95
         lo, hi = sorted((c["relaxed_us"], c["unrelaxed_us"]))
         assert lo <= t[f"{name}_cross_us"] <= hi
-    assert "talos crossing: " in format_collision_targets({"targets": t})
+    text = format_collision_targets({"targets": t})
+    assert "talos crossing: " in text and "crossings / their core floor" in text
 
 
 @pytest.mark.parametrize("path", [HANDS_CROSS, str(ROBOTS_DIR / "ball_catch.toml")])
@@ -313,3 +314,28 @@ def test_min_distance_metric_equals_every_sample(path):
     cm.start_check(s.q0, warn=False)
     every = min(cm.min_distance(q[i:i + 1]) for i in range(len(q)))
     assert len(q) > 1000 and cm.min_distance(q) == pytest.approx(every, abs=1e-9)
+
+
+@pytest.mark.parametrize("name", ["baxter", "talos"])
+def test_crossing_core_floor_solves_the_steps_qps(name):
+    """The crossings' core floor (``mgddf bench --collision``: ``cross_over_core_floor``)
+    replays each step's QP as the step left it, damper and corrective rows included: DAQP
+    solves it where the step was not relaxed and finds it infeasible where it was. A floor
+    that dropped the rows would solve every one of them."""
+    from dataclasses import replace
+
+    from mgddf_pin.commands.bench import crossing_setup, run_core_floor
+    from mgddf_pin.loops.planner import Planner
+
+    cs = crossing_setup(name)
+    cfg = replace(cs.config, collision=True, solver="daqp")
+    log: list = []
+    traj = Planner(cs.robot, cs.goal_lower, cs.goal_upper, cfg).run(cs.path, cs.q0,
+                                                                   problem_log=log)
+    assert log[0].n_in > 0 and all(p.n_in == log[0].n_in for p in log)
+    flags = np.zeros(len(log) - 1, np.int64)
+    run_core_floor(cs, cfg.scheme, traj.q, log, exitflags=flags)
+    relaxed = np.asarray(traj.relaxed, bool)[1:len(log)]
+    assert 0.05 < relaxed.mean() < 0.95
+    assert np.all(flags[~relaxed] > 0)
+    assert np.mean(flags[relaxed] <= 0) > 0.99

@@ -169,21 +169,27 @@ def run_ours(setup: Setup, scheme: str, problem_log: list[StepProblem] | None = 
 def _hot_buffers(p0: StepProblem, q0: np.ndarray) -> dict[str, np.ndarray]:
     """One set of arrays each recorded step is copied into before a floor's clock starts, so
     the floor reads its data from the cache as the step does (the recorded problems, 18 000
-    separate allocations, do not fit in it: read in place they cost the floor ~0.7 us)."""
-    n, m = p0.n, p0.m
-    bounds = np.zeros((2, n + m))
-    return {"H": np.array(p0.M, float, order="C"), "g": p0.c.copy(), "A": p0.A.copy(),
-            "b": p0.b.copy(), "bounds": bounds, "lb": bounds[0, :n], "ub": bounds[1, :n],
-            "q": q0.copy()}
+    separate allocations, do not fit in it: read in place they cost the floor ~0.7 us).
+    ``rows`` is DAQP's ``[A; C]`` (``A``, ``C`` views of it), ``bounds`` its ``[[lb | b | l],
+    [ub | b | u]]``."""
+    n, m, k = p0.n, p0.m, p0.n_in
+    rows, bounds = np.zeros((m + k, n)), np.zeros((2, n + m + k))
+    return {"H": np.array(p0.M, float, order="C"), "g": p0.c.copy(), "rows": rows,
+            "A": rows[:m], "C": rows[m:], "b": p0.b.copy(), "bounds": bounds,
+            "lb": bounds[0, :n], "ub": bounds[1, :n], "q": q0.copy()}
 
 
 def _load(buf: dict[str, np.ndarray], p: StepProblem, qk: np.ndarray, send_H: bool,
           send_g: bool) -> None:
     """Step ``p`` at posture ``qk`` into ``buf`` (:func:`_hot_buffers`), DAQP's bounds too."""
-    n = p.n
+    n, e = p.n, p.n + p.m
     buf["q"][...], buf["A"][...], buf["b"][...] = qk, p.A, p.b
     buf["lb"][...], buf["ub"][...] = p.lb, p.ub
-    buf["bounds"][:, n:] = p.b
+    bounds = buf["bounds"]
+    bounds[:, n:e] = p.b
+    if p.n_in:
+        buf["C"][...] = p.C
+        bounds[0, e:], bounds[1, e:] = p.l, p.u
     if send_H:
         buf["H"][...] = p.M
     if send_g:
@@ -244,8 +250,8 @@ def _daqp_floor_workspace(scheme: str, q: np.ndarray, problems: list[StepProblem
     buf = _hot_buffers(p0, q[0])
     _load(buf, p0, q[0], True, True)
     ours = DAQPSolver(**solver_options(PlannerConfig(scheme=scheme, solver="daqp")))
-    ws = DAQPWorkspace(buf["H"], buf["g"], buf["A"], buf["bounds"][1], buf["bounds"][0],
-                       equality_sense(p0.n, p0.m), **ours.settings())  # our step's settings
+    ws = DAQPWorkspace(buf["H"], buf["g"], buf["rows"], buf["bounds"][1], buf["bounds"][0],
+                       equality_sense(p0.n, p0.m, p0.n_in), **ours.settings())  # our settings
     ws.solve()
     mask = (UPDATE_D | UPDATE_M | (UPDATE_RINV if send_H else 0)
             | (UPDATE_V if send_g else 0))
@@ -286,14 +292,17 @@ def run_floor_daqp(setup: Setup, scheme: str, q: np.ndarray, problems: list[Step
     return out
 
 
-def run_core_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProblem]
-                   ) -> np.ndarray:
+def run_core_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[StepProblem],
+                   exitflags: np.ndarray | None = None) -> np.ndarray:
     """Per-step ns of the step's irreducible floor (issue 31): Pinocchio's two calls the
     fused step makes (``computeJointJacobians``, ``updateFramePlacements``; MKE also
-    ``crba``) plus DAQP's C work on the QPs our DAQP run produced, made by one compiled call
+    ``crba``) plus DAQP's C work on the QPs our DAQP run produced (their inequality rows
+    too), made by one compiled call
     (:func:`~mgddf_pin.step.compiled.fused.daqp_core`: ``daqp_update_ldp`` + ``daqp_solve``
     through their addresses, as the fused step makes them) -- no Python between them, no
-    frame Jacobians (the fused step computes the hands' rows from the joint Jacobians)."""
+    frame Jacobians (the fused step computes the hands' rows from the joint Jacobians).
+    ``exitflags`` (len(problems) - 1,) int, when given: DAQP's exit flag of each timed solve
+    (> 0 solved, <= 0 not: an infeasible QP, whose detection the floor counts)."""
     from ..step.compiled.fused import daqp_core
 
     robot = setup.robot
@@ -314,8 +323,10 @@ def run_core_floor(setup: Setup, scheme: str, q: np.ndarray, problems: list[Step
             crba(m, d, qk)
         cjj(m, d, qk)
         ufp(m, d)
-        daqp_core(ip)
+        flag = daqp_core(ip)
         out[i] = clock() - t0
+        if exitflags is not None:
+            exitflags[i] = flag
     del ws  # (after the last call through its addresses)
     return out
 
@@ -641,7 +652,14 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
     ``collision_ratio`` (DAQP, with / without), ``collision_ratio_proxsuite``,
     ``baxter_cross_us``, ``talos_cross_us``, and per crossing (``crossing_paths``) the share
     of relaxed steps and the medians of the relaxed and the other steps: a crossing's median
-    lies where the faster kind ends, and moves between the two with the share."""
+    lies where the faster kind ends, and moves between the two with the share.
+
+    Beside each crossing, in the same rounds, its core floor (:func:`run_core_floor` on the
+    postures and QPs of one recorded DAQP run of it, rows included): Pinocchio's two calls
+    plus DAQP's C work on each step's QP as the step left it (for a relaxed step the hard QP
+    DAQP found infeasible; its relaxed QP is not counted), so no distance, verify or
+    relaxation. ``cross_core_floor_us`` (medians) and ``cross_over_core_floor`` (crossing /
+    floor): the crossings' figures as ratios, which the host's speed does not move."""
     from dataclasses import replace
 
     setup = make_setup(duration)
@@ -652,6 +670,14 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
     relaxed: dict[str, list[np.ndarray]] = {name: [] for name in crossings}
     for name in crossings:
         times[f"{name} crossing, daqp, dampers"] = []
+    recorded = {}  # each crossing's DAQP run, recorded once: its floor's postures and QPs
+    for name, cs in crossings.items():
+        cfg = replace(cs.config, collision=True, solver="daqp")
+        log: list[StepProblem] = []
+        traj = Planner(cs.robot, cs.goal_lower, cs.goal_upper, cfg).run(cs.path, cs.q0,
+                                                                       problem_log=log)
+        recorded[name] = (cfg.scheme, traj.q, log)
+        times[f"{name} crossing, daqp, core floor"] = []
     for _ in range(rounds):
         for key, (sv, col) in variants.items():
             traj, _wall = run_ours(setup, "mvn", solver=sv, collision=col)
@@ -660,6 +686,8 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
             ns, _rows, rx = timed_steps(cs, replace(cs.config, collision=True, solver="daqp"))
             times[f"{name} crossing, daqp, dampers"].append(ns[warmup:] / 1e3)
             relaxed[name].append(rx[warmup:])
+            ns = run_core_floor(cs, *recorded[name])
+            times[f"{name} crossing, daqp, core floor"].append(ns[warmup:] / 1e3)
     paths = {}  # a crossing's median falls where its unrelaxed steps end: both, apart
     for name in crossings:
         us = np.concatenate(times[f"{name} crossing, daqp, dampers"])
@@ -676,6 +704,11 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
             "collision_ratio_proxsuite": ratio_px,
             "baxter_cross_us": med["baxter crossing, daqp, dampers"],
             "talos_cross_us": med["talos crossing, daqp, dampers"],
+            "cross_core_floor_us": {name: med[f"{name} crossing, daqp, core floor"]
+                                    for name in crossings},
+            "cross_over_core_floor": {name: med[f"{name} crossing, daqp, dampers"]
+                                      / med[f"{name} crossing, daqp, core floor"]
+                                      for name in crossings},
             "crossing_paths": paths,
             "targets": {"collision_ratio": 2.0, "collision_ratio_proxsuite": 1.5,
                         "baxter_cross_us": 15.0, "talos_cross_us": 30.0}}
@@ -728,6 +761,11 @@ def format_collision_targets(res: dict) -> str:
         f"(<= {g['collision_ratio_proxsuite']:g}x); Baxter crossing {t['baxter_cross_us']:.1f}"
         f" us (<= {g['baxter_cross_us']:g}); Talos crossing {t['talos_cross_us']:.1f} us "
         f"(<= {g['talos_cross_us']:g})")
+    if "cross_over_core_floor" in t:
+        lines.append("crossings / their core floor (Pinocchio's two calls + DAQP's C work on "
+                     "each step's QP, medians): " + ", ".join(
+                         f"{name.capitalize()} {r:.2f}x"
+                         for name, r in t["cross_over_core_floor"].items()))
     for name, c in t.get("crossing_paths", {}).items():
         lines.append(f"{name} crossing: {100 * c['relaxed_share']:.0f} % of the steps relaxed "
                      f"(median {c['relaxed_us']:.1f} us: two QPs), the others' median "
@@ -1223,7 +1261,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         res["targets"] = t
         res["scaling"] = run_collision_scaling(args.warmup)
         for key in ("collision_ratio", "collision_ratio_proxsuite", "baxter_cross_us",
-                    "talos_cross_us"):
+                    "talos_cross_us", "cross_core_floor_us", "cross_over_core_floor"):
             res[key] = t[key]
         print(dumps_json(res) if args.json else
               format_collision_table(res) + "\n" + format_collision_targets(res))
