@@ -3,9 +3,13 @@ own module is unchanged but which reads a constant of another module that change
 
 from __future__ import annotations
 
+import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 from mgddf_pin.maths.jit_cache import STAMP, clear_stale
 
@@ -105,3 +109,41 @@ def test_a_child_started_in_the_repository_runs_the_installed_package():
                            cwd=root, capture_output=True, text=True, timeout=120)
     assert child.returncode == 0, child.stderr
     assert Path(child.stdout.strip()).resolve() == Path(mgddf_pin.__file__).resolve()
+
+
+_SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+_IMPORTING = sorted(p.name for p in _SCRIPTS.glob("*.py")
+                    if re.search(r"^(from|import) mgddf_pin", p.read_text(), re.M))
+_RUN_SCRIPT = """import runpy, sys
+script = sys.argv[1]
+sys.path.insert(0, str(__import__("pathlib").Path(script).parent))  # as `python script` does
+sys.argv = [script, "--help"]
+try:
+    runpy.run_path(script, run_name="__main__")
+except SystemExit:
+    pass
+print(sys.modules["mgddf_pin"].__file__)
+"""
+
+
+@pytest.mark.parametrize("name", _IMPORTING)
+def test_a_script_of_a_checkout_runs_the_installed_package(name, tmp_path):
+    """A script of ``scripts/`` run from a checkout (``python scripts/x.py``) imports the
+    installed package when there is one, not the checkout's copy: after a plain ``pip
+    install .`` the checkout has no compiled kernels, and a script that put it first compiled
+    them all (the control loop's test ran past its timeout so on CI). The script is copied
+    into a checkout whose ``mgddf_pin`` is a stub that refuses to be imported, so a script
+    that puts its checkout first fails here, whatever the install."""
+    import mgddf_pin
+
+    (tmp_path / "scripts").mkdir()
+    (tmp_path / "mgddf_pin").mkdir()
+    (tmp_path / "mgddf_pin" / "__init__.py").write_text(
+        'raise ImportError("the checkout beside the script was imported")\n')
+    script = tmp_path / "scripts" / name
+    shutil.copy(_SCRIPTS / name, script)
+    child = subprocess.run([sys.executable, "-c", _RUN_SCRIPT, str(script)], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=120)
+    assert child.returncode == 0, child.stderr[-2000:]
+    last = child.stdout.strip().splitlines()[-1]
+    assert Path(last).resolve() == Path(mgddf_pin.__file__).resolve()
