@@ -296,7 +296,9 @@ def test_collision_targets_split_each_crossing_by_relaxation():
         lo, hi = sorted((c["relaxed_us"], c["unrelaxed_us"]))
         assert lo <= t[f"{name}_cross_us"] <= hi
     text = format_collision_targets({"targets": t})
-    assert "talos crossing: " in text and "crossings / their core floor" in text
+    assert "talos crossing: " in text and "their own core floor" in text
+    assert t["talos_cross_over_core_floor"] == pytest.approx(
+        t["talos_cross_us"] / t["ball_catch_core_floor_us"])
 
 
 @pytest.mark.parametrize("path", [HANDS_CROSS, str(ROBOTS_DIR / "ball_catch.toml")])
@@ -318,7 +320,7 @@ def test_min_distance_metric_equals_every_sample(path):
 
 @pytest.mark.parametrize("name", ["baxter", "talos"])
 def test_crossing_core_floor_solves_the_steps_qps(name):
-    """The crossings' core floor (``mgddf bench --collision``: ``cross_over_core_floor``)
+    """The crossings' core floor (``mgddf bench --collision``: ``cross_over_own_floor``)
     replays each step's QP as the step left it, damper and corrective rows included: DAQP
     solves it where the step was not relaxed and finds it infeasible where it was. A floor
     that dropped the rows would solve every one of them."""

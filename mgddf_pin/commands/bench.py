@@ -644,6 +644,9 @@ def timed_steps(s, cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return ns, rows, relaxed
 
 
+FILED_CORE_FLOOR_US = 2.35  # [us] the ball catch's core floor on the host issue 31 was filed on
+
+
 def run_collision_targets(rounds: int = 3, warmup: int = 200,
                           duration: float = humanoid.BALL_CATCH_DURATION) -> dict:
     """Issue 31's targets in one run, interleaved rounds, medians [us]: the ball catch's MVN
@@ -654,12 +657,17 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
     of relaxed steps and the medians of the relaxed and the other steps: a crossing's median
     lies where the faster kind ends, and moves between the two with the share.
 
-    Beside each crossing, in the same rounds, its core floor (:func:`run_core_floor` on the
-    postures and QPs of one recorded DAQP run of it, rows included): Pinocchio's two calls
-    plus DAQP's C work on each step's QP as the step left it (for a relaxed step the hard QP
-    DAQP found infeasible; its relaxed QP is not counted), so no distance, verify or
-    relaxation. ``cross_core_floor_us`` (medians) and ``cross_over_core_floor`` (crossing /
-    floor): the crossings' figures as ratios, which the host's speed does not move."""
+    The crossings' targets are microseconds of the host the issue was filed on, where the ball
+    catch's core floor (:func:`run_core_floor`) was ``FILED_CORE_FLOOR_US``; so the ball
+    catch's core floor is timed in the same rounds (``ball_catch_core_floor_us``), and each
+    crossing's median over it (``baxter_cross_over_core_floor``, ``talos_cross_over_core_floor``)
+    is compared with the targets over that floor (15 / 2.35 = 6.4x, 30 / 2.35 = 12.8x): the
+    same targets, in a unit the host's speed does not move. Beside each crossing, in the same
+    rounds, its own core floor (on the postures and QPs of one recorded DAQP run of it, rows
+    included): Pinocchio's two calls plus DAQP's C work on each step's QP as the step left it
+    (for a relaxed step the hard QP DAQP found infeasible; its relaxed QP is not counted), so
+    no distance, verify or relaxation: ``cross_core_floor_us`` (medians) and
+    ``cross_over_own_floor`` (crossing / its floor)."""
     from dataclasses import replace
 
     setup = make_setup(duration)
@@ -670,7 +678,12 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
     relaxed: dict[str, list[np.ndarray]] = {name: [] for name in crossings}
     for name in crossings:
         times[f"{name} crossing, daqp, dampers"] = []
-    recorded = {}  # each crossing's DAQP run, recorded once: its floor's postures and QPs
+    # the ball catch's DAQP step and each crossing's, recorded once: their floors' postures
+    # and QPs (the ball catch's as the main bench's core floor: no collision rows)
+    ball_log: list[StepProblem] = []
+    ball_traj, _wall = run_ours(setup, "mvn", problem_log=ball_log, solver="daqp")
+    times["ball catch, daqp, core floor"] = []
+    recorded = {}
     for name, cs in crossings.items():
         cfg = replace(cs.config, collision=True, solver="daqp")
         log: list[StepProblem] = []
@@ -682,6 +695,8 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
         for key, (sv, col) in variants.items():
             traj, _wall = run_ours(setup, "mvn", solver=sv, collision=col)
             times[key].append(traj.step_us[warmup:])
+        ns = run_core_floor(setup, "mvn", ball_traj.q, ball_log)
+        times["ball catch, daqp, core floor"].append(ns[warmup:] / 1e3)
         for name, cs in crossings.items():
             ns, _rows, rx = timed_steps(cs, replace(cs.config, collision=True, solver="daqp"))
             times[f"{name} crossing, daqp, dampers"].append(ns[warmup:] / 1e3)
@@ -697,6 +712,7 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
                        "unrelaxed_us": float(np.median(us[~rx])) if not rx.all() else math.nan}
     med = {k: float(np.median(np.concatenate(v))) for k, v in times.items()}
     p90 = {k: float(np.percentile(np.concatenate(v), 90)) for k, v in times.items()}
+    floor = med["ball catch, daqp, core floor"]
     ratio = med["ball catch, daqp, dampers"] / med["ball catch, daqp, no collision"]
     ratio_px = (med["ball catch, proxsuite, dampers"]
                 / med["ball catch, proxsuite, no collision"])
@@ -704,14 +720,19 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
             "collision_ratio_proxsuite": ratio_px,
             "baxter_cross_us": med["baxter crossing, daqp, dampers"],
             "talos_cross_us": med["talos crossing, daqp, dampers"],
+            "ball_catch_core_floor_us": floor,
+            "baxter_cross_over_core_floor": med["baxter crossing, daqp, dampers"] / floor,
+            "talos_cross_over_core_floor": med["talos crossing, daqp, dampers"] / floor,
             "cross_core_floor_us": {name: med[f"{name} crossing, daqp, core floor"]
                                     for name in crossings},
-            "cross_over_core_floor": {name: med[f"{name} crossing, daqp, dampers"]
-                                      / med[f"{name} crossing, daqp, core floor"]
-                                      for name in crossings},
+            "cross_over_own_floor": {name: med[f"{name} crossing, daqp, dampers"]
+                                     / med[f"{name} crossing, daqp, core floor"]
+                                     for name in crossings},
             "crossing_paths": paths,
             "targets": {"collision_ratio": 2.0, "collision_ratio_proxsuite": 1.5,
-                        "baxter_cross_us": 15.0, "talos_cross_us": 30.0}}
+                        "baxter_cross_us": 15.0, "talos_cross_us": 30.0,
+                        "baxter_cross_over_core_floor": 15.0 / FILED_CORE_FLOOR_US,
+                        "talos_cross_over_core_floor": 30.0 / FILED_CORE_FLOOR_US}}
 
 
 def run_collision_scaling(warmup: int = 200) -> dict:
@@ -761,11 +782,18 @@ def format_collision_targets(res: dict) -> str:
         f"(<= {g['collision_ratio_proxsuite']:g}x); Baxter crossing {t['baxter_cross_us']:.1f}"
         f" us (<= {g['baxter_cross_us']:g}); Talos crossing {t['talos_cross_us']:.1f} us "
         f"(<= {g['talos_cross_us']:g})")
-    if "cross_over_core_floor" in t:
-        lines.append("crossings / their core floor (Pinocchio's two calls + DAQP's C work on "
-                     "each step's QP, medians): " + ", ".join(
+    if "ball_catch_core_floor_us" in t:
+        lines.append(
+            f"in units of the ball catch's core floor ({t['ball_catch_core_floor_us']:.2f} us "
+            f"here, {FILED_CORE_FLOOR_US:g} us where the targets were set): Baxter crossing "
+            f"{t['baxter_cross_over_core_floor']:.2f}x (<= "
+            f"{g['baxter_cross_over_core_floor']:.1f}x), Talos crossing "
+            f"{t['talos_cross_over_core_floor']:.2f}x (<= "
+            f"{g['talos_cross_over_core_floor']:.1f}x)")
+        lines.append("crossings / their own core floor (Pinocchio's two calls + DAQP's C work "
+                     "on each step's QP, medians): " + ", ".join(
                          f"{name.capitalize()} {r:.2f}x"
-                         for name, r in t["cross_over_core_floor"].items()))
+                         for name, r in t["cross_over_own_floor"].items()))
     for name, c in t.get("crossing_paths", {}).items():
         lines.append(f"{name} crossing: {100 * c['relaxed_share']:.0f} % of the steps relaxed "
                      f"(median {c['relaxed_us']:.1f} us: two QPs), the others' median "
@@ -1261,7 +1289,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         res["targets"] = t
         res["scaling"] = run_collision_scaling(args.warmup)
         for key in ("collision_ratio", "collision_ratio_proxsuite", "baxter_cross_us",
-                    "talos_cross_us", "cross_core_floor_us", "cross_over_core_floor"):
+                    "talos_cross_us", "ball_catch_core_floor_us",
+                    "baxter_cross_over_core_floor", "talos_cross_over_core_floor",
+                    "cross_core_floor_us", "cross_over_own_floor"):
             res[key] = t[key]
         print(dumps_json(res) if args.json else
               format_collision_table(res) + "\n" + format_collision_targets(res))
