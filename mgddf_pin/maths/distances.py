@@ -275,7 +275,13 @@ def _segment_box(kind, s_a, R_a, t_a, s_b, R_b, t_b, p_a, p_b):
                     m += 1
     cuts[m] = h
     m += 1
-    cuts[:m].sort()
+    for i in range(2, m - 1):  # insertion sort of the cuts (at most 8; numba's sort would
+        c = cuts[i]  # allocate its partition stack on the heap at each call)
+        j = i
+        while cuts[j - 1] > c:
+            cuts[j] = cuts[j - 1]
+            j -= 1
+        cuts[j] = c
     best, s_best = math.inf, 0.0
     for k in range(m - 1):
         lo, hi = cuts[k], cuts[k + 1]
