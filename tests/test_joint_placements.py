@@ -138,3 +138,53 @@ def test_a_model_without_compiled_kinematics_keeps_the_collision_guarantee():
     assert lim.min_distance >= lim.d_s - 1e-9 and lim.verify_min >= lim.d_s - 1e-9
     assert ctrl.counters.limit_conflicts == 0
     assert min(lim.model.distances(q)) >= lim.d_s - 1e-9
+
+
+@pytest.mark.parametrize("name", ["baxter", "talos"])
+def test_verify_candidates_are_the_pairs_whose_bound_is_under_d_s(name):
+    """``verify_check``'s candidates (``_candidates``: the pairs with ``lower - (m_a + m_b) <
+    d_s``, ``m_g = R_g |dt qd|``, behind the test ``min lower - 2 max m >= d_s`` that skips the
+    scan) against that definition computed here, in the same order of operations, at the
+    crossing's states every 25th step, for commands scaled to put the skip test at its edge
+    (``s*``: ``min lower - 2 max m = d_s``) and on either side of it."""
+    from mgddf_pin.commands.bench import crossing_setup
+
+    s = crossing_setup(name)
+    cfg = replace(s.config, solver="daqp", collision=True)
+    ctrl = Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration)
+    ctrl.reset(s.q0)
+    lim = ctrl.collision
+    ip, fp, state = lim._ip, lim._fp, lim._state
+    dt, d_s, pairs, R = cfg.dt, lim.d_s, lim._pairs, lim._R
+    steps = int(round(s.duration / dt))
+    P, V = s.path.sample(np.arange(steps) * dt)
+    q = s.q0.copy()
+    seen = {"none": 0, "some": 0}
+    for k in range(steps):
+        qd = ctrl.step(k * dt, q, P[k], V[k])
+        if k % 25 == 0 and np.abs(qd).max() > 0:
+            lower = lim._lower.copy()
+            unit = [sum(float(R[g, i]) * abs(dt * float(qd[i])) for i in range(len(qd)))
+                    for g in range(len(R))]
+            edge = (float(lower.min()) - d_s) / (2 * max(unit))
+            for scale in (edge, edge * (1 + 1e-12), edge * (1 - 1e-12), 0.5 * edge, 2 * edge,
+                          1.0):
+                cand = scale * qd
+                step = [abs(x * dt) for x in cand.tolist()]
+                move = []
+                for g in range(len(R)):
+                    acc = 0.0
+                    for i in range(len(step)):
+                        acc += float(R[g, i]) * step[i]
+                    move.append(acc)
+                want = [j for j, (a, b) in enumerate(pairs)
+                        if float(lower[j]) - (move[a] + move[b]) < d_s]
+                state[K.S_VMEMO] = 0
+                guess = lim._guess.copy()
+                K.verify_check(q, cand, 0, ip, fp)
+                lim._guess[...] = guess  # (the crossing's own warm starts, as they were)
+                count = int(state[K.S_VCOUNT])
+                assert lim._vdue[:count].tolist() == want, (k, scale)
+                seen["some" if want else "none"] += 1
+        q += dt * qd
+    assert seen["none"] > 50 and seen["some"] > 50, seen

@@ -288,7 +288,11 @@ def verify_scan(count, d_s, tol, W, vdue, lower, idx, lowest):
 def _candidates(q, qd, ip, fp):
     """:func:`verify_check`'s first part: ``q + dt qd`` into ``ip[I_QPLUS]`` and the pairs
     whose lower bound ``lower - (m_a + m_b)`` (the motions ``m_g = R_g |dt qd|``) is under
-    ``d_s`` into ``ip[I_VDUE]``; returns their number."""
+    ``d_s`` into ``ip[I_VDUE]``; returns their number.
+
+    When ``min lower - 2 max_g m_g >= d_s`` there is none, and the pairs are not scanned: for
+    every pair ``m_a + m_b <= 2 max m`` and ``lower >= min lower``, and rounding is monotone,
+    so each pair's computed bound is ``>= d_s`` (the same answer, 0, as the scan's)."""
     n, G, P = ip[I_N], ip[I_G], ip[I_P]
     pairs = i64_view2(ip[I_PAIRS], P, 2)
     vdue = i64_view(ip[I_VDUE], P)
@@ -301,12 +305,21 @@ def _candidates(q, qd, ip, fp):
     R = f64_view2(ip[I_REACH], G, n)
     move = f64_view(ip[I_MOVE], G)
     lower = f64_view(ip[I_LOWER], P)
+    most = 0.0
     for g in range(G):
         s = 0.0
         for i in range(n):
             s += R[g, i] * step[i]
         move[g] = s
+        if s > most:
+            most = s
     d_s = fp[F_DS]
+    lowest = math.inf
+    for k in range(P):
+        if lower[k] < lowest:
+            lowest = lower[k]
+    if lowest - (most + most) >= d_s:  # no pair can be a candidate (docstring)
+        return 0
     count = 0
     for k in range(P):
         if lower[k] - (move[pairs[k, 0]] + move[pairs[k, 1]]) < d_s:
