@@ -749,6 +749,24 @@ def _ordered(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N
     return _unit_and_offset(p_a[0], p_a[1], p_a[2], p_b[0], p_b[1], p_b[2], ra, rb, p_a, p_b)
 
 
+@njit(cache=True, inline="always")
+def _shape_distance(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b,
+                    p_a, p_b, guess):
+    """:func:`shape_distance`, inlined into the kernels that compute pairs
+    (``collision_pairs._narrow``): a call with 17 arguments, 14 of them arrays, cost a warm
+    pair 0.13-0.15 us of its 0.65-0.85 us."""
+    if kind_a == OTHER or kind_b == OTHER:
+        return math.nan
+    if kind_b == SPHERE and kind_a != SPHERE:  # the sphere first; swap the outputs back
+        _swap_guess(guess)
+        d = _ordered(kind_b, s_b, R_b, t_b, V_b, N_b, I_b, kind_a, s_a, R_a, t_a, V_a, N_a, I_a,
+                     p_b, p_a, guess)
+        _swap_guess(guess)
+        return d
+    return _ordered(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b,
+                    p_a, p_b, guess)
+
+
 @njit(float64(int64, _RV, _RM, _RV, _RM, _RI, _RI, int64, _RV, _RM, _RV, _RM, _RI, _RI, _V, _V,
               _V), cache=True)
 def shape_distance(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b,
@@ -761,16 +779,8 @@ def shape_distance(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, 
     ``NEAR``, parallel capsules, GJK not converged). ``guess`` (5,) or (``GUESS_WIDTH``,): GJK's
     warm start for the pair (the last direction and support vertices, and with the wider one
     the last simplex; read and written; zeros: none)."""
-    if kind_a == OTHER or kind_b == OTHER:
-        return math.nan
-    if kind_b == SPHERE and kind_a != SPHERE:  # the sphere first; swap the outputs back
-        _swap_guess(guess)
-        d = _ordered(kind_b, s_b, R_b, t_b, V_b, N_b, I_b, kind_a, s_a, R_a, t_a, V_a, N_a, I_a,
-                     p_b, p_a, guess)
-        _swap_guess(guess)
-        return d
-    return _ordered(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b,
-                    p_a, p_b, guess)
+    return _shape_distance(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b,
+                           N_b, I_b, p_a, p_b, guess)
 
 
 @njit(void(_RM, _RV, _RI2, _V), cache=True)

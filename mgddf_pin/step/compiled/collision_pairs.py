@@ -41,7 +41,7 @@ import math
 
 from numba import float64, int64, njit, types
 
-from ...maths.distances import GUESS_WIDTH, OTHER, shape_distance
+from ...maths.distances import GUESS_WIDTH, OTHER, _shape_distance
 from ...maths.joint_placements import JOINT_WIDTH, joint_placements
 from .ffi import f64_view, f64_view2, i64_view, i64_view2
 
@@ -134,14 +134,14 @@ def _narrow(ip, joint_table, world_addr, stamp_addr, k, a, b, out):
     pa0, pb0 = int(geom[a, G_P0]), int(geom[b, G_P0])
     na = va1 - va0 + 1 if pa0 >= 0 and va1 > va0 else 0  # (no edge graph: every vertex)
     nb = vb1 - vb0 + 1 if pb0 >= 0 and vb1 > vb0 else 0
-    out[W_D] = shape_distance(ka, geom[a, G_S:G_S + 3], wa[:9].reshape((3, 3)), wa[9:12],
-                              V[va0:va1], Np[max(pa0, 0):max(pa0, 0) + na],
-                              Ni[int(geom[a, G_I0]):int(geom[a, G_I1])],
-                              kb, geom[b, G_S:G_S + 3], wb[:9].reshape((3, 3)), wb[9:12],
-                              V[vb0:vb1], Np[max(pb0, 0):max(pb0, 0) + nb],
-                              Ni[int(geom[b, G_I0]):int(geom[b, G_I1])],
-                              out[W_PA:W_PA + 3], out[W_PB:W_PB + 3],
-                              f64_view2(ip[I_GUESS], ip[I_P], GUESS_WIDTH)[k])
+    out[W_D] = _shape_distance(ka, geom[a, G_S:G_S + 3], wa[:9].reshape((3, 3)), wa[9:12],
+                               V[va0:va1], Np[max(pa0, 0):max(pa0, 0) + na],
+                               Ni[int(geom[a, G_I0]):int(geom[a, G_I1])],
+                               kb, geom[b, G_S:G_S + 3], wb[:9].reshape((3, 3)), wb[9:12],
+                               V[vb0:vb1], Np[max(pb0, 0):max(pb0, 0) + nb],
+                               Ni[int(geom[b, G_I0]):int(geom[b, G_I1])],
+                               out[W_PA:W_PA + 3], out[W_PB:W_PB + 3],
+                               f64_view2(ip[I_GUESS], ip[I_P], GUESS_WIDTH)[k])
 
 
 @njit(cache=True, inline="always")
