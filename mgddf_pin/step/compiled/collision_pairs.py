@@ -134,10 +134,11 @@ def _narrow(ip, joint_table, world_addr, stamp_addr, k, a, b, out):
     pa0, pb0 = int(geom[a, G_P0]), int(geom[b, G_P0])
     na = va1 - va0 + 1 if pa0 >= 0 and va1 > va0 else 0  # (no edge graph: every vertex)
     nb = vb1 - vb0 + 1 if pb0 >= 0 and vb1 > vb0 else 0
-    out[W_D] = _shape_distance(ka, geom[a, G_S:G_S + 3], wa[:9].reshape((3, 3)), wa[9:12],
+    Ra, Rb = f64_view2(world_addr + 96 * a, 3, 3), f64_view2(world_addr + 96 * b, 3, 3)
+    out[W_D] = _shape_distance(ka, geom[a, G_S:G_S + 3], Ra, wa[9:12],  # (R: no reshape call)
                                V[va0:va1], Np[max(pa0, 0):max(pa0, 0) + na],
                                Ni[int(geom[a, G_I0]):int(geom[a, G_I1])],
-                               kb, geom[b, G_S:G_S + 3], wb[:9].reshape((3, 3)), wb[9:12],
+                               kb, geom[b, G_S:G_S + 3], Rb, wb[9:12],
                                V[vb0:vb1], Np[max(pb0, 0):max(pb0, 0) + nb],
                                Ni[int(geom[b, G_I0]):int(geom[b, G_I1])],
                                out[W_PA:W_PA + 3], out[W_PB:W_PB + 3],
