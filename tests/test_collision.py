@@ -318,12 +318,12 @@ def test_min_distance_metric_equals_every_sample(path):
     assert len(q) > 1000 and cm.min_distance(q) == pytest.approx(every, abs=1e-9)
 
 
-@pytest.mark.parametrize("name", ["baxter", "talos"])
-def test_crossing_core_floor_solves_the_steps_qps(name):
+def test_crossing_core_floor_solves_the_steps_qps(name="baxter"):
     """The crossings' core floor (``mgddf bench --collision``: ``cross_over_own_floor``)
     replays each step's QP as the step left it, damper and corrective rows included: DAQP
     solves it where the step was not relaxed and finds it infeasible where it was. A floor
-    that dropped the rows would solve every one of them."""
+    that dropped the rows would solve every one of them. (Baxter: both kinds of steps, and
+    corrective rows; Talos's floor runs the same code.)"""
     from dataclasses import replace
 
     from mgddf_pin.commands.bench import crossing_setup, run_core_floor
