@@ -326,14 +326,11 @@ def test_crossing_core_floor_solves_the_steps_qps(name="baxter"):
     corrective rows; Talos's floor runs the same code.)"""
     from dataclasses import replace
 
-    from mgddf_pin.commands.bench import crossing_setup, run_core_floor
-    from mgddf_pin.loops.planner import Planner
+    from mgddf_pin.commands.bench import crossing_setup, recorded_run, run_core_floor
 
     cs = crossing_setup(name)
     cfg = replace(cs.config, collision=True, solver="daqp")
-    log: list = []
-    traj = Planner(cs.robot, cs.goal_lower, cs.goal_upper, cfg).run(cs.path, cs.q0,
-                                                                   problem_log=log)
+    traj, log = recorded_run(cs, cfg)
     assert log[0].n_in > 0 and all(p.n_in == log[0].n_in for p in log)
     flags = np.zeros(len(log) - 1, np.int64)
     run_core_floor(cs, cfg.scheme, traj.q, log, exitflags=flags)

@@ -644,6 +644,14 @@ def timed_steps(s, cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return ns, rows, relaxed
 
 
+def recorded_run(s, cfg: PlannerConfig) -> tuple[Any, list[StepProblem]]:
+    """One planner run of set-up ``s`` (a task's :meth:`.Task.setup`) with ``cfg``, its QPs
+    recorded (``problem_log``): ``(trajectory, problems)``, what a core floor replays."""
+    log: list[StepProblem] = []
+    traj = Planner(s.robot, s.goal_lower, s.goal_upper, cfg).run(s.path, s.q0, problem_log=log)
+    return traj, log
+
+
 FILED_CORE_FLOOR_US = 2.35  # [us] the ball catch's core floor on the host issue 31 was filed on
 
 
@@ -686,9 +694,7 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
     recorded = {}
     for name, cs in crossings.items():
         cfg = replace(cs.config, collision=True, solver="daqp")
-        log: list[StepProblem] = []
-        traj = Planner(cs.robot, cs.goal_lower, cs.goal_upper, cfg).run(cs.path, cs.q0,
-                                                                       problem_log=log)
+        traj, log = recorded_run(cs, cfg)
         recorded[name] = (cfg.scheme, traj.q, log)
         times[f"{name} crossing, daqp, core floor"] = []
     for _ in range(rounds):
