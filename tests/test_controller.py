@@ -228,3 +228,56 @@ def test_a_new_limit_is_a_new_object(setup):
 def test_mke_objective_is_symmetric_crba(humanoid_robot):
     M, _ = objective(MKE(humanoid_robot), humanoid.start_posture(), humanoid_robot.n)
     np.testing.assert_array_equal(M, M.T)
+
+
+def _commands(ctrl: Controller, s, steps: int) -> np.ndarray:
+    """The commands [rad/s] of ``steps`` closed-loop steps from ``s.q0`` after ``ctrl.reset``
+    (``q <- q + dt qd``, as the planner integrates), with whether each was relaxed."""
+    ctrl.reset(s.q0)
+    dt = ctrl.config.dt
+    P, V = s.path.sample(np.arange(steps) * dt)
+    q, out = s.q0.copy(), np.empty((steps, ctrl.n + 1))
+    for k in range(steps):
+        qd = ctrl.step(k * dt, q, P[k], V[k])
+        out[k, :-1], out[k, -1] = qd, ctrl.info.relaxed
+        q = q + dt * qd
+    return out
+
+
+@pytest.mark.parametrize("task", ["baxter crossing", "table reach"])
+def test_a_reset_controller_repeats_a_fresh_one(task):
+    """``reset`` starts a run afresh: after a run, a reset controller gives bit for bit the
+    commands of a new one. Nothing of the last run is carried over: not its row limits' rows
+    (the limits take them all as free again: the old rows bound the next run's QPs, 8 rad/s
+    apart from the second step), nor coal's warm starts (the witness points of the damper
+    rows: 4e-6 rad/s apart from the first pair left to coal), nor the relaxed QPs'
+    warm-started working sets (dropped too; not seen to change a bit here). The Baxter
+    crossing relaxes half its steps with up to 20 damper rows; the table reach has obstacle
+    rows."""
+    from dataclasses import replace
+
+    from mgddf_pin.commands.bench import crossing_setup
+    from mgddf_pin.io.taskfile import load_task
+    from mgddf_pin.model.robot import ROBOTS_DIR
+
+    if task == "baxter crossing":
+        s, steps = crossing_setup("baxter"), 3000
+        cfg = replace(s.config, collision=True, solver="daqp")
+    else:
+        s, steps = load_task(ROBOTS_DIR / "table_reach.toml").setup(), 6000
+        cfg = replace(s.config, solver="daqp")
+
+    def controller() -> Controller:
+        return Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration,
+                          obstacles=s.obstacles)
+
+    reused = controller()
+    first = _commands(reused, s, steps)
+    if task == "baxter crossing":  # (relaxed steps: their QPs' warm starts are exercised)
+        assert first[:, -1].mean() > 0.3 and reused.collision.max_active >= 10
+    else:
+        assert reused.obstacle_limit.active_steps > 1000
+    again = _commands(reused, s, steps)
+    fresh = _commands(controller(), s, steps)
+    np.testing.assert_array_equal(first, fresh)
+    np.testing.assert_array_equal(again, fresh)

@@ -393,12 +393,17 @@ class Controller:
         self._scheme_constant = bool(getattr(self._scheme, "constant", False))
         for task in self.tasks:
             task.reset(q0)
+        # the row limits' rows as at construction: each limit's reset takes all its rows as
+        # free, so a row the last run left written would bind the next run's QPs unseen
+        self.C[...] = 0.0
+        self.l[...] = -1e30
         for lim in (*self.limits, *self.row_limits):
             lim.reset(q0, qd0)
         for solver in (self.solver, self._relax_solver, self._repair_solver, self._stop_solver):
             solver.reset()
         self._fast = None
         self._fused_step = self._fused = self._fused_x = self._express = None
+        self._relaxed = None  # (their DAQP workspaces' warm starts: the last run's)
         self._t_prev = 0.0
         self.counters = StepCounters()
         self.info.t, self.info.relaxed, self.info.relaxed_tasks = math.nan, False, ()

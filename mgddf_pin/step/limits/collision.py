@@ -443,9 +443,7 @@ class CollisionModel:
         self.all_pairs = np.array(pairs, int).reshape(-1, 2)
         for i, k in pairs:
             gm.addCollisionPair(pin.CollisionPair(int(i), int(k)))
-        self.geom_data = pin.GeometryData(gm)
-        for req in self.geom_data.distanceRequests:  # coal's 1e-6 default: 1e-6 m of noise
-            req.gjk_tolerance = GJK_TOLERANCE  # (EPA keeps its 1e-6: tighter, it fails)
+        self.geom_data = self.new_geometry_data()
         self.radius = np.array([_bounding_radius(o.geometry) for o in objs])
         self._reach_radius = self.radius + np.array([_swept(o.geometry) for o in objs])
         self.shapes, self.hull_vertices, self.hull_offsets, self.hull_neighbours = (
@@ -456,6 +454,15 @@ class CollisionModel:
         self.empty = G == 0 or not pairs
         self.structural: list[str] = []
         self.set_active(np.ones(len(pairs), bool))
+
+    def new_geometry_data(self) -> pin.GeometryData:
+        """A fresh ``pin.GeometryData`` of the pairs, GJK's tolerance ``GJK_TOLERANCE`` (coal's
+        1e-6 default would be 1e-6 m of noise; EPA keeps its 1e-6: tighter, it fails). Fresh:
+        coal keeps warm starts in it, which would make a run depend on the runs before."""
+        gd = pin.GeometryData(self.geom_model)
+        for req in gd.distanceRequests:
+            req.gjk_tolerance = GJK_TOLERANCE
+        return gd
 
     def reach(self) -> np.ndarray:
         """``R`` (G, n) [m/rad, or 1 for a prismatic joint]: an upper bound, over all
@@ -519,6 +526,7 @@ class CollisionModel:
         self.set_active(np.ones(len(self.all_pairs), bool))
         if self.empty:
             return np.zeros(0)
+        self.geom_data = self.new_geometry_data()  # (no warm start from an earlier run)
         d = self.distances(q0)
         bad = d < 0
         self.structural = [self.names[i] for i in np.flatnonzero(bad)]
@@ -801,9 +809,7 @@ class CollisionLimit:
         self._C: np.ndarray | None = None  # the rows written (their addresses bound once)
         # verify's own kinematics and geometry data (robot.data holds this step's kinematics)
         self._vdata = m.createData()
-        self._vgd = pin.GeometryData(cm.geom_model)
-        for req in self._vgd.distanceRequests:
-            req.gjk_tolerance = GJK_TOLERANCE
+        self._vgd = cm.new_geometry_data()
         active = np.zeros(len(cm.all_pairs), bool)
         active[cm.index] = True
         for p in range(len(cm.all_pairs)):

@@ -671,6 +671,7 @@ class ObstacleLimit:
         self._prepare()
         self._qd_prev[...] = qd0
         scene, robot = self.scene, self.robot
+        scene.geom_data = scene._data()  # coal's warm starts: none from an earlier run
         data = robot.model.createData()
         pin.forwardKinematics(robot.model, data, robot.configuration(np.asarray(q0, float)))
         scene.move(0.0)
