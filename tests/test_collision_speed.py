@@ -8,6 +8,7 @@ speed is ``mgddf bench --collision``'s)."""
 
 from __future__ import annotations
 
+import math
 from functools import cache
 
 import numpy as np
@@ -417,15 +418,20 @@ def test_pairs_that_cannot_get_a_row_are_not_computed():
     K_steps = int(round(s.duration / dt))
     P, V = s.path.sample(np.arange(K_steps) * dt)
     q = s.q0.copy()
-    steps_skipping = checked = 0
+    steps_skipping = checked = tightened = 0
     for k in range(K_steps):
         qd = ctrl.step(k * dt, q, P[k], V[k])
         skipped = lim._skip[:int(lim._state[K.S_SKIPPED])].copy()
+        now = lim._tstamp == lim._stamp[-1]  # geometries whose own motion was taken this step
+        tightened += bool((lim._tmove[now] < lim._move[now]).any())
         if skipped.size:
             steps_skipping += 1
             if steps_skipping % 10 == 1:
                 checked += 1
                 d = lim.model.distances(q)  # coal, every kept pair, at this step's posture
+                # every pair's lower bound is one, those lowered by the geometries' own
+                # motions (rigid_motion_bound) included
+                assert (d >= lim._lower - 1e-9).all()
                 due = lim._due_list[:lim._due_count]
                 for j in skipped.tolist():
                     assert d[j] >= lim._lower[j] - 1e-9
@@ -434,7 +440,36 @@ def test_pairs_that_cannot_get_a_row_are_not_computed():
                 if held.size == lim.main_rows:  # every row taken: the nearest pairs hold them
                     assert d[held].max() <= np.sort(d)[lim.main_rows - 1] + 1e-9
         q += dt * qd
-    assert steps_skipping > 500 and checked > 50
+    assert steps_skipping > 500 and checked > 50 and tightened > 500
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), angle=st.sampled_from([1e-9, 1e-6, 1e-3, 0.1, 3.1]),
+       shift=st.sampled_from([0.0, 1e-6, 1e-3, 0.1]))
+def test_rigid_motion_bound_holds_for_every_point_and_is_near_the_largest_motion(seed, angle,
+                                                                               shift):
+    """``distances.rigid_motion_bound``: a frame moved by a random rotation of ``angle`` rad
+    about a random axis and a translation of ``shift`` m; every point within ``r`` of its
+    origin (on that sphere, the farthest, and inside) moves at most the bound, and the bound
+    is at most sqrt(2) times the largest motion's own bound ``|dt| + 2 sin(angle / 2) r``."""
+    rng = np.random.default_rng(seed)
+    R0, t0 = _random_pose(rng, 0.5)
+    axis = rng.normal(size=3)
+    dR = pin.exp3(axis / np.linalg.norm(axis) * angle)
+    R1 = R0 @ dR
+    u = rng.normal(size=3)
+    t1 = t0 + shift * u / np.linalg.norm(u)
+    r = rng.uniform(0.01, 0.5)
+    w0 = np.concatenate([R0.ravel(), t0])
+    w1 = np.concatenate([R1.ravel(), t1])
+    bound = D.rigid_motion_bound(w0, w1, r)
+    p = rng.normal(size=(400, 3))
+    p *= (r * rng.uniform(0.0, 1.0, (400, 1)) ** (1 / 3)) / np.linalg.norm(p, axis=1)[:, None]
+    p[:200] *= r / np.linalg.norm(p[:200], axis=1)[:, None]  # (on the sphere)
+    motion = np.linalg.norm(p @ R1.T + t1 - (p @ R0.T + t0), axis=1)
+    assert motion.max() <= bound * (1 + 1e-12) + 1e-15
+    assert bound <= math.sqrt(2) * (np.linalg.norm(t1 - t0) + 2 * math.sin(angle / 2) * r
+                                    ) * (1 + 1e-9) + 1e-15
 
 
 @pytest.mark.parametrize("name", list(ROBOTS))

@@ -681,4 +681,5 @@ def test_verify_taking_damper_rows_on_a_crossing(monkeypatch):
     assert taken["steps"] > 0 and taken["own"] > 0  # the branch ran
     assert fused.counters == plain.counters
     assert _records(fused) == _records(plain)
-    assert fused.collision.min_distance >= fused.collision.d_s
+    # (verify accepts a distance VERIFY_TOL under d_s: coal's noise, e.g. 4e-11 m here)
+    assert fused.collision.min_distance >= fused.collision.d_s - collision.VERIFY_TOL

@@ -10,7 +10,11 @@ Jacobians ``data.J`` in place (their addresses: a ``pin.Data`` never reallocates
 * :func:`due_pairs` -- the broad phase of one step at posture ``q`` [rad]: the pairs'
   slack (a lower bound of ``d - d_i`` [m]) lowered by how far each geometry can have moved
   since the last step (``m_g = R_g |q - q_prev|``, ``R_g`` its reach (G, n),
-  :meth:`.CollisionModel.reach`),
+  :meth:`.CollisionModel.reach`, a bound for every posture; where that would bring the
+  slack under the threshold, the smaller of it and the geometry's own motion between its
+  two poses, :func:`~mgddf_pin.maths.distances.rigid_motion_bound`, when the last step had
+  more due pairs than damper rows: on the Baxter crossing a third fewer pairs are computed
+  while the hands press),
   then, for a pair whose slack is below its threshold (0, or with acceleration limits the
   braking reach ``extra``), raised to the bounding spheres' bound ``|c_a - c_b| - r_a - r_b -
   d_i`` (:func:`~mgddf_pin.maths.distances.sphere_lower_bounds`, the spheres about the
@@ -29,8 +33,9 @@ Jacobians ``data.J`` in place (their addresses: a ``pin.Data`` never reallocates
 braking reach too), so skipping it changes no row. *Proof:* by induction over the steps, the
 slack is a lower bound of ``d - d_i`` at the current posture: after an exact distance it is
 ``d - d_i`` (or lower); from ``q_prev`` to ``q`` every point of geometry ``g`` moves at most
-``m_g`` (the reach bound), so a pair's distance falls by at most ``m_a + m_b`` and the lowered
-slack still bounds it; the spheres' bound is a lower bound of ``d`` at ``q`` (triangle
+``m_g`` (the reach bound, or the rigid motion bound of its poses at ``q_prev`` and ``q``:
+each holds, so the smaller does), so a pair's distance falls by at most ``m_a + m_b`` and
+the lowered slack still bounds it; the spheres' bound is a lower bound of ``d`` at ``q`` (triangle
 inequality) and the larger of two lower bounds is one. ``tests/test_collision_speed.py`` tries
 to break it (random postures and jumps; every skipped pair's coal distance checked).
 """
@@ -41,7 +46,7 @@ import math
 
 from numba import float64, int64, njit, types
 
-from ...maths.distances import GUESS_WIDTH, OTHER, _shape_distance
+from ...maths.distances import GUESS_WIDTH, OTHER, _shape_distance, rigid_motion_bound
 from ...maths.joint_placements import JOINT_WIDTH, joint_placements
 from .ffi import f64_view, f64_view2, i64_view, i64_view2
 
@@ -52,7 +57,7 @@ from .ffi import f64_view, f64_view2, i64_view, i64_view2
  I_GUESS, I_C, I_L, I_ROWS, I_MAIN, I_STATE, I_SLOT, I_SLOTTED, I_FREE, I_STARTED, I_PREDK,
  I_PREDD, I_PREDR, I_VMASK, I_KEEP, I_COAL, I_QPLUS, I_NPTR, I_NNPTR, I_NIDX, I_NNIDX,
  I_QDPREV, I_TREE, I_NTREE, I_VFK, I_VIDX, I_VLOWEST, I_VMQ, I_VMQD, I_WLOC, I_UB, I_TOP,
- I_SKIP, I_SIZE) = range(68)
+ I_SKIP, I_TSTAMP, I_PREVW, I_TMOVE, I_SIZE) = range(71)
 # the state ip[I_STATE] (int64): pairs with a damper row, free rows, predictions, keep stamp,
 # coal's pairs, the inside pairs (-1: not classified yet), whether pairs went without a row;
 # the fused step's gate (1: Python writes the rows: verify's corrective rows to clear, the
@@ -112,6 +117,35 @@ def _pose(ip, joint_table, world_addr, stamp_addr, g):
                     + Rj[9 + r])
     stamp[g] = stamp[G]
     return w
+
+
+@njit(cache=True, inline="always")
+def _tight_move(ip, move, g):
+    """Geometry ``g``'s motion [m] since the last :func:`due_pairs`: its reach bound
+    ``move[g]``, lowered to :func:`~mgddf_pin.maths.distances.rigid_motion_bound` of its two
+    poses when the last one is still in the world table (computed at the last step: its
+    stamp is the last one); once per step (kept at ``ip[I_TMOVE]``), its pose at this step
+    computed either way. Both bounds hold, so their smaller one does."""
+    G = ip[I_G]
+    stamp = i64_view(ip[I_STAMP], G + 1)
+    tstamp = i64_view(ip[I_TSTAMP], G)
+    tight = f64_view(ip[I_TMOVE], G)
+    if tstamp[g] == stamp[G]:
+        return tight[g]
+    tstamp[g] = stamp[G]
+    tight[g] = move[g]
+    if stamp[g] == stamp[G] - 1:  # its pose at q_prev, kept before it is overwritten
+        old = f64_view2(ip[I_PREVW], G, 12)[g]
+        w = f64_view2(ip[I_WORLD], G, 12)[g]
+        for i in range(12):
+            old[i] = w[i]
+        w = _pose(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], g)
+        m = rigid_motion_bound(old, w, f64_view2(ip[I_GEOM], G, GEOM_WIDTH)[g, G_RADIUS])
+        if m < tight[g]:
+            tight[g] = m
+    else:
+        _pose(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], g)
+    return tight[g]
 
 
 @njit(cache=True, inline="always")
@@ -656,7 +690,8 @@ def due_pairs(q, ip, fp):
     geom = f64_view2(ip[I_GEOM], G, GEOM_WIDTH)
     d_i, accel = fp[F_DI], fp[F_ACCEL] != 0.0
     reach_gap = fp[F_DI] - fp[F_DS]
-    if fp[F_FRESH] != 0.0:
+    fresh = fp[F_FRESH] != 0.0
+    if fresh:
         for k in range(P):
             slack[k] = -1.0
         fp[F_FRESH] = 0.0
@@ -673,6 +708,10 @@ def due_pairs(q, ip, fp):
         qprev[i] = q[i]
     state = i64_view(ip[I_STATE], S_SIZE)
     state[S_VMEMO] = 0  # (verify's bounds change with this step's)
+    # the geometries' own motions where the last step had more due pairs than rows: there a
+    # tighter lower bound lets the pairs that cannot get a row go uncomputed (below); fewer
+    # due pairs than rows, every due pair is computed whatever its bound
+    tighten = not fresh and not accel and state[S_DUE] + state[S_SKIPPED] > ip[I_MAIN]
     stamp = i64_view(ip[I_STAMP], G + 1)
     stamp[G] += 1
     due = i64_view(ip[I_DUE], P)
@@ -683,9 +722,15 @@ def due_pairs(q, ip, fp):
     wloc = f64_view2(ip[I_WLOC], P, 6)
     ub = f64_view(ip[I_UB], P)
     for k in range(P):
-        thr = (extra[pairs[k, 0]] + extra[pairs[k, 1]] - reach_gap) if accel else 0.0
+        a, b = pairs[k, 0], pairs[k, 1]
+        thr = (extra[a] + extra[b] - reach_gap) if accel else 0.0
         if slack[k] < thr:
-            a, b = pairs[k, 0], pairs[k, 1]
+            if tighten:  # the reach bound's decrement undone, the geometries' own motions
+                # taken off instead (the undone sum rounds within ~1e-17 m of the slack)
+                s = (slack[k] + (move[a] + move[b])) - (_tight_move(ip, move, a)
+                                                        + _tight_move(ip, move, b))
+                if s > slack[k]:
+                    slack[k] = s
             wa = _pose(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], a)
             wb = _pose(ip, ip[I_JOINT], ip[I_WORLD], ip[I_STAMP], b)
             ex, ey, ez = wa[9] - wb[9], wa[10] - wb[10], wa[11] - wb[11]

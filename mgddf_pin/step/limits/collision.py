@@ -848,6 +848,10 @@ class CollisionLimit:
         self._world = np.zeros((max(G, 1), 12))
         self._vworld = np.zeros((max(G, 1), 12))
         self._stamp = np.zeros(G + 1, np.int64)
+        # due_pairs' _tight_move: the stamp of each geometry's lowered motion, its last pose
+        self._tstamp = np.zeros(max(G, 1), np.int64)
+        self._prevw = np.zeros((max(G, 1), 12))
+        self._tmove = np.zeros(max(G, 1))
         self._vstamp = np.zeros(G + 1, np.int64)
         self._step_q = np.zeros(n)
         # the rows' bookkeeping: per pair its damper row (-1: none), the pairs holding one
@@ -924,7 +928,9 @@ class CollisionLimit:
                      (K.I_VFK, self._vfk), (K.I_VIDX, self._vidx),
                      (K.I_VLOWEST, self._vlowest), (K.I_VMQ, self._vmq),
                      (K.I_VMQD, self._vmqd), (K.I_WLOC, self._wloc), (K.I_UB, self._ub),
-                     (K.I_TOP, self._top), (K.I_SKIP, self._skip)):
+                     (K.I_TOP, self._top), (K.I_SKIP, self._skip),
+                     (K.I_TSTAMP, self._tstamp), (K.I_PREVW, self._prevw),
+                     (K.I_TMOVE, self._tmove)):
             if not a.flags.c_contiguous:  # pragma: no cover - every buffer is made so above
                 raise RuntimeError("collision: a kernel buffer is not contiguous")
             ip[i] = a.ctypes.data
