@@ -83,8 +83,13 @@ from .compiled.fused import (
     D_COMPLETE,
     D_OBSTACLES,
     FAR_TARGETS2,
+    I_DAQP,
+    I_RX,
     PREPARED,
     REDO,
+    RELAX_CHECK,
+    RELAX_UPDATE_FAILED,
+    RELAXED,
     UPDATE_FAILED,
     FusedStep,
 )
@@ -463,6 +468,18 @@ class Controller:
                     if self._flagged:
                         self._count(_NO_CONFLICT, False, _NO_CONFLICT)
                     return qd if out is not None else qd.copy()
+                if code == RELAXED:  # relaxed and accepted by the kernel: as _checked_step
+                    fs = self._fused_step
+                    for lim in self._express_commits:
+                        lim.commit(qd)
+                    self._t_prev = t
+                    info = self.info
+                    info.t = t
+                    info.iterations = fs.iterations()
+                    info.work = info.iterations + int(fs.relaxed_result.iter)
+                    self.counters.steps += 1
+                    self._count(self._relaxed[1][0].names, False, _NO_CONFLICT)
+                    return qd if out is not None else qd.copy()
             return self._checked_step(t, q, p_des, v_des, out, code)
         finally:
             slot.append(True)
@@ -497,6 +514,7 @@ class Controller:
             fused = self._fused  # (it checks q and the targets before it writes anything)
             code = REDO if fused is None else fused(t, q, p_des, v_des, qd)
         committed = False
+        first = None  # the relaxation's first solve, when the kernel made it
         if code >= 0:  # solved by DAQP, clipped into qd, its rows met and verified (and
             # the row limits' commit done: the command is final)
             x, solved, iterations, checked = qd, True, code, True
@@ -509,6 +527,13 @@ class Controller:
         elif code == CHECK:  # solved by DAQP; its rows or a verify are _accept's to judge
             x, solved, checked = self._fused_x, True, True
             iterations = self._fused_step.iterations()
+        elif code <= RELAXED:  # DAQP did not solve it; the kernel made _relax's first solve
+            x, solved, checked = qd, code == RELAXED, True
+            iterations = self._fused_step.iterations()
+            fs = self._fused_step
+            first = (fs.relaxed_x, code == RELAX_CHECK or code == RELAXED,
+                     0 if code == RELAX_UPDATE_FAILED else int(fs.relaxed_result.iter))
+            committed = solved  # (accepted: the kernel committed the rows, as on code >= 0)
         elif code != REDO:  # DAQP did not solve it: relaxation, as below
             x, solved, checked = self._fused_x, False, False
             iterations = 0 if code == UPDATE_FAILED else self._fused_step.iterations()
@@ -518,7 +543,11 @@ class Controller:
         relaxed: tuple[str, ...] = ()
         conflicts = _NO_CONFLICT
         budget_hit = False
-        if solved and x is not qd:  # clipped into the box, finite, meets the rows: accepted
+        if first is not None:  # the kernel relaxed: accepted (its command in qd), or _relax
+            work += first[2]    # goes on below from its first solve (the same bits)
+            if solved:
+                relaxed = self._relaxed[1][0].names
+        elif solved and x is not qd:  # clipped into the box, finite, meets the rows: accepted
             if (code == PREPARED and self._kernel_rows
                     and self._fused_step.done[D_COMPLETE]):  # (ProxSuite's solve)
                 committed = self._accept_kernel_rows(q, x, lo, hi, qd)
@@ -529,7 +558,7 @@ class Controller:
                 work += more
         if not solved:
             if watchdog is None or (_clock() - t0) * 1e-9 < watchdog:
-                solved, more, relaxed = self._relax(q, lo, hi, qd)
+                solved, more, relaxed = self._relax(q, lo, hi, qd, first)
                 work += more
             if not solved:  # the braking command inside every hard limit (C3)
                 budget_hit = True
@@ -820,30 +849,59 @@ class Controller:
             if shorten is not None:
                 shorten()
 
-    def _relax(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, qd: np.ndarray
-               ) -> tuple[bool, int, tuple[str, ...]]:
+    def _relax(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, qd: np.ndarray,
+               first: tuple | None = None) -> tuple[bool, int, tuple[str, ...]]:
         """Relax the equality tasks, lowest priority first, until a QP is solved and its
         command accepted (:meth:`_accept`, with up to ``MAX_VERIFY`` re-solves when a row
         limit's ``verify`` tightens its rows); the command into ``qd``.
-        ``(accepted, iterations, relaxed task names)``. The box and the rows stay hard."""
+        ``(accepted, iterations, relaxed task names)``. The box and the rows stay hard.
+
+        ``first``: ``(x, converged, iterations)`` of the first level's first solve, which the
+        fused kernel made (:func:`~mgddf_pin.step.compiled.fused._relaxed`: the same load and
+        DAQP calls, so the same bits; its iterations are the caller's to count); the kernel
+        relaxes on later steps once the first level's in-place solve is bound here."""
         self._shorten()  # absurd targets: a finite, well-scaled relaxed QP
         work = 0
         names: tuple[str, ...] = ()
-        for qp in self._relaxed_qps():  # one relaxation level each, lowest priority first
-            names = qp.names
-            qp.load(lo, hi)
-            for attempt in range(1 + MAX_VERIFY):  # the rows a verify tightened are re-read
-                if attempt:
-                    qp.load_rows()
-                x, converged, iterations = qp.solve(attempt == 0)
-                work += iterations
-                if not converged:
-                    break
-                if self._accept(q, x, lo, hi, qd):
-                    return True, work, names
-                if not self._verifiers:
-                    break
-        return False, work, names
+        qps = self._relaxed_qps()
+        try:
+            for qp in qps:  # one relaxation level each, lowest priority first
+                names = qp.names
+                if first is None:
+                    qp.load(lo, hi)
+                for attempt in range(1 + MAX_VERIFY):  # the rows a verify tightened are re-read
+                    if first is not None:
+                        x, converged, _iterations = first
+                        first = None
+                    else:
+                        if attempt:
+                            qp.load_rows()
+                        x, converged, iterations = qp.solve(attempt == 0)
+                        work += iterations
+                    if not converged:
+                        break
+                    if self._accept(q, x, lo, hi, qd):
+                        return True, work, names
+                    if not self._verifiers:
+                        break
+            return False, work, names
+        finally:
+            fs = self._fused_step
+            if fs is not None and fs.ip[I_RX] == 0 and fs.ip[I_DAQP] != 0:
+                self._bind_relaxed(fs, qps)
+
+    def _bind_relaxed(self, fs: FusedStep, qps: list[_RelaxedQP]) -> None:
+        """Let the fused kernel make the relaxation's first solve (``FusedStep.bind_relaxed``)
+        where it is the same as :meth:`_relax`'s: one level that keeps no task's rows (the
+        kernel's task is the hands' positions alone), its in-place DAQP solve bound, no
+        watchdog (the kernel reads no clock)."""
+        if self._watchdog is not None or len(qps) != 1 or len(qps[0].kept):
+            return
+        solve = qps[0].solve
+        ws = solve.solver.bound_workspace(solve.problem)
+        if solve._fast is None or ws is None or ws is not solve._ws:
+            return
+        fs.bind_relaxed(qps[0], ws, self.position.max_speed)
 
     def _relaxed_qps(self) -> list[_RelaxedQP]:
         """The relaxed QPs of :meth:`_relax`, one per level (the tasks relaxed so far, lowest

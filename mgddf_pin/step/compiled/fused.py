@@ -67,6 +67,7 @@ from ...maths.kernels import (
     hand_kinematics,
     hand_rhs,
     moving_box_into,
+    penalised_cost,
     rmp_linear,
     rows_met,
     sigmoid_phi,
@@ -87,7 +88,16 @@ from .collision_pairs import (
     due_pairs,
     verify_check,
 )
-from .ffi import b_view, call_i_ipp, call_v_pp, f64_view, f64_view2, i32_view, i64_view
+from .ffi import (
+    b_view,
+    call_i_ipp,
+    call_v_pp,
+    f64_view,
+    f64_view2,
+    i32_view,
+    i64_view,
+    i64_view2,
+)
 from .obstacle_bounds import (
     OF_SIZE,
     OI_QDPREV,
@@ -100,6 +110,11 @@ from .obstacle_bounds import (
 )
 
 REDO, NOT_SOLVED, PREPARED, UPDATE_FAILED, CHECK = -2, -1, -3, -4, -5
+# the hard QP not solved, its relaxation done here (_relaxed: Controller._relax's first solve):
+# solved and accepted (the rows committed); solved, the acceptance Python's; not solved
+# (and its update refused, 0 iterations, as Python's in-place solve reports it); the codes
+# from RELAXED down are these
+RELAXED, RELAX_CHECK, RELAX_NOT_SOLVED, RELAX_UPDATE_FAILED = -6, -7, -8, -9
 # [m^2 + (m/s)^2] targets this far (|p_des|^2 + |v_des|^2) are shortened before the first
 # solve (the interpreted step's scaled QP; the controller reads it from here)
 FAR_TARGETS2 = 1e12
@@ -109,9 +124,12 @@ FAR_TARGETS2 = 1e12
  I_DAQP, I_UPDATE, I_SOLVE, I_WORK, I_QP, I_RES, I_FLAGS, I_MASK, I_RMP, I_C, I_Q0, I_MKE,
  I_INERTIA, I_H, I_ACC, I_GL, I_L, I_QDPREV, I_QMIN, I_QMAX, I_QDMAX, I_AMAX, I_HLO, I_HHI,
  I_SLO, I_SHI, I_CONC, I_TW, I_NIN, I_CBLK, I_LBLK, I_CIP, I_CFP, I_OIP, I_OFP, I_DONE,
- I_FP, I_SIZE) = range(52)
-# the scalars fp (float64)
-F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_ADT, F_NU, F_ROW_TOL, F_SIZE = range(11)
+ I_FP, I_RX, I_RWORK, I_RQP, I_RRES, I_RFLAGS, I_RXX, I_RH, I_RG, I_RBOUNDS, I_RROWS, I_RBLK,
+ I_NBLK, I_HH, I_GG, I_RMASK, I_SIZE) = range(67)
+# the scalars fp (float64); F_W, F_SCALE, F_MAXB2: the relaxed QP's weight and scale, and the
+# |b|^2 [(m/s)^2] above which Python's relaxation would shorten b (HandPositionTask.shorten)
+(F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_ADT, F_NU, F_ROW_TOL, F_W, F_SCALE,
+ F_MAXB2, F_SIZE) = range(14)
 # what the kernel did of the row limits (ip[I_DONE], int64): the collision broad phase ran
 # (due_pairs), the obstacles found idle, every row written
 D_COLLISION, D_OBSTACLES, D_COMPLETE, D_SIZE = range(4)
@@ -203,6 +221,59 @@ def accept_rows(q, x, lo, hi, qd, ip, fp):
     return 1 if _accepted(q, qd, ip, fp) else 0
 
 
+@njit(cache=True, inline="always")
+def _relaxed(q, out, ip, fp):
+    """``Controller._relax``'s first solve, on a step whose hard QP DAQP did not solve: its
+    one relaxation level (the hands' rows into the penalty; :class:`~mgddf_pin.step.controller.
+    _RelaxedQP`) loaded as ``_RelaxedQP.load`` loads it (``penalised_cost``, the box, the rows)
+    into the relaxed QP's own buffers, solved in its bound DAQP workspace with the update of
+    its in-place solve (``DAQPSolver.bind``: a new Hessian, the bounds, rows and linear term),
+    the command clipped into the box and judged by ``_accepted``. The same numbers and calls
+    as Python's, so the same bits; RELAXED (accepted, the rows committed), RELAX_CHECK (solved,
+    ``Controller._accept`` judges it) or RELAX_NOT_SOLVED; NOT_SOLVED (nothing done) where
+    Python's relaxation would first shorten the targets."""
+    n, nb, nin = ip[I_N], ip[I_NB], ip[I_NIN]
+    bounds = f64_view2(ip[I_BOUNDS], 2, nb)
+    bb = 0.0
+    for i in range(6):
+        bb += bounds[1, n + i] * bounds[1, n + i]
+    if not bb <= fp[F_MAXB2]:  # (a margin under the shortening's threshold: never both)
+        return NOT_SOLVED
+    rows = f64_view2(ip[I_ROWS], 6 + nin, n)
+    penalised_cost(f64_view2(ip[I_HH], n, n), f64_view(ip[I_GG], n), rows[:6],
+                   bounds[1, n:n + 6], i64_view2(ip[I_RBLK], ip[I_NBLK], 2), fp[F_W],
+                   fp[F_SCALE], f64_view2(ip[I_RH], n, n), f64_view(ip[I_RG], n))
+    rb = f64_view2(ip[I_RBOUNDS], 2, n + nin)
+    for i in range(n):
+        rb[0, i] = bounds[0, i]
+        rb[1, i] = bounds[1, i]
+    if nin != 0:
+        C, Cr = f64_view2(ip[I_CBLK], nin, n), f64_view2(ip[I_RROWS], nin, n)
+        lo = f64_view(ip[I_LBLK], nin)
+        for r in range(nin):
+            for c in range(n):
+                Cr[r, c] = C[r, c]
+            rb[0, n + r] = lo[r]
+    if call_i_ipp(ip[I_UPDATE], int32(ip[I_RMASK]), ip[I_RWORK], ip[I_RQP]) < 0:
+        return RELAX_UPDATE_FAILED  # (Python's in-place solve: not converged, 0 iterations)
+    call_v_pp(ip[I_SOLVE], ip[I_RRES], ip[I_RWORK])
+    if i32_view(ip[I_RFLAGS], 2)[0] <= 0:
+        return RELAX_NOT_SOLVED
+    x = f64_view(ip[I_RXX], n)
+    for i in range(n):  # Controller._accept's clip (np.maximum, then np.minimum)
+        v = x[i]
+        if not (v >= bounds[0, i] or v != v):
+            v = bounds[0, i]
+        if not (v <= bounds[1, i] or v != v):
+            v = bounds[1, i]
+        out[i] = v
+        if not math.isfinite(v):
+            return RELAX_CHECK
+    if nin != 0 and not _accepted(q, out, ip, fp):
+        return RELAX_CHECK
+    return RELAXED
+
+
 @njit(int64(float64, _RV, _RM, _RM, float64[:], int64[::1]), cache=True)
 def fused_step(t, q, p_des, v_des, out, ip):
     """One step (module docstring) for time ``t`` [s], posture ``q`` (n,) [rad], targets
@@ -281,7 +352,7 @@ def fused_step(t, q, p_des, v_des, out, ip):
     call_v_pp(ip[I_SOLVE], ip[I_RES], ip[I_WORK])
     flags = i32_view(ip[I_FLAGS], 2)  # DAQPResult's exitflag, iter
     if flags[0] <= 0:
-        return NOT_SOLVED
+        return NOT_SOLVED if ip[I_RX] == 0 else _relaxed(q, out, ip, fp)
     x = f64_view(ip[I_X], n)
     for i in range(n):
         out[i] = min(max(x[i], bounds[0, i]), bounds[1, i])
@@ -441,6 +512,37 @@ class FusedStep:
         """The last DAQP solve's iteration count (after NOT_SOLVED)."""
         return int(self.result.iter) if self.result is not None else 0
 
+    def bind_relaxed(self, qp, workspace, max_speed: float) -> None:
+        """Let the kernel make ``Controller._relax``'s first solve (:func:`_relaxed`) on the
+        relaxed QP ``qp`` (the controller's one relaxation level, a ``_RelaxedQP`` with no
+        kept rows) in its bound DAQP ``workspace``; ``max_speed`` [m/s] the hands' shortening
+        threshold (``HandPositionTask.max_speed``). Only for a kernel that solves with DAQP."""
+        ip, fp, n = self.ip, self.fp, int(self.ip[I_N])
+        nin = int(ip[I_NIN])
+        if ip[I_DAQP] == 0 or qp.rows.shape != (nin, n) or qp.bounds.shape != (2, n + nin):
+            raise ValueError("fused step: the relaxed QP must keep no task's rows, and the "
+                             "kernel must solve with DAQP")
+        ctrl_H, ctrl_g = qp.ctrl.H, qp.ctrl.g
+        _update, _solve, work, qpp, res = workspace.addresses()
+        ip[I_RWORK], ip[I_RQP], ip[I_RRES] = work, qpp, res
+        ip[I_RFLAGS] = res + workspace.result_offset("exitflag")
+        ip[I_RXX] = _address(workspace.x, (n,))
+        ip[I_RH], ip[I_RG] = _address(qp.H, (n, n)), _address(qp.g, (n,))
+        ip[I_RBOUNDS] = _address(qp.bounds, (2, n + nin))
+        ip[I_RROWS] = _address(qp.rows, (nin, n)) if nin else 0
+        ip[I_RBLK] = _address(qp.blocks, qp.blocks.shape, np.int64)
+        ip[I_NBLK] = qp.blocks.shape[0]
+        ip[I_HH], ip[I_GG] = _address(ctrl_H, (n, n)), _address(ctrl_g, (n,))
+        # DAQPSolver.bind's in-place update on a first attempt: a new Hessian, the bounds,
+        # the rows (when there are any) and the linear term
+        ip[I_RMASK] = UPDATE_D | (UPDATE_M if nin else 0) | UPDATE_RINV | UPDATE_V
+        fp[F_W], fp[F_SCALE] = qp.w, qp.scale
+        fp[F_MAXB2] = 0.99 * max_speed * max_speed
+        self._keep += [qp, workspace, ctrl_H, ctrl_g]
+        self.relaxed_result = workspace.result
+        self.relaxed_x = workspace.x
+        ip[I_RX] = 1
+
 
 @njit(int64(int64[::1]), cache=True)
 def daqp_core(ip):
@@ -455,4 +557,4 @@ def daqp_core(ip):
 
 
 __all__ = ["FusedStep", "fused_step", "accept_rows", "daqp_core", "REDO", "NOT_SOLVED", "PREPARED",
-           "UPDATE_FAILED"]
+           "UPDATE_FAILED", "RELAXED", "RELAX_CHECK", "RELAX_NOT_SOLVED", "RELAX_UPDATE_FAILED"]
