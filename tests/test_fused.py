@@ -16,7 +16,15 @@ from mgddf_pin import Controller, StepInputError
 from mgddf_pin.loops.planner import PlannerConfig
 from mgddf_pin.maths.bounds import BoundParams
 from mgddf_pin.maths.hand_paths import HandPath
-from mgddf_pin.step.compiled.fused import CHECK, NOT_SOLVED, PREPARED, REDO, UPDATE_FAILED
+from mgddf_pin.step.compiled.fused import (
+    CHECK,
+    NOT_SOLVED,
+    PREPARED,
+    REDO,
+    RELAX_CHECK,
+    RELAXED,
+    UPDATE_FAILED,
+)
 
 # [rad/s] fused against interpreted on runs with relaxed steps. The relaxed QPs' products
 # (numpy, ProxQP) differ in the last bit with the buffers' memory alignment, fused or not, and
@@ -632,7 +640,9 @@ def test_fused_collision_rows_on_a_crossing(name):
     """The hands driven through each other (``mgddf bench``'s crossing, coal's meshes): the
     kernel's rows, its verify of the commands at ``q + dt qd`` (the compiled kinematics and
     distances), the commands it leaves to ``_accept`` (a verify that fails: CHECK), its
-    relaxed steps, all bit for bit the interpreted step's."""
+    relaxed steps (the first in Python, which binds the relaxed QP's solve; then the kernel's
+    relaxation, accepted there, RELAXED, or judged by Python, RELAX_CHECK), all bit for bit
+    the interpreted step's."""
     s, fused, plain, dt, t, P, V = _crossing_pair(name)
     codes: list[int] = []
 
@@ -645,6 +655,11 @@ def test_fused_collision_rows_on_a_crossing(name):
     assert _records(fused) == _records(plain)
     assert NOT_SOLVED in codes and any(c >= 0 for c in codes)
     assert CHECK in codes or name == "talos"  # (Talos: no kernel verify fails)
+    # the kernel relaxed: on Talos most relaxed steps (no verify fails there); on Baxter,
+    # whose relaxed commands verify often refuses, it leaves some to Python (RELAX_CHECK)
+    relaxed = fused.counters.relaxed_steps
+    assert codes.count(RELAXED) > (0.9 * relaxed if name == "talos" else 100)
+    assert RELAX_CHECK in codes or name == "talos"
     # the kernel verified most candidates itself (Python's verify: the rest)
     kernel_checks = fused.collision.verify_checks - fused.collision._verify_checks
     assert kernel_checks > 1000
