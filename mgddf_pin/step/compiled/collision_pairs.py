@@ -57,11 +57,11 @@ from .ffi import f64_view, f64_view2, i64_view, i64_view2
  I_GUESS, I_C, I_L, I_ROWS, I_MAIN, I_STATE, I_SLOT, I_SLOTTED, I_FREE, I_STARTED, I_PREDK,
  I_PREDD, I_PREDR, I_VMASK, I_KEEP, I_COAL, I_QPLUS, I_NPTR, I_NNPTR, I_NIDX, I_NNIDX,
  I_QDPREV, I_TREE, I_NTREE, I_VFK, I_VIDX, I_VLOWEST, I_VMQ, I_VMQD, I_WLOC, I_UB, I_TOP,
- I_SKIP, I_TSTAMP, I_PREVW, I_TMOVE, I_SIZE) = range(71)
+ I_SKIP, I_TSTAMP, I_PREVW, I_TMOVE, I_VFREE, I_VUSED, I_VTAKEN, I_SIZE) = range(74)
 # the state ip[I_STATE] (int64): pairs with a damper row, free rows, predictions, keep stamp,
 # coal's pairs, the inside pairs (-1: not classified yet), whether pairs went without a row;
-# the fused step's gate (1: Python writes the rows: verify's corrective rows to clear, the
-# acceleration limits' braking rows, rows not bound yet) and its accepted checks
+# the fused step's gate (1: Python writes the rows: the acceleration limits' braking rows,
+# rows not bound yet; verify's corrective rows are cleared by due_pairs) and its accepted checks
 # and the run's records (CollisionLimit's properties): steps with a row, most pairs inside at
 # once, steps that left pairs without a row; the last step's due and inside pairs; whether
 # verify_check's last verdict is kept for its (q, qd), that verdict and its candidates' number;
@@ -69,7 +69,10 @@ from .ffi import f64_view, f64_view2, i64_view, i64_view2
 # whether one of them may be inside d_i
 (S_SLOTTED, S_FREE, S_PRED, S_STAMP, S_COAL, S_INSIDE, S_DROPPED, S_GATE, S_CHECKS, S_ACTIVE,
  S_MAX_ACTIVE, S_DROPPED_STEPS, S_DUE, S_M_IN, S_VMEMO, S_VVERDICT, S_VCOUNT, S_SKIPPED,
- S_SKIPIN, S_SIZE) = range(20)
+ S_SKIPIN, S_NVFREE, S_NVUSED, S_NVTAKEN, S_SIZE) = range(23)
+# (S_NVFREE, S_NVUSED, S_NVTAKEN: the numbers in verify's stacks at ip[I_VFREE] (its reserved
+# rows still free), ip[I_VUSED] (the rows its corrective rows took this step, in that order)
+# and ip[I_VTAKEN] (the damper rows among them); clear_corrective empties the last two)
 # a pair whose lower bound is this far [m] above the main-th smallest upper bound is not
 # computed (due_pairs: the upper bounds' rounding, ~1e-16 m, is far below it)
 ROW_RANK_MARGIN = 1e-9
@@ -662,6 +665,39 @@ def _smallest(values, count, top, m):
     return top[m - 1]
 
 
+@njit(cache=True, inline="always")
+def _clear_corrective(ip):
+    """The last step's corrective rows (:meth:`.CollisionLimit.verify`'s) cleared before
+    this step's rows: each a zero row with an inactive bound, unmasked and back on its stack
+    (a reserved row on verify's, a damper row on the free rows'), in the order verify took
+    them; the damper rows verify wrote over unmasked (this step's write rewrites them)."""
+    state = i64_view(ip[I_STATE], S_SIZE)
+    nused, ntaken = state[S_NVUSED], state[S_NVTAKEN]
+    if nused == 0 and ntaken == 0:
+        return
+    n, rows, main = ip[I_N], ip[I_ROWS], ip[I_MAIN]
+    C, lo = f64_view2(ip[I_C], rows, n), f64_view(ip[I_L], rows)
+    vmask = i64_view(ip[I_VMASK], rows)
+    used, taken = i64_view(ip[I_VUSED], rows), i64_view(ip[I_VTAKEN], rows)
+    vfree, free = i64_view(ip[I_VFREE], rows), i64_view(ip[I_FREE], main)
+    for j in range(nused):
+        r = used[j]
+        for c in range(n):
+            C[r, c] = 0.0
+        lo[r] = INACTIVE
+        vmask[r] = 0
+        if r >= main:
+            vfree[state[S_NVFREE]] = r
+            state[S_NVFREE] += 1
+        else:
+            free[state[S_FREE]] = r
+            state[S_FREE] += 1
+    for j in range(ntaken):
+        vmask[taken[j]] = 0
+    state[S_NVUSED] = 0
+    state[S_NVTAKEN] = 0
+
+
 @njit(int64(_RV, int64[::1], float64[::1]), cache=True)
 def due_pairs(q, ip, fp):
     """The broad phase at posture ``q`` (n,) [rad] (module doc); returns the number of due
@@ -682,6 +718,7 @@ def due_pairs(q, ip, fp):
     broad phase's), so ``verify`` and the next step use it as before.
     ``tests/test_collision_speed.py`` tries to break it with coal's distances."""
     n, G, P = ip[I_N], ip[I_G], ip[I_P]
+    _clear_corrective(ip)
     qprev = f64_view(ip[I_QPREV], n)
     slack, lower = f64_view(ip[I_SLACK], P), f64_view(ip[I_LOWER], P)
     move = f64_view(ip[I_MOVE], G)

@@ -105,7 +105,8 @@ relaxed to the braking command instead, a pair sliding along ``d_s`` (curvature)
 three times and stopped in 108 steps of ``hands_cross --accel-max 5`` (9.9968 mm); so, none
 (10.000 mm). ``VERIFY_ROWS`` rows are kept free for them (then free damper rows; then the
 pair's own damper row, or the farthest pair's, each taken at most once a step). A damper row
-taken so is masked until the next write, which rewrites it in Python: the pair it belonged
+taken so is masked until the next write, which rewrites it (``due_pairs`` first clears the
+corrective rows, on the fused step's path as on Python's): the pair it belonged
 to gets no next-distance prediction from it (its slip is not measured against another
 pair's row).
 
@@ -803,9 +804,6 @@ class CollisionLimit:
         self._R = np.ascontiguousarray(cm.reach())  # (G, n)
         self._row_of = cm.index.copy()  # kept pair -> its index in the geometry model
         self._bslot: dict[int, int] = {}  # kept pair -> its braking row
-        self._vfree = list(range(self.main_rows, self.rows))[::-1]
-        self._vused: list[int] = []  # rows written by verify this step (cleared by write)
-        self._vtaken: list[int] = []  # damper rows verify wrote over this step (write: its)
         self._C: np.ndarray | None = None  # the rows written (their addresses bound once)
         # verify's own kinematics and geometry data (robot.data holds this step's kinematics)
         self._vdata = m.createData()
@@ -870,6 +868,15 @@ class CollisionLimit:
         self._predd = np.zeros(rows)
         self._predr = np.zeros(rows, np.int64)
         self._vmask = np.zeros(self.rows, np.int64)
+        # verify's stacks (kernels.S_NVFREE, S_NVUSED, S_NVTAKEN): its reserved rows still
+        # free (the lowest on top), the rows its corrective rows took this step and the
+        # damper rows among them (due_pairs clears both before the next step's rows)
+        self._vfree_arr = np.zeros(self.rows, np.int64)
+        self._vused_arr = np.zeros(self.rows, np.int64)
+        self._vtaken_arr = np.zeros(self.rows, np.int64)
+        reserved = np.arange(rows, self.rows, dtype=np.int64)[::-1]
+        self._vfree_arr[:len(reserved)] = reserved
+        self._state[kernels.S_NVFREE] = len(reserved)
         self._keepstamp = np.zeros(max(P, 1), np.int64)
         self._geom = np.ascontiguousarray(cm.shapes).reshape(-1, GEOM_WIDTH)
         # per joint of the model, 1 where controlled joint i moves it; the joints' columns
@@ -930,7 +937,8 @@ class CollisionLimit:
                      (K.I_VMQD, self._vmqd), (K.I_WLOC, self._wloc), (K.I_UB, self._ub),
                      (K.I_TOP, self._top), (K.I_SKIP, self._skip),
                      (K.I_TSTAMP, self._tstamp), (K.I_PREVW, self._prevw),
-                     (K.I_TMOVE, self._tmove)):
+                     (K.I_TMOVE, self._tmove), (K.I_VFREE, self._vfree_arr),
+                     (K.I_VUSED, self._vused_arr), (K.I_VTAKEN, self._vtaken_arr)):
             if not a.flags.c_contiguous:  # pragma: no cover - every buffer is made so above
                 raise RuntimeError("collision: a kernel buffer is not contiguous")
             ip[i] = a.ctypes.data
@@ -1017,18 +1025,7 @@ class CollisionLimit:
         if C is not self._C:  # the controller's views: the same arrays every step
             self._bind_rows(C, l)
         self._state[kernels.S_PRED] = 0  # (a step that wrote its rows twice: the last ones)
-        for r in self._vused:  # the corrective rows of the last step's verify
-            C[r] = 0.0
-            l[r] = INACTIVE
-            self._vmask[r] = 0
-            if r >= self.main_rows:
-                self._vfree.append(r)
-            else:
-                self._push_free(r)
-        self._vused.clear()
-        for r in self._vtaken:  # damper rows verify took over: rewritten below, predicted again
-            self._vmask[r] = 0
-        self._vtaken.clear()
+        # (the last step's corrective rows: cleared by due_pairs, here or in the fused step)
         if self.a_max is not None:  # the pairs within braking reach of d_s are due too
             v = self._qd_prev
             np.abs(v, out=self._reach)
@@ -1222,17 +1219,18 @@ class CollisionLimit:
             target = min(d_s, lower[k])
             r = self._corrective_row()
             if r is None:  # no row left: the pair's own damper row gives way, else the
-                taken = set(self._vused) | set(self._vtaken)  # farthest pair's (write
-                r = self._slot.get(k)  # rewrites both next step: Python's, the gate)
+                taken = set(self._vused) | set(self._vtaken)  # farthest pair's (the next
+                r = self._slot.get(k)  # step's write rewrites both)
                 if r is None or r in taken:
                     rest = [(self._lower[j], row) for j, row in self._slot.items()
                             if row not in taken]
                     if not rest:
                         break
                     r = max(rest)[1]
-                self._vtaken.append(r)
+                state = self._state
+                self._vtaken_arr[state[kernels.S_NVTAKEN]] = r
+                state[kernels.S_NVTAKEN] += 1
                 self._vmask[r] = 1  # (its pair's prediction is not read from this row)
-                self._state[S_GATE] = 1
             pair_gradient(vJ, jw, self._ip)  # into g_verify
             g = g_verify
             # the secant along the candidate: d(q + s dt qd) >= d0 + s (d - d0) on [0, 1]
@@ -1256,17 +1254,30 @@ class CollisionLimit:
         return False
 
     def _corrective_row(self) -> int | None:
-        """A row for verify: a reserved one, else a free damper row; None when none is left."""
-        if self._vfree:
-            r = self._vfree.pop()
-        elif self._state[kernels.S_FREE]:
+        """A row for verify: a reserved one, else a free damper row; None when none is left
+        (the next step's ``due_pairs`` clears it)."""
+        state = self._state
+        if state[kernels.S_NVFREE]:
+            state[kernels.S_NVFREE] -= 1
+            r = int(self._vfree_arr[state[kernels.S_NVFREE]])
+        elif state[kernels.S_FREE]:
             r = self._pop_free()
         else:
             return None
-        self._vused.append(r)
+        self._vused_arr[state[kernels.S_NVUSED]] = r
+        state[kernels.S_NVUSED] += 1
         self._vmask[r] = 1
-        self._state[S_GATE] = 1  # the next write clears it: Python's
         return r
+
+    @property
+    def _vused(self) -> list[int]:
+        """The rows verify's corrective rows took this step, in that order."""
+        return self._vused_arr[:self._state[kernels.S_NVUSED]].tolist()
+
+    @property
+    def _vtaken(self) -> list[int]:
+        """The damper rows verify wrote over this step."""
+        return self._vtaken_arr[:self._state[kernels.S_NVTAKEN]].tolist()
 
     def commit(self, qd: np.ndarray) -> None:
         """The step's command ``qd`` [rad/s] kept, the rows' predictions of the next
