@@ -26,10 +26,13 @@ def test_relaxed_in_place_solves_equal_the_copying_path():
     """Every relaxed solve of the Baxter crossing (hundreds, with verify's re-solves), replayed
     through a fresh DAQP solver on copies of each problem (a new Hessian object when the
     Hessian changed, as ``DAQPSolver.solve`` is meant to be fed): the same ``x`` bit for bit,
-    the same iterations and verdicts."""
+    the same iterations and verdicts. Python's solves only: the fused kernel's relaxation is
+    kept off here (its solves are the same calls; ``tests/test_fused.py`` compares its
+    commands with these, bit for bit)."""
     s = crossing_setup("baxter")
     cfg = replace(s.config, collision=True, solver="daqp")
     ctrl = Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration)
+    ctrl._bind_relaxed = lambda fs, qps: None  # (every relaxed solve through qp.solve)
     ctrl.reset(s.q0)
     calls = []
     for qp in ctrl._relaxed_qps():
