@@ -457,28 +457,23 @@ class Controller:
                     code = express(t, q, p_des, v_des, qd)
                 except Exception:  # noqa: BLE001 - a type the call refuses: the checked path's
                     code = None    # error (nothing was written)
-                if code is not None and code >= 0:  # solved: committed as _checked_step does
+                # solved, or relaxed, and accepted: committed as _checked_step does
+                if code is not None and (code >= 0 or code == RELAXED):
                     for lim in self._express_commits:
                         lim.commit(qd)
                     self._t_prev = t
                     info = self.info
                     info.t = t
-                    info.iterations = info.work = code
                     self.counters.steps += 1
-                    if self._flagged:
-                        self._count(_NO_CONFLICT, False, _NO_CONFLICT)
-                    return qd if out is not None else qd.copy()
-                if code == RELAXED:  # relaxed and accepted by the kernel: as _checked_step
-                    fs = self._fused_step
-                    for lim in self._express_commits:
-                        lim.commit(qd)
-                    self._t_prev = t
-                    info = self.info
-                    info.t = t
-                    info.iterations = fs.iterations()
-                    info.work = info.iterations + int(fs.relaxed_result.iter)
-                    self.counters.steps += 1
-                    self._count(self._relaxed[1][0].names, False, _NO_CONFLICT)
+                    if code >= 0:
+                        info.iterations = info.work = code
+                        if self._flagged:
+                            self._count(_NO_CONFLICT, False, _NO_CONFLICT)
+                    else:  # (the hard QP's iterations, then the relaxed QP's)
+                        fs = self._fused_step
+                        info.iterations = fs.iterations()
+                        info.work = info.iterations + int(fs.relaxed_result.iter)
+                        self._count(self._relaxed[1][0].names, False, _NO_CONFLICT)
                     return qd if out is not None else qd.copy()
             return self._checked_step(t, q, p_des, v_des, out, code)
         finally:

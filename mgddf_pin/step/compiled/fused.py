@@ -198,16 +198,12 @@ def _accepted(q, qd, ip, fp):  # (accept_rows below: the same from Python)
     return True
 
 
-@njit(int64(_RV, _RV, _RV, _RV, float64[::1], int64[::1], float64[::1]), cache=True)
-def accept_rows(q, x, lo, hi, qd, ip, fp):
-    """The command of Python's solver ``x`` (n,) [rad/s] on a step whose rows the kernel
-    wrote (``D_COMPLETE``: ProxSuite's solve after PREPARED), clipped into the box ``[lo,
-    hi]`` into ``qd`` (``Controller._accept``'s clip), then ``_accepted``: 1 accepted and the
-    row limits committed, else 0 (not finite, or a test failed: ``Controller._accept``
-    decides; nothing counted or committed)."""
-    n = qd.shape[0]
+@njit(cache=True, inline="always")
+def _clip_finite(x, lo, hi, qd):
+    """``Controller._accept``'s clip of ``x`` into ``[lo, hi]``, into ``qd`` (np.maximum, then
+    np.minimum, as numpy computes them: NaN kept); True when every entry is finite."""
     finite = True
-    for i in range(n):  # np.maximum, then np.minimum, as numpy computes them (NaN kept)
+    for i in range(qd.shape[0]):
         v = x[i]
         if not (v >= lo[i] or v != v):
             v = lo[i]
@@ -216,7 +212,17 @@ def accept_rows(q, x, lo, hi, qd, ip, fp):
         qd[i] = v
         if not math.isfinite(v):
             finite = False
-    if not finite:
+    return finite
+
+
+@njit(int64(_RV, _RV, _RV, _RV, float64[::1], int64[::1], float64[::1]), cache=True)
+def accept_rows(q, x, lo, hi, qd, ip, fp):
+    """The command of Python's solver ``x`` (n,) [rad/s] on a step whose rows the kernel
+    wrote (``D_COMPLETE``: ProxSuite's solve after PREPARED), clipped into the box ``[lo,
+    hi]`` into ``qd`` (``Controller._accept``'s clip), then ``_accepted``: 1 accepted and the
+    row limits committed, else 0 (not finite, or a test failed: ``Controller._accept``
+    decides; nothing counted or committed)."""
+    if not _clip_finite(x, lo, hi, qd):
         return 0
     return 1 if _accepted(q, qd, ip, fp) else 0
 
@@ -259,16 +265,8 @@ def _relaxed(q, out, ip, fp):
     call_v_pp(ip[I_SOLVE], ip[I_RRES], ip[I_RWORK])
     if i32_view(ip[I_RFLAGS], 2)[0] <= 0:
         return RELAX_NOT_SOLVED
-    x = f64_view(ip[I_RXX], n)
-    for i in range(n):  # Controller._accept's clip (np.maximum, then np.minimum)
-        v = x[i]
-        if not (v >= bounds[0, i] or v != v):
-            v = bounds[0, i]
-        if not (v <= bounds[1, i] or v != v):
-            v = bounds[1, i]
-        out[i] = v
-        if not math.isfinite(v):
-            return RELAX_CHECK
+    if not _clip_finite(f64_view(ip[I_RXX], n), bounds[0, :n], bounds[1, :n], out):
+        return RELAX_CHECK
     if nin != 0 and not _accepted(q, out, ip, fp):
         return RELAX_CHECK
     return RELAXED
