@@ -852,7 +852,7 @@ class Controller:
         ``(accepted, iterations, relaxed task names)``. The box and the rows stay hard.
 
         ``first``: ``(x, converged, iterations)`` of the first level's first solve, which the
-        fused kernel made (:func:`~mgddf_pin.step.compiled.fused._relaxed`: the same load and
+        fused kernel made (``compiled.fused._relaxed``: the same load and
         DAQP calls, so the same bits; its iterations are the caller's to count); the kernel
         relaxes on later steps once the first level's in-place solve is bound here."""
         self._shorten()  # absurd targets: a finite, well-scaled relaxed QP

@@ -230,9 +230,9 @@ def accept_rows(q, x, lo, hi, qd, ip, fp):
 @njit(cache=True, inline="always")
 def _relaxed(q, out, ip, fp):
     """``Controller._relax``'s first solve, on a step whose hard QP DAQP did not solve: its
-    one relaxation level (the hands' rows into the penalty; :class:`~mgddf_pin.step.controller.
-    _RelaxedQP`) loaded as ``_RelaxedQP.load`` loads it (``penalised_cost``, the box, the rows)
-    into the relaxed QP's own buffers, solved in its bound DAQP workspace with the update of
+    one relaxation level (the hands' rows into the penalty; ``controller._RelaxedQP``) loaded
+    as ``_RelaxedQP.load`` loads it (``penalised_cost``, the box, the rows) into the relaxed
+    QP's own buffers, solved in its bound DAQP workspace with the update of
     its in-place solve (``DAQPSolver.bind``: a new Hessian, the bounds, rows and linear term),
     the command clipped into the box and judged by ``_accepted``. The same numbers and calls
     as Python's, so the same bits; RELAXED (accepted, the rows committed), RELAX_CHECK (solved,
@@ -511,7 +511,7 @@ class FusedStep:
         return int(self.result.iter) if self.result is not None else 0
 
     def bind_relaxed(self, qp, workspace, max_speed: float) -> None:
-        """Let the kernel make ``Controller._relax``'s first solve (:func:`_relaxed`) on the
+        """Let the kernel make ``Controller._relax``'s first solve (``_relaxed``) on the
         relaxed QP ``qp`` (the controller's one relaxation level, a ``_RelaxedQP`` with no
         kept rows) in its bound DAQP ``workspace``; ``max_speed`` [m/s] the hands' shortening
         threshold (``HandPositionTask.max_speed``). Only for a kernel that solves with DAQP."""
