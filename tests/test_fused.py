@@ -83,6 +83,8 @@ def _steps(fused: Controller, plain: Controller, inputs, atol: float
         for field in ("relaxed", "relaxed_tasks", "budget_hit"):
             assert getattr(fused.info, field) == getattr(plain.info, field), (k, field)
         assert np.abs(fused.info.box - plain.info.box).max() <= atol
+        # the hands' right-hand sides too (shortened alike before a relaxed solve)
+        assert np.abs(fused.b - plain.b).max() <= atol, (k, "b")
         commands.append(a)
     assert fused.counters == plain.counters
     return np.array(commands), codes
@@ -200,7 +202,11 @@ def test_fused_step_hands_faults_to_the_interpreted_step(setup, solver, extra):
     if solver == "daqp":  # the far targets, then DAQP's infeasible QPs and the relaxation
         assert plain.counters.relaxed_steps > 0
         # (the collision rows too: the kernel writes them, solves and verifies)
-        assert NOT_SOLVED in codes or UPDATE_FAILED in codes
+        # DAQP's infeasible QPs handed back (NOT_SOLVED, UPDATE_FAILED) or relaxed in the
+        # kernel: the unreachable stretch's (the relaxed QP bound by an earlier relaxation
+        # in Python, the far targets'), its targets shortened first on both paths
+        assert NOT_SOLVED in codes or UPDATE_FAILED in codes or RELAXED in codes
+        assert codes.count(RELAXED) >= 50
         if "collision" in extra:
             assert fused.collision.verify_checks == plain.collision.verify_checks > 0
     assert codes[-1] != REDO and codes[-1] != NOT_SOLVED  # back in the kernel

@@ -61,6 +61,24 @@ def hand_rhs(y, gain, b):
         b[i] = y[6 + i] + gain * (y[i] - y[12 + i])
 
 
+@njit(void(_V, float64), cache=True)
+def shorten_hands(b, max_speed):
+    """Each hand's part of ``b`` (6,) [m/s], left then right, shortened along itself to at
+    most ``max_speed`` [m/s] when ``|b|^2 > max_speed^2`` (before a relaxed solve: a finite,
+    well-scaled relaxed QP for absurd targets); sums in index order."""
+    bb = 0.0
+    for i in range(6):
+        bb += b[i] * b[i]
+    if not bb > max_speed * max_speed:
+        return
+    for h in range(0, 6, 3):
+        norm = math.sqrt(b[h] * b[h] + b[h + 1] * b[h + 1] + b[h + 2] * b[h + 2])
+        if norm > max_speed:
+            f = max_speed / norm
+            for i in range(h, h + 3):
+                b[i] *= f
+
+
 @njit(float64(float64, float64, float64, float64, boolean, _V), cache=True)
 def sigmoid_phi(t, tau, two_rho, dt, safe, phi):
     """``phi(t)`` into ``phi`` (4,) and ``sigma(t)`` returned, for GDDF's sigmoid

@@ -855,7 +855,8 @@ class Controller:
         fused kernel made (``compiled.fused._relaxed``: the same load and
         DAQP calls, so the same bits; its iterations are the caller's to count); the kernel
         relaxes on later steps once the first level's in-place solve is bound here."""
-        self._shorten()  # absurd targets: a finite, well-scaled relaxed QP
+        if first is None:  # (the kernel shortened them before its solve)
+            self._shorten()  # absurd targets: a finite, well-scaled relaxed QP
         work = 0
         names: tuple[str, ...] = ()
         qps = self._relaxed_qps()

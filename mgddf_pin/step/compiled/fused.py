@@ -70,6 +70,7 @@ from ...maths.kernels import (
     penalised_cost,
     rmp_linear,
     rows_met,
+    shorten_hands,
     sigmoid_phi,
     symmetric_from_upper,
 )
@@ -126,10 +127,10 @@ FAR_TARGETS2 = 1e12
  I_SLO, I_SHI, I_CONC, I_TW, I_NIN, I_CBLK, I_LBLK, I_CIP, I_CFP, I_OIP, I_OFP, I_DONE,
  I_FP, I_RX, I_RWORK, I_RQP, I_RRES, I_RFLAGS, I_RXX, I_RH, I_RG, I_RBOUNDS, I_RROWS, I_RBLK,
  I_NBLK, I_HH, I_GG, I_RMASK, I_SIZE) = range(67)
-# the scalars fp (float64); F_W, F_SCALE, F_MAXB2: the relaxed QP's weight and scale, and the
-# |b|^2 [(m/s)^2] above which Python's relaxation would shorten b (HandPositionTask.shorten)
+# the scalars fp (float64); F_W, F_SCALE, F_MAXSPEED: the relaxed QP's weight and scale, and
+# the hands' speed [m/s] their b is shortened to before it (HandPositionTask.shorten)
 (F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_ADT, F_NU, F_ROW_TOL, F_W, F_SCALE,
- F_MAXB2, F_SIZE) = range(14)
+ F_MAXSPEED, F_SIZE) = range(14)
 # what the kernel did of the row limits (ip[I_DONE], int64): the collision broad phase ran
 # (due_pairs), the obstacles found idle, every row written
 D_COLLISION, D_OBSTACLES, D_COMPLETE, D_SIZE = range(4)
@@ -236,15 +237,11 @@ def _relaxed(q, out, ip, fp):
     its in-place solve (``DAQPSolver.bind``: a new Hessian, the bounds, rows and linear term),
     the command clipped into the box and judged by ``_accepted``. The same numbers and calls
     as Python's, so the same bits; RELAXED (accepted, the rows committed), RELAX_CHECK (solved,
-    ``Controller._accept`` judges it) or RELAX_NOT_SOLVED; NOT_SOLVED (nothing done) where
-    Python's relaxation would first shorten the targets."""
+    ``Controller._accept`` judges it) or RELAX_NOT_SOLVED (RELAX_UPDATE_FAILED: DAQP refused
+    the update). Absurd targets are shortened first, as ``Controller._shorten`` does."""
     n, nb, nin = ip[I_N], ip[I_NB], ip[I_NIN]
     bounds = f64_view2(ip[I_BOUNDS], 2, nb)
-    bb = 0.0
-    for i in range(6):
-        bb += bounds[1, n + i] * bounds[1, n + i]
-    if not bb <= fp[F_MAXB2]:  # (a margin under the shortening's threshold: never both)
-        return NOT_SOLVED
+    shorten_hands(bounds[1, n:n + 6], fp[F_MAXSPEED])  # (Controller._shorten: absurd targets)
     rows = f64_view2(ip[I_ROWS], 6 + nin, n)
     penalised_cost(f64_view2(ip[I_HH], n, n), f64_view(ip[I_GG], n), rows[:6],
                    bounds[1, n:n + 6], i64_view2(ip[I_RBLK], ip[I_NBLK], 2), fp[F_W],
@@ -513,8 +510,9 @@ class FusedStep:
     def bind_relaxed(self, qp, workspace, max_speed: float) -> None:
         """Let the kernel make ``Controller._relax``'s first solve (``_relaxed``) on the
         relaxed QP ``qp`` (the controller's one relaxation level, a ``_RelaxedQP`` with no
-        kept rows) in its bound DAQP ``workspace``; ``max_speed`` [m/s] the hands' shortening
-        threshold (``HandPositionTask.max_speed``). Only for a kernel that solves with DAQP."""
+        kept rows) in its bound DAQP ``workspace``; ``max_speed`` [m/s] the hands' speed their
+        ``b`` is shortened to (``HandPositionTask.max_speed``). Only for a kernel that solves
+        with DAQP."""
         ip, fp, n = self.ip, self.fp, int(self.ip[I_N])
         nin = int(ip[I_NIN])
         if ip[I_DAQP] == 0 or qp.rows.shape != (nin, n) or qp.bounds.shape != (2, n + nin):
@@ -535,7 +533,7 @@ class FusedStep:
         # the rows (when there are any) and the linear term
         ip[I_RMASK] = UPDATE_D | (UPDATE_M if nin else 0) | UPDATE_RINV | UPDATE_V
         fp[F_W], fp[F_SCALE] = qp.w, qp.scale
-        fp[F_MAXB2] = 0.99 * max_speed * max_speed
+        fp[F_MAXSPEED] = max_speed
         self._keep += [qp, workspace, ctrl_H, ctrl_g]
         self.relaxed_result = workspace.result
         self.relaxed_x = workspace.x

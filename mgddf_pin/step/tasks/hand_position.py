@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...maths.kernels import hand_rhs
+from ...maths.kernels import hand_rhs, shorten_hands
 from ...model.robot import DualArm
 
 MAX_HAND_SPEED = 10.0  # [m/s] cap on each hand's b: faster than any arm; keeps the QP scaled
@@ -37,7 +37,6 @@ class HandPositionTask:
         self.robot = robot
         self._gain = float(gain)
         self.max_speed = float(max_speed)
-        self._max_speed2 = self.max_speed ** 2
         # [p_d | pd_dot | f(q)] (18,): b = pd_dot + K (p_d - f) from it (compiled.kernels)
         self._y = np.zeros(18)
         self.p_des = self._y[:6]      # target positions [m], left xyz then right xyz
@@ -63,10 +62,6 @@ class HandPositionTask:
         return self._gain
 
     def shorten(self) -> None:
-        """Shorten each hand's ``b`` to at most ``max_speed`` [m/s] (before a relaxed solve)."""
-        b = self._b
-        if b @ b > self._max_speed2:
-            for hand in (b[:3], b[3:]):
-                norm = float(np.sqrt(hand @ hand))
-                if norm > self.max_speed:
-                    hand *= self.max_speed / norm
+        """Shorten each hand's ``b`` to at most ``max_speed`` [m/s] (before a relaxed solve;
+        ``kernels.shorten_hands``, which the fused step's relaxation calls too)."""
+        shorten_hands(self._b, self.max_speed)
