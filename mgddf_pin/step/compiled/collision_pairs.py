@@ -72,7 +72,7 @@ from .ffi import f64_view, f64_view2, i64_view, i64_view2
  S_SKIPIN, S_NVFREE, S_NVUSED, S_NVTAKEN, S_SIZE) = range(23)
 # (S_NVFREE, S_NVUSED, S_NVTAKEN: the numbers in verify's stacks at ip[I_VFREE] (its reserved
 # rows still free), ip[I_VUSED] (the rows its corrective rows took this step, in that order)
-# and ip[I_VTAKEN] (the damper rows among them); clear_corrective empties the last two)
+# and ip[I_VTAKEN] (the damper rows among them); _clear_corrective empties the last two)
 # a pair whose lower bound is this far [m] above the main-th smallest upper bound is not
 # computed (due_pairs: the upper bounds' rounding, ~1e-16 m, is far below it)
 ROW_RANK_MARGIN = 1e-9
@@ -431,17 +431,24 @@ def verify_check(q, qd, placed, ip, fp):
 
 
 @njit(cache=True, inline="always")
-def _release(ip, k):
-    """Free pair ``k``'s damper row: a zero row with an inactive bound, back on the stack."""
-    n, P = ip[I_N], ip[I_P]
-    rows = ip[I_ROWS]
+def _blank_row(ip, r):
+    """Row ``r`` of the limit's rows made a zero row with an inactive bound (constrains
+    nothing)."""
+    n, rows = ip[I_N], ip[I_ROWS]
     C, lo = f64_view2(ip[I_C], rows, n), f64_view(ip[I_L], rows)
-    slot, slotted = i64_view(ip[I_SLOT], P), i64_view(ip[I_SLOTTED], P)
-    free, state = i64_view(ip[I_FREE], ip[I_MAIN]), i64_view(ip[I_STATE], S_SIZE)
-    r = slot[k]
     for c in range(n):
         C[r, c] = 0.0
     lo[r] = INACTIVE
+
+
+@njit(cache=True, inline="always")
+def _release(ip, k):
+    """Free pair ``k``'s damper row: a zero row with an inactive bound, back on the stack."""
+    P = ip[I_P]
+    slot, slotted = i64_view(ip[I_SLOT], P), i64_view(ip[I_SLOTTED], P)
+    free, state = i64_view(ip[I_FREE], ip[I_MAIN]), i64_view(ip[I_STATE], S_SIZE)
+    r = slot[k]
+    _blank_row(ip, r)
     free[state[S_FREE]] = r
     state[S_FREE] += 1
     slot[k] = -1
@@ -675,16 +682,13 @@ def _clear_corrective(ip):
     nused, ntaken = state[S_NVUSED], state[S_NVTAKEN]
     if nused == 0 and ntaken == 0:
         return
-    n, rows, main = ip[I_N], ip[I_ROWS], ip[I_MAIN]
-    C, lo = f64_view2(ip[I_C], rows, n), f64_view(ip[I_L], rows)
+    rows, main = ip[I_ROWS], ip[I_MAIN]
     vmask = i64_view(ip[I_VMASK], rows)
     used, taken = i64_view(ip[I_VUSED], rows), i64_view(ip[I_VTAKEN], rows)
     vfree, free = i64_view(ip[I_VFREE], rows), i64_view(ip[I_FREE], main)
     for j in range(nused):
         r = used[j]
-        for c in range(n):
-            C[r, c] = 0.0
-        lo[r] = INACTIVE
+        _blank_row(ip, r)
         vmask[r] = 0
         if r >= main:
             vfree[state[S_NVFREE]] = r
