@@ -189,6 +189,81 @@ def penalised_cost(H, g, A, b, blocks, w, scale, H_out, g_out):
         g_out[i] = (g[i] - w * t) * scale
 
 
+@njit(boolean(_RM, _RV, _RM, _RV, _RV, _RV, _RV, _RV, float64), cache=True)
+def farkas_infeasible(A, b, C, l, lo, hi, y, mu, delta):
+    """True when ``(y, mu)`` proves that no ``x`` (n,) meets ``A x = b`` (m rows), ``C x >=
+    l`` (k rows) and ``lo <= x <= hi``, each loosened by ``delta`` >= 0 (DAQP's
+    ``primal_tol``: no solver that meets its constraints to ``delta`` can solve the system);
+    ``y`` (m,) any, ``mu`` (k,) its entries below 0 taken as 0. False proves nothing.
+
+    *Proof* (Farkas). Let ``h = A^T y + C^T mu`` (``mu >= 0``). Every ``x`` of the loosened
+    system has ``h.x = y.(A x) + mu.(C x) >= y.b - delta |y|_1 + mu.l - delta |mu|_1``, and
+    ``h.x <= max_box h.x' + delta |h|_1`` over ``lo <= x' <= hi`` (``max_box h.x' = sum_i
+    max(h_i lo_i, h_i hi_i)``). So when ``max_box h.x' + delta (|h|_1 + |y|_1 + |mu|_1) <
+    y.b + mu.l``, there is no such ``x``. The sums are computed in floating point: each of
+    them is off by at most ~60 unit roundoffs (1.3e-14) of the sum of its terms' magnitudes
+    ``T``, so the test asks for a further margin of ``1e-12 T``. Non-finite numbers prove
+    nothing."""
+    m, n = A.shape[0], A.shape[1]
+    k = C.shape[0]
+    lhs = 0.0   # max_box h.x'
+    rhs = 0.0   # y.b + mu.l
+    mag = 0.0   # T: the magnitudes of every product summed
+    norm = 0.0  # |h|_1 + |y|_1 + |mu|_1
+    for j in range(m):
+        rhs += y[j] * b[j]
+        mag += abs(y[j] * b[j])
+        norm += abs(y[j])
+    for r in range(k):
+        w = mu[r] if mu[r] > 0.0 else 0.0
+        if w != 0.0:
+            rhs += w * l[r]
+            mag += abs(w * l[r])
+            norm += w
+    for i in range(n):
+        h = 0.0
+        hm = 0.0
+        for j in range(m):
+            h += A[j, i] * y[j]
+            hm += abs(A[j, i] * y[j])
+        for r in range(k):
+            w = mu[r] if mu[r] > 0.0 else 0.0
+            h += C[r, i] * w
+            hm += abs(C[r, i] * w)
+        top = h * hi[i] if h * hi[i] > h * lo[i] else h * lo[i]
+        lhs += top
+        mag += (hm + abs(h)) * max(abs(lo[i]), abs(hi[i]))
+        norm += abs(h)
+    margin = delta * norm + 1e-12 * mag
+    if not (math.isfinite(lhs) and math.isfinite(rhs) and math.isfinite(margin)):
+        return False
+    return lhs + margin < rhs
+
+
+@njit(void(_RM, _RV, _RV, _RV, float64, _V, _V), cache=True)
+def relaxed_certificate(A, b, x, lam_rows, w_scale, y, mu):
+    """A Farkas candidate for :func:`farkas_infeasible` from a relaxed QP's solution ``x``
+    (n,) and its rows' DAQP multipliers ``lam_rows`` (k,) (DAQP's sign: ``lam <= 0`` on a row
+    held at its lower bound): ``y = -w_scale (A x - b)``, ``mu = -lam_rows`` (``w_scale``:
+    the penalty's weight times the relaxed QP's cost scale, ``_RelaxedQP``'s ``w scale``).
+
+    *Why it is one.* The relaxed QP minimises ``scale (1/2 x^T H x + g.x + w/2 |A x - b|^2)``
+    over the box and the rows; its KKT conditions give ``A^T y + C^T mu = scale (H x + g) +
+    nu`` (``nu``: the box's multipliers, pointing out of the box) and, with complementarity,
+    ``y.b + mu.l - h.x = w_scale |A x - b|^2``. So the test of ``farkas_infeasible`` passes
+    when that exceeds ``max_box (scale (H x + g)).(x' - x)``, the most the cost's gradient
+    varies over the box: when the hands' residual is not small. It is only a candidate: the
+    test decides (next step, on that step's QP)."""
+    m, n = A.shape[0], A.shape[1]
+    for j in range(m):
+        s = -b[j]
+        for i in range(n):
+            s += A[j, i] * x[i]
+        y[j] = -w_scale * s
+    for r in range(lam_rows.shape[0]):
+        mu[r] = -lam_rows[r]
+
+
 @njit(int64(_RM, _RV, _RV, float64, _M, _V, _V), cache=True)
 def pack_rows(C, lo, hi, bound, C_out, lo_out, hi_out):
     """The rows ``lo <= C x <= hi`` that constrain something (a bound within ``bound``) to the

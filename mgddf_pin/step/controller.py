@@ -75,7 +75,7 @@ import numpy as np
 from ..exceptions import ControllerUseError, ParameterError, SolverError, StepInputError
 from ..maths.bounds import clip as _clip
 from ..maths.bounds import validate_goal_band, validate_safe_margin, velocity_bounds
-from ..maths.kernels import penalised_cost, rows_met
+from ..maths.kernels import farkas_infeasible, penalised_cost, relaxed_certificate, rows_met
 from ..model.robot import DualArm
 from .compiled.fused import (
     CHECK,
@@ -334,6 +334,14 @@ class Controller:
                                 self._hbox[1], self.C, self.l, self.u)} if m_in else {}
         # the relaxed QPs (_relax): (the relax solver they were built for, one per level)
         self._relaxed: tuple[object, list[_RelaxedQP]] | None = None
+        # the Farkas candidate (y, mu) of the last relaxed solve (kernels.relaxed_certificate)
+        # and [held, steps it proved infeasible]: a hard QP it proves infeasible (to DAQP's
+        # primal_tol) is relaxed without its solve (_solve_with, and the fused kernel's)
+        self._cert = np.zeros(2, np.int64)
+        self._cert_y, self._cert_mu = np.zeros(m), np.zeros(m_in)
+        self._cert_tol = (self.solver.primal_tol if getattr(self.solver, "name", "") == "daqp"
+                          else None)
+        self._skipped_new = [False, False]  # H, g changed on skipped solves: the next's update
         # the row limits that check a candidate command (RowLimit.verify), with their rows
         self._verifiers = tuple((lim.verify, C_rows, l_rows) for lim, C_rows, l_rows
                                 in self._row_writes if getattr(lim, "verify", None) is not None)
@@ -409,6 +417,8 @@ class Controller:
         self._fast = None
         self._fused_step = self._fused = self._fused_x = self._express = None
         self._relaxed = None  # (their DAQP workspaces' warm starts: the last run's)
+        self._cert[:] = 0
+        self._skipped_new[:] = [False, False]
         self._t_prev = 0.0
         self.counters = StepCounters()
         self.info.t, self.info.relaxed, self.info.relaxed_tasks = math.nan, False, ()
@@ -731,10 +741,54 @@ class Controller:
         step, a diagonal Hessian that changed)."""
         fast = self._fast
         if fast is not None and not (H_new and self._diagonal):
+            if self._cert[0] and self._proved_infeasible():  # no solve: _relax follows
+                skipped = self._skipped_new
+                skipped[0], skipped[1] = skipped[0] or H_new, skipped[1] or g_new
+                return self._lo, False, 0, False
+            skipped = self._skipped_new
+            if skipped[0] or skipped[1]:  # what changed on the skipped steps, re-formed too
+                H_new, g_new = H_new or skipped[0], g_new or skipped[1]
+                skipped[0] = skipped[1] = False
             x, solved, iterations = fast(H_new, g_new)
+            if solved:
+                self._cert[0] = 0  # (feasible again: no candidate to test until a relaxation)
             return x, solved, iterations, solved  # no success on NaN: a solved x is finite
         x, solved, iterations = self._solve()
         return x, solved, iterations, False
+
+    def _proved_infeasible(self) -> bool:
+        """Whether the last relaxed solve's Farkas candidate proves this step's hard QP
+        infeasible (``kernels.farkas_infeasible``, to the DAQP solver's ``primal_tol``: its
+        solve could not succeed); counted in ``certified_steps``."""
+        if self._cert_tol is None or not farkas_infeasible(
+                self.A, self.b, self.C, self.l, self._lo, self._hi, self._cert_y,
+                self._cert_mu, self._cert_tol):
+            return False
+        self._cert[1] += 1
+        return True
+
+    def _certify(self, qp: _RelaxedQP, x: np.ndarray) -> None:
+        """Keep the relaxed solve ``x``'s Farkas candidate for the next steps' hard QPs
+        (``kernels.relaxed_certificate``): where the level relaxes every hard task (its
+        penalty covers all of ``A qd = b``) and DAQP solved it in its bound workspace (its
+        multipliers); the fused kernel makes the same from its relaxed solve."""
+        if self._cert_tol is None or len(qp.kept):
+            return
+        bound = getattr(qp.solver, "bound_workspace", None)
+        ws = None if bound is None else bound(qp.problem)
+        if ws is None or ws.x is not x:
+            return
+        n = self.n
+        relaxed_certificate(self.A, self.b, x, ws.lam[n:n + self.C.shape[0]], qp.w * qp.scale,
+                            self._cert_y, self._cert_mu)
+        self._cert[0] = 1
+
+    @property
+    def certified_steps(self) -> int:
+        """Steps since :meth:`reset` whose hard QP a Farkas certificate from the last relaxed
+        solve proved infeasible, so that they relaxed without the hard solve (DAQP, the
+        hands' task relaxed as one level)."""
+        return int(self._cert[1])
 
     def _after_kernel(self, t: float, q: np.ndarray) -> tuple[np.ndarray, bool, int, bool]:
         """The interpreted step's work after the fused kernel (PREPARED: the hands' rows and
@@ -874,6 +928,8 @@ class Controller:
                             qp.load_rows()
                         x, converged, iterations = qp.solve(attempt == 0)
                         work += iterations
+                        if converged and attempt == 0 and qp is qps[0]:
+                            self._certify(qp, x)
                     if not converged:
                         break
                     if self._accept(q, x, lo, hi, qd):
@@ -1167,9 +1223,10 @@ class _RelaxedQP:
         self._lo, self._hi = self.bounds[0, :n], self.bounds[1, :n]
         self._u[...] = ctrl.u  # (+1e30: the rows have no upper bound; never written)
         ineq = (self._C, self._l, self._u) if m_in else ()
-        self.solve = _InPlaceQP(solver, StepProblem(
+        self.solver, self.problem = solver, StepProblem(
             self.H, self.g, self._A, self._b, self._lo, self._hi, *ineq, rows=self.rows,
-            bounds=self.bounds), bind)
+            bounds=self.bounds)
+        self.solve = _InPlaceQP(solver, self.problem, bind)
 
     def load(self, lo: np.ndarray, hi: np.ndarray) -> None:
         """This step's relaxed QP from the controller's (the cost, the tasks' rows and the

@@ -330,7 +330,15 @@ def _candidates(q, qd, ip, fp):
 
     When ``min lower - 2 max_g m_g >= d_s`` there is none, and the pairs are not scanned: for
     every pair ``m_a + m_b <= 2 max m`` and ``lower >= min lower``, and rounding is monotone,
-    so each pair's computed bound is ``>= d_s`` (the same answer, 0, as the scan's)."""
+    so each pair's computed bound is ``>= d_s`` (the same answer, 0, as the scan's).
+
+    Without acceleration limits, when ``d_i - 2 max_g m_g >= d_s``, only this step's due and
+    skipped pairs (:func:`due_pairs`' lists, each in increasing pair order) are scanned,
+    merged in that order: the same candidates in the same order as the full scan. *Proof:*
+    every other pair left the broad phase with ``slack >= 0``, so ``lower = slack + d_i >=
+    d_i`` (rounding is monotone), and its bound ``lower - (m_a + m_b) >= d_i - (max m + max
+    m) >= d_s``: never a candidate. (The due list is the one ``verify_check`` follows: the
+    step's ``due_pairs`` ran before any command of the step is checked.)"""
     n, G, P = ip[I_N], ip[I_G], ip[I_P]
     pairs = i64_view2(ip[I_PAIRS], P, 2)
     vdue = i64_view(ip[I_VDUE], P)
@@ -352,13 +360,29 @@ def _candidates(q, qd, ip, fp):
         if s > most:
             most = s
     d_s = fp[F_DS]
+    count = 0
+    if fp[F_ACCEL] == 0.0 and fp[F_DI] - (most + most) >= d_s:  # the listed pairs (docstring)
+        state = i64_view(ip[I_STATE], S_SIZE)
+        due, nd = i64_view(ip[I_DUE], P), state[S_DUE]
+        skip, ns = i64_view(ip[I_SKIP], P), state[S_SKIPPED]
+        i = j = 0
+        while i < nd or j < ns:
+            if j >= ns or (i < nd and due[i] < skip[j]):
+                k = due[i]
+                i += 1
+            else:
+                k = skip[j]
+                j += 1
+            if lower[k] - (move[pairs[k, 0]] + move[pairs[k, 1]]) < d_s:
+                vdue[count] = k
+                count += 1
+        return count
     lowest = math.inf
     for k in range(P):
         if lower[k] < lowest:
             lowest = lower[k]
     if lowest - (most + most) >= d_s:  # no pair can be a candidate (docstring)
         return 0
-    count = 0
     for k in range(P):
         if lower[k] - (move[pairs[k, 0]] + move[pairs[k, 1]]) < d_s:
             vdue[count] = k

@@ -64,10 +64,12 @@ from numba import float64, int32, int64, njit, types
 
 from ...maths.kernels import (
     affine_into,
+    farkas_infeasible,
     hand_kinematics,
     hand_rhs,
     moving_box_into,
     penalised_cost,
+    relaxed_certificate,
     rmp_linear,
     rows_met,
     shorten_hands,
@@ -126,11 +128,14 @@ FAR_TARGETS2 = 1e12
  I_INERTIA, I_H, I_ACC, I_GL, I_L, I_QDPREV, I_QMIN, I_QMAX, I_QDMAX, I_AMAX, I_HLO, I_HHI,
  I_SLO, I_SHI, I_CONC, I_TW, I_NIN, I_CBLK, I_LBLK, I_CIP, I_CFP, I_OIP, I_OFP, I_DONE,
  I_FP, I_RX, I_RWORK, I_RQP, I_RRES, I_RFLAGS, I_RXX, I_RH, I_RG, I_RBOUNDS, I_RROWS, I_RBLK,
- I_NBLK, I_HH, I_GG, I_RMASK, I_SIZE) = range(67)
+ I_NBLK, I_HH, I_GG, I_RMASK, I_CERT, I_CY, I_CMU, I_RLAM, I_SIZE) = range(71)
+# (I_CERT, I_CY, I_CMU: the controller's Farkas candidate, Controller._cert [held, steps
+# proved], _cert_y, _cert_mu; I_RLAM: the relaxed QP's rows' DAQP multipliers)
 # the scalars fp (float64); F_W, F_SCALE, F_MAXSPEED: the relaxed QP's weight and scale, and
-# the hands' speed [m/s] their b is shortened to before it (HandPositionTask.shorten)
+# the hands' speed [m/s] their b is shortened to before it (HandPositionTask.shorten);
+# F_PTOL: the hard DAQP's primal_tol, which the certificate proves infeasibility to
 (F_TAU, F_TWO_RHO, F_DT, F_SAFE, F_NEXT, F_GAIN, F_LAM, F_ADT, F_NU, F_ROW_TOL, F_W, F_SCALE,
- F_MAXSPEED, F_SIZE) = range(14)
+ F_MAXSPEED, F_PTOL, F_SIZE) = range(15)
 # what the kernel did of the row limits (ip[I_DONE], int64): the collision broad phase ran
 # (due_pairs), the obstacles found idle, every row written
 D_COLLISION, D_OBSTACLES, D_COMPLETE, D_SIZE = range(4)
@@ -229,6 +234,24 @@ def accept_rows(q, x, lo, hi, qd, ip, fp):
 
 
 @njit(cache=True, inline="always")
+def _proved_infeasible(ip, fp):
+    """``Controller._proved_infeasible`` on the kernel's buffers: the held Farkas candidate
+    tested on this step's hard QP (``kernels.farkas_infeasible``; counted)."""
+    cert = i64_view(ip[I_CERT], 2)
+    if cert[0] == 0:
+        return False
+    n, nb, nin = ip[I_N], ip[I_NB], ip[I_NIN]
+    rows = f64_view2(ip[I_ROWS], 6 + nin, n)
+    bounds = f64_view2(ip[I_BOUNDS], 2, nb)
+    if not farkas_infeasible(rows[:6], bounds[1, n:n + 6], rows[6:], bounds[0, n + 6:],
+                             bounds[0, :n], bounds[1, :n], f64_view(ip[I_CY], 6),
+                             f64_view(ip[I_CMU], nin), fp[F_PTOL]):
+        return False
+    cert[1] += 1
+    return True
+
+
+@njit(cache=True, inline="always")
 def _relaxed(q, out, ip, fp):
     """``Controller._relax``'s first solve, on a step whose hard QP DAQP did not solve: its
     one relaxation level (the hands' rows into the penalty; ``controller._RelaxedQP``) loaded
@@ -262,6 +285,11 @@ def _relaxed(q, out, ip, fp):
     call_v_pp(ip[I_SOLVE], ip[I_RRES], ip[I_RWORK])
     if i32_view(ip[I_RFLAGS], 2)[0] <= 0:
         return RELAX_NOT_SOLVED
+    if ip[I_CERT] != 0:  # the next steps' Farkas candidate (Controller._certify)
+        relaxed_certificate(rows[:6], bounds[1, n:n + 6], f64_view(ip[I_RXX], n),
+                            f64_view(ip[I_RLAM], nin), fp[F_W] * fp[F_SCALE],
+                            f64_view(ip[I_CY], 6), f64_view(ip[I_CMU], nin))
+        i64_view(ip[I_CERT], 2)[0] = 1
     if not _clip_finite(f64_view(ip[I_RXX], n), bounds[0, :n], bounds[1, :n], out):
         return RELAX_CHECK
     if nin != 0 and not _accepted(q, out, ip, fp):
@@ -342,12 +370,17 @@ def fused_step(t, q, p_des, v_des, out, ip):
         return PREPARED
     if ip[I_DAQP] == 0:
         return PREPARED
+    flags = i32_view(ip[I_FLAGS], 2)  # DAQPResult's exitflag, iter
+    if ip[I_CERT] != 0 and _proved_infeasible(ip, fp):  # no hard solve (Controller._solve_with)
+        flags[0], flags[1] = -1, 0  # (as DAQP reports an infeasible QP; no iteration)
+        return _relaxed(q, out, ip, fp)
     if call_i_ipp(ip[I_UPDATE], int32(ip[I_MASK]), ip[I_WORK], ip[I_QP]) < 0:
         return UPDATE_FAILED  # inconsistent bounds (lo > hi)
     call_v_pp(ip[I_SOLVE], ip[I_RES], ip[I_WORK])
-    flags = i32_view(ip[I_FLAGS], 2)  # DAQPResult's exitflag, iter
     if flags[0] <= 0:
         return NOT_SOLVED if ip[I_RX] == 0 else _relaxed(q, out, ip, fp)
+    if ip[I_CERT] != 0:
+        i64_view(ip[I_CERT], 2)[0] = 0  # (feasible again: no candidate until a relaxation)
     x = f64_view(ip[I_X], n)
     for i in range(n):
         out[i] = min(max(x[i], bounds[0, i]), bounds[1, i])
@@ -535,6 +568,14 @@ class FusedStep:
         fp[F_W], fp[F_SCALE] = qp.w, qp.scale
         fp[F_MAXSPEED] = max_speed
         self._keep += [qp, workspace, ctrl_H, ctrl_g]
+        ctrl = qp.ctrl
+        if ctrl._cert_tol is not None:  # the Farkas candidate (Controller._certify)
+            ip[I_CERT] = _address(ctrl._cert, (2,), np.int64)
+            ip[I_CY] = _address(ctrl._cert_y, (6,))
+            ip[I_CMU] = _address(ctrl._cert_mu, (nin,)) if nin else ip[I_CY]
+            ip[I_RLAM] = _address(workspace.lam, (n + nin,)) + 8 * n
+            fp[F_PTOL] = ctrl._cert_tol
+            self._keep += [ctrl._cert, ctrl._cert_y, ctrl._cert_mu, workspace.lam]
         self.relaxed_result = workspace.result
         self.relaxed_x = workspace.x
         ip[I_RX] = 1
