@@ -443,6 +443,48 @@ def test_pairs_that_cannot_get_a_row_are_not_computed():
     assert steps_skipping > 500 and checked > 50 and tightened > 500
 
 
+@pytest.mark.parametrize("name", ["baxter", "talos"])
+def test_verify_candidates_are_the_full_scans(name):
+    """``collision_pairs._candidates`` scans only the step's due and skipped pairs when the
+    motion bound lets no other pair be a candidate: after every step of a crossing, for the
+    step's command, three times it and a jump that takes the full scan, its candidates and
+    their order are those of the full scan ``lower - (m_a + m_b) < d_s`` over every pair."""
+    from dataclasses import replace
+
+    from mgddf_pin.commands.bench import crossing_setup
+    from mgddf_pin.step.controller import Controller
+
+    s = crossing_setup(name)
+    cfg = replace(s.config, solver="daqp", collision=True)
+    ctrl = Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration)
+    ctrl.reset(s.q0)
+    lim = ctrl.collision
+    ip, fp, pairs = lim._ip, lim._fp, lim._pairs
+    dt = cfg.dt
+    K_steps = int(round(s.duration / dt))
+    P, V = s.path.sample(np.arange(K_steps) * dt)
+    q = s.q0.copy()
+    rng = np.random.default_rng(0)
+    listed = full = found = 0
+    for k in range(K_steps):
+        qd = ctrl.step(k * dt, q, P[k], V[k])
+        if k % 3 == 0:
+            for cand in (qd, 3.0 * qd, rng.normal(size=qd.size) * 20.0):
+                count = K._candidates(q, cand, ip, fp)
+                move = lim._move  # (the candidates' motion bounds, as the kernel summed them)
+                most = move.max()
+                ref = np.flatnonzero(lim._lower - (move[pairs[:, 0]] + move[pairs[:, 1]])
+                                     < lim.d_s)
+                if lim.d_i - (most + most) >= lim.d_s:
+                    listed += 1
+                else:
+                    full += 1
+                assert np.array_equal(lim._vdue[:count], ref), (k, count, ref)
+                found += count
+        q += dt * qd
+    assert listed > 1000 and full > 500 and found > 500, (listed, full, found)
+
+
 @settings(max_examples=200, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), angle=st.sampled_from([1e-9, 1e-6, 1e-3, 0.1, 3.1]),
        shift=st.sampled_from([0.0, 1e-6, 1e-3, 0.1]))
