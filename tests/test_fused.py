@@ -647,8 +647,8 @@ def test_fused_collision_rows_on_a_crossing(name):
     kernel's rows, its verify of the commands at ``q + dt qd`` (the compiled kinematics and
     distances), the commands it leaves to ``_accept`` (a verify that fails: CHECK), its
     relaxed steps (the first in Python, which binds the relaxed QP's solve; then the kernel's
-    relaxation, accepted there, RELAXED, or judged by Python, RELAX_CHECK), all bit for bit
-    the interpreted step's."""
+    relaxation, accepted there, RELAXED, after the corrective rows and re-solves of the
+    commands its verify refused), all bit for bit the interpreted step's."""
     s, fused, plain, dt, t, P, V = _crossing_pair(name)
     codes: list[int] = []
 
@@ -661,15 +661,42 @@ def test_fused_collision_rows_on_a_crossing(name):
     assert _records(fused) == _records(plain)
     assert NOT_SOLVED in codes and any(c >= 0 for c in codes)
     assert CHECK in codes or name == "talos"  # (Talos: no kernel verify fails)
-    # the kernel relaxed: on Talos most relaxed steps (no verify fails there); on Baxter,
-    # whose relaxed commands verify often refuses, it leaves some to Python (RELAX_CHECK)
+    # the kernel relaxed most relaxed steps; on Baxter, whose relaxed commands verify often
+    # refuses, it wrote the corrective rows and re-solved itself (counted as verify counts)
     relaxed = fused.counters.relaxed_steps
-    assert codes.count(RELAXED) > (0.9 * relaxed if name == "talos" else 100)
-    assert RELAX_CHECK in codes or name == "talos"
+    assert codes.count(RELAXED) > 0.9 * relaxed
+    kernel_rejections = fused.collision.verify_rejections - fused.collision._verify_rejections
+    assert kernel_rejections > 500 or name == "talos"
+    assert fused.collision.verify_rejections == plain.collision.verify_rejections
     # the kernel verified most candidates itself (Python's verify: the rest)
     kernel_checks = fused.collision.verify_checks - fused.collision._verify_checks
     assert kernel_checks > 1000
     assert fused.collision.verify_checks == plain.collision.verify_checks > 1000
+
+
+@pytest.mark.parametrize("kernel_attempts", [0, 1])
+def test_kernel_hands_a_refused_relaxation_back_at_any_attempt(monkeypatch, kernel_attempts):
+    """The kernel's relaxation stopped after ``kernel_attempts`` re-solves (of
+    ``MAX_VERIFY``): a command its verify still refuses goes to ``Controller._relax`` at that
+    attempt (RELAX_CHECK), which writes the corrective rows and re-solves from there; the
+    Baxter crossing's commands, counters and records are the interpreted step's, bit for bit."""
+    from mgddf_pin.step.compiled import fused as F
+
+    bind = F.FusedStep.bind_relaxed
+    monkeypatch.setattr(F.FusedStep, "bind_relaxed",
+                        lambda self, qp, ws, speed, _m: bind(self, qp, ws, speed, kernel_attempts))
+    s, fused, plain, dt, t, P, V = _crossing_pair("baxter")
+    codes: list[int] = []
+
+    def after_step(k: int) -> None:
+        if k == 0:
+            _record_codes(fused, codes)
+
+    _closed_loop(fused, plain, s.q0, t, P, V, 0.0, dt=dt, after_step=after_step)
+    assert fused.counters == plain.counters
+    assert _records(fused) == _records(plain)
+    assert codes.count(RELAX_CHECK) > (500 if kernel_attempts == 0 else 10)
+    assert codes.count(RELAXED) > 300
 
 
 def test_verify_taking_damper_rows_on_a_crossing(monkeypatch):

@@ -11,7 +11,12 @@ import pytest
 from test_collision_speed import ROBOTS, _postures, _setup  # tests/ is on sys.path
 
 from mgddf_pin.maths.distances import GJK_STALL_GAP
-from mgddf_pin.maths.joint_placements import J_KIND, REVOLUTE_AXIS, joint_placements
+from mgddf_pin.maths.joint_placements import (
+    J_KIND,
+    REVOLUTE_AXIS,
+    joint_jacobians,
+    joint_placements,
+)
 from mgddf_pin.model.kinematic_tree import KNOWN, joint_table
 from mgddf_pin.step.compiled import collision_pairs as K
 from mgddf_pin.step.controller import Controller
@@ -43,6 +48,30 @@ def test_joint_placements_are_pinocchios(name):
             M = d.oMi[j]
             worst = max(worst, np.abs(out[j, :9] - M.rotation.reshape(-1, order="F")).max(),
                         np.abs(out[j, 9:] - M.translation).max())
+    assert worst < 1e-12, worst
+
+
+@pytest.mark.parametrize("name", list(ROBOTS))
+def test_joint_jacobians_are_pinocchios(name):
+    """``joint_jacobians`` from the compiled placements: Pinocchio's ``data.J`` after
+    ``computeJointJacobians`` at 100 random postures of every robot with a tree table, every
+    column, to 1e-12."""
+    robot = _setup(name).robot
+    m = robot.model
+    tree = joint_table(m)
+    if tree is None:
+        return
+    d = m.createData()
+    out = np.zeros((m.njoints, 12))
+    J = np.zeros(6 * m.nv)
+    worst = 0.0
+    for q in _postures(robot, 100, seed=4):
+        config = robot.configuration(q)
+        pin.computeJointJacobians(m, d, config)
+        joint_placements(config, tree, out)
+        J[:] = np.nan
+        joint_jacobians(out, tree, J)
+        worst = max(worst, np.abs(J.reshape(m.nv, 6).T - d.J).max())
     assert worst < 1e-12, worst
 
 

@@ -83,5 +83,33 @@ def joint_placements(q, tree, out):
             o[3 * g + r] = cq * ag - sq * af
 
 
+@njit(void(_RM, _RM, float64[::1]), cache=True)
+def joint_jacobians(placements, tree, J):
+    """The joints' Jacobians from their placements (:func:`joint_placements`' ``out``), as
+    Pinocchio's ``computeJointJacobians`` leaves ``data.J``: column ``iq[j]`` of the (6, nv)
+    matrix, column-major in ``J`` (6 nv,) (``data.J``'s memory), is joint ``j``'s unit twist
+    at the world origin ``[ot_j x w_j | w_j]`` [m/rad, -] with ``w_j = oR_j a_j`` (``oMi.act``
+    of the revolute joint's motion subspace ``[0 | a_j]``). One column per joint of
+    ``tree``, its coordinate's (``iq`` is the velocity index too: every joint one revolute
+    coordinate); ``tests/test_joint_placements.py`` compares them with Pinocchio's."""
+    for j in range(1, tree.shape[0]):
+        row = tree[j]
+        o = placements[j]
+        kind = int(row[J_KIND])
+        if kind == REVOLUTE_AXIS:
+            ux, uy, uz = row[J_AXIS], row[J_AXIS + 1], row[J_AXIS + 2]
+            wx = o[0] * ux + o[3] * uy + o[6] * uz
+            wy = o[1] * ux + o[4] * uy + o[7] * uz
+            wz = o[2] * ux + o[5] * uy + o[8] * uz
+        else:  # the rotation's column of the axis
+            wx, wy, wz = o[3 * kind], o[3 * kind + 1], o[3 * kind + 2]
+        tx, ty, tz = o[9], o[10], o[11]
+        c = 6 * int(row[J_IQ])
+        J[c] = ty * wz - tz * wy
+        J[c + 1] = tz * wx - tx * wz
+        J[c + 2] = tx * wy - ty * wx
+        J[c + 3], J[c + 4], J[c + 5] = wx, wy, wz
+
+
 __all__ = ["REVOLUTE_X", "REVOLUTE_Y", "REVOLUTE_Z", "REVOLUTE_AXIS", "JOINT_WIDTH",
-           "joint_placements"]
+           "joint_placements", "joint_jacobians"]

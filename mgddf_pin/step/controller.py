@@ -88,7 +88,6 @@ from .compiled.fused import (
     PREPARED,
     REDO,
     RELAX_CHECK,
-    RELAX_UPDATE_FAILED,
     RELAXED,
     UPDATE_FAILED,
     FusedStep,
@@ -479,10 +478,10 @@ class Controller:
                         info.iterations = info.work = code
                         if self._flagged:
                             self._count(_NO_CONFLICT, False, _NO_CONFLICT)
-                    else:  # (the hard QP's iterations, then the relaxed QP's)
+                    else:  # (the hard QP's iterations, then the relaxed QPs')
                         fs = self._fused_step
                         info.iterations = fs.iterations()
-                        info.work = info.iterations + int(fs.relaxed_result.iter)
+                        info.work = info.iterations + int(fs.relax_stats[1])
                         self._count(self._relaxed[1][0].names, False, _NO_CONFLICT)
                     return qd if out is not None else qd.copy()
             return self._checked_step(t, q, p_des, v_des, out, code)
@@ -536,8 +535,9 @@ class Controller:
             x, solved, checked = qd, code == RELAXED, True
             iterations = self._fused_step.iterations()
             fs = self._fused_step
-            first = (fs.relaxed_x, code == RELAX_CHECK or code == RELAXED,
-                     0 if code == RELAX_UPDATE_FAILED else int(fs.relaxed_result.iter))
+            stats = fs.relax_stats  # (its attempt, its solves' iterations)
+            first = (fs.relaxed_x, code == RELAX_CHECK or code == RELAXED, int(stats[1]),
+                     int(stats[0]))
             committed = solved  # (accepted: the kernel committed the rows, as on code >= 0)
         elif code != REDO:  # DAQP did not solve it: relaxation, as below
             x, solved, checked = self._fused_x, False, False
@@ -905,10 +905,11 @@ class Controller:
         limit's ``verify`` tightens its rows); the command into ``qd``.
         ``(accepted, iterations, relaxed task names)``. The box and the rows stay hard.
 
-        ``first``: ``(x, converged, iterations)`` of the first level's first solve, which the
-        fused kernel made (``compiled.fused._relaxed``: the same load and
-        DAQP calls, so the same bits; its iterations are the caller's to count); the kernel
-        relaxes on later steps once the first level's in-place solve is bound here."""
+        ``first``: ``(x, converged, iterations, attempt)`` of the first level's solve at that
+        attempt, which the fused kernel made (``compiled.fused._relaxed``: the same load,
+        corrective rows and DAQP calls as the attempts before it here, so the same bits; its
+        solves' iterations are the caller's to count); the kernel relaxes on later steps once
+        the first level's in-place solve is bound here."""
         if first is None:  # (the kernel shortened them before its solve)
             self._shorten()  # absurd targets: a finite, well-scaled relaxed QP
         work = 0
@@ -917,11 +918,14 @@ class Controller:
         try:
             for qp in qps:  # one relaxation level each, lowest priority first
                 names = qp.names
+                start = 0
                 if first is None:
                     qp.load(lo, hi)
-                for attempt in range(1 + MAX_VERIFY):  # the rows a verify tightened are re-read
-                    if first is not None:
-                        x, converged, _iterations = first
+                else:
+                    start = first[3]
+                for attempt in range(start, 1 + MAX_VERIFY):  # the rows a verify tightened
+                    if first is not None:  # are re-read
+                        x, converged = first[0], first[1]
                         first = None
                     else:
                         if attempt:
@@ -953,7 +957,7 @@ class Controller:
         ws = solve.solver.bound_workspace(solve.problem)
         if solve._fast is None or ws is None or ws is not solve._ws:
             return
-        fs.bind_relaxed(qps[0], ws, self.position.max_speed)
+        fs.bind_relaxed(qps[0], ws, self.position.max_speed, MAX_VERIFY)
 
     def _relaxed_qps(self) -> list[_RelaxedQP]:
         """The relaxed QPs of :meth:`_relax`, one per level (the tasks relaxed so far, lowest

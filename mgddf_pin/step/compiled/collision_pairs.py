@@ -47,7 +47,7 @@ import math
 from numba import float64, int64, njit, types
 
 from ...maths.distances import GUESS_WIDTH, OTHER, _shape_distance, rigid_motion_bound
-from ...maths.joint_placements import JOINT_WIDTH, joint_placements
+from ...maths.joint_placements import JOINT_WIDTH, joint_jacobians, joint_placements
 from .ffi import f64_view, f64_view2, i64_view, i64_view2
 
 # the address table ip (int64): sizes, then addresses
@@ -69,13 +69,15 @@ from .ffi import f64_view, f64_view2, i64_view, i64_view2
 # whether one of them may be inside d_i
 (S_SLOTTED, S_FREE, S_PRED, S_STAMP, S_COAL, S_INSIDE, S_DROPPED, S_GATE, S_CHECKS, S_ACTIVE,
  S_MAX_ACTIVE, S_DROPPED_STEPS, S_DUE, S_M_IN, S_VMEMO, S_VVERDICT, S_VCOUNT, S_SKIPPED,
- S_SKIPIN, S_NVFREE, S_NVUSED, S_NVTAKEN, S_SIZE) = range(23)
+ S_SKIPIN, S_NVFREE, S_NVUSED, S_NVTAKEN, S_REJECTS, S_SIZE) = range(24)
 # (S_NVFREE, S_NVUSED, S_NVTAKEN: the numbers in verify's stacks at ip[I_VFREE] (its reserved
 # rows still free), ip[I_VUSED] (the rows its corrective rows took this step, in that order)
-# and ip[I_VTAKEN] (the damper rows among them); _clear_corrective empties the last two)
+# and ip[I_VTAKEN] (the damper rows among them); _clear_corrective empties the last two;
+# S_REJECTS: the commands the fused step's kernel refused and corrected itself, as verify does)
 # a pair whose lower bound is this far [m] above the main-th smallest upper bound is not
 # computed (due_pairs: the upper bounds' rounding, ~1e-16 m, is far below it)
 ROW_RANK_MARGIN = 1e-9
+ROW_MARGIN = 1e-6  # [m] the rows aim this far above d_s (room for the distance's curvature)
 # the scalars fp (float64), the run's smallest inside distance [m] and smallest distance of an
 # accepted candidate [m] (records), verify's tolerance [m]
 (F_DI, F_DS, F_FRESH, F_ACCEL, F_DT, F_DECAY, F_XI, F_AIM, F_MIN_D, F_VMIN, F_VTOL,
@@ -281,6 +283,133 @@ def pair_gradient(J_addr, j, ip):
     grad = f64_view2(ip[I_GRAD], P + 1, n)
     _gradient(ip, J_addr, pairs[k, 0], pairs[k, 1], W[j], grad[P])
     return 0
+
+
+@njit(cache=True, inline="always")
+def _verify_row(ip):
+    """``CollisionLimit._corrective_row``: one of verify's reserved rows, else a free damper
+    row (taken from the free stack), listed as used this step; -1 when none is left."""
+    state = i64_view(ip[I_STATE], S_SIZE)
+    rows = ip[I_ROWS]
+    if state[S_NVFREE] != 0:
+        state[S_NVFREE] -= 1
+        r = i64_view(ip[I_VFREE], rows)[state[S_NVFREE]]
+    elif state[S_FREE] != 0:
+        state[S_FREE] -= 1
+        r = i64_view(ip[I_FREE], ip[I_MAIN])[state[S_FREE]]
+    else:
+        return -1
+    i64_view(ip[I_VUSED], rows)[state[S_NVUSED]] = r
+    state[S_NVUSED] += 1
+    i64_view(ip[I_VMASK], rows)[r] = 1
+    return r
+
+
+@njit(cache=True, inline="always")
+def _row_taken(ip, r):
+    """Whether verify's corrective rows took row ``r`` this step (used or taken over)."""
+    state = i64_view(ip[I_STATE], S_SIZE)
+    rows = ip[I_ROWS]
+    used, taken = i64_view(ip[I_VUSED], rows), i64_view(ip[I_VTAKEN], rows)
+    for i in range(state[S_NVUSED]):
+        if used[i] == r:
+            return True
+    for i in range(state[S_NVTAKEN]):
+        if taken[i] == r:
+            return True
+    return False
+
+
+@njit(int64(_RV, int64, int64, _RV, _RV, int64[::1], float64[::1]), cache=True)
+def corrective_rows(qd, failed, jacobians, qd_prev, delta, ip, fp):
+    """:meth:`.CollisionLimit.verify`'s rows for a refused command ``qd`` (n,) [rad/s]: for
+    each of the ``failed`` candidates (``verify_scan``'s rows, nearest first) the secant row
+    of its distance at ``q + dt qd`` (module doc of the collision limit) into a row of the
+    limit's ``C``, ``l``: a reserved row, a free damper row, else the pair's own damper row
+    or the farthest pair's (their next step's write rewrites them); none left, the rest go
+    without. ``jacobians`` 1: verify's ``data.J`` at ``q + dt qd`` is first computed from the
+    compiled placements (``joint_jacobians``; 0: the caller put Pinocchio's there).
+    ``qd_prev``, ``delta`` (n,) [rad/s]: with acceleration limits (``F_ACCEL``) the last
+    command and the most a command changes in a step (each row then asks at most half of
+    what the acceleration box can push the pair apart). Returns the rows written."""
+    n, P, rows = ip[I_N], ip[I_P], ip[I_ROWS]
+    state = i64_view(ip[I_STATE], S_SIZE)
+    if jacobians != 0:
+        nt = ip[I_NTREE]
+        joint_jacobians(f64_view2(ip[I_VFK], nt, 12), f64_view2(ip[I_TREE], nt, JOINT_WIDTH),
+                        f64_view(ip[I_VJ], 6 * ip[I_NV]))
+    C, lo = f64_view2(ip[I_C], rows, n), f64_view(ip[I_L], rows)
+    W = f64_view2(ip[I_VW], P, W_WIDTH)
+    vdue, idx = i64_view(ip[I_VDUE], P), i64_view(ip[I_VIDX], P if P > 0 else 1)
+    lower = f64_view(ip[I_LOWER], P)
+    slot, slotted = i64_view(ip[I_SLOT], P), i64_view(ip[I_SLOTTED], P)
+    pairs = i64_view2(ip[I_PAIRS], P, 2)
+    g = f64_view2(ip[I_GRAD], P + 1, n)[P]
+    d_s, accel = fp[F_DS], fp[F_ACCEL] != 0.0
+    written = 0
+    for i in range(failed):  # nearest first
+        jw = idx[i]
+        k = vdue[jw]
+        d = W[jw, W_D]
+        target = lower[k] if lower[k] < d_s else d_s  # (Python's min(d_s, lower[k]))
+        r = _verify_row(ip)
+        if r < 0:  # no row left: the pair's own damper row gives way, else the farthest's
+            r = slot[k]
+            if r < 0 or _row_taken(ip, r):
+                r = -1
+                best = -math.inf
+                for m in range(state[S_SLOTTED]):  # (Python's max over (lower, row))
+                    j = slotted[m]
+                    row = slot[j]
+                    if _row_taken(ip, row):
+                        continue
+                    lj = lower[j]
+                    if r < 0 or lj > best or (lj == best and row > r):
+                        best, r = lj, row
+                if r < 0:
+                    break
+            i64_view(ip[I_VTAKEN], rows)[state[S_NVTAKEN]] = r
+            state[S_NVTAKEN] += 1
+            i64_view(ip[I_VMASK], rows)[r] = 1  # (its pair's prediction is not read here)
+        _gradient(ip, ip[I_VJ], pairs[k, 0], pairs[k, 1], W[jw], g)
+        # the secant along the candidate: d(q + s dt qd) >= d0 + s (d - d0) on [0, 1] where
+        # d is concave (the kinks of convex polytopes are); it meets the target at s*, so
+        # the row lets the pair come that far along g (at q + dt qd)
+        d0 = lower[k]
+        s = (d0 - target - ROW_MARGIN) / (d0 - d)
+        if 0.0 > s:
+            s = 0.0
+        if 1.0 < s:
+            s = 1.0
+        gq = 0.0
+        for c in range(n):
+            gq += g[c] * qd[c]
+        if gq < 0.0:
+            for c in range(n):
+                C[r, c] = g[c]
+            lb = s * gq
+        else:  # g sees no approach (a kink): the candidate's own direction, shortened
+            norm = 0.0
+            for c in range(n):
+                norm += qd[c] * qd[c]
+            norm = math.sqrt(norm)
+            f = -1.0 / norm
+            for c in range(n):
+                C[r, c] = qd[c] * f
+            lb = -s * norm
+        if accel:  # at most half of what the acceleration box can push the pair apart
+            rate = 0.0
+            for c in range(n):
+                rate += C[r, c] * qd_prev[c]
+            half = 0.0
+            for c in range(n):
+                half += abs(C[r, c]) * delta[c]
+            rate = rate + 0.5 * half
+            if rate < lb:
+                lb = rate
+        lo[r] = lb
+        written += 1
+    return written
 
 
 @njit(int64(int64, float64, float64, float64[:, ::1], int64[::1], float64[::1], int64[::1],
@@ -853,4 +982,5 @@ def due_pairs(q, ip, fp):
 
 
 __all__ = ["due_pairs", "classify", "verify_check", "verify_scan", "pair_gradient",
+           "corrective_rows",
            "write_dampers", "write_damper", "release", "record_rows", "commit_rows"]

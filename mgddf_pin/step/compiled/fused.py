@@ -78,6 +78,7 @@ from ...maths.kernels import (
 )
 from ...maths.viability import viable_box_into
 from ..solvers.daqp_workspace import UPDATE_D, UPDATE_M, UPDATE_RINV, UPDATE_V
+from .collision_pairs import F_ACCEL as CF_ACCEL
 from .collision_pairs import F_SIZE as CF_SIZE
 from .collision_pairs import I_SIZE as CI_SIZE
 from .collision_pairs import I_STATE as CI_STATE
@@ -86,8 +87,10 @@ from .collision_pairs import (
     S_GATE,
     S_INSIDE,
     S_PRED,
+    S_REJECTS,
     S_SIZE,
     commit_rows,
+    corrective_rows,
     due_pairs,
     verify_check,
 )
@@ -128,9 +131,10 @@ FAR_TARGETS2 = 1e12
  I_INERTIA, I_H, I_ACC, I_GL, I_L, I_QDPREV, I_QMIN, I_QMAX, I_QDMAX, I_AMAX, I_HLO, I_HHI,
  I_SLO, I_SHI, I_CONC, I_TW, I_NIN, I_CBLK, I_LBLK, I_CIP, I_CFP, I_OIP, I_OFP, I_DONE,
  I_FP, I_RX, I_RWORK, I_RQP, I_RRES, I_RFLAGS, I_RXX, I_RH, I_RG, I_RBOUNDS, I_RROWS, I_RBLK,
- I_NBLK, I_HH, I_GG, I_RMASK, I_CERT, I_CY, I_CMU, I_RLAM, I_SIZE) = range(71)
+ I_NBLK, I_HH, I_GG, I_RMASK, I_CERT, I_CY, I_CMU, I_RLAM, I_RSTAT, I_MAXV, I_SIZE) = range(73)
 # (I_CERT, I_CY, I_CMU: the controller's Farkas candidate, Controller._cert [held, steps
-# proved], _cert_y, _cert_mu; I_RLAM: the relaxed QP's rows' DAQP multipliers)
+# proved], _cert_y, _cert_mu; I_RLAM: the relaxed QP's rows' DAQP multipliers; I_RSTAT: the
+# relaxation's [attempt, iterations] (FusedStep.relax_stats); I_MAXV: controller.MAX_VERIFY)
 # the scalars fp (float64); F_W, F_SCALE, F_MAXSPEED: the relaxed QP's weight and scale, and
 # the hands' speed [m/s] their b is shortened to before it (HandPositionTask.shorten);
 # F_PTOL: the hard DAQP's primal_tol, which the certificate proves infeasibility to
@@ -175,21 +179,31 @@ def _row_limits(q, ip):
 @njit(cache=True, inline="always")
 def _accepted(q, qd, ip, fp):  # (accept_rows below: the same from Python)
     """``Controller._accept``'s tests of the clipped command ``qd`` on a step whose rows the
+    kernel wrote (``_judged`` accepted it)."""
+    return _judged(q, qd, ip, fp) == 0
+
+
+@njit(cache=True, inline="always")
+def _judged(q, qd, ip, fp):
+    """``Controller._accept``'s tests of the clipped command ``qd`` on a step whose rows the
     kernel wrote: every row ``C qd >= l - ROW_TOL``, the collision limit's verify
     (``verify_check``: accepted with no distance left to coal), the idle obstacles' first
-    test (``obstacles_accept``);
-    counted as the limits' checks. False: Python's ``_accept`` decides (CHECK)."""
+    test (``obstacles_accept``); 0 when they pass (counted as the limits' checks, the rows
+    committed). Else Python's ``_accept`` decides: -1, or ``m > 0`` when the collision
+    verify alone refused it, ``m`` candidates failing (no obstacle limit): the refusal the
+    kernel's relaxation corrects itself (``_relaxed``)."""
     n, nin = ip[I_N], ip[I_NIN]
     if not rows_met(f64_view2(ip[I_CBLK], nin, n), f64_view(ip[I_LBLK], nin), qd,
                     fp[F_ROW_TOL]):
-        return False
+        return -1
     if ip[I_CIP] != 0:
         cip = i64_view(ip[I_CIP], CI_SIZE)
-        if verify_check(q, qd, 0, cip, f64_view(ip[I_CFP], CF_SIZE)) != 0:
-            return False
+        v = verify_check(q, qd, 0, cip, f64_view(ip[I_CFP], CF_SIZE))
+        if v != 0:
+            return v if v > 0 and ip[I_OIP] == 0 else -1
     if ip[I_OIP] != 0:
         if obstacles_accept(qd, i64_view(ip[I_OIP], OI_SIZE), f64_view(ip[I_OFP], OF_SIZE)) == 0:
-            return False
+            return -1
     # accepted: the command is the step's, committed here as the limits' commit would
     if ip[I_OIP] != 0:
         oip = i64_view(ip[I_OIP], OI_SIZE)
@@ -201,7 +215,7 @@ def _accepted(q, qd, ip, fp):  # (accept_rows below: the same from Python)
         cip = i64_view(ip[I_CIP], CI_SIZE)
         i64_view(cip[CI_STATE], S_SIZE)[S_CHECKS] += 1
         commit_rows(qd, 0, cip, f64_view(ip[I_CFP], CF_SIZE))
-    return True
+    return 0
 
 
 @njit(cache=True, inline="always")
@@ -280,21 +294,57 @@ def _relaxed(q, out, ip, fp):
             for c in range(n):
                 Cr[r, c] = C[r, c]
             rb[0, n + r] = lo[r]
+    stats = i64_view(ip[I_RSTAT], 2)  # [attempt, iterations of the relaxed solves]
+    stats[0] = stats[1] = 0
     if call_i_ipp(ip[I_UPDATE], int32(ip[I_RMASK]), ip[I_RWORK], ip[I_RQP]) < 0:
         return RELAX_UPDATE_FAILED  # (Python's in-place solve: not converged, 0 iterations)
     call_v_pp(ip[I_SOLVE], ip[I_RRES], ip[I_RWORK])
-    if i32_view(ip[I_RFLAGS], 2)[0] <= 0:
+    rflags = i32_view(ip[I_RFLAGS], 2)
+    stats[1] = rflags[1]
+    if rflags[0] <= 0:
         return RELAX_NOT_SOLVED
+    x = f64_view(ip[I_RXX], n)
     if ip[I_CERT] != 0:  # the next steps' Farkas candidate (Controller._certify)
-        relaxed_certificate(rows[:6], bounds[1, n:n + 6], f64_view(ip[I_RXX], n),
-                            f64_view(ip[I_RLAM], nin), fp[F_W] * fp[F_SCALE],
-                            f64_view(ip[I_CY], 6), f64_view(ip[I_CMU], nin))
+        relaxed_certificate(rows[:6], bounds[1, n:n + 6], x, f64_view(ip[I_RLAM], nin),
+                            fp[F_W] * fp[F_SCALE], f64_view(ip[I_CY], 6),
+                            f64_view(ip[I_CMU], nin))
         i64_view(ip[I_CERT], 2)[0] = 1
-    if not _clip_finite(f64_view(ip[I_RXX], n), bounds[0, :n], bounds[1, :n], out):
-        return RELAX_CHECK
-    if nin != 0 and not _accepted(q, out, ip, fp):
-        return RELAX_CHECK
-    return RELAXED
+    for attempt in range(ip[I_MAXV] + 1):  # Controller._relax's attempts
+        stats[0] = attempt
+        if not _clip_finite(x, bounds[0, :n], bounds[1, :n], out):
+            return RELAX_CHECK
+        if nin == 0:
+            return RELAXED
+        failed = _judged(q, out, ip, fp)
+        if failed == 0:
+            return RELAXED
+        if failed < 0 or attempt == ip[I_MAXV]:
+            return RELAX_CHECK
+        # refused by the collision verify alone: its corrective rows (CollisionLimit.verify,
+        # counted as it counts), then _relax's re-solve on the rows (_RelaxedQP.load_rows;
+        # its in-place update of the bounds, the rows and the linear term)
+        cip, cfp = i64_view(ip[I_CIP], CI_SIZE), f64_view(ip[I_CFP], CF_SIZE)
+        if cfp[CF_ACCEL] != 0.0:  # (braking rows are Python's: not reached)
+            return RELAX_CHECK
+        cstate = i64_view(cip[CI_STATE], S_SIZE)
+        cstate[S_CHECKS] += 1
+        cstate[S_REJECTS] += 1
+        corrective_rows(out, failed, 1, out, out, cip, cfp)  # (no acceleration limits)
+        C, Cr = f64_view2(ip[I_CBLK], nin, n), f64_view2(ip[I_RROWS], nin, n)
+        lo = f64_view(ip[I_LBLK], nin)
+        for r in range(nin):
+            for c in range(n):
+                Cr[r, c] = C[r, c]
+            rb[0, n + r] = lo[r]
+        stats[0] = attempt + 1
+        if call_i_ipp(ip[I_UPDATE], int32(UPDATE_D | UPDATE_M | UPDATE_V), ip[I_RWORK],
+                      ip[I_RQP]) < 0:
+            return RELAX_NOT_SOLVED  # (Python's in-place solve: not converged, 0 iterations)
+        call_v_pp(ip[I_SOLVE], ip[I_RRES], ip[I_RWORK])
+        stats[1] += rflags[1]
+        if rflags[0] <= 0:
+            return RELAX_NOT_SOLVED
+    return RELAX_CHECK
 
 
 @njit(int64(float64, _RV, _RM, _RM, float64[:], int64[::1]), cache=True)
@@ -540,12 +590,14 @@ class FusedStep:
         """The last DAQP solve's iteration count (after NOT_SOLVED)."""
         return int(self.result.iter) if self.result is not None else 0
 
-    def bind_relaxed(self, qp, workspace, max_speed: float) -> None:
+    def bind_relaxed(self, qp, workspace, max_speed: float, max_verify: int) -> None:
         """Let the kernel make ``Controller._relax``'s first solve (``_relaxed``) on the
         relaxed QP ``qp`` (the controller's one relaxation level, a ``_RelaxedQP`` with no
         kept rows) in its bound DAQP ``workspace``; ``max_speed`` [m/s] the hands' speed their
-        ``b`` is shortened to (``HandPositionTask.max_speed``). Only for a kernel that solves
-        with DAQP."""
+        ``b`` is shortened to (``HandPositionTask.max_speed``); ``max_verify``: the re-solves
+        after a refused command (``controller.MAX_VERIFY``), which the kernel makes while the
+        collision verify alone refuses (``_relaxed``). Only for a kernel that solves with
+        DAQP."""
         ip, fp, n = self.ip, self.fp, int(self.ip[I_N])
         nin = int(ip[I_NIN])
         if ip[I_DAQP] == 0 or qp.rows.shape != (nin, n) or qp.bounds.shape != (2, n + nin):
@@ -578,6 +630,10 @@ class FusedStep:
             self._keep += [ctrl._cert, ctrl._cert_y, ctrl._cert_mu, workspace.lam]
         self.relaxed_result = workspace.result
         self.relaxed_x = workspace.x
+        # the relaxation's [attempt, iterations]: Controller._relax goes on from that attempt
+        self.relax_stats = np.zeros(2, np.int64)
+        ip[I_RSTAT] = _address(self.relax_stats, (2,), np.int64)
+        ip[I_MAXV] = int(max_verify)
         ip[I_RX] = 1
 
 

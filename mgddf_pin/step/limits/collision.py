@@ -212,6 +212,7 @@ from ..compiled.collision_pairs import (
     G_V1,
     GEOM_WIDTH,
     NEEDS_KINEMATICS,
+    ROW_MARGIN,
     S_ACTIVE,
     S_CHECKS,
     S_DROPPED_STEPS,
@@ -219,6 +220,7 @@ from ..compiled.collision_pairs import (
     S_GATE,
     S_M_IN,
     S_MAX_ACTIVE,
+    S_REJECTS,
     S_SLOTTED,
     S_VCOUNT,
     S_VVERDICT,
@@ -229,8 +231,8 @@ from ..compiled.collision_pairs import (
     W_WIDTH,
     classify,
     commit_rows,
+    corrective_rows,
     due_pairs,
-    pair_gradient,
     record_rows,
     release,
     verify_check,
@@ -251,7 +253,6 @@ NEAREST_SCAN_SHARE = 0.25  # CollisionModel._nearest: above this share of candid
 MAX_ROWS = 24  # rows of the collision limit: dampers, braking rows and VERIFY_ROWS
 VERIFY_ROWS = 4  # rows kept free for CollisionLimit.verify's corrective rows
 VERIFY_TOL = 1e-9  # [m] a predicted distance this far under d_s is coal's noise (accepted)
-ROW_MARGIN = 1e-6  # [m] the rows aim this far above d_s (room for the distance's curvature)
 BRAKING_RESERVE = 3e-5  # [m] the braking rows stop the pair this far above d_s
 BRAKING_SLACK = 1e-7  # [m/s] a row relaxed to the braking command leaves it this much room
 SLIP_DECAY = 0.9  # per step, of a pair's slip (how much faster d fell than its row predicted)
@@ -746,8 +747,8 @@ class CollisionLimit:
         self._clear_counts()
 
     def _clear_counts(self) -> None:
-        self.braking_steps = self._verify_checks = self.verify_rejections = 0
-        for i in (S_CHECKS, S_ACTIVE, S_MAX_ACTIVE, S_DROPPED_STEPS):
+        self.braking_steps = self._verify_checks = self._verify_rejections = 0
+        for i in (S_CHECKS, S_REJECTS, S_ACTIVE, S_MAX_ACTIVE, S_DROPPED_STEPS):
             self._state[i] = 0
         self._fp[F_MIN_D] = self._fp[F_VMIN] = math.inf
 
@@ -791,8 +792,15 @@ class CollisionLimit:
     def verify_checks(self) -> int:
         """The candidate commands checked, by :meth:`verify` and by the fused step's kernel
         (:mod:`mgddf_pin.step.compiled.fused`), which accepts without a call here the
-        commands no pair's motion bound lets below ``d_s``."""
+        commands no pair's motion bound lets below ``d_s``, and refuses and corrects (as
+        :meth:`verify` does) its relaxed commands."""
         return self._verify_checks + int(self._state[S_CHECKS])
+
+    @property
+    def verify_rejections(self) -> int:
+        """The candidate commands refused (corrective rows written), by :meth:`verify` and by
+        the fused step's kernel."""
+        return self._verify_rejections + int(self._state[S_REJECTS])
 
     def _prepare(self) -> None:
         cm, robot = self.model, self.robot
@@ -1209,70 +1217,15 @@ class CollisionLimit:
                 fp[F_VMIN] = min(fp[F_VMIN], float(self._vlowest[0]))
         if not failed:
             return True
-        self.verify_rejections += 1
-        pin.computeJointJacobians(m, vdata, config)  # (its own kinematics: oMi to 1e-12)
-        vJ, g_verify = self._ip[kernels.I_VJ], self._grad[-1]
-        accel, d_s = self.a_max is not None, self.d_s
-        for jw in idx[:failed].tolist():  # nearest first
-            k = int(vdue[jw])
-            d = float(W[jw, W_D])
-            target = min(d_s, lower[k])
-            r = self._corrective_row()
-            if r is None:  # no row left: the pair's own damper row gives way, else the
-                taken = set(self._vused) | set(self._vtaken)  # farthest pair's (the next
-                r = self._slot.get(k)  # step's write rewrites both)
-                if r is None or r in taken:
-                    rest = [(self._lower[j], row) for j, row in self._slot.items()
-                            if row not in taken]
-                    if not rest:
-                        break
-                    r = max(rest)[1]
-                state = self._state
-                self._vtaken_arr[state[kernels.S_NVTAKEN]] = r
-                state[kernels.S_NVTAKEN] += 1
-                self._vmask[r] = 1  # (its pair's prediction is not read from this row)
-            pair_gradient(vJ, jw, self._ip)  # into g_verify
-            g = g_verify
-            # the secant along the candidate: d(q + s dt qd) >= d0 + s (d - d0) on [0, 1]
-            # where d is concave (the kinks of convex polytopes are); it meets the target
-            # at s* below, so the row lets the pair come that far along g (at q + dt qd)
-            d0 = self._lower[k]
-            s = min(max((d0 - target - ROW_MARGIN) / (d0 - d), 0.0), 1.0)
-            gq = _dot(g, qd)
-            if gq < 0.0:
-                C_rows[r] = g
-                lb = s * gq
-            else:  # g sees no approach (a kink): the candidate's own direction, shortened
-                norm = math.sqrt(_dot(qd, qd))
-                np.multiply(qd, -1.0 / norm, out=C_rows[r])
-                g = C_rows[r]
-                lb = -s * norm
-            if accel:  # at most half of what the acceleration box can push the pair apart
-                rate = _dot(g, self._qd_prev) + 0.5 * _dot(np.abs(g), self._delta)
-                lb = min(lb, rate)
-            l_rows[r] = lb
+        self._verify_rejections += 1
+        jacobians = 1  # (the compiled placements at q + dt qd: their Jacobians compiled too)
+        if int(self._ip[kernels.I_NTREE]) == 0:  # Pinocchio's placements: its Jacobians
+            pin.computeJointJacobians(m, vdata, config)
+            jacobians = 0
+        accel = self.a_max is not None
+        corrective_rows(qd, failed, jacobians, self._qd_prev if accel else self._qplus,  # (unread)
+                        self._delta if accel else self._qplus, self._ip, self._fp)
         return False
-
-    def _corrective_row(self) -> int | None:
-        """A row for verify: a reserved one, else a free damper row; None when none is left
-        (the next step's ``due_pairs`` clears it)."""
-        state = self._state
-        if state[kernels.S_NVFREE]:
-            state[kernels.S_NVFREE] -= 1
-            r = int(self._vfree_arr[state[kernels.S_NVFREE]])
-        elif state[kernels.S_FREE]:
-            r = self._pop_free()
-        else:
-            return None
-        self._vused_arr[state[kernels.S_NVUSED]] = r
-        state[kernels.S_NVUSED] += 1
-        self._vmask[r] = 1
-        return r
-
-    @property
-    def _vused(self) -> list[int]:
-        """The rows verify's corrective rows took this step, in that order."""
-        return self._vused_arr[:self._state[kernels.S_NVUSED]].tolist()
 
     @property
     def _vtaken(self) -> list[int]:
