@@ -673,7 +673,8 @@ def run_collision_targets(rounds: int = 3, warmup: int = 200,
     same targets, in a unit the host's speed does not move. Beside each crossing, in the same
     rounds, its own core floor (on the postures and QPs of one recorded DAQP run of it, rows
     included): Pinocchio's two calls plus DAQP's C work on each step's QP as the step left it
-    (for a relaxed step the hard QP DAQP found infeasible; its relaxed QP is not counted), so
+    (for a relaxed step the hard QP DAQP finds infeasible, which the step itself mostly proves
+    infeasible by a certificate instead; its relaxed QP is not counted), so
     no distance, verify or relaxation: ``cross_core_floor_us`` (medians) and
     ``cross_over_own_floor`` (crossing / its floor)."""
     from dataclasses import replace
@@ -802,7 +803,8 @@ def format_collision_targets(res: dict) -> str:
                          for name, r in t["cross_over_own_floor"].items()))
     for name, c in t.get("crossing_paths", {}).items():
         lines.append(f"{name} crossing: {100 * c['relaxed_share']:.0f} % of the steps relaxed "
-                     f"(median {c['relaxed_us']:.1f} us: two QPs), the others' median "
+                     f"(median {c['relaxed_us']:.1f} us: the relaxed QP, corrective rows), "
+                     f"the others' median "
                      f"{c['unrelaxed_us']:.1f} us")
     sc = res.get("scaling")
     if sc:

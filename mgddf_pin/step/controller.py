@@ -25,6 +25,10 @@ When the equality rows cannot all be met inside the box (the QP is not solved), 
 (collision dampers) stay hard, so an unreachable target degrades tracking, never a limit. When
 no relaxed QP is solved either, the step returns its *safe stop* (``Controller._safe_stop``:
 the braking command nearest rest inside every hard limit at once), counted as a *budget hit*.
+A relaxed solve also leaves a Farkas certificate candidate (``kernels.relaxed_certificate``);
+a later step whose hard QP it proves infeasible to DAQP's tolerance
+(``kernels.farkas_infeasible``: a QP DAQP could not solve) relaxes without the hard solve
+(``certified_steps``), so the same command.
 
 **What every command obeys** (the step's contract; each part is proved where it is built):
 
