@@ -717,14 +717,12 @@ def _swap_guess(guess):
             guess[G_LOCAL_B + i] = x
 
 
-# (compiled on its own, not inlined: shape_distance's callers -- the collision kernels, the
-# fused step -- then link it instead of compiling GJK again each; the first import's compile
-# went from 242 s to 87 s of CPU, at ~5-8 % on a step with GJK pairs)
-@njit(float64(int64, _RV, _RM, _RV, _RM, _RI, _RI, int64, _RV, _RM, _RV, _RM, _RI, _RI, _V, _V,
-              _V), cache=True)
-def _ordered(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b, p_a,
-             p_b, guess):
-    """:func:`shape_distance` with a sphere, if any, first."""
+@njit(cache=True, inline="always")
+def _ordered_inline(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b,
+                    p_a, p_b, guess):
+    """:func:`shape_distance` with a sphere, if any, first (``_ordered``'s body: inlined into
+    the one compiled unit that computes the collision kernels' pairs,
+    ``collision_pairs.narrow_pair``, whose call passes 8 arguments instead of 17)."""
     if kind_a == SPHERE and kind_b != HULL:
         return _sphere_first(kind_a, s_a, R_a, t_a, kind_b, s_b, R_b, t_b, p_a, p_b)
     if kind_a == CAPSULE and kind_b == CAPSULE:
@@ -750,27 +748,39 @@ def _ordered(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N
 
 
 @njit(cache=True, inline="always")
-def _shape_distance(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b,
-                    p_a, p_b, guess):
-    """:func:`shape_distance`, inlined into the kernels that compute pairs
-    (``collision_pairs._narrow``): a call with 17 arguments, 14 of them arrays, cost a warm
-    pair 0.13-0.15 us of its 0.65-0.85 us."""
+def _shape_distance_inline(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b,
+                           N_b, I_b, p_a, p_b, guess):
+    """``_shape_distance`` with ``_ordered``'s body inlined once (one call site: the pair
+    taken the other way round when ``b`` is the sphere, the outputs swapped back)."""
     if kind_a == OTHER or kind_b == OTHER:
         return math.nan
-    if kind_b == SPHERE and kind_a != SPHERE:  # the sphere first; swap the outputs back
+    swap = kind_b == SPHERE and kind_a != SPHERE  # the sphere first
+    k1, s1, R1, t1, V1, N1, I1, q1 = kind_a, s_a, R_a, t_a, V_a, N_a, I_a, p_a
+    k2, s2, R2, t2, V2, N2, I2, q2 = kind_b, s_b, R_b, t_b, V_b, N_b, I_b, p_b
+    if swap:
+        k1, s1, R1, t1, V1, N1, I1, q1 = kind_b, s_b, R_b, t_b, V_b, N_b, I_b, p_b
+        k2, s2, R2, t2, V2, N2, I2, q2 = kind_a, s_a, R_a, t_a, V_a, N_a, I_a, p_a
         _swap_guess(guess)
-        d = _ordered(kind_b, s_b, R_b, t_b, V_b, N_b, I_b, kind_a, s_a, R_a, t_a, V_a, N_a, I_a,
-                     p_b, p_a, guess)
+    d = _ordered_inline(k1, s1, R1, t1, V1, N1, I1, k2, s2, R2, t2, V2, N2, I2, q1, q2, guess)
+    if swap:
         _swap_guess(guess)
-        return d
-    return _ordered(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b,
-                    p_a, p_b, guess)
+    return d
 
 
-@njit(float64(int64, _RV, _RM, _RV, _RM, _RI, _RI, int64, _RV, _RM, _RV, _RM, _RI, _RI, _V, _V,
-              _V), cache=True)
-def shape_distance(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b, N_b, I_b,
-                   p_a, p_b, guess):
+def _shape_distance_body(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b,
+                         N_b, I_b, p_a, p_b, guess):
+    """:func:`shape_distance`'s compiled body."""
+    return _shape_distance_inline(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b,
+                                  V_b, N_b, I_b, p_a, p_b, guess)
+
+
+_SHAPE_DISTANCE_SIGNATURE = float64(int64, _RV, _RM, _RV, _RM, _RI, _RI, int64, _RV, _RM, _RV,
+                                    _RM, _RI, _RI, _V, _V, _V)
+_shape_distance_compiled = None
+
+
+def shape_distance(kind_a: int, s_a, R_a, t_a, V_a, N_a, I_a, kind_b: int, s_b, R_b, t_b, V_b,
+                   N_b, I_b, p_a, p_b, guess) -> float:
     """Distance [m] between shape ``a`` (kind, sizes (3,), pose ``R`` (3, 3), ``t`` (3,);
     for a ``HULL`` its vertices ``V`` (V, 3) [m, in its frame] and optionally its edge graph:
     ``N`` (V + 1,) offsets into ``I``, the vertices' neighbours (else empty arrays: every
@@ -778,9 +788,20 @@ def shape_distance(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, 
     world]. NaN where the module doc says coal answers (a kind it does not know, closer than
     ``NEAR``, parallel capsules, GJK not converged). ``guess`` (5,) or (``GUESS_WIDTH``,): GJK's
     warm start for the pair (the last direction and support vertices, and with the wider one
-    the last simplex; read and written; zeros: none)."""
-    return _shape_distance(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b, V_b,
-                           N_b, I_b, p_a, p_b, guess)
+    the last simplex; read and written; zeros: none).
+
+    The same computation as the collision kernels' (``collision_pairs._narrow``, where GJK is
+    inlined into the one compiled unit that computes their pairs: a call with 17 arguments
+    there cost a pressed crossing step a fifth of its time). This entry point for Python
+    (the tests, a user's script) is compiled at its first call, with one signature for arrays
+    of any strides, and cached on disk: compiled at import it would be a second copy of GJK
+    for every run, 85 s of CPU on the first import."""
+    global _shape_distance_compiled
+    if _shape_distance_compiled is None:
+        _shape_distance_compiled = njit(_SHAPE_DISTANCE_SIGNATURE, cache=True)(
+            _shape_distance_body)
+    return _shape_distance_compiled(kind_a, s_a, R_a, t_a, V_a, N_a, I_a, kind_b, s_b, R_b, t_b,
+                                    V_b, N_b, I_b, p_a, p_b, guess)
 
 
 @njit(void(_RM, _RV, _RI2, _V), cache=True)

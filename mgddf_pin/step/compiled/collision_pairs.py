@@ -44,9 +44,9 @@ from __future__ import annotations
 
 import math
 
-from numba import float64, int64, njit, types
+from numba import float64, int64, njit, types, void
 
-from ...maths.distances import GUESS_WIDTH, OTHER, _shape_distance, rigid_motion_bound
+from ...maths.distances import GUESS_WIDTH, OTHER, _shape_distance_inline, rigid_motion_bound
 from ...maths.joint_placements import JOINT_WIDTH, joint_jacobians, joint_placements
 from .ffi import f64_view, f64_view2, i64_view, i64_view2
 
@@ -153,7 +153,7 @@ def _tight_move(ip, move, g):
     return tight[g]
 
 
-@njit(cache=True, inline="always")
+@njit(void(int64[::1], int64, int64, int64, int64, int64, int64, float64[::1]), cache=True)
 def _narrow(ip, joint_table, world_addr, stamp_addr, k, a, b, out):
     """The distance of pair ``k`` (geometries ``a``, ``b``; closed form, or GJK warm-started
     from the pair's last direction) and witness points into ``out`` (a W row); NaN in
@@ -174,14 +174,11 @@ def _narrow(ip, joint_table, world_addr, stamp_addr, k, a, b, out):
     na = va1 - va0 + 1 if pa0 >= 0 and va1 > va0 else 0  # (no edge graph: every vertex)
     nb = vb1 - vb0 + 1 if pb0 >= 0 and vb1 > vb0 else 0
     Ra, Rb = f64_view2(world_addr + 96 * a, 3, 3), f64_view2(world_addr + 96 * b, 3, 3)
-    out[W_D] = _shape_distance(ka, geom[a, G_S:G_S + 3], Ra, wa[9:12],  # (R: no reshape call)
-                               V[va0:va1], Np[max(pa0, 0):max(pa0, 0) + na],
-                               Ni[int(geom[a, G_I0]):int(geom[a, G_I1])],
-                               kb, geom[b, G_S:G_S + 3], Rb, wb[9:12],
-                               V[vb0:vb1], Np[max(pb0, 0):max(pb0, 0) + nb],
-                               Ni[int(geom[b, G_I0]):int(geom[b, G_I1])],
-                               out[W_PA:W_PA + 3], out[W_PB:W_PB + 3],
-                               f64_view2(ip[I_GUESS], ip[I_P], GUESS_WIDTH)[k])
+    out[W_D] = _shape_distance_inline(  # (R: no reshape call)
+        ka, geom[a, G_S:G_S + 3], Ra, wa[9:12], V[va0:va1], Np[max(pa0, 0):max(pa0, 0) + na],
+        Ni[int(geom[a, G_I0]):int(geom[a, G_I1])], kb, geom[b, G_S:G_S + 3], Rb, wb[9:12],
+        V[vb0:vb1], Np[max(pb0, 0):max(pb0, 0) + nb], Ni[int(geom[b, G_I0]):int(geom[b, G_I1])],
+        out[W_PA:W_PA + 3], out[W_PB:W_PB + 3], f64_view2(ip[I_GUESS], ip[I_P], GUESS_WIDTH)[k])
 
 
 @njit(cache=True, inline="always")
