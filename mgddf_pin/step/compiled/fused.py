@@ -248,6 +248,21 @@ def accept_rows(q, x, lo, hi, qd, ip, fp):
 
 
 @njit(cache=True, inline="always")
+def _load_rows(ip, rb):
+    """``_RelaxedQP.load_rows``: the row limits' rows ``C``, ``l`` as they are now into the
+    relaxed QP's rows and the lower bounds ``rb[0, n:]`` of its bounds ``rb``."""
+    n, nin = ip[I_N], ip[I_NIN]
+    if nin == 0:
+        return
+    C, Cr = f64_view2(ip[I_CBLK], nin, n), f64_view2(ip[I_RROWS], nin, n)
+    lo = f64_view(ip[I_LBLK], nin)
+    for r in range(nin):
+        for c in range(n):
+            Cr[r, c] = C[r, c]
+        rb[0, n + r] = lo[r]
+
+
+@njit(cache=True, inline="always")
 def _proved_infeasible(ip, fp):
     """``Controller._proved_infeasible`` on the kernel's buffers: the held Farkas candidate
     tested on this step's hard QP (``kernels.farkas_infeasible``; counted)."""
@@ -287,13 +302,7 @@ def _relaxed(q, out, ip, fp):
     for i in range(n):
         rb[0, i] = bounds[0, i]
         rb[1, i] = bounds[1, i]
-    if nin != 0:
-        C, Cr = f64_view2(ip[I_CBLK], nin, n), f64_view2(ip[I_RROWS], nin, n)
-        lo = f64_view(ip[I_LBLK], nin)
-        for r in range(nin):
-            for c in range(n):
-                Cr[r, c] = C[r, c]
-            rb[0, n + r] = lo[r]
+    _load_rows(ip, rb)
     stats = i64_view(ip[I_RSTAT], 2)  # [attempt, iterations of the relaxed solves]
     stats[0] = stats[1] = 0
     if call_i_ipp(ip[I_UPDATE], int32(ip[I_RMASK]), ip[I_RWORK], ip[I_RQP]) < 0:
@@ -330,12 +339,7 @@ def _relaxed(q, out, ip, fp):
         cstate[S_CHECKS] += 1
         cstate[S_REJECTS] += 1
         corrective_rows(out, failed, 1, out, out, cip, cfp)  # (no acceleration limits)
-        C, Cr = f64_view2(ip[I_CBLK], nin, n), f64_view2(ip[I_RROWS], nin, n)
-        lo = f64_view(ip[I_LBLK], nin)
-        for r in range(nin):
-            for c in range(n):
-                Cr[r, c] = C[r, c]
-            rb[0, n + r] = lo[r]
+        _load_rows(ip, rb)
         stats[0] = attempt + 1
         if call_i_ipp(ip[I_UPDATE], int32(UPDATE_D | UPDATE_M | UPDATE_V), ip[I_RWORK],
                       ip[I_RQP]) < 0:
