@@ -641,14 +641,9 @@ def _crossing_pair(name: str):
     return s, made[0], made[1], dt, t, P, V
 
 
-@pytest.mark.parametrize("name", ["baxter", "talos"])
-def test_fused_collision_rows_on_a_crossing(name):
-    """The hands driven through each other (``mgddf bench``'s crossing, coal's meshes): the
-    kernel's rows, its verify of the commands at ``q + dt qd`` (the compiled kinematics and
-    distances), the commands it leaves to ``_accept`` (a verify that fails: CHECK), its
-    relaxed steps (the first in Python, which binds the relaxed QP's solve; then the kernel's
-    relaxation, accepted there, RELAXED, after the corrective rows and re-solves of the
-    commands its verify refused), all bit for bit the interpreted step's."""
+def _crossing_codes(name: str):
+    """``_crossing_pair``'s controllers run through the crossing side by side, and the fused
+    step's kernel codes: ``(fused, plain, codes)``."""
     s, fused, plain, dt, t, P, V = _crossing_pair(name)
     codes: list[int] = []
 
@@ -657,6 +652,18 @@ def test_fused_collision_rows_on_a_crossing(name):
             _record_codes(fused, codes)
 
     _closed_loop(fused, plain, s.q0, t, P, V, 0.0, dt=dt, after_step=after_step)
+    return fused, plain, codes
+
+
+@pytest.mark.parametrize("name", ["baxter", "talos"])
+def test_fused_collision_rows_on_a_crossing(name):
+    """The hands driven through each other (``mgddf bench``'s crossing, coal's meshes): the
+    kernel's rows, its verify of the commands at ``q + dt qd`` (the compiled kinematics and
+    distances), the commands it leaves to ``_accept`` (a verify that fails: CHECK), its
+    relaxed steps (the first in Python, which binds the relaxed QP's solve; then the kernel's
+    relaxation, accepted there, RELAXED, after the corrective rows and re-solves of the
+    commands its verify refused), all bit for bit the interpreted step's."""
+    fused, plain, codes = _crossing_codes(name)
     assert fused.counters == plain.counters
     assert _records(fused) == _records(plain)
     assert NOT_SOLVED in codes and any(c >= 0 for c in codes)
@@ -685,14 +692,7 @@ def test_kernel_hands_a_refused_relaxation_back_at_any_attempt(monkeypatch, kern
     bind = F.FusedStep.bind_relaxed
     monkeypatch.setattr(F.FusedStep, "bind_relaxed",
                         lambda self, qp, ws, speed, _m: bind(self, qp, ws, speed, kernel_attempts))
-    s, fused, plain, dt, t, P, V = _crossing_pair("baxter")
-    codes: list[int] = []
-
-    def after_step(k: int) -> None:
-        if k == 0:
-            _record_codes(fused, codes)
-
-    _closed_loop(fused, plain, s.q0, t, P, V, 0.0, dt=dt, after_step=after_step)
+    fused, plain, codes = _crossing_codes("baxter")
     assert fused.counters == plain.counters
     assert _records(fused) == _records(plain)
     assert codes.count(RELAX_CHECK) > (500 if kernel_attempts == 0 else 10)

@@ -26,7 +26,9 @@ Jacobians ``data.J`` in place (their addresses: a ``pin.Data`` never reallocates
 * :func:`verify_check` -- :meth:`.CollisionLimit.verify`'s candidates at ``q + dt qd``, the
   joints' placements there (compiled), their closed-form distances there and
   :func:`verify_scan`'s verdict on them (which fail).
-* :func:`pair_gradient` -- ``g = n^T (J_b(p_b) - J_a(p_a))`` (n,) [m/rad] from ``data.J``.
+* :func:`corrective_rows` -- :meth:`.CollisionLimit.verify`'s rows for a refused command: each
+  failing candidate's secant row, its gradient ``g = n^T (J_b(p_b) - J_a(p_a))`` (n,) [m/rad]
+  from ``data.J`` at ``q + dt qd``.
 
 *Claim (conservative broad phase):* a pair that is not due has ``d - d_i >= slack >= thr``
 (``thr = 0``: it needs no damper row; with acceleration limits ``thr = extra``: it is out of
@@ -266,20 +268,6 @@ def classify(count, ip, fp):
         j = inside[i]
         _gradient(ip, ip[I_J], pairs[due[j], 0], pairs[due[j], 1], W[j], grad[i])
     return m
-
-
-@njit(int64(int64, int64, int64[::1]), cache=True)
-def pair_gradient(J_addr, j, ip):
-    """The gradient of due pair ``j`` (its W row at ``ip[I_VW]``: verify's) from the joint
-    Jacobians ``data.J`` at ``J_addr``, into row 0 of ``ip[I_GRAD]``'s verify slot (the last
-    row). Returns 0."""
-    n, P = ip[I_N], ip[I_P]
-    pairs = i64_view2(ip[I_PAIRS], P, 2)
-    k = i64_view(ip[I_VDUE], P)[j]
-    W = f64_view2(ip[I_VW], P, W_WIDTH)
-    grad = f64_view2(ip[I_GRAD], P + 1, n)
-    _gradient(ip, J_addr, pairs[k, 0], pairs[k, 1], W[j], grad[P])
-    return 0
 
 
 @njit(cache=True, inline="always")
@@ -978,6 +966,5 @@ def due_pairs(q, ip, fp):
     return count
 
 
-__all__ = ["due_pairs", "classify", "verify_check", "verify_scan", "pair_gradient",
-           "corrective_rows",
+__all__ = ["due_pairs", "classify", "verify_check", "verify_scan", "corrective_rows",
            "write_dampers", "write_damper", "release", "record_rows", "commit_rows"]
