@@ -131,15 +131,26 @@ CROSSING_POSTURES = np.array([
      1.7788551871629061e+00, 3.6184134878898669e-02, 2.8394912451550780e-01, 0.0]])
 
 
-def test_gjk_stalled_by_rounding_gives_a_lower_bound_not_nan():
-    """At those postures GJK, cold, on an upper elbow's cylinder against the torso hull
-    converges slowly (the cylinder's curved side) and rounding stops its progress at a gap of
-    ~1e-11 m, above ``GJK_GAP``: before ``GJK_STALL_GAP`` that pair went to coal (1223 times
-    in the crossing's 3000 steps). Every pair is the kernels' here but those in contact. The
-    stalled ones (witness points further apart than the distance, which is then the lower
-    bound) include the torso and an elbow, each within 1e-10 m of coal's tight distance and
-    never above it."""
-    s = _setup("baxter")
+# a PR2 posture (``_postures(robot, 60, 7)[34]``) where GJK between the torso lift link's hull
+# and the left upper arm's (two hulls) stalls by rounding 9e-11 m below coal's distance
+PR2_STALL_POSTURE = np.array([
+    1.31841306, 0.59685028, 0.8579494, -1.89537931, -1.30286852, -1.48062096, -0.43514247,
+    0.7117781, 0.15326447, -1.37820576, -1.45864094, 0.51162558, -0.10910037, 2.44461709])
+
+
+@pytest.mark.parametrize("name, postures, stalling", [
+    ("baxter", CROSSING_POSTURES, set()),
+    ("pr2", PR2_STALL_POSTURE[None], {"torso_lift_link_0", "l_upper_arm_link_0"})])
+def test_gjk_stalled_by_rounding_gives_a_lower_bound_not_nan(name, postures, stalling):
+    """Where rounding stops GJK's progress with its gap above ``GJK_GAP`` but within
+    ``GJK_STALL_GAP``, the distance is its lower bound, not NaN (coal's). At the Baxter
+    crossing's postures, an upper elbow's cylinder against the torso hull stalled so (1223
+    pairs handed to coal in the crossing's 3000 steps, before ``GJK_STALL_GAP``); since
+    ``_edge_to_solid`` moves the cylinder's point to the hull edge's nearest one, they
+    converge, and every pair is the kernels' but those in contact. The PR2's two hulls still
+    stall at ``PR2_STALL_POSTURE``: the stalled pair's distance (witness points further apart
+    than it) is within 1e-10 m of coal's tight distance and never above it."""
+    s = _setup(name)
     robot = s.robot
     cm = CollisionModel(robot)
     gm = cm.geom_model
@@ -148,7 +159,7 @@ def test_gjk_stalled_by_rounding_gives_a_lower_bound_not_nan():
         req.gjk_tolerance = TIGHT
     data = robot.model.createData()
     names = cm.geometry_names
-    for q in CROSSING_POSTURES:
+    for q in postures:
         pin.forwardKinematics(robot.model, data, robot.configuration(q))
         pin.updateGeometryPlacements(robot.model, data, gm, gd)
         stalled = set()
@@ -160,7 +171,7 @@ def test_gjk_stalled_by_rounding_gives_a_lower_bound_not_nan():
                 ref = pin.computeDistance(gm, gd, p).min_distance
                 assert ref - D.GJK_STALL_GAP <= d <= ref, (d, ref)
                 stalled |= {names[int(i)] for i in cm.all_pairs[p]}
-        assert "torso_0" in stalled and stalled & {"left_upper_elbow_0", "right_upper_elbow_0"}
+        assert stalling <= stalled, stalled
 
 
 @settings(max_examples=18, deadline=None, derandomize=True,
@@ -346,6 +357,75 @@ def _random_pose(rng, spread: float):
     quat = rng.normal(size=4)
     R = pin.Quaternion(*(quat / np.linalg.norm(quat))).toRotationMatrix()
     return np.ascontiguousarray(R), rng.normal(size=3) * spread
+
+
+def _box_corners(half: np.ndarray) -> np.ndarray:
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    return np.ascontiguousarray(signs * half)
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), cylinder=st.booleans(), hull_first=st.booleans(),
+       step=st.sampled_from([1e-3, 1e-2, 0.1]))
+def test_hull_edges_against_curved_and_boxed_solids_are_exact(seed, cylinder, hull_first, step):
+    """GJK between a convex hull (a box's 8 corners, kind ``HULL``) and a cylinder or a box
+    (kinds ``CYLINDER``, ``BOX``), warm-started along a random walk of poses (steps of
+    ``step`` rad and ``step / 10`` m): where the hull's nearest feature is an edge or a face
+    and the other's a point, ``_gjk`` moves the simplex's point to the solid's nearest one
+    (``_edge_to_solid``, ``_one_point_side``). Each distance is the reference's to 1e-9 m:
+    the cylinder's the closed form's against the same box as a ``BOX`` (``_segment_box``,
+    itself coal's: ``test_segment_shapes_against_boxes_are_coals``), the box's coal's; the
+    witness points lie ``d`` apart, on the two solids."""
+    import coal
+
+    rng = np.random.default_rng(seed)
+    half = rng.uniform(0.02, 0.3, 3)
+    corners = _box_corners(half)
+    nidx = np.zeros(0, np.int64)
+    none = np.zeros((0, 3))
+    if cylinder:
+        r, h = rng.uniform(0.01, 0.1), rng.uniform(0.01, 0.3)
+        kind, size = D.CYLINDER, np.array([r, h, 0.0])
+    else:
+        kind, size = D.BOX, rng.uniform(0.02, 0.3, 3)
+    Rh, th = _random_pose(rng, 0.05)
+    Rs, ts = _random_pose(rng, 0.5)
+    guess = np.zeros(D.GUESS_WIDTH)
+    for _ in range(6):
+        w = rng.normal(size=3) * step
+        Rs = np.ascontiguousarray(pin.exp3(w) @ Rs)
+        ts = ts + rng.normal(size=3) * step / 10
+        hull = (D.HULL, np.zeros(3), Rh, th, corners, nidx, nidx)
+        solid = (kind, size, Rs, ts, none, nidx, nidx)
+        ph, ps = np.zeros(3), np.zeros(3)
+        if hull_first:
+            d = D.shape_distance(*hull, *solid, ph, ps, guess)
+        else:
+            d = D.shape_distance(*solid, *hull, ps, ph, guess)
+        if cylinder:
+            qa, qb, g0 = np.zeros(3), np.zeros(3), np.zeros(5)
+            ref = D.shape_distance(kind, size, Rs, ts, none, nidx, nidx, D.BOX, half, Rh, th,
+                                   none, nidx, nidx, qa, qb, g0)
+            if g0.any() or np.isnan(ref):
+                continue  # (the closed form handed this pose to GJK: no reference)
+        else:
+            req, res = coal.DistanceRequest(), coal.DistanceResult()
+            req.gjk_tolerance = TIGHT
+            coal.distance(coal.Box(*(2 * size)), coal.Transform3s(Rs, ts),
+                          coal.Box(*(2 * half)), coal.Transform3s(Rh, th), req, res)
+            ref = res.min_distance
+        if ref <= D.NEAR + TOL:
+            continue  # (in contact: coal's)
+        assert not np.isnan(d), ref
+        assert abs(d - ref) <= TOL, (d, ref)
+        assert -1e-12 <= np.linalg.norm(ph - ps) - d <= D.GJK_STALL_GAP
+        uh = Rh.T @ (ph - th)
+        assert (np.abs(uh) <= half + 1e-12).all()
+        us = Rs.T @ (ps - ts)
+        if cylinder:
+            assert np.hypot(us[0], us[1]) <= size[0] + 1e-12 and abs(us[2]) <= size[1] + 1e-12
+        else:
+            assert (np.abs(us) <= size + 1e-12).all()
 
 
 @settings(max_examples=300, deadline=None)

@@ -521,6 +521,95 @@ def _keep_weighted(S, SA, SB, LA, LB, lam, m):
 
 
 @njit(cache=True, inline="always")
+def _among(L, m, p):
+    """Whether the point ``p`` (3,) is one of the rows ``L[:m]`` (exactly)."""
+    for i in range(m):
+        if L[i, 0] == p[0] and L[i, 1] == p[1] and L[i, 2] == p[2]:
+            return True
+    return False
+
+
+@njit(cache=True, inline="always")
+def _one_point_side(LA, LB, la, lb, m):
+    """The side of a GJK simplex of ``m >= 2`` points to make one point: 1 (B) when A's new
+    support ``la`` is one of the simplex's A points (``LA``, in A's frame) and B's ``lb`` is
+    not one of its B points, 2 (A) for the mirror case, else 0.
+
+    Then A's feature (its distinct points: a vertex, an edge, a face) still supports A along
+    the search direction, and B's support moved (on a curved side, GJK's B points creep
+    along it, one per iteration): ``_gjk`` tries the simplex ``{a_i - w_b}`` (each distinct
+    ``a_i`` once) before appending ``w``. Its points are points of A - B like any other, so
+    it is a valid simplex whatever it gives; it is taken when its nearest point is nearer
+    than ``|v|``. Where the feature is a face whose normal the search direction is (the
+    nearest point inside it), that nearest point is the exact one: a cylinder's rim against
+    a hull's face converges in one iteration instead of 5-6."""
+    if m < 2:
+        return 0
+    in_a, in_b = _among(LA, m, la), _among(LB, m, lb)
+    if in_a and not in_b:
+        return 1
+    if in_b and not in_a:
+        return 2
+    return 0
+
+
+@njit(cache=True, inline="always")
+def _edge_to_solid(E, kind, s, R, t, out):
+    """The point of the segment ``E[0] E[1]`` (world, [m]) nearest a box or a cylinder
+    (``kind``, sizes ``s``, pose ``R``, ``t``): its parameter ``u`` in [0, 1] returned, the
+    solid's nearest point into ``out`` (3,); -1 when the two touch (closer than ``NEAR``).
+
+    ``f(u) = |e(u) - P(e(u))|`` (``P``: the solid's nearest point, ``_point_solid``) is the
+    distance of a convex set to the points of a segment, a convex function of ``u``; its
+    derivative ``f'(u) = n(u) . (E[1] - E[0])`` (``n``: the unit vector from ``P`` to
+    ``e``) is nondecreasing, so its root is bracketed by the ends' signs and found by the
+    Illinois variant of regula falsi (superlinear; bisection's halving as the fallback),
+    to ``|f'| <= 1e-15`` m or a bracket of ``1e-13``. ``_gjk`` uses it where a simplex is
+    an edge of one shape and a point of a curved one, on which GJK creeps (its rate
+    ``r / (r + d)`` per iteration for a rim of radius ``r`` at distance ``d``)."""
+    ux, uy, uz = E[1, 0] - E[0, 0], E[1, 1] - E[0, 1], E[1, 2] - E[0, 2]
+    s2 = -1.0 if kind == CYLINDER else s[2]
+    lo, hi, glo, ghi = 0.0, 1.0, 0.0, 0.0
+    u = 0.0
+    side = 0  # Illinois: the end kept twice in a row gets its value halved
+    for k in range(64):
+        if k == 1:
+            u = 1.0
+        elif k >= 2:
+            u = (lo * ghi - hi * glo) / (ghi - glo)
+            if not lo < u < hi:
+                u = 0.5 * (lo + hi)
+        ex, ey, ez = E[0, 0] + u * ux, E[0, 1] + u * uy, E[0, 2] + u * uz
+        d = _point_solid(ex, ey, ez, s[0], s[1], s2, R, t, out)
+        if not d >= NEAR:
+            return -1.0
+        g = ((ex - out[0]) * ux + (ey - out[1]) * uy + (ez - out[2]) * uz) / d
+        if k == 0:
+            if g >= 0.0:
+                return 0.0
+            glo = g
+            continue
+        if k == 1:
+            if g <= 0.0:
+                return 1.0
+            ghi = g
+            continue
+        if abs(g) <= 1e-15 or hi - lo <= 1e-13:
+            return u
+        if g < 0.0:
+            lo, glo = u, g
+            if side == -1:
+                ghi *= 0.5
+            side = -1
+        else:
+            hi, ghi = u, g
+            if side == 1:
+                glo *= 0.5
+            side = 1
+    return u
+
+
+@njit(cache=True, inline="always")
 def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess):
     """GJK (Gilbert, Johnson, Keerthi 1988) on the two shapes' cores: their distance and
     nearest points into ``p_a``, ``p_b``; NaN when they touch (closer than ``NEAR``), when
@@ -539,7 +628,14 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
     duality gap under ``GJK_GAP``), so the result is as exact; a simplex that degenerated
     at the new poses (weights not a partition of 1) falls back to the cold start, and so does
     a warm start that gave no distance (a large motion can leave the last simplex a poor
-    start): a warm start never hands coal a pair the cold start computes."""
+    start): a warm start never hands coal a pair the cold start computes.
+
+    Where A's feature still supports it and B's point moved (a curved side's), the simplex
+    with B's point moved for all of A's points is tried before appending (``_one_point_side``;
+    B's point the solid's nearest to an edge of A's for a box or a cylinder,
+    ``_edge_to_solid``), and kept only when it is nearer: every simplex is made of points of
+    A - B, ``|v|`` falls at every iteration, and a new ``|v|`` within ``GJK_GAP`` of the best
+    lower bound stops it, so the result is as exact."""
     # the scratch arrays, zeros on the stack (_stack_f64: no reference counts, no allocation)
     S = carray(_stack_f64(12), (4, 3))   # the simplex, points of A - B
     SA = carray(_stack_f64(12), (4, 3))  # their points on A
@@ -552,6 +648,9 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
     LB = carray(_stack_f64(12), (4, 3))  # and in b's
     la = carray(_stack_f64(3), (3,))
     lb = carray(_stack_f64(3), (3,))
+    pe = carray(_stack_f64(3), (3,))  # an edge's nearest point of a solid, world
+    pl = carray(_stack_f64(3), (3,))  # and in its frame
+    K = carray(_stack_f64(60), (5, 4, 3))  # a copy of the simplex's rows (S, SA, SB, LA, LB)
     warm = guess.shape[0] >= GUESS_WIDTH
     converged = False
     vx = vy = vz = vv = 0.0
@@ -640,35 +739,98 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
                 stalled = True
                 converged = nv - low <= GJK_STALL_GAP
                 break
-            # w appended; the simplex before it (its first m rows and weights) is kept
+            # the simplex before this iteration (its first m rows and weights), kept for a way
+            # back; one side's point replaced (``_one_point_side``) or w appended
             m_old = m
             l0, l1, l2, l3 = lam[0], lam[1], lam[2], lam[3]
-            S[m, 0], S[m, 1], S[m, 2] = wx, wy, wz
-            for c in range(3):
-                SA[m, c], SB[m, c] = wa[c], wb[c]
-                LA[m, c], LB[m, c] = la[c], lb[c]
-            m += 1
-            for i in range(4):
-                lam[i] = 0.0
-            if _closest_on_simplex(S, m, lam, tmp) < 0:
-                touch = True
+            side = _one_point_side(LA, LB, la, lb, m)
+            if side != 0:
+                for i in range(m):
+                    for c in range(3):
+                        K[0, i, c], K[1, i, c], K[2, i, c] = S[i, c], SA[i, c], SB[i, c]
+                        K[3, i, c], K[4, i, c] = LA[i, c], LB[i, c]
+            progress = False
+            for trial in range(2 if side != 0 else 1):  # (one call site of _closest_on_simplex)
+                if trial == 0 and side != 0:  # the lone side's point moved to its support,
+                    # the other side's points once each (their feature)
+                    lo, wo = (3, 1) if side == 1 else (4, 2)  # the other side's rows in K
+                    mt = 0
+                    for i in range(m_old):
+                        seen = False
+                        for j in range(i):
+                            if (K[lo, j, 0] == K[lo, i, 0] and K[lo, j, 1] == K[lo, i, 1]
+                                    and K[lo, j, 2] == K[lo, i, 2]):
+                                seen = True
+                        if seen:
+                            continue
+                        for c in range(3):
+                            if side == 1:
+                                SA[mt, c], LA[mt, c] = K[wo, i, c], K[lo, i, c]
+                                SB[mt, c], LB[mt, c] = wb[c], lb[c]
+                            else:
+                                SB[mt, c], LB[mt, c] = K[wo, i, c], K[lo, i, c]
+                                SA[mt, c], LA[mt, c] = wa[c], la[c]
+                            S[mt, c] = SA[mt, c] - SB[mt, c]
+                        mt += 1
+                    # an edge against a box's or cylinder's point: that point the solid's
+                    # nearest to the edge (``_edge_to_solid``), not the support along v
+                    kl = kb if side == 1 else ka
+                    if mt == 2 and (kl == CYLINDER or kl == BOX):
+                        E = SA if side == 1 else SB
+                        Rl, tl = (Rb, tb) if side == 1 else (Ra, ta)
+                        if _edge_to_solid(E, kl, sb if side == 1 else sa, Rl, tl, pe) >= 0.0:
+                            for r in range(3):  # its point in the solid's frame, R^T (p - t)
+                                pl[r] = (Rl[0, r] * (pe[0] - tl[0]) + Rl[1, r] * (pe[1] - tl[1])
+                                         + Rl[2, r] * (pe[2] - tl[2]))
+                            for i in range(2):
+                                for c in range(3):
+                                    if side == 1:
+                                        SB[i, c], LB[i, c] = pe[c], pl[c]
+                                    else:
+                                        SA[i, c], LA[i, c] = pe[c], pl[c]
+                                    S[i, c] = SA[i, c] - SB[i, c]
+                else:
+                    if side != 0:  # the replacement made no progress: the rows back, w appended
+                        for i in range(m_old):
+                            for c in range(3):
+                                S[i, c], SA[i, c], SB[i, c] = K[0, i, c], K[1, i, c], K[2, i, c]
+                                LA[i, c], LB[i, c] = K[3, i, c], K[4, i, c]
+                    S[m_old, 0], S[m_old, 1], S[m_old, 2] = wx, wy, wz
+                    for c in range(3):
+                        SA[m_old, c], SB[m_old, c] = wa[c], wb[c]
+                        LA[m_old, c], LB[m_old, c] = la[c], lb[c]
+                    mt = m_old + 1
+                for i in range(4):
+                    lam[i] = 0.0
+                if _closest_on_simplex(S, mt, lam, tmp) < 0:
+                    touch = True
+                    break
+                nx = ny = nz = 0.0
+                for i in range(mt):
+                    nx += lam[i] * S[i, 0]
+                    ny += lam[i] * S[i, 1]
+                    nz += lam[i] * S[i, 2]
+                nn = nx * nx + ny * ny + nz * nz
+                if nn < vv:
+                    progress = True
+                    m = mt
+                    break
+                lam[0], lam[1], lam[2], lam[3] = l0, l1, l2, l3
+            if touch:
                 break
-            nx = ny = nz = 0.0
-            for i in range(m):
-                nx += lam[i] * S[i, 0]
-                ny += lam[i] * S[i, 1]
-                nz += lam[i] * S[i, 2]
-            nn = nx * nx + ny * ny + nz * nz
-            if not nn < vv:  # no progress (rounding, or a degenerate simplex): back to the
+            if not progress:  # no progress (rounding, or a degenerate simplex): back to the
                 # simplex before w, whose point |v| is the nearer one and which the witness
-                # points are then of; kept when |v| is within GJK_STALL_GAP of the bound
+                # points are then of (its rows are intact: w went after them); kept when |v|
+                # is within GJK_STALL_GAP of the bound
                 stalled = True
                 m = m_old
-                lam[0], lam[1], lam[2], lam[3] = l0, l1, l2, l3
                 converged = nv - low <= GJK_STALL_GAP
                 break
             m = _keep_weighted(S, SA, SB, LA, LB, lam, m)  # (in order)
             vx, vy, vz, vv = nx, ny, nz, nn
+            if math.sqrt(vv) - low <= GJK_GAP:  # the new |v| already meets the lower bound
+                converged = True
+                break
         if converged or not started_warm:
             if touch:
                 return math.nan
