@@ -621,9 +621,10 @@ def test_fused_row_limits_give_the_interpreted_commands(setup, solver, collision
         assert fused.obstacle_limit.active_steps > 0
 
 
-def _crossing_pair(name: str):
-    """``mgddf bench``'s crossing of preset ``name`` with the dampers (DAQP), fused and
-    interpreted: ``(setup, fused, plain, dt, t, P, V)``, the path sampled at the steps' times."""
+def _crossing_pair(name: str, dt: float | None = None):
+    """``mgddf bench``'s crossing of preset ``name`` with the dampers (DAQP; control period
+    ``dt`` [s], default the preset's), fused and interpreted: ``(setup, fused, plain, dt, t,
+    P, V)``, the path sampled at the steps' times."""
     from dataclasses import replace
 
     from mgddf_pin.commands.bench import crossing_setup
@@ -631,7 +632,8 @@ def _crossing_pair(name: str):
     s = crossing_setup(name)
     made = []
     for compiled in (True, False):
-        cfg = replace(s.config, solver="daqp", collision=True, compiled=compiled)
+        cfg = replace(s.config, solver="daqp", collision=True, compiled=compiled,
+                      dt=s.config.dt if dt is None else dt)
         ctrl = Controller(s.robot, s.goal_lower, s.goal_upper, cfg, duration=s.duration)
         ctrl.reset(s.q0)
         made.append(ctrl)
@@ -641,10 +643,10 @@ def _crossing_pair(name: str):
     return s, made[0], made[1], dt, t, P, V
 
 
-def _crossing_codes(name: str):
+def _crossing_codes(name: str, dt: float | None = None):
     """``_crossing_pair``'s controllers run through the crossing side by side, and the fused
     step's kernel codes: ``(fused, plain, codes)``."""
-    s, fused, plain, dt, t, P, V = _crossing_pair(name)
+    s, fused, plain, dt, t, P, V = _crossing_pair(name, dt)
     codes: list[int] = []
 
     def after_step(k: int) -> None:
@@ -659,15 +661,13 @@ def _crossing_codes(name: str):
 def test_fused_collision_rows_on_a_crossing(name):
     """The hands driven through each other (``mgddf bench``'s crossing, coal's meshes): the
     kernel's rows, its verify of the commands at ``q + dt qd`` (the compiled kinematics and
-    distances), the commands it leaves to ``_accept`` (a verify that fails: CHECK), its
-    relaxed steps (the first in Python, which binds the relaxed QP's solve; then the kernel's
-    relaxation, accepted there, RELAXED, after the corrective rows and re-solves of the
-    commands its verify refused), all bit for bit the interpreted step's."""
+    distances), its relaxed steps (the first in Python, which binds the relaxed QP's solve;
+    then the kernel's relaxation, accepted there, RELAXED, after the corrective rows and
+    re-solves of the commands its verify refused), all bit for bit the interpreted step's."""
     fused, plain, codes = _crossing_codes(name)
     assert fused.counters == plain.counters
     assert _records(fused) == _records(plain)
     assert NOT_SOLVED in codes and any(c >= 0 for c in codes)
-    assert CHECK in codes or name == "talos"  # (Talos: no kernel verify fails)
     # the kernel relaxed most relaxed steps; on Baxter, whose relaxed commands verify often
     # refuses, it wrote the corrective rows and re-solved itself (counted as verify counts)
     relaxed = fused.counters.relaxed_steps
@@ -679,6 +679,21 @@ def test_fused_collision_rows_on_a_crossing(name):
     kernel_checks = fused.collision.verify_checks - fused.collision._verify_checks
     assert kernel_checks > 1000
     assert fused.collision.verify_checks == plain.collision.verify_checks > 1000
+
+
+def test_fused_leaves_a_refused_command_to_accept():
+    """The Baxter crossing at a 4 ms control period (the bench's is 1 ms): the kernel's verify
+    refuses some unrelaxed commands (the linear damper rows let the distance at ``q + dt qd``
+    fall under ``d_s`` over the longer step) and leaves them to ``Controller._accept`` (CHECK),
+    which relaxes them with the corrective rows; the commands, counters and records are the
+    interpreted step's, bit for bit. (At 1 ms it refuses none since GJK moves a cylinder's
+    point to a hull edge's nearest one, changelog "GJK on a hull's edge or face against a
+    cylinder's rim".)"""
+    fused, plain, codes = _crossing_codes("baxter", dt=0.004)
+    assert fused.counters == plain.counters
+    assert _records(fused) == _records(plain)
+    assert codes.count(CHECK) >= 5
+    assert fused.collision.min_distance >= fused.config.security_distance - 1e-6
 
 
 @pytest.mark.parametrize("kernel_attempts", [0, 1])
