@@ -756,12 +756,7 @@ def _gjk(ka, sa, Ra, ta, Va, Na, Ia, kb, sb, Rb, tb, Vb, Nb, Ib, p_a, p_b, guess
                     lo, wo = (3, 1) if side == 1 else (4, 2)  # the other side's rows in K
                     mt = 0
                     for i in range(m_old):
-                        seen = False
-                        for j in range(i):
-                            if (K[lo, j, 0] == K[lo, i, 0] and K[lo, j, 1] == K[lo, i, 1]
-                                    and K[lo, j, 2] == K[lo, i, 2]):
-                                seen = True
-                        if seen:
+                        if _among(K[lo], i, K[lo, i]):  # (its point is kept once)
                             continue
                         for c in range(3):
                             if side == 1:
